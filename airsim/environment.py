@@ -1,0 +1,174 @@
+"""Environment conditions d: time of day and cloud cover, as continuous parameters with named presets.
+
+A condition is a point ``(sun_hour, cloud_cover)``; the six presets ``<time>-<cloud>`` are
+points of that space, so studies can sweep between them. ``lighting(c)`` turns a point
+into what the renderer needs (sun direction, colours, ambient, sky, haze, shadow strength).
+
+The sun's azimuth is measured in the runway frame (0 = straight down the runway, 90 = to
+the right, 270 = to the left): every runway sees the same sun, and the evening sun comes
+from the left and behind, so the aircraft's shadow falls ahead and right, in the camera's view.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+SUNRISE_H, SUNSET_H = 6.0, 19.0
+MAX_ELEVATION_DEG = 55.0
+
+
+class Condition(BaseModel):
+    """A point of the environment space."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    sun_hour: float = Field(..., ge=0, lt=24, description="local solar time [h]; night outside 6-19 h")
+    cloud_cover: float = Field(..., ge=0, le=1, description="0 = clear sky, 1 = full overcast")
+
+    def vector(self) -> np.ndarray:
+        """The condition as the parameter vector stored in datasets and fed to tubes: (sun_hour, cloud_cover)."""
+        return np.array([self.sun_hour, self.cloud_cover], np.float32)
+
+
+PARAMETERS = ("sun_hour", "cloud_cover")
+TIMES = {"morning": 8.5, "evening": 18.1, "night": 22.5}
+CLOUDS = {"clear": 0.0, "overcast": 0.9}
+PRESETS: dict[str, Condition] = {
+    f"{t}-{c}": Condition(sun_hour=h, cloud_cover=cc) for t, h in TIMES.items() for c, cc in CLOUDS.items()
+}
+
+
+class ConditionError(ValueError):
+    """An unknown condition name or a malformed condition."""
+
+
+def conditions() -> list[str]:
+    """Registered condition names ``<time>-<cloud>``."""
+    return list(PRESETS)
+
+
+def condition(name_or_value: str | Condition) -> Condition:
+    """A preset by name, or a condition written ``hour=17.5,cloud=0.3``."""
+    if isinstance(name_or_value, Condition):
+        return name_or_value
+    key = name_or_value.strip()
+    if key in PRESETS:
+        return PRESETS[key]
+    if "=" in key:
+        try:
+            kv = dict(item.split("=", 1) for item in key.split(","))
+            return Condition(sun_hour=float(kv.pop("hour")), cloud_cover=float(kv.pop("cloud", 0.0)), **kv)
+        except Exception as err:
+            raise ConditionError(
+                f"condition {key!r} must be 'hour=H,cloud=C' with 0<=H<24, 0<=C<=1 ({err})."
+            ) from None
+    raise ConditionError(
+        f"unknown condition {key!r}; valid conditions: {', '.join(conditions())} (or 'hour=H,cloud=C')."
+    )
+
+
+def name_of(c: Condition) -> str:
+    """The preset name of ``c``, or its ``hour=..,cloud=..`` form."""
+    for name, p in PRESETS.items():
+        if p == c:
+            return name
+    return f"hour={c.sun_hour:g},cloud={c.cloud_cover:g}"
+
+
+def parse_list(spec: str) -> list[str]:
+    """``'all'`` or a comma list of preset names -> validated names."""
+    if spec.strip() == "all":
+        return conditions()
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    if not names:
+        raise ConditionError(
+            f"conditions must be 'all' or a comma list of {', '.join(conditions())}; got {spec!r}."
+        )
+    for n in names:
+        condition(n)
+    return names
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """What the renderer sets for one condition (colours linear RGB in [0, 1])."""
+
+    sun_dir: tuple[float, float, float]  # direction the light travels, world frame
+    sun_elevation_deg: float
+    sun_diffuse: tuple[float, float, float]
+    ambient: tuple[float, float, float]
+    sky_top: tuple[float, float, float]
+    sky_horizon: tuple[float, float, float]
+    fog_rgb: tuple[float, float, float]
+    fog_start_m: float
+    fog_end_m: float
+    shadow_alpha: float  # 1 - (shadowed / lit) brightness of the ground
+    night: float  # 0 = day, 1 = full night: runway lights and taxi light
+    specular: float
+
+
+def _lerp(a: tuple[float, ...], b: tuple[float, ...], t: float) -> tuple[float, float, float]:
+    t = min(max(t, 0.0), 1.0)
+    return tuple(float(x + (y - x) * t) for x, y in zip(a, b, strict=True))  # type: ignore[return-value]
+
+
+def sun_position(hour: float) -> tuple[float, float]:
+    """(elevation, azimuth) [deg] in the runway frame for a solar time; negative elevation = below the horizon."""
+    f = (hour - SUNRISE_H) / (SUNSET_H - SUNRISE_H)
+    elevation = (
+        MAX_ELEVATION_DEG * math.sin(math.pi * f) if 0 <= f <= 1 else -20.0 * min(abs(f), abs(f - 1), 1) - 1
+    )
+    azimuth = 100.0 + 150.0 * min(max(f, 0.0), 1.0)  # from behind-right (morning) to behind-left (evening)
+    return elevation, azimuth
+
+
+def lighting(c: Condition) -> Lighting:
+    """Light, sky and haze of condition ``c``."""
+    elev, az = sun_position(c.sun_hour)
+    cloud = c.cloud_cover
+    day = min(max((elev + 4.0) / 8.0, 0.0), 1.0)  # civil twilight blend
+    low = min(max(1 - elev / 25.0, 0.0), 1.0)  # how much the low sun reddens
+    e, a = math.radians(max(elev, 2.0)), math.radians(az)
+    # world frame: x right, y down the runway, z up; the light travels from the sun toward the ground
+    to_sun = (math.cos(e) * math.sin(a), math.cos(e) * math.cos(a), math.sin(e))
+    sun_dir = (-to_sun[0], -to_sun[1], -to_sun[2])
+    sun_color = _lerp((1.0, 0.98, 0.94), (1.0, 0.62, 0.36), low)
+    # clear sky: ambient from the sky dome plus the sun's direct beam; a low sun leaves a dim ambient
+    amb_clear = 0.28 * (1 - 0.45 * low)
+    direct_clear = 0.55 + 0.35 * math.sin(e)
+    irradiance_clear = amb_clear + direct_clear * math.sin(e)
+    # cloud turns the beam into diffuse light and loses about half of it: flatter and darker
+    direct = day * (1 - 0.85 * cloud) * direct_clear
+    sun_diffuse = tuple(x * direct for x in sun_color)
+    amb_day = (1 - cloud) * amb_clear + cloud * 0.5 * irradiance_clear
+    amb_tint = _lerp((0.92, 0.96, 1.0), (1.0, 0.85, 0.75), low * (1 - cloud))
+    amb = day * amb_day + (1 - day) * 0.06  # night: moonlight and the airport's glow
+    ambient = tuple(x * amb for x in amb_tint)
+    clear_top = _lerp((0.22, 0.42, 0.78), (0.3, 0.32, 0.55), low)
+    clear_hor = _lerp((0.68, 0.78, 0.9), (0.98, 0.62, 0.38), low)
+    grey = 0.62 - 0.12 * low
+    top = _lerp(clear_top, (grey, grey, grey + 0.02), cloud)
+    hor = _lerp(clear_hor, (grey + 0.08, grey + 0.08, grey + 0.09), cloud)
+    night_top, night_hor = (0.005, 0.007, 0.02), (0.03, 0.035, 0.06)
+    top, hor = _lerp(night_top, top, day), _lerp(night_hor, hor, day)
+    # shadowed / lit ratio on flat ground = ambient / (ambient + diffuse * cos(incidence))
+    lit = amb + direct * math.sin(e)
+    shadow_alpha = 0.0 if lit <= 0 else float(direct * math.sin(e) / lit) * day
+    return Lighting(
+        sun_dir=sun_dir,
+        sun_elevation_deg=elev,
+        sun_diffuse=sun_diffuse,  # type: ignore[arg-type]
+        ambient=ambient,  # type: ignore[arg-type]
+        sky_top=top,
+        sky_horizon=hor,
+        fog_rgb=hor,
+        fog_start_m=150.0 - 110.0 * cloud,
+        fog_end_m=2500.0 - 1900.0 * cloud,
+        shadow_alpha=min(shadow_alpha, 0.85),
+        night=1 - day,
+        specular=0.12 * day * (1 - cloud),
+    )

@@ -1,0 +1,278 @@
+"""MJCF scene assembly with MjSpec: airfield, grass, runway lights, sky, sun and the aircraft.
+
+``build(spec, camera)`` returns a compiled model in which a condition changes only model
+fields (light colours, material emission, fog, sky texture data), so switching conditions
+never recompiles. The aircraft is a mocap body carrying the wing camera.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import trimesh
+
+from airsim import aircraft, names
+from airsim.camera import CameraConfig
+from airsim.painter import LATERAL_HALF_M, grass_tile, map_frame, paint_runway
+from airsim.runway_specs import RunwaySpec
+
+SHADOW_MAX_TRIANGLES = 256  # the union of the hulls needs 110-160 triangles
+NIGHT_GROUP = 3  # geoms drawn only at night (light halos): hidden by day, so they cost nothing
+EXTENT_M = 100.0  # model extent: znear/zfar and fog distances are fractions of it
+GRASS_HALF_M = 2900.0
+GRASS_TILE_M = 25.0
+SKY_RADIUS_M = 2800.0  # inside zfar; the grass beyond it is hidden by the dome's skirt
+SKY_ROWS = 64
+SHADOW_GROUP = 4  # the shadow geom: hidden when there is no sun
+PLANE_GRID_M = 200.0  # MuJoCo draws a plane as a grid of this spacing; 0 = its default
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A compiled runway scene and the spec it came from."""
+
+    model: mujoco.MjModel
+    runway: RunwaySpec
+    camera: CameraConfig
+
+
+def _boxes(centers: np.ndarray, half_sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One mesh of axis-aligned boxes with ``half_sizes`` (N, 3) at ``centers`` (N, 3)."""
+    unit = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
+    v0, f0 = np.asarray(unit.vertices), np.asarray(unit.faces)
+    n = len(centers)
+    verts = (v0[None] * half_sizes[:, None] + centers[:, None]).reshape(-1, 3)  # (N*8, 3)
+    faces = (f0[None] + (np.arange(n) * len(v0))[:, None, None]).reshape(-1, 3)
+    return verts, faces
+
+
+def _glows(centers: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One mesh of octahedra (8 faces each): the glowing bulbs of the runway lights at night."""
+    v0 = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float64)
+    f0 = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+    n = len(centers)
+    verts = (v0[None] * radii[:, None, None] + centers[:, None]).reshape(-1, 3)
+    faces = (f0[None] + (np.arange(n) * len(v0))[:, None, None]).reshape(-1, 3)
+    return verts, faces
+
+
+def _grass_quads(x0: float, x1: float, y0: float, y1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Four ground quads around the rectangle [x0, x1] x [y0, y1], out to GRASS_HALF_M, with tiled UVs."""
+    G = GRASS_HALF_M
+    verts: list[tuple[float, float, float]] = []
+    faces: list[tuple[int, int, int]] = []
+    uv: list[tuple[float, float]] = []
+    for cx0, cx1, cy0, cy1 in ((-G, x0, -G, G), (x1, G, -G, G), (x0, x1, -G, y0), (x0, x1, y1, G)):
+        k = len(verts)
+        corners = [(cx0, cy0), (cx1, cy0), (cx1, cy1), (cx0, cy1)]
+        verts += [(x, y, -0.01) for x, y in corners]
+        uv += [(x / GRASS_TILE_M, y / GRASS_TILE_M) for x, y in corners]
+        faces += [(k, k + 1, k + 2), (k, k + 2, k + 3)]
+    return np.array(verts), np.array(faces), np.array(uv)
+
+
+def _sky_dome(radius: float = SKY_RADIUS_M, n_az: int = 24) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A dome seen from inside, elevation -10..90 deg, with v = the elevation's row in the sky texture."""
+    elevs = np.radians(np.array([-10.0, -1.0, 0.0, 1.5, 4.0, 8.0, 15.0, 25.0, 40.0, 60.0, 80.0]))
+    az = np.linspace(0, 2 * np.pi, n_az + 1)
+    verts, uv = [], []
+    for e in elevs:
+        for a in az:
+            verts.append((radius * np.cos(e) * np.sin(a), radius * np.cos(e) * np.cos(a), radius * np.sin(e)))
+            uv.append((a / (2 * np.pi), sky_row(np.degrees(e))))
+    faces = []
+    w = n_az + 1
+    for i in range(len(elevs) - 1):
+        for j in range(n_az):
+            a, b, c, d = i * w + j, i * w + j + 1, (i + 1) * w + j + 1, (i + 1) * w + j
+            faces += [(a, b, c), (a, c, d)]  # wound to face inward
+    return np.array(verts), np.array(faces), np.array(uv)
+
+
+def sky_row(elevation_deg: float | np.ndarray) -> float | np.ndarray:
+    """Texture coordinate v of an elevation on the sky dome (0 at -10 deg, 1 at 90 deg)."""
+    return (np.asarray(elevation_deg) + 10.0) / 100.0
+
+
+def light_positions(runway: RunwaySpec) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (N, 3) of the edge lights and of the centreline lights."""
+    L, B, lights = runway.length_m, runway.half_width_m, runway.lights
+    edge = np.zeros((0, 3))
+    centre = np.zeros((0, 3))
+    if lights.edge_spacing_m > 0:
+        ys = np.arange(0.0, L + 1e-6, lights.edge_spacing_m)
+        edge = np.array([(s * (B + 0.6), y, 0.35) for s in (-1, 1) for y in ys])
+    if lights.centreline_spacing_m > 0:
+        ys = np.arange(lights.centreline_spacing_m, L - 30, lights.centreline_spacing_m)
+        centre = np.array([(0.6, y, 0.02) for y in ys])
+    return edge, centre
+
+
+def _add_mesh_geom(
+    spec: mujoco.MjSpec,
+    body: mujoco.MjsBody,
+    name: str,
+    verts: np.ndarray,
+    faces: np.ndarray,
+    material: str,
+    uv: np.ndarray | None = None,
+    group: int = 0,
+) -> None:
+    mesh = spec.add_mesh(name=name)
+    mesh.uservert = np.asarray(verts, np.float64).ravel().tolist()
+    mesh.userface = np.asarray(faces, np.int32).ravel().tolist()
+    if uv is not None:
+        mesh.usertexcoord = np.asarray(uv, np.float64).ravel().tolist()
+    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+    body.add_geom(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname=name,
+        material=material,
+        contype=0,
+        conaffinity=0,
+        mass=1e-3,
+        group=group,
+    )
+
+
+def _texture_2d(spec: mujoco.MjSpec, name: str, img: np.ndarray) -> None:
+    h, w = img.shape[:2]
+    tex = spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_2D, width=w, height=h, nchannel=3)
+    tex.data = np.ascontiguousarray(img).tobytes()
+
+
+def _material(
+    spec: mujoco.MjSpec,
+    name: str,
+    rgba: tuple[float, ...] = (1, 1, 1, 1),
+    texture: str | None = None,
+    texrepeat: tuple[float, float] = (1, 1),
+    specular: float = 0.1,
+    shininess: float = 0.1,
+    texuniform: bool = False,
+    emission: float = 0.0,
+) -> None:
+    mat = spec.add_material(
+        name=name, rgba=list(rgba), specular=specular, shininess=shininess, reflectance=0.0, emission=emission
+    )
+    if texture:
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture
+        mat.texrepeat = list(texrepeat)
+        mat.texuniform = texuniform  # True: texrepeat counts repetitions per metre
+
+
+def build(runway: RunwaySpec, camera: CameraConfig | None = None) -> Scene:
+    """Assemble and compile the scene of ``runway`` seen by ``camera``."""
+    camera = camera or CameraConfig()
+    spec = mujoco.MjSpec()
+    spec.modelname = f"runway_{runway.name}"
+    w, h = camera.resolution
+    vis = spec.visual
+    vis.global_.offwidth, vis.global_.offheight = w, h
+    vis.quality.offsamples = 0  # no MSAA: llvmpipe pays 2-3x for it; textures are mipmapped
+    vis.quality.shadowsize = 0  # the aircraft's shadow is projected geometry, not a shadow map
+    vis.map.znear, vis.map.zfar = 0.002, 45.0  # x extent: 0.2 m .. 4.5 km
+    spec.stat.extent = EXTENT_M
+    spec.stat.center = [0.0, 200.0, 0.0]
+
+    # --- ground: the painted airfield, and grass around it (one mesh of four tiled quads, none under it)
+    frame = map_frame(runway)
+    _texture_2d(spec, names.AIRFIELD_TEXTURE, paint_runway(runway))
+    _texture_2d(spec, names.GRASS_TEXTURE, grass_tile(runway))
+    _material(spec, names.AIRFIELD_TEXTURE, texture=names.AIRFIELD_TEXTURE, specular=0.15, shininess=0.05)
+    _material(spec, names.GRASS_TEXTURE, texture=names.GRASS_TEXTURE, specular=0.02)
+    wb = spec.worldbody
+    wb.add_geom(
+        name=names.AIRFIELD_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[LATERAL_HALF_M, (frame.y1 - frame.y0) / 2, PLANE_GRID_M],
+        pos=[0, (frame.y1 + frame.y0) / 2, 0.0],
+        material=names.AIRFIELD_TEXTURE,
+        contype=0,
+        conaffinity=0,
+    )
+    gv, gf, guv = _grass_quads(frame.x0, frame.x1, frame.y0, frame.y1)
+    _add_mesh_geom(spec, wb, names.GRASS_GEOM, gv, gf, names.GRASS_TEXTURE, uv=guv)
+
+    # --- sky: a dome that follows the aircraft, textured with a vertical gradient rewritten per condition
+    spec.add_texture(
+        name=names.SKY_TEXTURE, type=mujoco.mjtTexture.mjTEXTURE_2D, width=2, height=SKY_ROWS, nchannel=3
+    ).data = bytes(2 * SKY_ROWS * 3)
+    _material(
+        spec, names.SKY_TEXTURE, texture=names.SKY_TEXTURE, specular=0.0, shininess=0.0, emission=1.0
+    )  # unlit: the texture is the colour
+    shadow_body = wb.add_body(
+        name=names.SHADOW_BODY, mocap=True
+    )  # follows the aircraft's position, not its yaw
+    sv, sf, suv = _sky_dome()
+    _add_mesh_geom(spec, shadow_body, names.SKY_GEOM, sv, sf, names.SKY_TEXTURE, uv=suv)
+
+    # --- runway lights: fixtures by day; at night emissive, with an opaque glowing bulb (one mesh each)
+    edge, centre = light_positions(runway)
+    pos = np.concatenate([edge, centre])
+    if len(pos):
+        size = np.concatenate(
+            [np.tile([0.12, 0.12, 0.18], (len(edge), 1)), np.tile([0.18, 0.18, 0.02], (len(centre), 1))]
+        )
+        halo_r = np.concatenate([np.full(len(edge), 0.3), np.full(len(centre), 0.22)])
+        color = runway.lights.edge_color
+        _material(spec, names.RUNWAY_LIGHTS, rgba=(*color, 1.0), specular=0.3)
+        _material(spec, names.LIGHT_HALOS, rgba=(*color, 1.0), specular=0.0, shininess=0.0, emission=1.0)
+        on_ground = np.column_stack([pos[:, :2], size[:, 2]])  # boxes stand on the ground
+        tops = np.column_stack([pos[:, :2], 2 * size[:, 2] + 0.05])
+        _add_mesh_geom(spec, wb, names.RUNWAY_LIGHTS, *_boxes(on_ground, size), names.RUNWAY_LIGHTS)
+        _add_mesh_geom(
+            spec, wb, names.LIGHT_HALOS, *_glows(tops, halo_r), names.LIGHT_HALOS, group=NIGHT_GROUP
+        )
+
+    # --- the aircraft's shadow: a flat mesh rewritten per render (see airsim.shadow)
+    _material(spec, names.SHADOW_MESH, rgba=(0, 0, 0, 0.5), specular=0.0, shininess=0.0)
+    k = np.arange(SHADOW_MAX_TRIANGLES)
+    base = np.stack([k % 16, k // 16, np.zeros_like(k)], 1).astype(
+        np.float64
+    )  # distinct placeholder triangles
+    tri = np.array([[0, 0, 0], [0.5, 0, 0], [0, 0.5, 0]])
+    sverts = (base[:, None] + tri[None]).reshape(-1, 3)
+    sfaces = np.arange(3 * SHADOW_MAX_TRIANGLES).reshape(-1, 3)
+    _add_mesh_geom(
+        spec, shadow_body, names.SHADOW_MESH, sverts, sfaces, names.SHADOW_MESH, group=SHADOW_GROUP
+    )
+
+    # --- the sun (directional; shadows are projected, not mapped)
+    sun = wb.add_light(name=names.SUN, pos=[0, 0, 200], dir=[0, 0, -1], castshadow=False)
+    sun.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+
+    # --- the aircraft, carrying the wing camera
+    body = wb.add_body(name=names.AIRCRAFT_BODY, mocap=True)
+    for part in aircraft.parts():
+        mat = names.AIRCRAFT_PART_PREFIX + part.name
+        _material(spec, mat, rgba=part.rgba, specular=0.4, shininess=0.5)
+        _add_mesh_geom(spec, body, mat, part.vertices, part.faces, mat)
+    body.add_camera(
+        name=names.WING_CAMERA,
+        pos=[camera.right_m, camera.forward_m, camera.height_m],
+        xyaxes=camera.xyaxes(),
+        fovy=camera.fovy_deg,
+    )
+
+    model = spec.compile()
+    _prepare_shadow(model)
+    return Scene(model=model, runway=runway, camera=camera)
+
+
+def _prepare_shadow(model: mujoco.MjModel) -> None:
+    """Put the shadow geom's frame at its body's origin so vertices can be written relative to the aircraft."""
+    gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, names.SHADOW_GEOM)
+    mid = model.geom_dataid[gid]
+    assert model.mesh_vertnum[mid] == 3 * SHADOW_MAX_TRIANGLES, "the compiler merged shadow vertices"
+    model.geom_pos[gid] = 0.0
+    model.geom_quat[gid] = (1.0, 0.0, 0.0, 0.0)
+    model.geom_sameframe[gid] = 0  # not the body's inertial frame any more: use geom_pos/geom_quat
+    model.mesh_pos[mid] = 0.0  # the compiler moved the placeholder to its inertial frame: undo it
+    model.mesh_quat[mid] = (1.0, 0.0, 0.0, 0.0)
+    model.geom_rbound[gid] = 1e4
+    na, nn = model.mesh_normaladr[mid], model.mesh_normalnum[mid]
+    model.mesh_normal[na : na + nn] = (0.0, 0.0, 1.0)

@@ -1,0 +1,3 @@
+"""Neural reachable tubes (arrives with the tubes issue)."""
+
+__all__: list[str] = []

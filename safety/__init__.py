@@ -1,0 +1,3 @@
+"""Failure detection and mitigation (arrives with the detector issue)."""
+
+__all__: list[str] = []

@@ -1,0 +1,32 @@
+"""Shared fixtures: a private texture cache, and sensors reused across tests (scene builds cost ~1 s)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterator
+
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("WORKBENCH_CACHE", tempfile.mkdtemp(prefix="workbench-cache-"))
+
+import airsim  # noqa: E402
+
+SMALL = (180, 100)
+
+
+@pytest.fixture(scope="session")
+def sensors() -> Iterator[dict[str, airsim.Sensor]]:
+    """One small sensor per runway, built lazily and closed at the end of the session."""
+    pool: dict[str, airsim.Sensor] = {}
+
+    class _Lazy(dict):  # type: ignore[type-arg]
+        def __missing__(self, name: str) -> airsim.Sensor:
+            pool[name] = airsim.Sensor(name, resolution=SMALL)
+            self[name] = pool[name]
+            return pool[name]
+
+    yield _Lazy()
+    for s in pool.values():
+        s.close()

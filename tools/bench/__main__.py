@@ -1,0 +1,25 @@
+"""Run the benchmarks: ``python -m tools.bench [sensor ...] [--quick]``."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+BENCHES = ("sensor",)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m tools.bench", description=__doc__)
+    parser.add_argument(
+        "names", nargs="*", default=list(BENCHES), help=f"benchmarks to run: {', '.join(BENCHES)}"
+    )
+    parser.add_argument("--quick", action="store_true", help="fewer images per measurement")
+    args = parser.parse_args(argv)
+    for name in args.names:
+        if name not in BENCHES:
+            parser.error(f"unknown benchmark {name!r}; valid: {', '.join(BENCHES)}")
+        importlib.import_module(f"tools.bench.{name}").run(quick=args.quick)
+
+
+if __name__ == "__main__":
+    main()

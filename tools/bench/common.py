@@ -1,0 +1,68 @@
+"""Shared helpers of the benchmarks: timing, a rich table, and the JSON record with the machine."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+RESULTS = Path(os.environ.get("WORKBENCH_BENCH_OUT", "runs/bench"))
+
+
+def machine() -> dict[str, Any]:
+    """Where a benchmark ran: CPU count, model name, Python, platform."""
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpus": os.cpu_count(),
+        "cpu": cpu,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+    }
+
+
+def rate(fn: Callable[[], int], min_seconds: float = 1.0) -> float:
+    """Items per second of ``fn`` (which returns how many items it did), repeated for at least ``min_seconds``."""
+    done, start = 0, time.perf_counter()
+    while True:
+        done += fn()
+        elapsed = time.perf_counter() - start
+        if elapsed >= min_seconds:
+            return done / elapsed
+
+
+def report(name: str, columns: list[str], rows: list[list[Any]], extra: dict[str, Any] | None = None) -> Path:
+    """Print ``rows`` as a table and write them, with the machine and date, to ``runs/bench/<name>.json``."""
+    table = Table(title=f"benchmark: {name}")
+    for c in columns:
+        table.add_column(c)
+    for r in rows:
+        table.add_row(*[f"{v:.3g}" if isinstance(v, float) else str(v) for v in r])
+    Console().print(table)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    out = RESULTS / f"{name}.json"
+    record = {
+        "benchmark": name,
+        "date": datetime.now(UTC).isoformat(timespec="seconds"),
+        "machine": machine(),
+        "columns": columns,
+        "rows": rows,
+        **(extra or {}),
+    }
+    out.write_text(json.dumps(record, indent=2))
+    Console().print(f"wrote {out}")
+    return out

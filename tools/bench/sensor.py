@@ -1,0 +1,168 @@
+"""Sensor benchmark: images/s of S(x, d) per condition and size, beside a bare Renderer loop, a plain
+textured plane, and two worker processes.
+
+Targets (2 cores): sensor >= 0.9x the bare loop over its own model; the full scene >= 0.5x a plain
+textured plane rendered the same way; two workers >= 1.7x one.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import time
+from typing import Any
+
+import numpy as np
+
+STATES_SEED = 0
+
+
+def _states(n: int) -> np.ndarray:
+    rng = np.random.default_rng(STATES_SEED)
+    return np.column_stack([rng.uniform(-15, 15, n), rng.uniform(100, 250, n), rng.uniform(-30, 30, n)])
+
+
+def _bare_loop(sensor: Any, states: np.ndarray) -> int:
+    """The same model and poses through a bare mujoco.Renderer: mocap, kinematics, update_scene, render."""
+    import mujoco
+
+    m, d, r = sensor.model, sensor.data, sensor.renderer
+    body, sky = sensor._aircraft_mocap, sensor._shadow_mocap  # noqa: SLF001
+    for px, py, th in states:
+        d.mocap_pos[body] = d.mocap_pos[sky] = (-px, py, 0.0)
+        d.mocap_quat[body] = (math.cos(math.radians(th) / 2), 0, 0, math.sin(math.radians(th) / 2))
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_camlight(m, d)
+        r.update_scene(d, camera=sensor._cam, scene_option=sensor._option)  # noqa: SLF001
+        r.render()
+    return len(states)
+
+
+def _plain_plane_rate(resolution: tuple[int, int], states: np.ndarray) -> float:
+    """A plain plane with the same airfield texture, one light, the same camera: the floor of any scene's cost."""
+    import mujoco
+
+    from airsim import camera as cam_mod
+    from airsim.painter import LATERAL_HALF_M, map_frame, paint_runway
+    from airsim.runway_specs import runway
+
+    spec_r = runway("KMWH")
+    cam = cam_mod.CameraConfig(resolution=resolution)
+    frame = map_frame(spec_r)
+    img = paint_runway(spec_r)
+    spec = mujoco.MjSpec()
+    spec.visual.global_.offwidth, spec.visual.global_.offheight = resolution
+    spec.visual.quality.offsamples = 0
+    tex = spec.add_texture(
+        name="t", type=mujoco.mjtTexture.mjTEXTURE_2D, width=img.shape[1], height=img.shape[0], nchannel=3
+    )
+    tex.data = img.tobytes()
+    mat = spec.add_material(name="t")
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "t"
+    spec.worldbody.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[LATERAL_HALF_M, (frame.y1 - frame.y0) / 2, 200.0],
+        pos=[0, (frame.y1 + frame.y0) / 2, 0],
+        material="t",
+    )
+    light = spec.worldbody.add_light(pos=[0, 0, 100], dir=[0, 0.3, -1], castshadow=False)
+    light.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+    body = spec.worldbody.add_body(name="a", mocap=True)
+    body.add_camera(
+        name="c", pos=[cam.right_m, cam.forward_m, cam.height_m], xyaxes=cam.xyaxes(), fovy=cam.fovy_deg
+    )
+    spec.stat.extent = 100.0
+    spec.visual.map.znear, spec.visual.map.zfar = 0.002, 45.0
+    m = spec.compile()
+    d = mujoco.MjData(m)
+    r = mujoco.Renderer(m, height=resolution[1], width=resolution[0])
+
+    def go() -> int:
+        for px, py, th in states:
+            d.mocap_pos[0] = (-px, py, 0.0)
+            d.mocap_quat[0] = (math.cos(math.radians(th) / 2), 0, 0, math.sin(math.radians(th) / 2))
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_camlight(m, d)
+            r.update_scene(d, camera="c")
+            r.render()
+        return len(states)
+
+    from tools.bench.common import rate
+
+    go()
+    out = rate(go)
+    r.close()
+    return out
+
+
+def _worker(args: tuple[str, tuple[int, int], str, int]) -> float:
+    """Render n images in a fresh (spawned) process; returns the render seconds."""
+    runway_name, resolution, cond, n = args
+    import airsim
+
+    with airsim.Sensor(runway_name, resolution=resolution) as s:
+        states = _states(n)
+        s.render_batch(states[:10], cond)
+        t = time.perf_counter()
+        s.render_batch(states, cond)
+        return time.perf_counter() - t
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    import airsim
+    from tools.bench.common import rate, report
+
+    n = 60 if quick else 200
+    states = _states(n)
+    rows: list[list[Any]] = []
+    summary: dict[str, Any] = {}
+    for resolution in ((360, 200), (128, 64)):
+        sensor = airsim.Sensor("KMWH", resolution=resolution)
+        plain = _plain_plane_rate(resolution, states)
+        for cond in airsim.conditions():
+            sensor.set_condition(cond)
+            sensor.render_batch(states[:10], cond)
+            ours = rate(lambda: len(sensor.render_batch(states, cond)))  # noqa: B023
+            bare = rate(lambda: _bare_loop(sensor, states))  # noqa: B023
+            rows.append(
+                [f"{resolution[0]}x{resolution[1]}", cond, ours, bare, ours / bare, plain, bare / plain]
+            )
+        sensor.close()
+    # two worker processes (spawn) against one, same work per process
+    ctx = mp.get_context("spawn")
+    per = n * 2
+    with ctx.Pool(1) as pool:
+        t1 = pool.map(_worker, [("KMWH", (360, 200), "morning-clear", per)])
+    one = per / t1[0]
+    with ctx.Pool(2) as pool:
+        t0 = time.perf_counter()
+        t2 = pool.map(_worker, [("KMWH", (360, 200), "morning-clear", per)] * 2)
+        del t0
+    two = 2 * per / max(t2)
+    summary = {
+        "one_worker_ips": one,
+        "two_workers_ips": two,
+        "two_over_one": two / one,
+        "min_sensor_over_bare": min(r[4] for r in rows),
+        "min_bare_over_plain": min(r[6] for r in rows),
+    }
+    report(
+        "sensor",
+        [
+            "size",
+            "condition",
+            "sensor img/s",
+            "bare loop img/s",
+            "sensor/bare",
+            "plain plane img/s",
+            "scene/plain",
+        ],
+        rows,
+        extra={"summary": summary},
+    )
+    from rich.console import Console
+
+    Console().print(
+        f"workers (360x200, morning-clear): 1 -> {one:.0f} img/s, 2 -> {two:.0f} img/s ({two / one:.2f}x)"
+    )
+    return summary

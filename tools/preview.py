@@ -1,0 +1,42 @@
+"""Preview sheets: one runway under every condition at a few states, labelled, as one PNG."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+import airsim
+from airsim.environment import conditions
+
+# (label, state): centred, left of the centreline, right of it, turned left
+PREVIEW_STATES: tuple[tuple[str, tuple[float, float, float]], ...] = (
+    ("centre", (0.0, 120.0, 0.0)),
+    ("left 6 m", (6.0, 120.0, 0.0)),
+    ("right 6 m", (-6.0, 120.0, 0.0)),
+    ("turned 15 deg", (0.0, 120.0, 15.0)),
+)
+
+
+def _label(img: np.ndarray, text: str) -> np.ndarray:
+    bar = np.full((18, img.shape[1], 3), 30, np.uint8)
+    cv2.putText(bar, text, (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (235, 235, 235), 1, cv2.LINE_AA)
+    return np.concatenate([bar, img], axis=0)
+
+
+def preview_sheet(runway: str, out: Path, resolution: tuple[int, int] = (360, 200)) -> Path:
+    """Render ``runway`` under the six conditions at the preview states and write one labelled PNG."""
+    out = Path(out)
+    with airsim.Sensor(runway, resolution=resolution) as sensor:
+        rows = []
+        for cond in conditions():
+            tiles = [
+                _label(sensor.render(state, cond), f"{runway} {cond} | {label}")
+                for label, state in PREVIEW_STATES
+            ]
+            rows.append(np.concatenate([np.pad(t, ((0, 2), (0, 2), (0, 0))) for t in tiles], axis=1))
+    sheet = np.concatenate(rows, axis=0)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    return out
