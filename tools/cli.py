@@ -17,7 +17,7 @@ from rich.table import Table
 app = typer.Typer(
     add_completion=False, no_args_is_help=True, help="Runway workbench: safety of vision-based controllers."
 )
-console = Console()
+console = Console(soft_wrap=True)  # long paths stay on one line
 
 
 class UserError(Exception):
@@ -72,26 +72,111 @@ def scenes() -> None:
 
 @app.command()
 def render(
-    preview: str = typer.Option(
-        None, "--preview", help="write a preview sheet of this runway (all conditions, a few states)"
+    runway: list[str] = typer.Option(None, "--runway", help="runway name or spec file (repeat for several)"),
+    conditions: str = typer.Option(
+        "all", "--conditions", help="'all' or a comma list, e.g. morning-clear,night-overcast"
     ),
-    out: Path = typer.Option(Path("runs/preview"), "--out", help="output folder"),
+    states: str = typer.Option(
+        "uniform", "--states", help="uniform | grid | a .npy/.csv file of px,py,theta rows"
+    ),
+    n: int = typer.Option(1000, "--n", help="states per runway (uniform)"),
+    grid: str = typer.Option("11,7,9", "--grid", help="grid counts along px,py,theta (--states grid)"),
     resolution: str = typer.Option("360x200", "--resolution", help="image size WxH"),
+    seed: int = typer.Option(0, "--seed", help="seed of the state sampling"),
+    out: Path = typer.Option(None, "--out", help="dataset folder (zarr); resumed if it holds this dataset"),
+    workers: int = typer.Option(2, "--workers", help="worker processes (0 = this process)"),
+    executor: str = typer.Option("local", "--executor", help="local | ray"),
+    address: str = typer.Option(None, "--address", help="Ray cluster address (--executor ray)"),
+    unit_size: int = typer.Option(64, "--unit-size", help="images per work unit (= per zarr chunk)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace a different dataset in --out"),
+    preview: str = typer.Option(None, "--preview", help="instead: one labelled PNG sheet of this runway"),
 ) -> None:
-    """Render images: `--preview RUNWAY` writes one labelled PNG sheet of the six conditions."""
+    """Render an image dataset (resumable), or with `--preview RUNWAY` a sheet of the six conditions."""
     from airsim.camera import parse_resolution
-    from airsim.runway_specs import runway
 
     size = parse_resolution(resolution)
-    if preview is None:
-        raise UserError("render needs --preview RUNWAY (dataset rendering arrives with the datasets issue).")
-    spec = runway(preview)
-    from tools.preview import preview_sheet
+    if preview is not None:
+        from airsim.runway_specs import runway as get_runway
+        from tools.preview import preview_sheet
 
-    path = preview_sheet(
-        spec.name if not preview.endswith(".toml") else preview, Path(out) / f"{spec.name}.png", size
+        spec = get_runway(preview)
+        path = preview_sheet(preview, Path(out or "runs/preview") / f"{spec.name}.png", size)
+        console.print(f"preview sheet: {path}")
+        return
+    if not runway:
+        raise UserError("render needs --runway R (repeat for several) or --preview RUNWAY.")
+    if out is None:
+        raise UserError("render needs --out DIR for the dataset.")
+    from airsim.datasets import DatasetConfig, StatesSpec, render_dataset
+    from airsim.environment import parse_list
+
+    if states in ("uniform", "grid"):
+        spec_states = StatesSpec(mode=states, n=n, grid=_counts(grid))  # type: ignore[arg-type]
+    else:
+        from airsim.datasets.config import load_states_file
+
+        load_states_file(states)  # validate now: one line for a bad file
+        spec_states = StatesSpec(mode="file", file=str(Path(states).resolve()))
+    if n < 1:
+        raise UserError(f"`--n` must be >= 1; got {n}.")
+    if workers < 0:
+        raise UserError(f"`--workers` must be >= 0; got {workers}.")
+    config = DatasetConfig(
+        runways=tuple(runway),
+        conditions=tuple(parse_list(conditions)),
+        states=spec_states,
+        resolution=size,
+        seed=seed,
+        unit_size=unit_size,
     )
-    console.print(f"preview sheet: {path}")
+    summary = render_dataset(
+        config, out, workers=workers, executor=executor, address=address, overwrite=overwrite
+    )
+    if summary.rendered == 0:
+        console.print(f"{out}: complete, {summary.rows} images; nothing to do.")
+        return
+    console.print(
+        f"{out}: rendered {summary.rendered} of {summary.rows} images in {summary.seconds:.1f} s "
+        f"({summary.rate:.0f} img/s), {summary.size_bytes / 1e6:.1f} MB on disk"
+        + (f"; resumed after {summary.units_done_before} finished units" if summary.units_done_before else "")
+    )
+
+
+def _counts(text: str) -> tuple[int, int, int]:
+    try:
+        a, b, c = (int(x) for x in text.split(","))
+    except ValueError:
+        raise UserError(f"`--grid` must be three counts NX,NY,NTHETA; got {text!r}.") from None
+    return a, b, c
+
+
+dataset_app = typer.Typer(no_args_is_help=True, help="Inspect rendered datasets.")
+app.add_typer(dataset_app, name="dataset")
+
+
+@dataset_app.command("info")
+def dataset_info(path: Path) -> None:
+    """What a dataset holds and how it was made."""
+    from airsim.datasets.writer import info
+
+    t = Table(title=str(path), show_header=False)
+    for k, v in info(path).items():
+        t.add_row(k, ", ".join(v) if isinstance(v, list) else str(v))
+    console.print(t)
+
+
+@dataset_app.command("check")
+def dataset_check(path: Path) -> None:
+    """Every unit present, counts right, hashes matching; exit 1 with a report if not."""
+    from airsim.datasets.writer import check
+
+    problems = check(path)
+    if problems:
+        for p in problems:
+            console.print(f"[red]problem[/red]: {p}")
+        console.print(f"{path}: {len(problems)} problem(s)")
+        raise typer.Exit(1)
+    console.print(f"{path}: ok")
 
 
 @app.command()
@@ -125,15 +210,20 @@ def main() -> None:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     try:
-        app(standalone_mode=False)
+        rc = app(standalone_mode=False)  # click returns an Exit's code instead of raising it here
+        if isinstance(rc, int) and rc:
+            sys.exit(rc)
     except user_errors as err:
         msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         if type(err).__name__ == "ValidationError":
             msg = validation_line(err)
         print(f"error: {msg}", file=sys.stderr)
         sys.exit(2)
-    except typer.Abort:
+    except (typer.Abort, KeyboardInterrupt):
+        print("interrupted; run the same command again to resume.", file=sys.stderr)
         sys.exit(130)
+    except typer.Exit as err:
+        sys.exit(err.exit_code)
     except SystemExit:
         raise
     except Exception as err:  # click usage errors come through as ClickException

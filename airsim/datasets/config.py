@@ -1,0 +1,213 @@
+"""What a rendered dataset is: runways x conditions x states at one resolution, cut into units.
+
+Rows are ordered runway-major, then condition, then state; every condition of a runway
+renders the same states. A unit is one zarr chunk of consecutive rows (it may span two
+conditions): it is rendered, written and recorded as done as a whole.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from airsim.environment import PARAMETERS, condition, conditions
+from airsim.runway_specs import RunwaySpec, runway
+
+SCHEMA_VERSION = 1
+
+
+class StatesSpec(BaseModel):
+    """Where the states come from: uniform over the runway's domain, a regular grid, or a file."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    mode: Literal["uniform", "grid", "file"] = Field("uniform", description="how states are chosen")
+    n: int = Field(1000, ge=1, le=100_000_000, description="states per runway (uniform)")
+    grid: tuple[int, int, int] = Field((11, 7, 9), description="grid counts along (px, py, theta)")
+    file: str | None = Field(None, description="path of a .npy (N, 3) or .csv (px,py,theta) file")
+    file_sha256: str | None = Field(None, description="content hash of `file`, filled in by `resolve`")
+    py_range_m: tuple[float, float] = Field((100.0, 250.0), description="down-track range of the domain")
+    theta_range_deg: tuple[float, float] = Field((-30.0, 30.0), description="heading range of the domain")
+
+    @field_validator("grid")
+    @classmethod
+    def _grid_positive(cls, v: tuple[int, int, int]) -> tuple[int, int, int]:
+        if min(v) < 1:
+            raise ValueError(f"`grid` counts must all be >= 1; got {','.join(map(str, v))}")
+        return v
+
+    @model_validator(mode="after")
+    def _file_given(self) -> StatesSpec:
+        if self.mode == "file" and not self.file:
+            raise ValueError("`states` file mode needs a path; got none")
+        return self
+
+
+class DatasetConfig(BaseModel):
+    """The full recipe of an image dataset; its digest decides whether a folder holds this dataset."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    runways: tuple[str, ...] = Field(("KMWH",), min_length=1, description="runway names or spec paths")
+    conditions: tuple[str, ...] = Field(("morning-clear",), min_length=1, description="condition names")
+    states: StatesSpec = StatesSpec()
+    resolution: tuple[int, int] = Field((360, 200), description="image (width, height)")
+    seed: int = Field(0, ge=0, description="seed of the state sampling")
+    unit_size: int = Field(64, ge=1, le=4096, description="rows per unit (and per zarr chunk)")
+
+    @field_validator("conditions")
+    @classmethod
+    def _known_conditions(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        for c in v:
+            condition(c)
+        if len(set(v)) != len(v):
+            raise ValueError(f"`conditions` must not repeat; got {','.join(v)}")
+        return v
+
+    @field_validator("runways")
+    @classmethod
+    def _known_runways(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        for r in v:
+            runway(r)
+        return v
+
+    @field_validator("resolution")
+    @classmethod
+    def _resolution(cls, v: tuple[int, int]) -> tuple[int, int]:
+        from airsim.camera import CameraConfig
+
+        CameraConfig(resolution=v)
+        return v
+
+
+def all_conditions() -> tuple[str, ...]:
+    return tuple(conditions())
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def load_states_file(path: str | Path) -> np.ndarray:
+    """States (N, 3) float64 from a .npy or a .csv (columns px, py, theta; a header line is allowed)."""
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"states file {p} does not exist.")
+    if p.suffix == ".npy":
+        arr = np.load(p, allow_pickle=False)
+    elif p.suffix in (".csv", ".txt"):
+        try:
+            arr = np.loadtxt(p, delimiter=",", ndmin=2, comments="#", skiprows=_header_rows(p))
+        except ValueError as err:
+            raise ValueError(f"states file {p}: {err}") from None
+    else:
+        raise ValueError(f"states file must be .npy or .csv; got {p.name!r}.")
+    arr = np.asarray(arr, np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"states file {p} must hold (N, 3) rows of px,py,theta; got shape {arr.shape}.")
+    if len(arr) == 0:
+        raise ValueError(f"states file {p} holds no states.")
+    bad = np.argwhere(~np.isfinite(arr).all(axis=1)).ravel()
+    if len(bad):
+        raise ValueError(f"states file {p} must be finite; rows {bad[:5].tolist()} hold NaN or inf.")
+    return arr
+
+
+def _header_rows(p: Path) -> int:
+    with open(p) as f:
+        first = f.readline()
+    try:
+        [float(x) for x in first.split(",")]
+        return 0
+    except ValueError:
+        return 1
+
+
+@dataclass(frozen=True)
+class Unit:
+    """Rows [start, stop) of the dataset: one zarr chunk, rendered, written and recorded as a whole."""
+
+    index: int
+    start: int
+    stop: int
+
+
+class Plan:
+    """The resolved dataset: specs, states per runway, and the units; everything derived from the config."""
+
+    def __init__(self, config: DatasetConfig) -> None:
+        st = config.states
+        if st.mode == "file" and st.file_sha256 is None:
+            st = st.model_copy(update={"file_sha256": _sha256_file(Path(str(st.file)))})
+            config = config.model_copy(update={"states": st})
+        self.config = config
+        self.specs: list[RunwaySpec] = [runway(r) for r in config.runways]
+
+    @cached_property
+    def states(self) -> list[np.ndarray]:
+        """States (n, 3) float32 per runway."""
+        st, out = self.config.states, []
+        seeds = np.random.SeedSequence(self.config.seed).spawn(len(self.specs))
+        for spec, ss in zip(self.specs, seeds, strict=True):
+            X = spec.domain_half_width_m
+            lo = np.array([-X, st.py_range_m[0], st.theta_range_deg[0]])
+            hi = np.array([X, st.py_range_m[1], st.theta_range_deg[1]])
+            if st.mode == "uniform":
+                s = np.random.default_rng(ss).uniform(lo, hi, size=(st.n, 3))
+            elif st.mode == "grid":
+                axes = [np.linspace(a, b, k) for a, b, k in zip(lo, hi, st.grid, strict=True)]
+                s = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            else:
+                s = load_states_file(str(st.file))
+            out.append(s.astype(np.float32))
+        return out
+
+    @property
+    def n_states(self) -> int:
+        return len(self.states[0])
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.specs) * len(self.config.conditions) * self.n_states
+
+    @cached_property
+    def units(self) -> list[Unit]:
+        size = self.config.unit_size
+        return [Unit(k, s0, min(s0 + size, self.n_rows)) for k, s0 in enumerate(range(0, self.n_rows, size))]
+
+    def rows(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(runway index, condition index, state index) of rows [start, stop)."""
+        i = np.arange(start, stop)
+        block, state = np.divmod(i, self.n_states)
+        rw, cond = np.divmod(block, len(self.config.conditions))
+        return rw, cond, state
+
+    def condition_table(self) -> dict[str, list[float]]:
+        """Condition name -> parameter vector (sun_hour, cloud_cover)."""
+        return {c: condition(c).vector().tolist() for c in self.config.conditions}
+
+    def digest(self) -> str:
+        """Content hash of everything that determines the rows: config, runway specs, code that paints."""
+        return hashlib.sha256(json.dumps(self.identity(), sort_keys=True).encode()).hexdigest()[:20]
+
+    def identity(self) -> dict[str, object]:
+        from airsim.painter import PAINTER_VERSION
+
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "config": self.config.model_dump(mode="json"),
+            "runway_digests": {s.name: s.digest() for s in self.specs},
+            "painter_version": PAINTER_VERSION,
+            "condition_parameters": list(PARAMETERS),
+        }

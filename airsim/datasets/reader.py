@@ -1,0 +1,130 @@
+"""Reading a rendered dataset without loading it: random access and batched iteration.
+
+``Dataset(path)[i]`` reads the rows it names (whole chunks are decoded, only the asked rows
+kept); ``batches`` walks chunks in order (or shuffled chunk groups) so memory stays bounded
+by a few chunks whatever the dataset's size. A ``transform`` (e.g. TaxiNet preprocessing)
+is applied to each batch of images on the fly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+
+from airsim.datasets import store
+
+
+@dataclass
+class Batch:
+    """Rows of a dataset: images (B, H, W, 3) uint8 (or the transform's output), states, conditions."""
+
+    index: np.ndarray  # (B,) row numbers
+    images: np.ndarray
+    state: np.ndarray  # (B, 3) px [m], py [m], theta [deg]
+    condition: np.ndarray  # (B, k) condition parameters
+    runway_index: np.ndarray  # (B,)
+    condition_index: np.ndarray  # (B,)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+
+class Dataset:
+    """A rendered image dataset on disk (see ``airsim.datasets.store`` for the layout)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        manifest = store.read_manifest(self.path)
+        if manifest is None:
+            raise FileNotFoundError(f"{self.path} holds no dataset (no {store.MANIFEST}).")
+        self.manifest = manifest
+        self.group = zarr.open_group(str(self.path), mode="r")
+        self.images: Any = store.array(self.group, "images")
+        # the small per-row arrays are read once (12 bytes a row for the states)
+        self.state = np.asarray(store.array(self.group, "state")[:])
+        self.condition = np.asarray(store.array(self.group, "condition")[:])
+        self.runway_index = np.asarray(store.array(self.group, "runway_index")[:])
+        self.condition_index = np.asarray(store.array(self.group, "condition_index")[:])
+        attrs: dict[str, Any] = dict(self.group.attrs)
+        self.runways: list[str] = list(attrs["runways"])
+        self.conditions: list[str] = list(attrs["conditions"])
+        self.condition_parameters: list[str] = list(attrs["condition_parameters"])
+        self.chunk_rows = int(self.images.chunks[0])
+
+    def __len__(self) -> int:
+        return int(self.images.shape[0])
+
+    @property
+    def complete(self) -> bool:
+        return len(store.done_units(self.path)) == int(self.manifest["units"])
+
+    def _rows(self, idx: np.ndarray, transform: Callable[[np.ndarray], Any] | None) -> Batch:
+        order = np.argsort(idx, kind="stable")
+        sorted_idx = idx[order]
+        imgs = (
+            np.asarray(self.images.oindex[sorted_idx])
+            if len(idx)
+            else np.empty((0, *self.images.shape[1:]), np.uint8)
+        )
+        inv = np.empty_like(order)
+        inv[order] = np.arange(len(order))
+        imgs = imgs[inv]
+        return Batch(
+            idx,
+            transform(imgs) if transform else imgs,
+            self.state[idx],
+            self.condition[idx],
+            self.runway_index[idx],
+            self.condition_index[idx],
+        )
+
+    def __getitem__(self, key: int | slice | np.ndarray | list[int]) -> Batch:
+        """Rows by index, slice or index array (any order; repeated rows allowed)."""
+        n = len(self)
+        if isinstance(key, slice):
+            idx = np.arange(n)[key]
+        else:
+            idx = np.atleast_1d(np.asarray(key, np.int64))
+            if idx.size and (idx.min() < -n or idx.max() >= n):
+                raise IndexError(f"row index must be in [-{n}, {n}); got {idx.min()}..{idx.max()}.")
+            idx = idx % n
+        return self._rows(idx, None)
+
+    def batches(
+        self,
+        batch_size: int = 256,
+        *,
+        shuffle: bool = False,
+        seed: int = 0,
+        transform: Callable[[np.ndarray], Any] | None = None,
+        rows: np.ndarray | None = None,
+        chunks_per_group: int = 8,
+    ) -> Iterator[Batch]:
+        """Batches over ``rows`` (default: all). Shuffled: chunk groups in random order, rows shuffled within."""
+        if batch_size < 1:
+            raise ValueError(f"`batch_size` must be >= 1; got {batch_size}.")
+        rows = np.arange(len(self)) if rows is None else np.asarray(rows, np.int64)
+        chunk_of = rows // self.chunk_rows
+        chunks = np.unique(chunk_of)
+        rng = np.random.default_rng(seed)
+        if shuffle:
+            chunks = rng.permutation(chunks)
+        buffer: list[np.ndarray] = []
+        for g in range(0, len(chunks), chunks_per_group):
+            group_rows = rows[np.isin(chunk_of, chunks[g : g + chunks_per_group])]
+            if shuffle:
+                group_rows = rng.permutation(group_rows)
+            buffer.append(group_rows)
+            pending = np.concatenate(buffer)
+            while len(pending) >= batch_size:
+                yield self._rows(pending[:batch_size], transform)
+                pending = pending[batch_size:]
+            buffer = [pending]
+        rest = np.concatenate(buffer) if buffer else np.empty(0, np.int64)
+        if len(rest):
+            yield self._rows(rest, transform)

@@ -1,0 +1,313 @@
+"""``render_dataset``: render a dataset unit by unit into zarr, resumably, on a local pool or Ray.
+
+Each unit (one zarr chunk of rows) is rendered by a worker that keeps one sensor per runway
+for the whole run, written as whole chunks (zarr writes a chunk to ``.partial`` and renames
+it), then recorded as done by an atomic marker holding its content hash. A killed run
+leaves only finished units and orphan ``.partial`` files, which the next run sweeps; it
+then renders exactly the missing units, so the final store equals an uninterrupted run's.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+
+from airsim.datasets import store
+from airsim.datasets.config import SCHEMA_VERSION, DatasetConfig, Plan
+from airsim.environment import PARAMETERS
+
+log = logging.getLogger(__name__)
+
+
+class DatasetMismatch(ValueError):
+    """The output folder holds another dataset (or other files)."""
+
+
+@dataclass(frozen=True)
+class RenderSummary:
+    """What a render did."""
+
+    path: Path
+    rows: int
+    rendered: int  # rows rendered by this run
+    units_done_before: int
+    seconds: float
+    size_bytes: int
+
+    @property
+    def rate(self) -> float:
+        return self.rendered / self.seconds if self.seconds > 0 else 0.0
+
+
+def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(d, dict):
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix.rstrip("."): d}
+
+
+def _differences(old: dict[str, Any], new: dict[str, Any]) -> str:
+    a, b = _flat(old), _flat(new)
+    diffs = [f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    return "; ".join(diffs[:4]) + (" ..." if len(diffs) > 4 else "")
+
+
+def _create(root: Path, plan: Plan) -> None:
+    cfg = plan.config
+    w, h = cfg.resolution
+    n, size = plan.n_rows, cfg.unit_size
+    group = zarr.open_group(str(root), mode="w")
+    group.create_array("images", shape=(n, h, w, 3), chunks=(size, h, w, 3), dtype="uint8")
+    rw, cond, st = plan.rows(0, n)
+    states = np.stack(plan.states)[rw, st]  # (n, 3)
+    table = plan.condition_table()
+    params = np.array([table[c] for c in cfg.conditions], np.float32)[cond]  # (n, k)
+    for name, arr in (
+        ("state", states.astype(np.float32)),
+        ("condition", params),
+        ("runway_index", rw.astype(np.int16)),
+        ("condition_index", cond.astype(np.int16)),
+    ):
+        a = group.create_array(
+            name, shape=arr.shape, chunks=(min(n, 1 << 16), *arr.shape[1:]), dtype=arr.dtype
+        )
+        a[:] = arr
+    group.attrs.update(
+        {
+            "runways": [s.name for s in plan.specs],
+            "conditions": list(cfg.conditions),
+            "condition_parameters": list(PARAMETERS),
+            "condition_table": table,
+        }
+    )
+    manifest = {
+        "kind": "image-dataset",
+        "schema_version": SCHEMA_VERSION,
+        "digest": plan.digest(),
+        "identity": plan.identity(),
+        "config": plan.config.model_dump(mode="json"),
+        "seeds": {"states": cfg.seed},
+        "code_version": store.code_version(),
+        "rows": n,
+        "units": len(plan.units),
+    }
+    (root / store.DONE).mkdir(parents=True, exist_ok=True)
+    store.write_json_atomic(root / store.MANIFEST, manifest)
+
+
+def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[Plan, dict[int, str]]:
+    """Validate ``out`` against ``config``: create the store, or return the units already done."""
+    plan = Plan(config)
+    out = Path(out)
+    manifest = store.read_manifest(out)
+    if manifest is not None and manifest.get("digest") != plan.digest() and not overwrite:
+        raise DatasetMismatch(
+            f"{out} holds a different dataset ({_differences(manifest.get('identity', {}), plan.identity())}); "
+            "use --overwrite to replace it."
+        )
+    if manifest is None and out.exists() and any(out.iterdir()) and not overwrite:
+        raise DatasetMismatch(
+            f"{out} is not empty and holds no dataset; choose another --out or use --overwrite."
+        )
+    if overwrite and out.exists() and (manifest is None or manifest.get("digest") != plan.digest()):
+        shutil.rmtree(out)
+        manifest = None
+    if manifest is None:
+        out.mkdir(parents=True, exist_ok=True)
+        _create(out, plan)
+        return plan, {}
+    swept = store.sweep_partials(out)
+    if swept:
+        log.info("swept %d orphan .partial chunk files", swept)
+    return plan, store.done_units(out)
+
+
+# --- the worker side ---------------------------------------------------------------------------
+_WORKER: dict[Any, Any] = {}  # per worker process: the open store, the plan, one sensor per runway
+
+
+def _worker_plan(root: str) -> tuple[Plan, Any]:
+    cached = _WORKER.get("root")
+    if cached != root:
+        manifest = store.read_manifest(Path(root))
+        assert manifest is not None, root
+        _WORKER.update(
+            root=root,
+            plan=Plan(DatasetConfig.model_validate(manifest["config"])),
+            images=zarr.open_array(str(Path(root) / "images"), mode="r+"),
+        )
+    return _WORKER["plan"], _WORKER["images"]
+
+
+def _sensor(spec: Any, resolution: tuple[int, int]) -> Any:
+    from airsim.sensor import Sensor
+
+    key = ("sensor", spec.name, spec.digest(), tuple(resolution))
+    if key not in _WORKER:
+        _WORKER[key] = Sensor(spec, resolution=resolution)
+    return _WORKER[key]
+
+
+def _maybe_fault(root: str, index: int) -> None:
+    """Testing aid: ``WORKBENCH_KILL_UNIT=k[:times]`` makes the worker on unit k die (``times`` times, default 1)."""
+    spec = os.environ.get("WORKBENCH_KILL_UNIT")
+    if not spec:
+        return
+    unit, _, times = spec.partition(":")
+    if int(unit) != index:
+        return
+    counter = Path(root) / f".fault-{index}"
+    seen = int(counter.read_text()) if counter.exists() else 0
+    if seen < int(times or 1):
+        counter.write_text(str(seen + 1))
+        os._exit(17)
+
+
+def render_unit(item: tuple[int, str]) -> str:
+    """Render unit ``index`` of the dataset at ``root`` and write its chunk; returns its content hash."""
+    index, root = item
+    plan, images = _worker_plan(root)
+    _maybe_fault(root, index)
+    unit = plan.units[index]
+    cfg = plan.config
+    rw, cond, st = plan.rows(unit.start, unit.stop)
+    w, h = cfg.resolution
+    out = np.empty((unit.stop - unit.start, h, w, 3), np.uint8)
+    states = np.stack(plan.states)[rw, st]  # (rows, 3)
+    for r in np.unique(rw):
+        sensor = _sensor(plan.specs[r], cfg.resolution)
+        for c in np.unique(cond[rw == r]):
+            sel = np.nonzero((rw == r) & (cond == c))[0]
+            out[sel] = sensor.render_batch(states[sel], cfg.conditions[c])
+    images[unit.start : unit.stop] = out
+    return store.unit_hash(out, states)
+
+
+# --- the driver side ---------------------------------------------------------------------------
+def render_dataset(
+    config: DatasetConfig,
+    out: str | Path,
+    *,
+    workers: int = 1,
+    executor: str = "local",
+    address: str | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> RenderSummary:
+    """Render ``config`` into ``out`` (resuming whatever is already there); returns a summary."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from airsim.executors import make_executor
+
+    root = Path(out)
+    plan, done = prepare(config, root, overwrite=overwrite)
+    todo = [u for u in plan.units if u.index not in done]
+    t0 = time.perf_counter()
+    rendered = 0
+    if todo:
+        ex = make_executor(executor, workers=workers, address=address)
+        columns = (
+            TextColumn("[bold]render"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[rate]}"),
+            TimeRemainingColumn(),
+        )
+        with Progress(*columns, disable=not progress, transient=False) as bar:
+            task = bar.add_task(
+                "render",
+                total=plan.n_rows,
+                completed=plan.n_rows - sum(u.stop - u.start for u in todo),
+                rate="",
+            )
+
+            def on_result(item: tuple[int, str], digest: str) -> None:
+                nonlocal rendered
+                unit = plan.units[item[0]]
+                store.write_json_atomic(
+                    store.marker(root, unit.index), {"sha256": digest, "rows": [unit.start, unit.stop]}
+                )
+                rendered += unit.stop - unit.start
+                dt = time.perf_counter() - t0
+                bar.update(task, advance=unit.stop - unit.start, rate=f"{rendered / max(dt, 1e-9):.0f} img/s")
+
+            ex.run(render_unit, [(u.index, str(root)) for u in todo], on_result)
+    seconds = time.perf_counter() - t0
+    summary = RenderSummary(root, plan.n_rows, rendered, len(done), seconds, store.size_on_disk(root))
+    store.write_json_atomic(
+        root / "run.json",
+        {"rendered": rendered, "seconds": seconds, "workers": workers, "executor": executor},
+    )
+    return summary
+
+
+def info(root: str | Path) -> dict[str, Any]:
+    """What a dataset holds and how it was made."""
+    root = Path(root)
+    manifest = store.read_manifest(root)
+    if manifest is None:
+        raise FileNotFoundError(f"{root} holds no dataset (no {store.MANIFEST}).")
+    done = store.done_units(root)
+    cfg = manifest["config"]
+    return {
+        "path": str(root),
+        "rows": manifest["rows"],
+        "units": f"{len(done)}/{manifest['units']} done",
+        "runways": cfg["runways"],
+        "conditions": cfg["conditions"],
+        "states": cfg["states"]["mode"],
+        "resolution": "x".join(map(str, cfg["resolution"])),
+        "seed": cfg["seed"],
+        "code_version": manifest["code_version"],
+        "digest": manifest["digest"],
+        "size_mb": round(store.size_on_disk(root) / 1e6, 1),
+    }
+
+
+def check(root: str | Path) -> list[str]:
+    """Every unit present and readable with its recorded hash, counts right; returns the problems found."""
+    root = Path(root)
+    manifest = store.read_manifest(root)
+    if manifest is None:
+        return [f"{root} holds no dataset (no {store.MANIFEST})"]
+    plan = Plan(DatasetConfig.model_validate(manifest["config"]))
+    problems: list[str] = []
+    if plan.digest() != manifest["digest"]:
+        problems.append(
+            "manifest digest does not match its config (edited by hand, or written by other code)"
+        )
+    done = store.done_units(root)
+    group = zarr.open_group(str(root), mode="r")
+    images, state = store.array(group, "images"), store.array(group, "state")
+    if images.shape[0] != plan.n_rows or state.shape[0] != plan.n_rows:
+        problems.append(f"row count {images.shape[0]} != {plan.n_rows} planned")
+    for u in plan.units:
+        if u.index not in done:
+            problems.append(f"unit {u.index} (rows {u.start}-{u.stop}) missing")
+            continue
+        try:
+            got = store.unit_hash(np.asarray(images[u.start : u.stop]), np.asarray(state[u.start : u.stop]))
+        except Exception as err:  # a truncated or corrupted chunk fails to decode
+            problems.append(
+                f"unit {u.index} (rows {u.start}-{u.stop}) unreadable: {type(err).__name__}: {err}"
+            )
+            continue
+        if got != done[u.index]:
+            problems.append(
+                f"unit {u.index} (rows {u.start}-{u.stop}) hash mismatch: its chunk changed after it was written"
+            )
+    extra = json.dumps(sorted(set(done) - {u.index for u in plan.units}))
+    if extra != "[]":
+        problems.append(f"markers for units that do not exist: {extra}")
+    return problems

@@ -1,0 +1,263 @@
+"""Datasets: resumable renders that equal uninterrupted ones, executors, the reader, and bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import airsim
+from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
+from airsim.datasets.writer import DatasetMismatch, check
+from airsim.executors import WorkerDied
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = DatasetConfig(
+    runways=("KMWH", "KSFO"),
+    conditions=("morning-clear", "night-overcast"),
+    states=StatesSpec(n=20),
+    resolution=(48, 27),
+    unit_size=8,
+    seed=3,
+)
+
+
+def _arrays(path: Path) -> dict[str, np.ndarray]:
+    d = Dataset(path)
+    return {
+        "images": np.asarray(d.images[:]),
+        "state": d.state,
+        "condition": d.condition,
+        "runway_index": d.runway_index,
+        "condition_index": d.condition_index,
+    }
+
+
+def _assert_same(a: Path, b: Path) -> None:
+    x, y = _arrays(a), _arrays(b)
+    for k in x:
+        assert np.array_equal(x[k], y[k]), k
+    ma, mb = (json.loads((p / "manifest.json").read_text()) for p in (a, b))
+    assert ma["digest"] == mb["digest"]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("ref") / "ds"
+    render_dataset(TINY, out, workers=0, progress=False)
+    return out
+
+
+def test_rows_hold_every_runway_condition_and_state_in_order(reference: Path) -> None:
+    d = Dataset(reference)
+    assert len(d) == 2 * 2 * 20 and d.images.shape[1:] == (27, 48, 3)
+    assert d.runways == ["KMWH", "KSFO"] and d.conditions == ["morning-clear", "night-overcast"]
+    assert np.array_equal(d.runway_index, np.repeat([0, 1], 40))
+    assert np.array_equal(d.condition_index, np.tile(np.repeat([0, 1], 20), 2))
+    # every condition of a runway sees the same states, inside that runway's domain
+    assert np.array_equal(d.state[:20], d.state[20:40])
+    for r, name in enumerate(d.runways):
+        X = airsim.runway(name).domain_half_width_m
+        s = d.state[d.runway_index == r]
+        assert np.abs(s[:, 0]).max() <= X and s[:, 1].min() >= 100 and s[:, 1].max() <= 250
+    assert np.allclose(d.condition[d.condition_index == 1][0], airsim.condition("night-overcast").vector())
+    assert check(reference) == []
+
+
+def test_reader_returns_what_the_sensor_renders(reference: Path) -> None:
+    d = Dataset(reference)
+    rows = np.array([45, 3, 77, 3])
+    batch = d[rows]
+    with airsim.Sensor("KSFO", resolution=(48, 27)) as s:
+        want = s.render(batch.state[0], d.conditions[batch.condition_index[0]])
+    assert np.array_equal(batch.images[0], want)
+    assert np.array_equal(batch.images[1], batch.images[3]) and np.array_equal(batch.index, rows)
+
+
+def test_batches_cover_every_row_once_and_apply_the_transform(reference: Path) -> None:
+    d = Dataset(reference)
+    for shuffle in (False, True):
+        seen = np.concatenate([b.index for b in d.batches(7, shuffle=shuffle, seed=1, chunks_per_group=2)])
+        assert sorted(seen.tolist()) == list(range(len(d)))
+    means = next(d.batches(5, transform=lambda im: im.reshape(len(im), -1).mean(axis=1))).images
+    assert means.shape == (5,)
+    shuffled = np.concatenate([b.index for b in d.batches(7, shuffle=True, seed=1)])
+    assert not np.array_equal(shuffled, np.arange(len(d)))
+
+
+def test_rendering_again_when_complete_does_nothing(reference: Path) -> None:
+    before = {p.name: p.stat().st_mtime_ns for p in (reference / "done").iterdir()}
+    s = render_dataset(TINY, reference, workers=0, progress=False)
+    assert s.rendered == 0 and s.units_done_before == 10
+    assert before == {p.name: p.stat().st_mtime_ns for p in (reference / "done").iterdir()}
+
+
+def test_local_pool_gives_the_same_store_as_one_process(reference: Path, tmp_path: Path) -> None:
+    render_dataset(TINY, tmp_path / "pool", workers=2, progress=False)
+    _assert_same(reference, tmp_path / "pool")
+
+
+def test_ray_gives_the_same_store_as_the_local_pool(reference: Path, tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray", reason="the ray extra is installed by `make venv`")
+    try:
+        render_dataset(TINY, tmp_path / "ray", executor="ray", workers=2, progress=False)
+    finally:
+        ray.shutdown()
+    _assert_same(reference, tmp_path / "ray")
+
+
+def _cli(*args: str, **kw: object) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", *args],
+        cwd=ROOT,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+        **kw,
+    )  # type: ignore[call-overload]
+
+
+RENDER_ARGS = [
+    "render",
+    "--runway",
+    "KMWH",
+    "--conditions",
+    "morning-clear,evening-clear",
+    "--n",
+    "300",
+    "--resolution",
+    "64x36",
+    "--unit-size",
+    "10",
+    "--seed",
+    "5",
+    "--workers",
+    "1",
+]
+
+
+def test_a_render_killed_mid_run_resumes_to_the_uninterrupted_store(tmp_path: Path) -> None:
+    killed, whole = tmp_path / "killed", tmp_path / "whole"
+    proc = _cli(*RENDER_ARGS, "--out", str(killed))
+    deadline = time.time() + 120
+    while proc.poll() is None and time.time() < deadline and len(list(killed.glob("done/*.json"))) < 5:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver and its pool worker, mid-run
+    proc.wait()
+    n_done = len(list((killed / "done").glob("*.json")))
+    assert 0 < n_done < 60, "the render was not interrupted mid-run"
+    assert check(killed)  # incomplete: check reports the missing units
+    resumed = _cli(*RENDER_ARGS, "--out", str(killed))
+    out, err = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, err
+    assert f"resumed after {n_done} finished units" in out
+    assert list(killed.rglob("*.partial")) == []
+    full = _cli(*RENDER_ARGS, "--out", str(whole))
+    assert full.wait(timeout=300) == 0
+    _assert_same(killed, whole)
+    assert check(killed) == [] and len(list((killed / "done").glob("*.json"))) == 60
+
+
+def test_a_worker_that_dies_once_is_retried_and_twice_stops_the_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, reference: Path
+) -> None:
+    monkeypatch.setenv("WORKBENCH_KILL_UNIT", "3:1")
+    render_dataset(TINY, tmp_path / "once", workers=2, progress=False)
+    _assert_same(reference, tmp_path / "once")
+    monkeypatch.setenv("WORKBENCH_KILL_UNIT", "3:9")
+    with pytest.raises(WorkerDied, match=r"unit\(s\) 3;"):
+        render_dataset(TINY, tmp_path / "always", workers=2, progress=False)
+    done = {int(p.stem) for p in (tmp_path / "always" / "done").glob("*.json")}
+    assert done == set(range(10)) - {3}  # every other unit still ran and is kept
+    monkeypatch.delenv("WORKBENCH_KILL_UNIT")
+    render_dataset(TINY, tmp_path / "always", workers=0, progress=False)
+    _assert_same(reference, tmp_path / "always")
+
+
+def test_a_folder_holding_another_dataset_is_refused_naming_the_difference(
+    reference: Path, tmp_path: Path
+) -> None:
+    other = TINY.model_copy(update={"seed": 4})
+    with pytest.raises(DatasetMismatch, match=r"config.seed: 3 -> 4.*--overwrite"):
+        render_dataset(other, reference, workers=0, progress=False)
+    assert check(reference) == []  # nothing written was lost
+    junk = tmp_path / "junk"
+    junk.mkdir()
+    (junk / "notes.txt").write_text("mine")
+    with pytest.raises(DatasetMismatch, match="not empty"):
+        render_dataset(TINY, junk, workers=0, progress=False)
+    assert (junk / "notes.txt").read_text() == "mine"
+
+
+def test_check_finds_a_truncated_chunk(reference: Path, tmp_path: Path) -> None:
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(reference, copy)
+    chunk = sorted(p for p in (copy / "images").rglob("*") if p.is_file() and p.name != "zarr.json")[2]
+    chunk.write_bytes(chunk.read_bytes()[: chunk.stat().st_size // 2])
+    problems = check(copy)
+    assert len(problems) == 1 and "unit" in problems[0]
+    res = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "dataset", "check", str(copy)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 1 and "1 problem" in res.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--n", "0"], "`n` Input should be greater than or equal to 1; got 0"),
+        (["--resolution", "10x9000"], "10x9000"),
+        (["--grid", "3,4", "--states", "grid"], "`--grid` must be three counts"),
+        (["--conditions", "noon-clear"], "noon-clear"),
+        (["--workers", "-1"], "`--workers` must be >= 0"),
+    ],
+)
+def test_bad_render_arguments_are_one_line_errors(tmp_path: Path, args: list[str], needle: str) -> None:
+    proc = _cli("render", "--runway", "KMWH", "--out", str(tmp_path / "x"), *args)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and "Traceback" not in err and needle in err, err
+    assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    ("content", "needle"),
+    [
+        ("1,2\n3,4\n", "(N, 3) rows of px,py,theta; got shape (2, 2)"),
+        ("px,py,theta\n0,120,0\n1,nan,2\n", "rows [1] hold NaN"),
+    ],
+)
+def test_bad_states_files_are_one_line_errors(tmp_path: Path, content: str, needle: str) -> None:
+    f = tmp_path / "states.csv"
+    f.write_text(content)
+    proc = _cli("render", "--runway", "KMWH", "--states", str(f), "--out", str(tmp_path / "x"))
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and needle in err, err
+
+
+def test_states_from_a_file_are_rendered_in_order(tmp_path: Path) -> None:
+    f = tmp_path / "states.npy"
+    np.save(f, np.array([[0.0, 120.0, 0.0], [3.0, 200.0, -10.0]]))
+    cfg = DatasetConfig(
+        runways=("KEWR",),
+        conditions=("morning-clear",),
+        states=StatesSpec(mode="file", file=str(f)),
+        resolution=(48, 27),
+        unit_size=4,
+    )
+    render_dataset(cfg, tmp_path / "ds", workers=0, progress=False)
+    d = Dataset(tmp_path / "ds")
+    assert np.allclose(d.state, np.load(f)) and len(d) == 2
