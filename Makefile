@@ -17,7 +17,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 demo: venv
-	$(BIN)/workbench demo
+	$(BIN)/workbench study studies/quickstart.toml
 
 test: venv
 	$(BIN)/ruff check .

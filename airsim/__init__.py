@@ -4,6 +4,10 @@ from airsim import gl
 
 gl.select_backend()  # must precede the first `import mujoco`
 
+import importlib  # noqa: E402
+from types import ModuleType  # noqa: E402
+
+from airsim import dynamics, rollout  # noqa: E402
 from airsim.camera import CameraConfig  # noqa: E402
 from airsim.environment import (  # noqa: E402
     Condition,
@@ -24,6 +28,17 @@ __all__ = [
     "Sensor",
     "condition",
     "conditions",
+    "dynamics",
+    "rollout",
     "runway",
     "runways",
+    "taxinet",
 ]
+
+_LAZY = ("taxinet",)  # imports torch: loaded on first use
+
+
+def __getattr__(name: str) -> ModuleType:
+    if name in _LAZY:
+        return importlib.import_module(f"airsim.{name}")
+    raise AttributeError(f"module 'airsim' has no attribute {name!r}")

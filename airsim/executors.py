@@ -2,7 +2,7 @@
 
 Both call a module-level function on picklable items and hand each result back to the caller
 as it arrives, in completion order; the caller's bookkeeping makes the final output
-independent of that order. A worker that dies is retried once per item before the run stops.
+independent of that order. A worker that dies is retried once per item before it is given up.
 """
 
 from __future__ import annotations
@@ -17,24 +17,43 @@ from typing import Any, Protocol
 log = logging.getLogger(__name__)
 
 MAX_ATTEMPTS = 2  # first try and one retry
+Fn = Callable[[Any], Any]
+OnResult = Callable[[Any, Any], None]
+Split = Callable[[Any], list[Any]]  # a multi-part item -> its unfinished parts, each an item
 
 
 class WorkerDied(RuntimeError):
-    """A worker died on the same item twice: the run stops, finished items are kept."""
+    """A worker died on the same item twice: the item is given up, finished work is kept."""
+
+
+class WorkerDiedOn(WorkerDied):
+    """`WorkerDied` carrying the keys of the items given up."""
+
+    def __init__(self, message: str, keys: list[int]) -> None:
+        super().__init__(message)
+        self.keys = keys
 
 
 class Executor(Protocol):
-    def run(
-        self, fn: Callable[[Any], Any], items: Iterable[Any], on_result: Callable[[Any, Any], None]
-    ) -> None: ...
+    def run(self, fn: Fn, items: Iterable[Any], on_result: OnResult, split: Split | None = None) -> None: ...
+
+
+def id_of(item: Any) -> int:
+    """The key of an item (items are (key, ...) tuples or carry `.index`)."""
+    if isinstance(item, tuple):
+        return int(item[0])
+    return int(getattr(item, "index", id(item)))
+
+
+def _given_up(failed: list[int], who: str = "a worker") -> WorkerDiedOn:
+    keys = ", ".join(map(str, failed))
+    return WorkerDiedOn(f"{who} died twice on unit(s) {keys}; the other units are kept.", failed)
 
 
 class InProcess:
     """Runs items one by one in this process (``--workers 0``): for debugging and tiny jobs."""
 
-    def run(
-        self, fn: Callable[[Any], Any], items: Iterable[Any], on_result: Callable[[Any, Any], None]
-    ) -> None:
+    def run(self, fn: Fn, items: Iterable[Any], on_result: OnResult, split: Split | None = None) -> None:
         for item in items:
             on_result(item, fn(item))
 
@@ -50,12 +69,11 @@ class LocalPool:
     def _pool(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"))
 
-    def run(
-        self, fn: Callable[[Any], Any], items: Iterable[Any], on_result: Callable[[Any, Any], None]
-    ) -> None:
-        """Run every item; when a worker dies, the items it may have held are re-run one at a time, so
-        the one that kills its worker is found; it is tried once more, then given up. The other items
-        still run, and the run ends with ``WorkerDied`` naming the items given up."""
+    def run(self, fn: Fn, items: Iterable[Any], on_result: OnResult, split: Split | None = None) -> None:
+        """Run every item. When a worker dies, the items it may have held are re-run one at a time
+        (``split`` first breaks a multi-part item into its unfinished parts), so the one that kills
+        its worker is found; that one is tried once more, then given up. The other items still run,
+        and the run ends with ``WorkerDiedOn`` naming the items given up."""
         queue = list(items)
         suspects: list[Any] = []  # in flight when a worker died: re-run alone
         deaths: dict[int, int] = {}
@@ -64,11 +82,9 @@ class LocalPool:
         inflight: dict[Future[Any], Any] = {}
         try:
             while queue or suspects or inflight:
-                if not inflight:
-                    source, limit = (suspects, 1) if suspects else (queue, 2 * self.workers)
-                    while source and len(inflight) < limit:
-                        item = source.pop(0)
-                        inflight[pool.submit(fn, item)] = item
+                if suspects and not inflight:
+                    item = suspects.pop(0)
+                    inflight[pool.submit(fn, item)] = item
                 elif not suspects:
                     while queue and len(inflight) < 2 * self.workers:
                         item = queue.pop(0)
@@ -76,44 +92,36 @@ class LocalPool:
                 done, _ = wait(inflight, return_when=FIRST_COMPLETED)
                 died = False
                 for fut in done:
-                    item = inflight.pop(fut)
                     try:
                         result = fut.result()
                     except BrokenProcessPool:
                         died = True
-                        inflight[fut] = item  # handled below with the rest in flight
                         continue
-                    on_result(item, result)
+                    on_result(inflight.pop(fut), result)
                 if not died:
                     continue
                 held = list(inflight.values())
                 inflight.clear()
                 pool.shutdown(wait=False, cancel_futures=True)
                 pool = self._pool()
-                if len(held) > 1:
-                    suspects = held + suspects
+                parts = [p for item in held for p in split(item)] if split else held
+                if len(held) > 1 or len(parts) > 1:
+                    suspects = parts + suspects  # not yet known which one killed the worker
                     continue
-                key = id_of(held[0])
+                if not parts:
+                    continue
+                key = id_of(parts[0])
                 deaths[key] = deaths.get(key, 1) + 1  # its first death was in the batch that broke
                 if deaths[key] > MAX_ATTEMPTS:
                     log.error("a worker died on unit %s again; giving it up", key)
                     failed.append(key)
                 else:
                     log.warning("a worker died while on unit %s; retrying it once", key)
-                    suspects.insert(0, held[0])
+                    suspects.insert(0, parts[0])
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
         if failed:
-            raise WorkerDied(
-                f"a worker died twice on unit(s) {', '.join(map(str, failed))}; the other units are kept."
-            )
-
-
-def id_of(item: Any) -> int:
-    """The unit index of an item (items are (unit index, ...) tuples or carry `.index`)."""
-    if isinstance(item, tuple):
-        return int(item[0])
-    return int(getattr(item, "index", id(item)))
+            raise _given_up(failed)
 
 
 class RayExecutor:
@@ -130,9 +138,8 @@ class RayExecutor:
         self.address = address
         self.workers = workers
 
-    def run(
-        self, fn: Callable[[Any], Any], items: Iterable[Any], on_result: Callable[[Any, Any], None]
-    ) -> None:
+    def run(self, fn: Fn, items: Iterable[Any], on_result: OnResult, split: Split | None = None) -> None:
+        """Ray retries a task whose worker died once (``max_retries``); a second death gives it up."""
         ray = self.ray
         if not ray.is_initialized():
             kwargs: dict[str, Any] = {"logging_level": logging.ERROR, "log_to_driver": False}
@@ -159,9 +166,7 @@ class RayExecutor:
             for ref in pending:
                 ray.cancel(ref, force=True)
         if failed:
-            raise WorkerDied(
-                f"a Ray worker died twice on unit(s) {', '.join(map(str, failed))}; the other units are kept."
-            )
+            raise _given_up(failed, "a Ray worker")
 
 
 def make_executor(kind: str = "local", workers: int = 1, address: str | None = None) -> Executor:

@@ -136,11 +136,9 @@ def load_spec(path: str | Path) -> RunwaySpec:
     try:
         return RunwaySpec.model_validate(raw)
     except ValidationError as err:
-        first = err.errors()[0]
-        where = ".".join(str(p) for p in first["loc"]) or "(file)"
-        raise RunwayError(
-            f"runway file {path}: `{where}` {first['msg']}; got {first.get('input')!r}."
-        ) from None
+        from airsim.errors import one_line
+
+        raise RunwayError(f"runway file {path}: {one_line(err)}") from None
 
 
 @cache

@@ -180,6 +180,29 @@ def dataset_check(path: Path) -> None:
 
 
 @app.command()
+def study(
+    file: Path = typer.Argument(..., help="study file (TOML), e.g. studies/quickstart.toml"),
+    only: str = typer.Option(
+        None, "--only", help="run only these stages (comma list); the others must be done"
+    ),
+    force: str = typer.Option(
+        None, "--force", help="rerun these stages (comma list) and what depends on them"
+    ),
+    runs: Path = typer.Option(Path("runs"), "--runs", help="where run folders go"),
+) -> None:
+    """Run a study file's stages in order into runs/<study>/, skipping unchanged stages."""
+    from tools.study import run_study
+
+    split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None  # noqa: E731
+    res = run_study(file, runs=runs, only=split(only), force=split(force))
+    console.print(
+        f"ran: {', '.join(res.ran) or 'nothing'}; skipped (unchanged): {', '.join(res.skipped) or 'nothing'}"
+    )
+    console.print(f"report: {res.report}")
+    console.print(f"metrics: {res.metrics}")
+
+
+@app.command()
 def demo(out: Path = typer.Option(Path("runs/preview"), "--out", help="output folder")) -> None:
     """The README's main job until the study runner lands: a preview sheet for every runway."""
     import airsim
@@ -192,11 +215,9 @@ def demo(out: Path = typer.Option(Path("runs/preview"), "--out", help="output fo
 
 def validation_line(err: BaseException) -> str:
     """One line from a pydantic ValidationError: the field, the rule and the value."""
-    e = err.errors()[0]  # type: ignore[attr-defined]
-    text = str(e["msg"]).removeprefix("Value error, ")
-    if "got" in text:
-        return text
-    return f"`{'.'.join(str(p) for p in e['loc'])}` {text}; got {e.get('input')!r}."
+    from airsim.errors import one_line
+
+    return one_line(err)  # type: ignore[arg-type]
 
 
 def main() -> None:

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import zarr
+from zarr.codecs import ZstdCodec
 
 from airsim.datasets import store
 from airsim.datasets.config import SCHEMA_VERSION, DatasetConfig, Plan
@@ -68,7 +69,10 @@ def _create(root: Path, plan: Plan) -> None:
     w, h = cfg.resolution
     n, size = plan.n_rows, cfg.unit_size
     group = zarr.open_group(str(root), mode="w")
-    group.create_array("images", shape=(n, h, w, 3), chunks=(size, h, w, 3), dtype="uint8")
+    # zstd level 1: 3x faster to write than zarr's default level for ~15% more bytes
+    group.create_array(
+        "images", shape=(n, h, w, 3), chunks=(size, h, w, 3), dtype="uint8", compressors=[ZstdCodec(level=1)]
+    )
     rw, cond, st = plan.rows(0, n)
     states = np.stack(plan.states)[rw, st]  # (n, 3)
     table = plan.condition_table()
@@ -134,6 +138,7 @@ def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[
 
 
 # --- the worker side ---------------------------------------------------------------------------
+UNITS_PER_JOB = 4  # units handed to a worker at once (pipelined: render one while the last is written)
 _WORKER: dict[Any, Any] = {}  # per worker process: the open store, the plan, one sensor per runway
 
 
@@ -174,11 +179,8 @@ def _maybe_fault(root: str, index: int) -> None:
         os._exit(17)
 
 
-def render_unit(item: tuple[int, str]) -> str:
-    """Render unit ``index`` of the dataset at ``root`` and write its chunk; returns its content hash."""
-    index, root = item
-    plan, images = _worker_plan(root)
-    _maybe_fault(root, index)
+def _render_rows(plan: Plan, index: int) -> tuple[np.ndarray, np.ndarray]:
+    """Images (rows, H, W, 3) and states (rows, 3) of unit ``index``."""
     unit = plan.units[index]
     cfg = plan.config
     rw, cond, st = plan.rows(unit.start, unit.stop)
@@ -190,8 +192,48 @@ def render_unit(item: tuple[int, str]) -> str:
         for c in np.unique(cond[rw == r]):
             sel = np.nonzero((rw == r) & (cond == c))[0]
             out[sel] = sensor.render_batch(states[sel], cfg.conditions[c])
-    images[unit.start : unit.stop] = out
-    return store.unit_hash(out, states)
+    return out, states
+
+
+def _write_unit(
+    root: str, images: Any, plan: Plan, index: int, pixels: np.ndarray, states: np.ndarray
+) -> None:
+    """Write a unit's chunk, then (only then) its done-marker with the content hash."""
+    unit = plan.units[index]
+    images[unit.start : unit.stop] = pixels
+    digest = store.unit_hash(pixels, states)
+    store.write_json_atomic(
+        store.marker(Path(root), index), {"sha256": digest, "rows": [unit.start, unit.stop]}
+    )
+
+
+def render_job(item: tuple[int, str, tuple[int, ...]]) -> int:
+    """Render and write the units of a job; returns how many rows it wrote.
+
+    Each unit's chunk is compressed and written on a background thread while the next unit
+    renders (compression costs about as much as rendering); a unit's marker is written only
+    after its chunk, so a killed job leaves complete units or none.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    _, root, indices = item
+    plan, images = _worker_plan(root)
+    done = store.done_units(Path(root))
+    rows = 0
+    with ThreadPoolExecutor(max_workers=1) as writer:
+        pending = None
+        for index in indices:
+            if index in done:  # a retried job: keep what the last attempt finished
+                continue
+            _maybe_fault(root, index)
+            pixels, states = _render_rows(plan, index)
+            if pending is not None:
+                pending.result()
+            pending = writer.submit(_write_unit, root, images, plan, index, pixels, states)
+            rows += len(pixels)
+        if pending is not None:
+            pending.result()
+    return rows
 
 
 # --- the driver side ---------------------------------------------------------------------------
@@ -208,7 +250,7 @@ def render_dataset(
     """Render ``config`` into ``out`` (resuming whatever is already there); returns a summary."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from airsim.executors import make_executor
+    from airsim.executors import WorkerDied, WorkerDiedOn, make_executor
 
     root = Path(out)
     plan, done = prepare(config, root, overwrite=overwrite)
@@ -217,6 +259,11 @@ def render_dataset(
     rendered = 0
     if todo:
         ex = make_executor(executor, workers=workers, address=address)
+        per_job = max(1, min(UNITS_PER_JOB, len(todo) // max(1, 2 * workers)))
+        jobs = [
+            (todo[i].index, str(root), tuple(u.index for u in todo[i : i + per_job]))
+            for i in range(0, len(todo), per_job)
+        ]
         columns = (
             TextColumn("[bold]render"),
             BarColumn(),
@@ -232,18 +279,28 @@ def render_dataset(
                 rate="",
             )
 
-            def on_result(item: tuple[int, str], digest: str) -> None:
+            def on_result(item: tuple[int, str, tuple[int, ...]], rows: int) -> None:
                 nonlocal rendered
-                unit = plan.units[item[0]]
-                store.write_json_atomic(
-                    store.marker(root, unit.index), {"sha256": digest, "rows": [unit.start, unit.stop]}
-                )
-                rendered += unit.stop - unit.start
+                rendered += rows
                 dt = time.perf_counter() - t0
-                bar.update(task, advance=unit.stop - unit.start, rate=f"{rendered / max(dt, 1e-9):.0f} img/s")
+                bar.update(task, advance=rows, rate=f"{rendered / max(dt, 1e-9):.0f} img/s")
 
-            ex.run(render_unit, [(u.index, str(root)) for u in todo], on_result)
+            def split(job: tuple[int, str, tuple[int, ...]]) -> list[tuple[int, str, tuple[int, ...]]]:
+                finished = store.done_units(root)
+                return [(u, job[1], (u,)) for u in job[2] if u not in finished]
+
+            try:
+                ex.run(render_job, jobs, on_result, split=split)
+            except WorkerDiedOn as err:
+                finished = store.done_units(root)
+                lost = sorted(u for u in err.keys if u not in finished)
+                raise WorkerDied(
+                    f"a worker died twice while rendering unit(s) {', '.join(map(str, lost))}; "
+                    f"{len(finished)} of {len(plan.units)} units are done and kept; run again to retry."
+                ) from None
     seconds = time.perf_counter() - t0
+    now = store.done_units(root)
+    rendered = sum(u.stop - u.start for u in plan.units if u.index in now and u.index not in done)
     summary = RenderSummary(root, plan.n_rows, rendered, len(done), seconds, store.size_on_disk(root))
     store.write_json_atomic(
         root / "run.json",

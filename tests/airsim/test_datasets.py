@@ -173,7 +173,7 @@ def test_a_worker_that_dies_once_is_retried_and_twice_stops_the_run(
     render_dataset(TINY, tmp_path / "once", workers=2, progress=False)
     _assert_same(reference, tmp_path / "once")
     monkeypatch.setenv("WORKBENCH_KILL_UNIT", "3:9")
-    with pytest.raises(WorkerDied, match=r"unit\(s\) 3;"):
+    with pytest.raises(WorkerDied, match=r"rendering unit\(s\) 3; 9 of 10 units are done"):
         render_dataset(TINY, tmp_path / "always", workers=2, progress=False)
     done = {int(p.stem) for p in (tmp_path / "always" / "done").glob("*.json")}
     assert done == set(range(10)) - {3}  # every other unit still ran and is kept

@@ -1,0 +1,283 @@
+"""The closed loop, batched over many aircraft: render, estimate, steer, integrate, until failure or horizon.
+
+At each control step ``t_k = k dt`` (``dt = dynamics.CONTROL_PERIOD_S``) every live aircraft's
+camera image is rendered with one ``Sensor`` (``render_batch``), the policy maps the batch to
+yaw rates ``u``, and ``dynamics.step`` integrates each aircraft exactly over ``dt``. An
+aircraft stops at the first sample where ``|px| >= B`` (the failure set) or at the horizon.
+
+A policy is any callable ``policy(states (n, 3), images (n, H, W, 3) uint8 | None) -> u (n,)``
+[rad/s]. If it has ``act(states, images) -> (u, estimates (n, 2))`` the estimates are
+recorded too; if its ``needs_images`` is False nothing is rendered for it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.progress import Progress
+
+from airsim import dynamics, environment, runway_specs
+from airsim.environment import Condition
+from airsim.runway_specs import RunwaySpec
+from airsim.sensor import Sensor, as_states
+
+Policy = Callable[[np.ndarray, np.ndarray | None], np.ndarray]
+SCHEMA = "trajectories/1"
+_ARRAYS = ("times", "states", "controls", "estimates", "alive", "failure_time", "failed", "speed_mps")
+
+
+@dataclass
+class Trajectories:
+    """Closed-loop runs of N aircraft sampled at T = K + 1 times ``t_k = k dt``.
+
+    ``states[n, k]`` is finite up to the aircraft's last sample (its failure sample or the
+    horizon) and NaN after it; ``controls``/``estimates[n, k]`` are what the policy chose at
+    ``t_k`` (held until ``t_{k+1}``), NaN where it was not asked; ``alive[n, k]`` is True while
+    ``|px| < B`` at every sample up to ``k``. ``frames[n, k]`` is the image the policy saw at
+    ``t_k`` (zeros where none), kept only on request.
+    """
+
+    times: np.ndarray  # (T,) [s]
+    states: np.ndarray  # (N, T, 3) (px [m], py [m], theta [deg])
+    controls: np.ndarray  # (N, T) u [rad/s]
+    estimates: np.ndarray  # (N, T, 2) (CTE [m], HE [deg])
+    alive: np.ndarray  # (N, T) bool
+    failure_time: np.ndarray  # (N,) [s], inf where the aircraft never failed
+    failed: np.ndarray  # (N,) bool
+    speed_mps: np.ndarray  # (N,) [m/s]
+    runway: str
+    condition: str
+    dt: float
+    frames: np.ndarray | None = None  # (N, T, H, W, 3) uint8
+    meta: dict[str, Any] = field(default_factory=dict)  # anything the caller records (policy, seed)
+
+    def __len__(self) -> int:
+        return len(self.states)
+
+    @property
+    def final_states(self) -> np.ndarray:
+        """Each aircraft's last finite state (N, 3)."""
+        last = self.last_index
+        return self.states[np.arange(len(self)), last]
+
+    @property
+    def last_index(self) -> np.ndarray:
+        """Index (N,) of each aircraft's last sample."""
+        finite = np.isfinite(self.states[..., 0])  # (N, T)
+        return finite.shape[1] - 1 - np.argmax(finite[:, ::-1], axis=1)
+
+    # -- storage ----------------------------------------------------------------------------
+    def save(self, directory: str | Path) -> Path:
+        """Write ``arrays.npz`` and ``manifest.json`` into ``directory``; returns the directory."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        arrays = {name: getattr(self, name) for name in _ARRAYS}
+        if self.frames is not None:
+            arrays["frames"] = self.frames
+        np.savez_compressed(d / "arrays.npz", **arrays)  # type: ignore[arg-type]
+        manifest = {
+            "schema": SCHEMA,
+            "runway": self.runway,
+            "condition": self.condition,
+            "dt": self.dt,
+            "n_aircraft": len(self),
+            "n_samples": len(self.times),
+            "horizon_s": float(self.times[-1]),
+            "n_failed": int(self.failed.sum()),
+            "arrays": {k: [list(v.shape), str(v.dtype)] for k, v in arrays.items()},
+            "meta": self.meta,
+        }
+        (d / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+        return d
+
+    @classmethod
+    def load(cls, directory: str | Path) -> Trajectories:
+        """Read trajectories written by ``save``."""
+        d = Path(directory)
+        if not (d / "manifest.json").is_file():
+            raise FileNotFoundError(
+                f"`directory` must hold saved trajectories; {d / 'manifest.json'} is missing."
+            )
+        manifest = json.loads((d / "manifest.json").read_text())
+        if manifest.get("schema") != SCHEMA:
+            raise ValueError(
+                f"`schema` of {d / 'manifest.json'} must be {SCHEMA!r}; got {manifest.get('schema')!r}."
+            )
+        with np.load(d / "arrays.npz", allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        names = {f.name for f in fields(cls)}
+        return cls(
+            **{k: v for k, v in arrays.items() if k in names},
+            runway=manifest["runway"],
+            condition=manifest["condition"],
+            dt=float(manifest["dt"]),
+            meta=manifest.get("meta", {}),
+        )
+
+    # -- figures ----------------------------------------------------------------------------
+    def top_view_png(self, path: str | Path, runway_spec: RunwaySpec | None = None) -> Path:
+        """Trajectories over the runway seen from above (down-track to the right, left of the centreline up)."""
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        spec = runway_spec or runway_specs.runway(self.runway)
+        B, X = spec.half_width_m, spec.domain_half_width_m
+        px, py = self.states[..., 0], self.states[..., 1]  # (N, T)
+        y0, y1 = float(np.nanmin(py)), float(np.nanmax(py))
+        pad = 0.03 * max(y1 - y0, 1.0)
+        y0, y1 = y0 - pad, y1 + pad
+        lim = 1.15 * max(X, float(np.nanmax(np.abs(px))))
+        fig = Figure(figsize=(10, 4), dpi=120)
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot()
+        ax.axhspan(-lim, lim, color="#c8d6a0", zorder=0)  # grass
+        ax.axhspan(-B, B, color="#b5b5b0", zorder=1)  # pavement
+        for s in (-1, 1):
+            ax.axhline(s * B, color="k", lw=1.2, zorder=2)
+            ax.axhline(s * X, color="k", lw=0.8, ls=":", zorder=2)
+        ax.axhline(0.0, color="w", lw=1.2, ls=(0, (8, 5)), zorder=2)
+        for n in range(len(self)):
+            color = "#c0392b" if self.failed[n] else "#1f4e9c"
+            ax.plot(py[n], px[n], color=color, lw=1.0, alpha=0.85, zorder=3)
+        ax.plot(py[:, 0], px[:, 0], "o", ms=3, color="k", zorder=4, label="start")
+        if self.failed.any():
+            end = self.final_states[self.failed]
+            ax.plot(end[:, 1], end[:, 0], "x", ms=7, mew=2, color="#c0392b", zorder=5, label="failure")
+        ax.set_xlim(y0, y1)
+        ax.set_ylim(-lim, lim)
+        ax.set_xlabel("down-track py [m]")
+        ax.set_ylabel("cross-track px [m] (left +)")
+        ax.set_title(
+            f"{self.runway} {self.condition}: {int(self.failed.sum())}/{len(self)} failed "
+            f"(edges +-{B:g} m, domain +-{X:g} m)"
+        )
+        ax.legend(loc="upper right", fontsize=8)
+        fig.tight_layout()
+        out = Path(path)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(out)
+        return out
+
+
+def _speeds(speed_mps: float | np.ndarray, n: int) -> np.ndarray:
+    v = np.asarray(speed_mps, np.float64)
+    if v.ndim == 0:
+        v = np.full(n, float(v))
+    if v.shape != (n,) or not (np.isfinite(v) & (v >= 0)).all():
+        raise ValueError(
+            f"`speed_mps` must be a scalar or ({n},) array of finite speeds >= 0; got {speed_mps!r}."
+        )
+    return v
+
+
+def run(
+    policy: Policy,
+    runway: str | RunwaySpec,
+    condition: str | Condition,
+    states: np.ndarray,
+    horizon: float = 10.0,
+    sensor: Sensor | None = None,
+    keep_frames: bool = False,
+    *,
+    dt: float = dynamics.CONTROL_PERIOD_S,
+    speed_mps: float | np.ndarray = dynamics.SPEED_MPS,
+    resolution: tuple[int, int] | None = None,
+    progress: bool = False,
+) -> Trajectories:
+    """Run ``policy`` in closed loop from ``states`` (N, 3) on ``runway`` under ``condition`` for ``horizon`` s.
+
+    ``sensor`` renders the images (one is built at ``resolution`` and closed afterwards when
+    None and the policy needs images); it must show ``runway``. ``speed_mps`` is one speed
+    or one per aircraft [m/s].
+    """
+    spec = runway if isinstance(runway, RunwaySpec) else runway_specs.runway(runway)
+    c = environment.condition(condition)
+    x0 = as_states(states)
+    n = len(x0)
+    if not (horizon > 0 and math.isfinite(horizon)):
+        raise ValueError(f"`horizon` must be a finite number of seconds > 0; got {horizon}.")
+    if not dt > 0:
+        raise ValueError(f"`dt` must be > 0 s; got {dt}.")
+    steps = math.ceil(horizon / dt - 1e-9)
+    v = _speeds(speed_mps, n)
+    needs_images = bool(getattr(policy, "needs_images", True))
+    act = getattr(policy, "act", None)
+    if sensor is not None and sensor.scene.runway.name != spec.name:
+        raise ValueError(
+            f"`sensor` must render runway {spec.name}; got a sensor of {sensor.scene.runway.name}."
+        )
+    own = sensor is None and needs_images
+    if own:
+        sensor = Sensor(spec, resolution=resolution)
+    B = spec.half_width_m
+
+    times = np.arange(steps + 1) * dt  # (T,)
+    xs = np.full((n, steps + 1, 3), np.nan)  # (N, T, 3)
+    us = np.full((n, steps + 1), np.nan)  # (N, T)
+    est = np.full((n, steps + 1, 2), np.nan)  # (N, T, 2)
+    alive = np.zeros((n, steps + 1), bool)  # (N, T)
+    t_fail = np.full(n, np.inf)  # (N,)
+    frames = None
+    if keep_frames and needs_images:
+        assert sensor is not None
+        w, h = sensor.resolution
+        frames = np.zeros((n, steps + 1, h, w, 3), np.uint8)  # (N, T, H, W, 3)
+    xs[:, 0] = x0
+    alive[:, 0] = ~np.asarray(dynamics.failed(x0, B))
+    t_fail[~alive[:, 0]] = 0.0
+    try:
+        with Progress(disable=not progress, transient=True) as bar:
+            task = bar.add_task("rollout", total=steps)
+            for k in range(steps):
+                idx = np.flatnonzero(alive[:, k])
+                if not len(idx):
+                    break
+                x = xs[idx, k]  # (n, 3)
+                images = None
+                if needs_images:
+                    assert sensor is not None
+                    images = sensor.render_batch(x, c)  # (n, H, W, 3)
+                    if frames is not None:
+                        frames[idx, k] = images
+                if act is not None:
+                    u, e = act(x.copy(), images)
+                    est[idx, k] = e
+                else:
+                    u = policy(x.copy(), images)
+                u = np.asarray(u, np.float64).reshape(-1) if np.ndim(u) else np.full(len(idx), float(u))
+                if u.shape != (len(idx),) or not np.isfinite(u).all():
+                    raise ValueError(
+                        f"`policy` must return {len(idx)} finite yaw rates; got shape {u.shape}, "
+                        f"{int((~np.isfinite(u)).sum())} not finite."
+                    )
+                us[idx, k] = u
+                nxt = dynamics.step(x, u, dt, v[idx])  # (n, 3)
+                xs[idx, k + 1] = nxt
+                hit = np.asarray(dynamics.failed(nxt, B))
+                alive[idx, k + 1] = ~hit
+                t_fail[idx[hit]] = times[k + 1]
+                bar.advance(task)
+    finally:
+        if own and sensor is not None:
+            sensor.close()
+    return Trajectories(
+        times=times,
+        states=xs,
+        controls=us,
+        estimates=est,
+        alive=alive,
+        failure_time=t_fail,
+        failed=np.isfinite(t_fail),
+        speed_mps=v,
+        runway=spec.name,
+        condition=environment.name_of(c),
+        dt=dt,
+        frames=frames,
+        meta={"policy": getattr(policy, "__name__", type(policy).__name__)},
+    )

@@ -1,0 +1,140 @@
+"""Controller networks: image features -> (CTE [m], HE [deg]); one registry record per architecture.
+
+Each network predicts normalised outputs ``z`` and returns ``y = z * out_std + out_mean``; the
+two constants are buffers, so a ``state_dict`` alone restores a network that answers in metres
+and degrees.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from airsim.taxinet import preprocess
+
+OUTPUTS = ("cte_m", "he_deg")  # what every network predicts, in this order
+
+
+class TaxiNetwork(nn.Module):
+    """Base: ``forward(x) = body(x) * out_std + out_mean``; ``arch`` and ``arch_kwargs`` rebuild it."""
+
+    arch: str = ""
+    body: nn.Module
+    out_mean: torch.Tensor  # (2,) buffer [m, deg]
+    out_std: torch.Tensor  # (2,) buffer [m, deg]
+    arch_kwargs: dict[str, object]
+
+    def __init__(self, out_mean: Sequence[float] = (0.0, 0.0), out_std: Sequence[float] = (1.0, 1.0)) -> None:
+        super().__init__()
+        self.register_buffer("out_mean", torch.as_tensor(out_mean, dtype=torch.float32).reshape(2))
+        self.register_buffer("out_std", torch.as_tensor(out_std, dtype=torch.float32).reshape(2))
+        self.arch_kwargs = {}
+
+    def set_output_normalisation(self, mean: Sequence[float], std: Sequence[float]) -> None:
+        """Set the output scale: ``y = z * std + mean`` (units of CTE [m] and HE [deg])."""
+        self.out_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        self.out_std.copy_(torch.as_tensor(std, dtype=torch.float32))
+
+    def normalised(self, x: torch.Tensor) -> torch.Tensor:
+        """The raw output ``z`` (N, 2) before de-normalisation (what training fits)."""
+        return self.body(x)  # type: ignore[no-any-return]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x) * self.out_std + self.out_mean  # (N, 2)
+
+
+class TinyTaxiNet(TaxiNetwork):
+    """The paper's TinyTaxiNet: MLP 128 -> 16 -> 8 -> 8 -> 2 with ReLU, on ``preprocess.tiny_features``."""
+
+    arch = "tiny"
+
+    def __init__(self, out_mean: Sequence[float] = (0.0, 0.0), out_std: Sequence[float] = (1.0, 1.0)) -> None:
+        super().__init__(out_mean, out_std)
+        self.body = nn.Sequential(
+            nn.Linear(preprocess.TINY_FEATURES, 16),  # (N, 128) -> (N, 16)
+            nn.ReLU(),
+            nn.Linear(16, 8),
+            nn.ReLU(),
+            nn.Linear(8, 8),
+            nn.ReLU(),
+            nn.Linear(8, 2),  # (N, 2)
+        )
+
+
+class TaxiCNN(TaxiNetwork):
+    """A small CNN on the 64 x 128 grayscale crop (``preprocess.cnn_features``): 4 strided convs and an MLP head."""
+
+    arch = "cnn"
+
+    def __init__(
+        self,
+        out_mean: Sequence[float] = (0.0, 0.0),
+        out_std: Sequence[float] = (1.0, 1.0),
+        channels: Sequence[int] = (8, 16, 32, 32),
+        hidden: int = 64,
+    ) -> None:
+        super().__init__(out_mean, out_std)
+        self.arch_kwargs = {"channels": [int(c) for c in channels], "hidden": int(hidden)}
+        layers: list[nn.Module] = []
+        c_in = 1
+        for i, c in enumerate(channels):  # each conv halves H and W: (N, c_in, h, w) -> (N, c, h/2, w/2)
+            k = 5 if i == 0 else 3
+            layers += [nn.Conv2d(c_in, c, k, stride=2, padding=k // 2), nn.ReLU()]
+            c_in = c
+        w, h = preprocess.CNN_SIZE
+        flat = c_in * (h >> len(channels)) * (w >> len(channels))  # 32 * 4 * 8 = 1024
+        self.body = nn.Sequential(
+            *layers,
+            nn.Flatten(),  # (N, flat)
+            nn.Linear(flat, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, 2),  # (N, 2)
+        )
+
+
+@dataclass(frozen=True)
+class Architecture:
+    """A registered network: how to build it and how to turn camera images into its input."""
+
+    name: str
+    make: Callable[..., TaxiNetwork]
+    features: Callable[[np.ndarray], np.ndarray]  # (N, H, W, 3) uint8 -> network input (N, ...)
+    feature_shape: tuple[int, ...]  # per-sample input shape
+    description: str
+
+
+ARCHITECTURES: dict[str, Architecture] = {
+    a.name: a
+    for a in (
+        Architecture(
+            "tiny",
+            TinyTaxiNet,
+            preprocess.tiny_features,
+            (preprocess.TINY_FEATURES,),
+            "TinyTaxiNet MLP 128-16-8-8-2 on 8x16 brightest-block features",
+        ),
+        Architecture(
+            "cnn",
+            TaxiCNN,
+            preprocess.cnn_features,
+            (1, preprocess.CNN_SIZE[1], preprocess.CNN_SIZE[0]),
+            "4-layer strided CNN on the 64x128 grayscale crop",
+        ),
+    )
+}
+
+
+def architecture(name: str) -> Architecture:
+    """The registered architecture ``name``; an unknown name lists the valid ones."""
+    if name not in ARCHITECTURES:
+        raise ValueError(f"`arch` must be one of {', '.join(ARCHITECTURES)}; got {name!r}.")
+    return ARCHITECTURES[name]
+
+
+def build(name: str, **kwargs: object) -> TaxiNetwork:
+    """A freshly initialised network of architecture ``name`` (seed torch beforehand for repeatability)."""
+    return architecture(name).make(**kwargs)

@@ -1,0 +1,168 @@
+"""Supervised training of a controller network on arrays in memory: MSE on normalised outputs, Adam.
+
+Targets are (CTE [m], HE [deg]) rows. The outputs are normalised by the training split's mean
+and standard deviation (stored in the network's buffers), so both errors weigh alike::
+
+    loss = mean(((net_z(x) - (y - mean) / std)) ** 2)
+
+Reported: validation RMSE of each output in its unit, and that of the constant predictor
+``y_hat = mean`` (the baseline a network must beat).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from airsim.taxinet.networks import OUTPUTS, TaxiNetwork, architecture, build
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters of ``train`` (one line each)."""
+
+    arch: str = "tiny"  # registered architecture: "tiny" (TinyTaxiNet) or "cnn"
+    seed: int = 0  # seeds the weights, the validation split and the batch order
+    epochs: int = 60  # passes over the training split
+    batch_size: int = 128  # samples per Adam step
+    lr: float = 3e-3  # Adam learning rate
+    val_fraction: float = 0.2  # share of the samples held out for validation, in (0, 1)
+
+    def __post_init__(self) -> None:
+        architecture(self.arch)
+        if self.epochs < 1:
+            raise ValueError(f"`epochs` must be >= 1; got {self.epochs}.")
+        if self.batch_size < 1:
+            raise ValueError(f"`batch_size` must be >= 1; got {self.batch_size}.")
+        if not self.lr > 0:
+            raise ValueError(f"`lr` must be > 0; got {self.lr}.")
+        if not 0 < self.val_fraction < 1:
+            raise ValueError(f"`val_fraction` must be in (0, 1); got {self.val_fraction}.")
+
+
+def features_of(inputs: np.ndarray, arch: str) -> np.ndarray:
+    """Network inputs of ``inputs``: camera images (N, H, W, 3) uint8 are preprocessed, features pass through."""
+    a = architecture(arch)
+    x = np.asarray(inputs)
+    if x.dtype == np.uint8 and x.ndim == 4 and x.shape[-1] == 3:
+        return a.features(x)
+    if x.shape[1:] != a.feature_shape:
+        raise ValueError(
+            f"`inputs` must be images (N, H, W, 3) uint8 or {arch} features (N, {', '.join(map(str, a.feature_shape))}); "
+            f"got {x.dtype} of shape {x.shape}."
+        )
+    return x.astype(np.float32, copy=False)
+
+
+def _rmse(pred: np.ndarray, y: np.ndarray) -> dict[str, float]:
+    err = np.sqrt(((pred - y) ** 2).mean(axis=0))
+    return {name: float(e) for name, e in zip(OUTPUTS, err, strict=True)}
+
+
+def train(
+    inputs: np.ndarray,
+    targets: np.ndarray,
+    arch: str = "tiny",
+    seed: int = 0,
+    epochs: int = 60,
+    batch_size: int = 128,
+    lr: float = 3e-3,
+    val_fraction: float = 0.2,
+    *,
+    threads: int | None = None,
+    progress: bool = True,
+) -> tuple[TaxiNetwork, dict[str, Any]]:
+    """Fit a network of ``arch`` to ``targets`` (N, 2) = (CTE [m], HE [deg]); returns ``(model, metrics)``.
+
+    ``inputs`` are camera images (N, H, W, 3) uint8 or already-computed features. The fields
+    are those of ``TrainConfig`` (``train(x, y, **asdict(config))``). ``metrics`` holds the
+    validation RMSE per output (``val_rmse``), the constant predictor's (``baseline_rmse``),
+    the final training loss, sizes, the wall time and the config. ``threads`` sets torch's CPU
+    threads for the call (TinyTaxiNet is fastest on 1, far slower on cores another process uses).
+    """
+    if threads is not None and threads < 1:
+        raise ValueError(f"`threads` must be >= 1; got {threads}.")
+    before = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(threads)
+    try:
+        return _fit(inputs, targets, TrainConfig(arch, seed, epochs, batch_size, lr, val_fraction), progress)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _fit(
+    inputs: np.ndarray, targets: np.ndarray, cfg: TrainConfig, progress: bool
+) -> tuple[TaxiNetwork, dict[str, Any]]:
+    arch, seed, epochs, batch_size, lr = cfg.arch, cfg.seed, cfg.epochs, cfg.batch_size, cfg.lr
+    x_all = features_of(inputs, arch)  # (N, *feature_shape)
+    y_all = np.asarray(targets, np.float64)
+    if y_all.shape != (len(x_all), 2) or not np.isfinite(y_all).all():
+        raise ValueError(
+            f"`targets` must be finite (CTE, HE) rows of shape ({len(x_all)}, 2); got shape {y_all.shape}."
+        )
+    n = len(x_all)
+    n_val = round(n * cfg.val_fraction)
+    if n_val < 1 or n - n_val < 1:
+        raise ValueError(
+            f"`inputs` must hold enough samples for a {cfg.val_fraction} validation split; got {n}."
+        )
+    order = np.random.default_rng(seed).permutation(n)
+    val, tr = order[:n_val], order[n_val:]
+    mean, std = y_all[tr].mean(axis=0), np.maximum(y_all[tr].std(axis=0), 1e-6)  # (2,), (2,)
+
+    torch.manual_seed(seed)
+    model = build(arch)
+    model.set_output_normalisation(mean.tolist(), std.tolist())
+    x_tr = torch.from_numpy(np.ascontiguousarray(x_all[tr]))  # (Ntr, *feature_shape)
+    z_tr = torch.from_numpy(((y_all[tr] - mean) / std).astype(np.float32))  # (Ntr, 2)
+    x_val = torch.from_numpy(np.ascontiguousarray(x_all[val]))  # (Nval, *feature_shape)
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    gen = torch.Generator().manual_seed(seed)
+
+    def validate() -> dict[str, float]:
+        model.eval()
+        with torch.inference_mode():
+            pred = model(x_val).double().numpy()  # (Nval, 2)
+        model.train()
+        return _rmse(pred, y_all[val])
+
+    t0 = time.perf_counter()
+    loss_sum = 0.0
+    columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"))
+    with Progress(*columns, TimeElapsedColumn(), disable=not progress) as bar:
+        task = bar.add_task(f"train {arch}", total=epochs)
+        model.train()
+        for epoch in range(epochs):
+            perm = torch.randperm(len(tr), generator=gen)
+            loss_sum = 0.0
+            for i in range(0, len(tr), batch_size):
+                idx = perm[i : i + batch_size]
+                loss = torch.nn.functional.mse_loss(model.normalised(x_tr[idx]), z_tr[idx])  # (B, 2) -> ()
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                loss_sum += loss.item() * len(idx)
+            if progress and (epoch % 5 == 4 or epoch == epochs - 1):
+                rmse = validate()
+                bar.update(
+                    task,
+                    description=f"train {arch}  val CTE {rmse['cte_m']:.2f} m  HE {rmse['he_deg']:.2f} deg",
+                )
+            bar.advance(task)
+    model.eval()
+    metrics: dict[str, Any] = {
+        "val_rmse": validate(),
+        "baseline_rmse": _rmse(np.broadcast_to(mean, (n_val, 2)), y_all[val]),
+        "train_loss": loss_sum / len(tr),
+        "n_train": len(tr),
+        "n_val": n_val,
+        "seconds": time.perf_counter() - t0,
+        "config": asdict(cfg),
+    }
+    return model, metrics

@@ -1,0 +1,48 @@
+"""Training on real renders beats the constant predictor, repeatably."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from airsim.taxinet import VisionController, tiny_features, train
+
+
+@pytest.fixture(scope="module")
+def renders(sensors: dict) -> tuple[np.ndarray, np.ndarray]:
+    """800 small real renders of KMWH over the runway, with their (CTE, HE) labels."""
+    rng = np.random.default_rng(0)
+    n = 800
+    states = np.c_[rng.uniform(-10, 10, n), rng.uniform(100, 250, n), rng.uniform(-20, 20, n)]
+    return sensors["KMWH"].render_batch(states, "morning-clear"), states[:, [0, 2]]
+
+
+def test_tiny_taxinet_beats_the_constant_predictor_and_repeats_with_its_seed(renders: tuple) -> None:
+    images, targets = renders
+    feats = tiny_features(images)
+    model, metrics = train(feats, targets, arch="tiny", seed=1, epochs=150, threads=1, progress=False)
+    val, base = metrics["val_rmse"], metrics["baseline_rmse"]
+    assert val["cte_m"] < 0.75 * base["cte_m"] and val["he_deg"] < 0.9 * base["he_deg"], metrics
+    assert (metrics["n_train"], metrics["n_val"]) == (640, 160)
+    _, again = train(feats, targets, arch="tiny", seed=1, epochs=150, threads=1, progress=False)
+    assert again["val_rmse"] == val
+    est = VisionController(model).estimate(images[:5])  # images and features give the same network input
+    assert np.allclose(est, model(torch.from_numpy(feats[:5])).detach().numpy(), atol=1e-6)
+
+
+def test_cnn_trained_on_images_beats_the_constant_predictor(renders: tuple) -> None:
+    images, targets = renders
+    _, metrics = train(images, targets, arch="cnn", seed=0, epochs=24, threads=1, progress=True)
+    val, base = metrics["val_rmse"], metrics["baseline_rmse"]
+    assert val["cte_m"] < 0.5 * base["cte_m"] and val["he_deg"] < 0.5 * base["he_deg"], metrics
+
+
+def test_bad_training_arguments_are_one_line_errors(renders: tuple) -> None:
+    images, targets = renders
+    with pytest.raises(ValueError, match="`val_fraction` must be in"):
+        train(images[:10], targets[:10], val_fraction=1.0)
+    with pytest.raises(ValueError, match=r"`targets` must be finite \(CTE, HE\) rows of shape \(10, 2\)"):
+        train(images[:10], targets[:9])
+    with pytest.raises(ValueError, match="`inputs` must be images"):
+        train(np.zeros((10, 64)), targets[:10])

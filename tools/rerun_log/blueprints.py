@@ -1,0 +1,83 @@
+"""Viewer layouts sent with each recording: what a user sees first when opening the `.rrd`."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+from tools.rerun_log import entities as E
+from tools.rerun_log._recording import TIMELINE
+
+if TYPE_CHECKING:
+    import rerun.blueprint as rrb
+
+MAX_CAMERA_TABS = 4
+"""Camera views in the trajectories layout (failed aircraft first); the others stay one click away."""
+
+
+def trajectories(
+    camera_aircraft: Sequence[int],
+    look_target: tuple[float, float, float] = (0.0, 175.0, 0.0),
+    eye_position: tuple[float, float, float] = (0.0, 60.0, 60.0),
+) -> rrb.Blueprint:
+    """3D runway view beside the cameras of ``camera_aircraft`` (tabs) and the px, theta, u series."""
+    import rerun.blueprint as rrb
+
+    world = rrb.Spatial3DView(
+        origin=f"/{E.WORLD}",
+        name="runway (x = -px, y = py, z up)",
+        eye_controls=rrb.EyeControls3D(position=eye_position, look_target=look_target, eye_up=(0, 0, 1)),
+    )
+    right: list[rrb.Container | rrb.View] = []
+    if camera_aircraft:
+        cams = [rrb.Spatial2DView(origin=f"/{E.camera(n)}", name=f"camera {n}") for n in camera_aircraft]
+        right.append(cams[0] if len(cams) == 1 else rrb.Tabs(*cams))
+    right += [
+        rrb.TimeSeriesView(origin=f"/{E.SERIES}/px", name="cross-track px [m]: true (line), estimate (x)"),
+        rrb.TimeSeriesView(origin=f"/{E.SERIES}/theta", name="heading theta [deg]: true, estimate"),
+        rrb.TimeSeriesView(origin=f"/{E.SERIES}/u", name="control u [rad/s]"),
+        rrb.TextLogView(origin=f"/{E.EVENTS}", name="events"),
+    ]
+    shares = ([3.0] if camera_aircraft else []) + [2.0, 2.0, 2.0, 1.0]
+    return rrb.Blueprint(
+        rrb.Horizontal(world, rrb.Vertical(*right, row_shares=shares), column_shares=[3, 2]),
+        rrb.TimePanel(timeline=TIMELINE),
+        collapse_panels=True,
+    )
+
+
+def tubes(slice_entities: Sequence[str], surface: bool) -> rrb.Blueprint:
+    """A grid of slice images (one per condition) with the legend, beside the tube surface when logged."""
+    import rerun.blueprint as rrb
+
+    slices = [rrb.Spatial2DView(origin=f"/{e}", name=e.rsplit("/", 1)[-1]) for e in slice_entities]
+    grid = rrb.Vertical(
+        rrb.Grid(*slices),
+        rrb.TextDocumentView(origin=f"/{E.LEGEND}", name="legend"),
+        row_shares=[6, 1],
+    )
+    if not surface:
+        return rrb.Blueprint(grid, collapse_panels=True)
+    mesh = rrb.Spatial3DView(origin=f"/{E.SURFACE}", name="tube surface V = 0 (px, py, theta)")
+    return rrb.Blueprint(rrb.Horizontal(grid, mesh, column_shares=[1, 1]), collapse_panels=True)
+
+
+def detector(timeline: str) -> rrb.Blueprint:
+    """The scored image beside the FD score (with its threshold) and the flags over ``timeline``."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(origin=f"/{E.DETECTOR_CAMERA}", name="image (red frame: flagged)"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(
+                    origin=f"/{E.DETECTOR}/score", name="FD score sigma(I), threshold 1 - qhat"
+                ),
+                rrb.TimeSeriesView(origin=f"/{E.DETECTOR_FLAG}", name="flag"),
+                row_shares=[2, 1],
+            ),
+            column_shares=[1, 1],
+        ),
+        rrb.TimePanel(timeline=timeline),
+        collapse_panels=True,
+    )

@@ -1,0 +1,122 @@
+"""Tubes as a recording: value slices over (px, theta) per condition as images, the surface V = 0 as a mesh."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from tools.rerun_log import blueprints
+from tools.rerun_log import entities as E
+from tools.rerun_log._recording import SAFE_RGB, UNSAFE_RGB, entity_part, recording
+from tools.rerun_log.surface import vertex_normals
+
+Mesh = tuple[np.ndarray, np.ndarray]  # (vertices (V, 3), faces (F, 3))
+SURFACE_RGB = (214, 39, 40)
+_LIGHT = np.array([245.0, 245.0, 245.0])
+
+
+def value_image(values: np.ndarray, scale: float | None = None) -> np.ndarray:
+    """RGB image (n_theta, n_px, 3) uint8 of a value slice ``values[i, j]`` at (theta_i, px_j), theta up.
+
+    Red where ``V <= 0`` (unsafe, inside the tube), green where ``V > 0``; the shade deepens with
+    ``|V| / scale`` (``scale`` defaults to max |V|), so the boundary V = 0 is where the hue flips.
+    Row 0 of the image is the largest theta, so theta grows upward as in a plot.
+    """
+    v = np.asarray(values, np.float64)[::-1]  # (n_theta, n_px), largest theta first
+    s = float(np.nanmax(np.abs(v))) if scale is None else float(scale)
+    depth = np.clip(np.abs(v) / (s if s > 0 else 1.0), 0.0, 1.0)[..., None]  # (H, W, 1)
+    depth = 0.35 + 0.65 * depth  # never white: every pixel shows its side of the boundary
+    hue = np.where((v <= 0)[..., None], np.array(UNSAFE_RGB, float), np.array(SAFE_RGB, float))
+    img = _LIGHT + depth * (hue - _LIGHT)
+    img[~np.isfinite(v)] = 0.0
+    return np.round(img).astype(np.uint8)
+
+
+def _check_extent(extent: Sequence[float]) -> tuple[float, float, float, float]:
+    e = tuple(float(x) for x in extent)
+    if len(e) != 4 or not (e[0] < e[1] and e[2] < e[3]):
+        raise ValueError(
+            f"`extent` must be (px_min, px_max, theta_min, theta_max) with min < max; got {tuple(extent)}."
+        )
+    return e  # type: ignore[return-value]
+
+
+def _check_mesh(mesh: Mesh, what: str) -> Mesh:
+    v, f = np.asarray(mesh[0], np.float64), np.asarray(mesh[1])
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+        raise ValueError(f"`{what}` must be (vertices (V, 3), faces (F, 3)); got {v.shape}, {f.shape}.")
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise ValueError(
+            f"`{what}` faces must index its {len(v)} vertices; got indices {f.min()}..{f.max()}."
+        )
+    return v, f.astype(np.int64)
+
+
+def log_slices(
+    slices: Mapping[str, np.ndarray],
+    extent: Sequence[float],
+    out_path: str | Path,
+    *,
+    surface: Mesh | Mapping[str, Mesh] | None = None,
+    py_m: float | None = None,
+) -> Path:
+    """Write tube slices and, optionally, the tube surface to the ``.rrd`` at ``out_path``; returns the path.
+
+    ``slices`` maps a condition name to its value map (n_theta, n_px): ``V[i, j]`` at heading
+    theta_i [deg] and cross-track px_j [m], both increasing, spanning ``extent = (px_min, px_max,
+    theta_min, theta_max)``, at down-track ``py_m``. Each is an image at ``tube/slices/<condition>``
+    (red: V <= 0, unsafe). ``surface`` is one mesh or one per condition, in (px, py, theta) units.
+    """
+    import rerun as rr
+
+    if not slices:
+        raise ValueError("`slices` must hold at least one condition; got none.")
+    px0, px1, th0, th1 = _check_extent(extent)
+    maps = {}
+    for cond, values in slices.items():
+        v = np.asarray(values)
+        if v.ndim != 2 or min(v.shape) < 2:
+            raise ValueError(f"`slices[{cond!r}]` must be a (n_theta, n_px) map; got shape {v.shape}.")
+        maps[cond] = v
+    scale = max(float(np.nanmax(np.abs(v))) for v in maps.values())  # one shade scale for all conditions
+    entities = {cond: f"{E.SLICES}/{entity_part(cond)}" for cond in maps}
+    meshes: dict[str, Mesh] = {}
+    if isinstance(surface, Mapping):
+        meshes = {
+            f"{E.SURFACE}/{entity_part(c)}": _check_mesh(m, f"surface[{c!r}]") for c, m in surface.items()
+        }
+    elif surface is not None:
+        meshes = {E.SURFACE: _check_mesh(surface, "surface")}
+    layout = blueprints.tubes(list(entities.values()), surface=bool(meshes))
+    where = f" at py = {py_m:g} m" if py_m is not None else ""
+
+    with recording(out_path, "tubes", layout, f"tube slices{where}") as rec:
+        for cond, v in maps.items():
+            rec.log(entities[cond], rr.Image(value_image(v, scale)), static=True)
+        rec.log(
+            E.LEGEND,
+            rr.TextDocument(
+                f"Value V over cross-track px in [{px0:g}, {px1:g}] m (left to right) and heading "
+                f"theta in [{th0:g}, {th1:g}] deg (bottom to top){where}.\n\n"
+                f"Red: V <= 0, the aircraft leaves the runway within the horizon (inside the tube); "
+                f"green: V > 0. The shade deepens with |V| (full at |V| = {scale:.3g}).\n\n"
+                "Surface: V = 0 in (px [m], py [m], theta [deg]).",
+                media_type=rr.MediaType.MARKDOWN,
+            ),
+            static=True,
+        )
+        for entity, (verts, faces) in meshes.items():
+            rec.log(
+                entity,
+                rr.Mesh3D(
+                    vertex_positions=verts,
+                    triangle_indices=faces,
+                    vertex_normals=vertex_normals(verts, faces) if len(faces) else None,
+                    albedo_factor=SURFACE_RGB,
+                    face_rendering="DoubleSided",
+                ),
+                static=True,
+            )
+    return Path(out_path)

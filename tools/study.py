@@ -1,0 +1,299 @@
+"""Batch studies: a TOML file names stages and their configs; `run_study` runs them in order into
+``runs/<study>/``, skipping every stage whose config and inputs are unchanged, and writes
+``report.md`` (tables and figures of every stage) and ``metrics.json`` (every number in it).
+
+A stage's key is the hash of its config and of its upstream stages' keys, so changing a
+stage reruns it and everything downstream. Stages are resumable themselves (a render
+resumes unit by unit), so an interrupted study continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ValidationError
+
+log = logging.getLogger(__name__)
+
+
+class StudyError(ValueError):
+    """A malformed study file, an unknown stage, or a stage that cannot run."""
+
+
+@dataclass
+class StageResult:
+    """What a stage reports: numbers, tables and figures (paths relative to the run folder)."""
+
+    metrics: dict[str, Any] = field(default_factory=dict)
+    tables: list[tuple[str, list[str], list[list[Any]]]] = field(default_factory=list)
+    figures: list[tuple[str, str]] = field(default_factory=list)
+    artifacts: dict[str, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "metrics": self.metrics,
+            "tables": self.tables,
+            "figures": self.figures,
+            "artifacts": self.artifacts,
+            "notes": self.notes,
+        }
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> StageResult:
+        return cls(
+            d.get("metrics", {}),
+            [tuple(t) for t in d.get("tables", [])],  # type: ignore[misc]
+            [tuple(f) for f in d.get("figures", [])],
+            d.get("artifacts", {}),
+            d.get("notes", []),
+        )  # type: ignore[misc]
+
+
+@dataclass
+class Context:
+    """What a stage sees: the run folder, its own folder, and the results of the stages before it."""
+
+    run_dir: Path
+    stage_dir: Path
+    upstream: dict[str, StageResult]
+
+    def artifact(self, stage: str, name: str) -> Path:
+        """An upstream stage's artifact path (absolute)."""
+        if stage not in self.upstream:
+            raise StudyError(f"this stage needs the `{stage}` stage before it in the study file.")
+        return self.run_dir / self.upstream[stage].artifacts[name]
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A registered stage: its config schema, the stages it reads, and the function that runs it."""
+
+    name: str
+    config: type[BaseModel]
+    needs: tuple[str, ...]
+    run: Callable[[Any, Context], StageResult]
+    doc: str
+
+
+_REGISTRY: dict[str, Stage] = {}
+
+
+def stage(
+    name: str, config: type[BaseModel], needs: tuple[str, ...] = ()
+) -> Callable[[Callable[[Any, Context], StageResult]], Callable[[Any, Context], StageResult]]:
+    """Register a stage function (the order of registration is the order stages run in)."""
+
+    def deco(fn: Callable[[Any, Context], StageResult]) -> Callable[[Any, Context], StageResult]:
+        _REGISTRY[name] = Stage(name, config, needs, fn, (fn.__doc__ or "").strip().splitlines()[0])
+        return fn
+
+    return deco
+
+
+def stages() -> dict[str, Stage]:
+    """The registered stages, in run order."""
+    import tools.stages  # noqa: F401  (registers the stages)
+
+    return dict(_REGISTRY)
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    description: str
+    configs: dict[str, BaseModel]  # in run order
+    path: Path
+
+
+def load_study(path: str | Path) -> Study:
+    """Parse and validate a study file."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise StudyError(f"study file {path} does not exist.") from None
+    except tomllib.TOMLDecodeError as err:
+        raise StudyError(f"study file {path}: {err}.") from None
+    registry = stages()
+    name = raw.pop("name", path.stem)
+    description = raw.pop("description", "")
+    if not isinstance(name, str) or not name.replace("-", "").replace("_", "").isalnum():
+        raise StudyError(f"`name` must be letters, digits, '-' or '_'; got {name!r}.")
+    unknown = [k for k in raw if k not in registry]
+    if unknown:
+        raise StudyError(f"unknown stage {unknown[0]!r} in {path.name}; valid stages: {', '.join(registry)}.")
+    configs: dict[str, BaseModel] = {}
+    for sname, st in registry.items():
+        if sname not in raw:
+            continue
+        try:
+            configs[sname] = st.config.model_validate(raw[sname])
+        except ValidationError as err:
+            from airsim.errors import one_line
+
+            raise StudyError(f"{path.name} [{sname}] {one_line(err)}") from None
+    for sname in configs:
+        missing = [n for n in registry[sname].needs if n not in configs]
+        if missing:
+            raise StudyError(f"stage `{sname}` needs the `{missing[0]}` stage in {path.name}.")
+    if not configs:
+        raise StudyError(f"{path.name} names no stage; valid stages: {', '.join(registry)}.")
+    return Study(name, description, configs, path)
+
+
+def _key(sname: str, config: BaseModel, upstream_keys: list[str]) -> str:
+    blob = json.dumps(
+        {"stage": sname, "config": config.model_dump(mode="json"), "upstream": upstream_keys}, sort_keys=True
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+@dataclass
+class StudyRun:
+    """The outcome of `run_study`: where it wrote, what ran and what was skipped."""
+
+    run_dir: Path
+    report: Path
+    metrics: Path
+    ran: list[str]
+    skipped: list[str]
+
+
+def run_study(
+    path: str | Path,
+    *,
+    runs: str | Path = "runs",
+    only: list[str] | None = None,
+    force: list[str] | None = None,
+) -> StudyRun:
+    """Run a study file's stages in order into ``runs/<name>/``; returns where the report is."""
+    from rich.console import Console
+
+    console = Console()
+    study = load_study(path)
+    registry = stages()
+    for flag, names in (("--only", only or []), ("--force", force or [])):
+        for n in names:
+            if n not in study.configs:
+                raise StudyError(
+                    f"`{flag}` must name a stage of {study.path.name} ({', '.join(study.configs)}); got {n!r}."
+                )
+    run_dir = Path(runs) / study.name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    results: dict[str, StageResult] = {}
+    keys: dict[str, str] = {}
+    ran, skipped = [], []
+    forced = set(force or [])
+    for sname, cfg in study.configs.items():
+        st = registry[sname]
+        key = _key(sname, cfg, [keys[n] for n in st.needs])
+        keys[sname] = key
+        sdir = run_dir / sname
+        record = sdir / "stage.json"
+        prev = json.loads(record.read_text()) if record.exists() else None
+        upstream_forced = any(n in forced for n in st.needs)
+        if upstream_forced:
+            forced.add(sname)  # a forced stage's dependents rerun too
+        fresh = (
+            prev is not None
+            and prev.get("key") == key
+            and prev.get("status") == "done"
+            and sname not in forced
+        )
+        if only and sname not in only:
+            if prev is None or prev.get("status") != "done":
+                raise StudyError(
+                    f"`--only {','.join(only)}` needs stage `{sname}` done first; run the study without --only."
+                )
+            assert prev is not None
+            results[sname] = StageResult.from_json(prev["result"])
+            continue
+        if fresh:
+            assert prev is not None
+            console.print(f"[dim]{sname}: unchanged, skipped[/dim]")
+            results[sname] = StageResult.from_json(prev["result"])
+            skipped.append(sname)
+            continue
+        sdir.mkdir(parents=True, exist_ok=True)
+        console.print(f"[bold]{sname}[/bold]: {st.doc}")
+        t0 = time.perf_counter()
+        res = st.run(cfg, Context(run_dir, sdir, {n: results[n] for n in results}))
+        res.metrics.setdefault("seconds", round(time.perf_counter() - t0, 2))
+        from airsim.datasets.store import write_json_atomic
+
+        write_json_atomic(
+            record,
+            {"key": key, "status": "done", "config": cfg.model_dump(mode="json"), "result": res.to_json()},
+        )
+        results[sname] = res
+        ran.append(sname)
+    report, metrics = _write_report(study, run_dir, results)
+    return StudyRun(run_dir, report, metrics, ran, skipped)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def _write_report(study: Study, run_dir: Path, results: dict[str, StageResult]) -> tuple[Path, Path]:
+    from airsim.datasets.store import code_version, write_json_atomic
+    from tools.bench.common import machine
+
+    m = machine()
+    lines = [f"# Study `{study.name}`", ""]
+    if study.description:
+        lines += [study.description, ""]
+    lines += [
+        f"- written {datetime.now(UTC).isoformat(timespec='seconds')} by runway-workbench {code_version()}",
+        f"- machine: {m['cpu']}, {m['cpus']} CPUs, Python {m['python']}",
+        f"- study file: `{study.path}`",
+        "",
+    ]
+    all_metrics: dict[str, Any] = {}
+    for sname, res in results.items():
+        cfg = study.configs[sname]
+        lines += [
+            f"## {sname}",
+            "",
+            "<details><summary>config</summary>",
+            "",
+            "```json",
+            json.dumps(cfg.model_dump(mode="json"), indent=2),
+            "```",
+            "</details>",
+            "",
+        ]
+        for note in res.notes:
+            lines += [note, ""]
+        if res.metrics:
+            lines += (
+                ["| metric | value |", "|---|---|"]
+                + [f"| {k} | {_fmt(v)} |" for k, v in res.metrics.items()]
+                + [""]
+            )
+        for title, cols, rows in res.tables:
+            lines += [f"**{title}**", "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+            lines += ["| " + " | ".join(_fmt(v) for v in r) + " |" for r in rows] + [""]
+        for title, rel in res.figures:
+            lines += [f"**{title}**", "", f"![{title}]({rel})", ""]
+        all_metrics[sname] = {
+            "metrics": res.metrics,
+            "tables": {t: {"columns": c, "rows": r} for t, c, r in res.tables},
+        }
+    report = run_dir / "report.md"
+    report.write_text("\n".join(lines))
+    metrics = run_dir / "metrics.json"
+    write_json_atomic(metrics, all_metrics)
+    return report, metrics
