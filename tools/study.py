@@ -100,19 +100,24 @@ def stage(
     return deco
 
 
+ORDER = ("preview", "render", "controller", "rollouts", "policy", "tube", "detector", "mitigation", "retrain")
+
+
 def stages() -> dict[str, Stage]:
-    """The registered stages, in run order."""
+    """The registered stages, in run order (``ORDER``)."""
     import tools.stages  # noqa: F401  (registers the stages)
 
-    return dict(_REGISTRY)
+    rank = {n: i for i, n in enumerate(ORDER)}
+    return dict(sorted(_REGISTRY.items(), key=lambda kv: rank.get(kv[0], len(ORDER))))
 
 
 @dataclass(frozen=True)
 class Study:
     name: str
     description: str
-    configs: dict[str, BaseModel]  # in run order
+    configs: dict[str, BaseModel]  # in run order; a swept stage's first variant
     path: Path
+    sweeps: dict[str, list[tuple[str, BaseModel]]] = field(default_factory=dict)  # stage -> (label, config)
 
 
 def load_study(path: str | Path) -> Study:
@@ -133,28 +138,52 @@ def load_study(path: str | Path) -> Study:
     if unknown:
         raise StudyError(f"unknown stage {unknown[0]!r} in {path.name}; valid stages: {', '.join(registry)}.")
     configs: dict[str, BaseModel] = {}
+    sweeps: dict[str, list[tuple[str, BaseModel]]] = {}
     for sname, st in registry.items():
         if sname not in raw:
             continue
-        try:
-            configs[sname] = st.config.model_validate(raw[sname])
-        except ValidationError as err:
-            from airsim.errors import one_line
+        table = dict(raw[sname])
+        sweep = table.pop("sweep", None)
+        variants: list[tuple[str, dict[str, Any]]] = [("", table)]
+        if sweep is not None:
+            if (
+                not isinstance(sweep, dict)
+                or len(sweep) != 1
+                or not isinstance(next(iter(sweep.values())), list)
+            ):
+                raise StudyError(
+                    f"{path.name} [{sname}.sweep] must name one parameter with a list of values; got {sweep!r}."
+                )
+            ((param, values),) = sweep.items()
+            if not values:
+                raise StudyError(
+                    f"{path.name} [{sname}.sweep] `{param}` must list at least one value; got []."
+                )
+            variants = [(f"{param}={v}", {**table, param: v}) for v in values]
+        validated = []
+        for label, body in variants:
+            try:
+                validated.append((label, st.config.model_validate(body)))
+            except ValidationError as err:
+                from airsim.errors import one_line
 
-            raise StudyError(f"{path.name} [{sname}] {one_line(err)}") from None
+                where = f"[{sname}]" + (f" ({label})" if label else "")
+                raise StudyError(f"{path.name} {where} {one_line(err)}") from None
+        configs[sname] = validated[0][1]
+        if sweep is not None:
+            sweeps[sname] = validated
     for sname in configs:
         missing = [n for n in registry[sname].needs if n not in configs]
         if missing:
             raise StudyError(f"stage `{sname}` needs the `{missing[0]}` stage in {path.name}.")
     if not configs:
         raise StudyError(f"{path.name} names no stage; valid stages: {', '.join(registry)}.")
-    return Study(name, description, configs, path)
+    return Study(name, description, configs, path, sweeps)
 
 
-def _key(sname: str, config: BaseModel, upstream_keys: list[str]) -> str:
-    blob = json.dumps(
-        {"stage": sname, "config": config.model_dump(mode="json"), "upstream": upstream_keys}, sort_keys=True
-    )
+def _key(sname: str, configs: list[tuple[str, BaseModel]], upstream_keys: list[str]) -> str:
+    dumped = [[label, c.model_dump(mode="json")] for label, c in configs]
+    blob = json.dumps({"stage": sname, "config": dumped, "upstream": upstream_keys}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
@@ -196,7 +225,8 @@ def run_study(
     forced = set(force or [])
     for sname, cfg in study.configs.items():
         st = registry[sname]
-        key = _key(sname, cfg, [keys[n] for n in st.needs])
+        variants = study.sweeps.get(sname, [("", cfg)])
+        key = _key(sname, variants, [keys[n] for n in st.needs])
         keys[sname] = key
         sdir = run_dir / sname
         record = sdir / "stage.json"
@@ -227,7 +257,11 @@ def run_study(
         sdir.mkdir(parents=True, exist_ok=True)
         console.print(f"[bold]{sname}[/bold]: {st.doc}")
         t0 = time.perf_counter()
-        res = st.run(cfg, Context(run_dir, sdir, {n: results[n] for n in results}))
+        upstream = {n: results[n] for n in results}
+        if sname in study.sweeps:
+            res = _run_sweep(st, variants, run_dir, sdir, upstream, console)
+        else:
+            res = st.run(cfg, Context(run_dir, sdir, upstream))
         res.metrics.setdefault("seconds", round(time.perf_counter() - t0, 2))
         from airsim.datasets.store import write_json_atomic
 
@@ -239,6 +273,41 @@ def run_study(
         ran.append(sname)
     report, metrics = _write_report(study, run_dir, results)
     return StudyRun(run_dir, report, metrics, ran, skipped)
+
+
+def _run_sweep(
+    st: Stage,
+    variants: list[tuple[str, BaseModel]],
+    run_dir: Path,
+    sdir: Path,
+    upstream: dict[str, StageResult],
+    console: Any,
+) -> StageResult:
+    """Run one stage per swept value into ``<stage>/<param=value>/``; the first value feeds later stages."""
+    results = []
+    for label, cfg in variants:
+        console.print(f"  {st.name} {label}")
+        vdir = sdir / label
+        vdir.mkdir(parents=True, exist_ok=True)
+        results.append(st.run(cfg, Context(run_dir, vdir, upstream)))
+    first = results[0]
+    numeric = [k for k, v in first.metrics.items() if isinstance(v, int | float) and not isinstance(v, bool)]
+    rows = [
+        [label, *[r.metrics.get(k, "") for k in numeric]]
+        for (label, _), r in zip(variants, results, strict=True)
+    ]
+    first.tables.insert(
+        0,
+        (
+            f"sweep over {variants[0][0].split('=')[0]} (later stages use {variants[0][0]})",
+            ["variant", *numeric],
+            rows,
+        ),
+    )
+    for (label, _), r in list(zip(variants, results, strict=True))[1:]:
+        first.figures += [(f"{title} ({label})", rel) for title, rel in r.figures]
+    first.notes.insert(0, f"Swept: {', '.join(label for label, _ in variants)}.")
+    return first
 
 
 def _fmt(v: Any) -> str:

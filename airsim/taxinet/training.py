@@ -59,6 +59,13 @@ def features_of(inputs: np.ndarray, arch: str) -> np.ndarray:
     return x.astype(np.float32, copy=False)
 
 
+def split_indices(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(validation rows, training rows) of ``n`` samples: the seeded split ``train`` uses."""
+    n_val = round(n * val_fraction)
+    order = np.random.default_rng(seed).permutation(n)
+    return order[:n_val], order[n_val:]
+
+
 def _rmse(pred: np.ndarray, y: np.ndarray) -> dict[str, float]:
     err = np.sqrt(((pred - y) ** 2).mean(axis=0))
     return {name: float(e) for name, e in zip(OUTPUTS, err, strict=True)}
@@ -112,8 +119,7 @@ def _fit(
         raise ValueError(
             f"`inputs` must hold enough samples for a {cfg.val_fraction} validation split; got {n}."
         )
-    order = np.random.default_rng(seed).permutation(n)
-    val, tr = order[:n_val], order[n_val:]
+    val, tr = split_indices(n, cfg.val_fraction, seed)
     mean, std = y_all[tr].mean(axis=0), np.maximum(y_all[tr].std(axis=0), 1e-6)  # (2,), (2,)
 
     torch.manual_seed(seed)

@@ -134,3 +134,20 @@ def test_the_quickstart_and_paper_studies_parse() -> None:
     for name in ("quickstart", "paper"):
         study = load_study(ROOT / "studies" / f"{name}.toml")
         assert "render" in study.configs
+
+
+def test_a_swept_parameter_runs_once_per_value_with_a_comparison_table(tmp_path: Path) -> None:
+    text = TWO_STAGES.replace("workers = 0\n", "workers = 0\nsweep = { seed = [1, 2] }\n")
+    res = run_study(_write(tmp_path, text), runs=tmp_path / "runs")
+    sdir = res.run_dir / "render"
+    assert (sdir / "seed=1" / "dataset" / "manifest.json").exists() and (sdir / "seed=2" / "dataset").exists()
+    metrics = json.loads(res.metrics.read_text())["render"]
+    table = metrics["tables"]["sweep over seed (later stages use seed=1)"]
+    assert [r[0] for r in table["rows"]] == ["seed=1", "seed=2"]
+    assert "sweep over seed" in res.report.read_text()
+
+
+def test_a_malformed_sweep_is_one_clear_error(tmp_path: Path) -> None:
+    text = TWO_STAGES.replace("workers = 0\n", "workers = 0\nsweep = { seed = 3 }\n")
+    with pytest.raises(StudyError, match=r"\[render.sweep\] must name one parameter with a list"):
+        load_study(_write(tmp_path, text))

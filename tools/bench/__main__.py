@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
-BENCHES = ("sensor", "datasets")
+BENCHES = ("sensor", "datasets", "controller")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,0 +1,109 @@
+"""Many closed-loop rollouts: named policies, chunks of aircraft on the dataset executors, merged.
+
+A policy is named ``true`` (the true-state P-controller), ``gps`` (the noisy-state
+controller, N(0, I) on px and theta, seeded) or a saved controller's path. Each worker keeps
+one sensor and one loaded policy for the whole run; chunks are merged in start order, so
+the result does not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from airsim import rollout
+from airsim.rollout import Trajectories
+
+CHUNK = 64  # aircraft per work item
+_CACHE: dict[Any, Any] = {}
+
+
+def make_policy(name: str, seed: int = 0) -> Any:
+    """``true``, ``gps`` or a saved controller path -> a rollout policy."""
+    from airsim.taxinet import NoisyStateController, TrueStateController, load
+
+    if name == "true":
+        return TrueStateController()
+    if name == "gps":
+        return NoisyStateController(seed=seed)
+    if not (Path(name).exists() or Path(f"{name}.pt").exists() or Path(f"{name}.json").exists()):
+        raise FileNotFoundError(
+            f"`controller` must be 'true', 'gps' or a saved controller; got {name!r} (no such file)."
+        )
+    return load(name)
+
+
+def _chunk(item: tuple[int, str, str, str, np.ndarray, float, tuple[int, int], bool, int]) -> Trajectories:
+    _, policy_name, runway, condition, states, horizon, resolution, frames, seed = item
+    from airsim.sensor import Sensor
+
+    key = ("policy", policy_name, seed)
+    if key not in _CACHE:
+        _CACHE[key] = make_policy(policy_name, seed)
+    policy = _CACHE[key]
+    sensor = None
+    if getattr(policy, "needs_images", True):
+        skey = ("sensor", runway, resolution)
+        if skey not in _CACHE:
+            _CACHE[skey] = Sensor(runway, resolution=resolution)
+        sensor = _CACHE[skey]
+    return rollout.run(policy, runway, condition, states, horizon=horizon, sensor=sensor, keep_frames=frames)
+
+
+def concat(parts: list[Trajectories]) -> Trajectories:
+    """Trajectories of several runs of the same runway, condition and horizon, stacked over aircraft."""
+    first = parts[0]
+    out: dict[str, Any] = {}
+    for f in fields(Trajectories):
+        v = getattr(first, f.name)
+        if f.name in ("states", "controls", "estimates", "alive", "failure_time", "failed", "speed_mps"):
+            out[f.name] = np.concatenate([getattr(p, f.name) for p in parts])
+        elif f.name == "frames":
+            out[f.name] = None if v is None else np.concatenate([p.frames for p in parts])  # type: ignore[misc]
+        else:
+            out[f.name] = v
+    return Trajectories(**out)
+
+
+def run_many(
+    policy: str,
+    runway: str,
+    condition: str,
+    states: np.ndarray,
+    *,
+    horizon: float = 10.0,
+    workers: int = 0,
+    resolution: tuple[int, int] = (360, 200),
+    keep_frames: bool = False,
+    seed: int = 0,
+) -> Trajectories:
+    """Roll out ``policy`` from every state, in chunks of CHUNK aircraft on ``workers`` processes."""
+    from airsim.executors import make_executor
+
+    make_policy(policy, seed)  # fail fast on a bad name, in this process
+    states = np.asarray(states, np.float64)
+    items = [
+        (i, policy, runway, condition, states[s : s + CHUNK], horizon, tuple(resolution), keep_frames, seed)
+        for i, s in enumerate(range(0, len(states), CHUNK))
+    ]
+    results: dict[int, Trajectories] = {}
+    make_executor("local", workers=workers).run(
+        _chunk, items, lambda item, tr: results.__setitem__(item[0], tr)
+    )
+    traj = concat([results[i] for i in range(len(items))])
+    traj.meta.update({"policy": policy, "seed": seed, "resolution": list(resolution)})
+    return traj
+
+
+def parse_start(text: str) -> np.ndarray:
+    """'px,py,theta' -> (1, 3)."""
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) != 3:
+        raise ValueError(f"`--from` must be px,py,theta (m, m, deg); got {text!r}.")
+    return np.array([vals])

@@ -1,0 +1,185 @@
+"""Controllers from rendered datasets: the default training recipe, training and evaluation.
+
+The default recipe (the paper is silent on TaxiNet's training set): the small CNN trained on
+KMWH in the morning, clear and overcast, 6,000 states each (12,000 images at 360x200),
+uniform over the domain. Evening and night are never seen, so the controller degrades
+there for visual reasons; other runways test transfer. TinyTaxiNet (``arch="tiny"``) is
+kept for the verification-style experiments, but on these renders its 8x16 brightest-pixel
+features leave it with ~4 m / 8 deg of error and a steady offset in closed loop, so it is
+not the default.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from airsim.datasets import Dataset, DatasetConfig, StatesSpec
+from airsim.taxinet.networks import architecture
+from airsim.taxinet.storage import load, save
+from airsim.taxinet.training import TrainConfig, split_indices, train
+
+DEFAULT_DATA = DatasetConfig(
+    runways=("KMWH",),
+    conditions=("morning-clear", "morning-overcast"),
+    states=StatesSpec(mode="uniform", n=6000),
+    resolution=(360, 200),
+    seed=0,
+    unit_size=64,
+)
+# per-architecture defaults, measured on 3,000 morning renders of KMWH (2 cores):
+# cnn 20 epochs -> 1.5 m / 3.3 deg in ~60 s; tiny 400 epochs -> 3.8 m / 7.9 deg in ~4 s
+ARCH_DEFAULTS: dict[str, dict[str, float | int]] = {
+    "cnn": {"epochs": 20, "batch_size": 64, "lr": 1e-3},
+    "tiny": {"epochs": 400, "batch_size": 256, "lr": 3e-3},
+}
+DEFAULT_TRAIN = TrainConfig(arch="cnn", seed=0, **ARCH_DEFAULTS["cnn"])  # type: ignore[arg-type]
+
+
+def recipe(
+    arch: str = "cnn",
+    seed: int = 0,
+    epochs: int | None = None,
+    batch_size: int | None = None,
+    lr: float | None = None,
+) -> TrainConfig:
+    """A training config: the architecture's defaults, with any given field overriding them."""
+    architecture(arch)
+    d = dict(ARCH_DEFAULTS.get(arch, ARCH_DEFAULTS["cnn"]))
+    for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr)):
+        if v is not None:
+            d[k] = v
+    return TrainConfig(arch=arch, seed=seed, **d)  # type: ignore[arg-type]
+
+
+def dataset_features(ds: Dataset, arch: str, rows: np.ndarray | None = None) -> np.ndarray:
+    """Network inputs of a dataset's rows, computed batch by batch (the images never all sit in memory)."""
+    a = architecture(arch)
+    parts = [b.images for b in ds.batches(512, rows=rows, transform=a.features)]
+    return np.concatenate(parts) if parts else np.zeros((0, *a.feature_shape), np.float32)
+
+
+def _group_errors(ds: Dataset, rows: np.ndarray, pred: np.ndarray) -> list[dict[str, Any]]:
+    """RMSE of (CTE, HE) per (runway, condition) of ``rows``."""
+    out = []
+    truth = ds.state[rows][:, [0, 2]]
+    for r, rname in enumerate(ds.runways):
+        for c, cname in enumerate(ds.conditions):
+            sel = (ds.runway_index[rows] == r) & (ds.condition_index[rows] == c)
+            if not sel.any():
+                continue
+            err = pred[sel] - truth[sel]
+            rmse = np.sqrt((err**2).mean(axis=0))
+            out.append(
+                {
+                    "runway": rname,
+                    "condition": cname,
+                    "n": int(sel.sum()),
+                    "cte_rmse_m": float(rmse[0]),
+                    "he_rmse_deg": float(rmse[1]),
+                }
+            )
+    return out
+
+
+def train_from_dataset(
+    data: str | Path,
+    out: str | Path,
+    config: TrainConfig = DEFAULT_TRAIN,
+    *,
+    conditions: list[str] | None = None,
+    threads: int | None = None,
+    progress: bool = True,
+) -> tuple[Path, dict[str, Any]]:
+    """Train a controller on a rendered dataset (optionally only its rows of ``conditions``).
+
+    The card holds the recipe, the data's digest, and validation error per runway and condition.
+    """
+    ds = Dataset(data)
+    if not ds.complete:
+        raise ValueError(
+            f"dataset {data} is incomplete; finish it with the same `workbench render` command first."
+        )
+    rows = np.arange(len(ds))
+    if conditions:
+        unknown = [c for c in conditions if c not in ds.conditions]
+        if unknown:
+            raise ValueError(
+                f"`conditions` must be among the dataset's {', '.join(ds.conditions)}; got {unknown[0]!r}."
+            )
+        keep = [ds.conditions.index(c) for c in conditions]
+        rows = rows[np.isin(ds.condition_index, keep)]
+    feats = dataset_features(ds, config.arch, rows=rows)
+    targets = ds.state[rows][:, [0, 2]].astype(np.float64)  # (N, 2): CTE = px [m], HE = theta [deg]
+    if threads is None and config.arch == "tiny":
+        threads = 1  # a 128-16-8-8-2 MLP is fastest on one thread
+    model, metrics = train(feats, targets, **asdict(config), threads=threads, progress=progress)
+    val, _ = split_indices(len(rows), config.val_fraction, config.seed)
+    with torch.inference_mode():
+        pred = model(torch.from_numpy(feats[val])).double().numpy()  # (Nval, 2)
+    card = {
+        "recipe": {
+            "train": asdict(config),
+            "data": ds.manifest["config"],
+            "conditions": conditions or ds.conditions,
+        },
+        "training_data": {"path": str(Path(data).resolve()), "digest": ds.manifest["digest"]},
+        "metrics": {k: v for k, v in metrics.items() if k != "config"},
+        "val_per_condition": _group_errors(ds, rows[np.sort(val)], pred[np.argsort(val)]),
+    }
+    path = save(model, out, card=card)
+    return path, card
+
+
+def evaluate_on_dataset(
+    model_path: str | Path, data: str | Path, figure: str | Path | None = None
+) -> dict[str, Any]:
+    """Prediction error of a controller on every row of a dataset, per runway and condition (+ a PNG)."""
+    ctrl = load(model_path)
+    ds = Dataset(data)
+    rows = np.arange(len(ds))
+    pred = np.concatenate([ctrl.estimate(b.images) for b in ds.batches(512)]) if len(ds) else np.zeros((0, 2))
+    table = _group_errors(ds, rows, pred)
+    result: dict[str, Any] = {"model": str(model_path), "data": str(data), "per_condition": table}
+    if figure is not None:
+        result["figure"] = str(error_map_png(ds, pred, figure))
+    return result
+
+
+def error_map_png(ds: Dataset, pred: np.ndarray, out: str | Path) -> Path:
+    """|CTE error| over (px, theta) for each (runway, condition): where in the state space the network errs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = [
+        (r, c)
+        for r in range(len(ds.runways))
+        for c in range(len(ds.conditions))
+        if ((ds.runway_index == r) & (ds.condition_index == c)).any()
+    ]
+    cols = min(4, len(groups))
+    rows = (len(groups) + cols - 1) // cols
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(3.6 * cols, 3.0 * rows), squeeze=False, sharex=True, sharey=True
+    )
+    err = np.abs(pred[:, 0] - ds.state[:, 0])
+    for ax, (r, c) in zip(axes.flat, groups, strict=False):
+        sel = (ds.runway_index == r) & (ds.condition_index == c)
+        sc = ax.scatter(ds.state[sel, 0], ds.state[sel, 2], c=err[sel], s=6, cmap="magma", vmin=0, vmax=8)
+        ax.set_title(f"{ds.runways[r]} {ds.conditions[c]}", fontsize=9)
+        ax.set_xlabel("px [m]")
+        ax.set_ylabel("theta [deg]")
+    for ax in list(axes.flat)[len(groups) :]:
+        ax.axis("off")
+    fig.colorbar(sc, ax=axes, label="|CTE error| [m]", shrink=0.8)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -1,0 +1,85 @@
+"""Stage `controller`: train TaxiNet on the render stage's dataset, evaluate it on every condition."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from tools.study import Context, StageResult, stage
+
+
+class ControllerStageConfig(BaseModel):
+    """The training recipe (DESIGN: TinyTaxiNet, MSE + Adam) and the conditions it sees."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    arch: str = Field("cnn", description="cnn | tiny (TinyTaxiNet)")
+    seed: int = 0
+    epochs: int | None = Field(
+        None, ge=1, description="default per arch (airsim.taxinet.recipe.ARCH_DEFAULTS)"
+    )
+    batch_size: int | None = Field(None, ge=1)
+    lr: float | None = Field(None, gt=0)
+    train_conditions: tuple[str, ...] = Field(
+        ("morning-clear", "morning-overcast"),
+        min_length=1,
+        description="conditions of the dataset it trains on; the rest are unseen",
+    )
+
+
+@stage("controller", ControllerStageConfig, needs=("render",))
+def run(cfg: ControllerStageConfig, ctx: Context) -> StageResult:
+    """Train the controller on the rendered dataset and measure its prediction error per condition."""
+    from airsim.taxinet.recipe import evaluate_on_dataset, recipe, train_from_dataset
+
+    data = ctx.artifact("render", "dataset")
+    tc = recipe(cfg.arch, seed=cfg.seed, epochs=cfg.epochs, batch_size=cfg.batch_size, lr=cfg.lr)
+    path, card = train_from_dataset(data, ctx.stage_dir / "model", tc, conditions=list(cfg.train_conditions))
+    ev = evaluate_on_dataset(path, data, figure=ctx.stage_dir / "errors.png")
+    res = StageResult(artifacts={"model": str(path.relative_to(ctx.run_dir))})
+    m = card["metrics"]
+    res.metrics.update(
+        arch=cfg.arch,
+        n_train=m["n_train"],
+        val_cte_rmse_m=round(m["val_rmse"]["cte_m"], 3),
+        val_he_rmse_deg=round(m["val_rmse"]["he_deg"], 3),
+        constant_predictor_cte_m=round(m["baseline_rmse"]["cte_m"], 3),
+        constant_predictor_he_deg=round(m["baseline_rmse"]["he_deg"], 3),
+        train_seconds=round(m["seconds"], 1),
+    )
+    seen = set(cfg.train_conditions)
+    res.tables.append(
+        (
+            "validation error (held-out rows of the training conditions)",
+            ["runway", "condition", "n", "CTE RMSE [m]", "HE RMSE [deg]"],
+            [
+                [r["runway"], r["condition"], r["n"], r["cte_rmse_m"], r["he_rmse_deg"]]
+                for r in card["val_per_condition"]
+            ],
+        )
+    )
+    res.tables.append(
+        (
+            "prediction error on every row (training rows included for seen conditions)",
+            ["runway", "condition", "seen in training", "n", "CTE RMSE [m]", "HE RMSE [deg]"],
+            [
+                [
+                    r["runway"],
+                    r["condition"],
+                    r["condition"] in seen,
+                    r["n"],
+                    r["cte_rmse_m"],
+                    r["he_rmse_deg"],
+                ]
+                for r in ev["per_condition"]
+            ],
+        )
+    )
+    for r in ev["per_condition"]:
+        res.metrics[f"cte_rmse_m[{r['condition']}]"] = round(r["cte_rmse_m"], 3)
+    res.figures.append(
+        (
+            "|CTE error| over (px, theta) per condition",
+            str((ctx.stage_dir / "errors.png").relative_to(ctx.run_dir)),
+        )
+    )
+    return res
