@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from airsim import rollout
 from airsim.taxinet import VisionController, tiny_features, train
 
 
@@ -31,11 +32,24 @@ def test_tiny_taxinet_beats_the_constant_predictor_and_repeats_with_its_seed(ren
     assert np.allclose(est, model(torch.from_numpy(feats[:5])).detach().numpy(), atol=1e-6)
 
 
-def test_cnn_trained_on_images_beats_the_constant_predictor(renders: tuple) -> None:
+@pytest.fixture(scope="module")
+def cnn(renders: tuple) -> tuple:
     images, targets = renders
-    _, metrics = train(images, targets, arch="cnn", seed=0, epochs=24, threads=1, progress=True)
+    return train(images, targets, arch="cnn", seed=0, epochs=24, threads=1, progress=True)
+
+
+def test_cnn_trained_on_images_beats_the_constant_predictor(cnn: tuple) -> None:
+    _, metrics = cnn
     val, base = metrics["val_rmse"], metrics["baseline_rmse"]
     assert val["cte_m"] < 0.5 * base["cte_m"] and val["he_deg"] < 0.5 * base["he_deg"], metrics
+
+
+def test_the_trained_cnn_keeps_near_centre_starts_on_the_runway_with_vision_in_the_loop(sensors: dict, cnn: tuple) -> None:
+    model, metrics = cnn
+    starts = np.array([[2.0, 110.0, 0.0], [-2.0, 130.0, 5.0], [0.0, 150.0, -5.0]])
+    traj = rollout.run(VisionController(model), "KMWH", "morning-clear", starts, horizon=10.0, sensor=sensors["KMWH"])
+    assert not traj.failed.any(), (traj.final_states, metrics["val_rmse"])
+    assert np.abs(traj.final_states[:, 0]).max() < 5.0  # it ends near the centreline
 
 
 def test_bad_training_arguments_are_one_line_errors(renders: tuple) -> None:
