@@ -23,6 +23,17 @@ from airsim.scene import NIGHT_GROUP, SHADOW_GROUP, SHADOW_MAX_TRIANGLES, Scene,
 log = logging.getLogger(__name__)
 
 
+SHADOW_HEADING_STEP_CENTIDEG = (
+    25  # the shadow's heading is rounded to 0.25 deg (6 cm at the tip of a 15 m shadow)
+)
+
+
+def _shadow_heading_key(theta_deg: float | np.ndarray) -> np.ndarray:
+    """Heading rounded to the shadow's step, in 0.01 deg."""
+    step = SHADOW_HEADING_STEP_CENTIDEG
+    return np.round(np.asarray(theta_deg) * 100 / step).astype(np.int64) * step
+
+
 def as_states(states: Iterable[float] | Iterable[Iterable[float]] | np.ndarray) -> np.ndarray:
     """Validate states as an (N, 3) float64 array of (px [m], py [m], theta [deg])."""
     arr = np.asarray(states, np.float64)
@@ -130,8 +141,8 @@ class Sensor:
         d.mocap_pos[self._shadow_mocap] = (-px, py, 0.0)
         assert self._lighting is not None
         if self._lighting.shadow_alpha > 0:
-            # heading rounded to 0.25 deg (6 cm at the tip of a 15 m shadow), so shapes come from a cache
-            key = (round(theta_deg * 4) * 25, self._lighting.sun_dir)
+            step = SHADOW_HEADING_STEP_CENTIDEG
+            key = (round(theta_deg * 100 / step) * step, self._lighting.sun_dir)  # as _shadow_heading_key
             if key != self._shadow_key:
                 self._upload_shadow(shadow.triangles(*key))
                 self._shadow_key = key
@@ -165,7 +176,11 @@ class Sensor:
         """The camera image (H, W, 3) uint8 at ``state = (px, py, theta_deg)`` under ``cond``."""
         ((px, py, th),) = as_states(state)
         self.set_condition(cond)
-        self._place(px, py, th)
+        return self._render_one(px, py, th, out)
+
+    def _render_one(self, px: float, py: float, theta_deg: float, out: np.ndarray | None) -> np.ndarray:
+        """Pose, draw, read back and haze one image (the condition is already set)."""
+        self._place(px, py, theta_deg)
         self.renderer.update_scene(self.data, camera=self._cam, scene_option=self._option)
         img = self.renderer.render(out=out)
         return self._haze(img)
@@ -209,12 +224,18 @@ class Sensor:
     def render_batch(
         self, states: Iterable[Iterable[float]] | np.ndarray, cond: str | Condition
     ) -> np.ndarray:
-        """Images (N, H, W, 3) uint8 of every state under one condition."""
+        """Images (N, H, W, 3) uint8 of every state under one condition.
+
+        States are visited in order of heading, so consecutive renders share the shadow mesh
+        (it depends on the heading only); each image is the one ``render`` gives for its state.
+        """
         arr = as_states(states)
         w, h = self.scene.camera.resolution
         out = np.empty((len(arr), h, w, 3), np.uint8)
-        for i, s in enumerate(arr):
-            self.render(s, cond, out=out[i])
+        self.set_condition(cond)
+        for i in np.argsort(_shadow_heading_key(arr[:, 2]), kind="stable"):
+            px, py, th = arr[i]
+            self._render_one(float(px), float(py), float(th), out[i])
         return out
 
     @property

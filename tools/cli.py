@@ -314,9 +314,27 @@ def view(
     out: Path = typer.Option(None, "--out", help="where to write the .rrd"),
     spawn: bool = typer.Option(False, "--spawn", help="open the rerun viewer (needs a display)"),
 ) -> None:
-    """Write a rerun recording of trajectories (and open the viewer where a display exists)."""
+    """Write a rerun recording of trajectories (and open the viewer where a display exists).
+
+    TARGET is a trajectories folder, an .rrd, or a run folder: then every trajectories folder in
+    it gets its recording.
+    """
+    import json
+
     from tools.rerun_log import view as rr_view
 
+    target = Path(target)
+    if target.is_dir() and not (target / "manifest.json").exists():
+        found = sorted(
+            p.parent
+            for p in target.rglob("manifest.json")
+            if json.loads(p.read_text()).get("schema", "").startswith("trajectories")
+        )
+        if not found:
+            raise UserError(f"{target} holds no trajectories (no trajectories manifest.json below it).")
+        for d in found:
+            console.print(f"recording: {rr_view(d, spawn=False)}")
+        return
     path = rr_view(target, out=out, spawn=spawn)
     console.print(f"recording: {path}")
 

@@ -6,7 +6,6 @@ Targets (2 cores): >= 0.85x the bare rate per worker; peak memory flat in N.
 
 from __future__ import annotations
 
-import resource
 import shutil
 import subprocess
 import sys
@@ -35,37 +34,44 @@ def _bare_rate(resolution: tuple[int, int], conditions: list[str]) -> float:
     return float(np.mean(rates))
 
 
+_WRAPPER = """
+import resource, subprocess, sys
+rc = subprocess.run(sys.argv[1:], capture_output=True).returncode
+print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, rc)
+"""
+
+
 def _render(n: int, workers: int, out: Path, resolution: str, conditions: str) -> tuple[float, float]:
-    """Run `workbench render` in a subprocess; returns (seconds, peak RSS MB of any one of its processes)."""
+    """Run `workbench render` under a fresh wrapper process; returns (seconds, peak RSS MB of its largest process).
+
+    The wrapper's RUSAGE_CHILDREN covers the render's driver and its pool workers and nothing else.
+    """
     shutil.rmtree(out, ignore_errors=True)
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    cmd = [
+        sys.executable,
+        "-m",
+        "tools.cli",
+        "render",
+        "--runway",
+        "KMWH",
+        "--conditions",
+        conditions,
+        "--n",
+        str(n),
+        "--resolution",
+        resolution,
+        "--workers",
+        str(workers),
+        "--out",
+        str(out),
+    ]
     t = time.perf_counter()
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "tools.cli",
-            "render",
-            "--runway",
-            "KMWH",
-            "--conditions",
-            conditions,
-            "--n",
-            str(n),
-            "--resolution",
-            resolution,
-            "--workers",
-            str(workers),
-            "--out",
-            str(out),
-        ],
-        check=True,
-        capture_output=True,
-        text=True,
-    )
+    res = subprocess.run([sys.executable, "-c", _WRAPPER, *cmd], capture_output=True, text=True, check=True)
     seconds = time.perf_counter() - t
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return seconds, max(peak, before) / 1024.0
+    peak_kb, rc = res.stdout.split()
+    if rc != "0":
+        raise RuntimeError(f"render failed: {' '.join(cmd)}")
+    return seconds, int(peak_kb) / 1024.0
 
 
 def run(quick: bool = False) -> dict[str, Any]:

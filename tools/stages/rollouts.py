@@ -50,6 +50,10 @@ def run(cfg: RolloutStageConfig, ctx: Context) -> StageResult:
         out = ctx.stage_dir / cond
         traj.save(out)
         png = traj.top_view_png(out / "top_view.png")
+        from tools.rerun_log import recording_of
+
+        rrd = recording_of(out)  # `rerun FILE` shows the paths, poses, controls and estimates on a timeline
+        res.artifacts[f"recording[{cond}]"] = str(rrd.relative_to(ctx.run_dir))
         both = traj.failed & truth.failed
         rows.append(
             [

@@ -44,10 +44,14 @@ def test_cnn_trained_on_images_beats_the_constant_predictor(cnn: tuple) -> None:
     assert val["cte_m"] < 0.5 * base["cte_m"] and val["he_deg"] < 0.5 * base["he_deg"], metrics
 
 
-def test_the_trained_cnn_keeps_near_centre_starts_on_the_runway_with_vision_in_the_loop(sensors: dict, cnn: tuple) -> None:
+def test_the_trained_cnn_keeps_near_centre_starts_on_the_runway_with_vision_in_the_loop(
+    sensors: dict, cnn: tuple
+) -> None:
     model, metrics = cnn
     starts = np.array([[2.0, 110.0, 0.0], [-2.0, 130.0, 5.0], [0.0, 150.0, -5.0]])
-    traj = rollout.run(VisionController(model), "KMWH", "morning-clear", starts, horizon=10.0, sensor=sensors["KMWH"])
+    traj = rollout.run(
+        VisionController(model), "KMWH", "morning-clear", starts, horizon=10.0, sensor=sensors["KMWH"]
+    )
     assert not traj.failed.any(), (traj.final_states, metrics["val_rmse"])
     assert np.abs(traj.final_states[:, 0]).max() < 5.0  # it ends near the centreline
 
