@@ -131,7 +131,7 @@ def test_cli_reports_a_bad_study_in_one_line(tmp_path: Path) -> None:
 
 
 def test_the_quickstart_and_paper_studies_parse() -> None:
-    for name in ("quickstart", "paper"):
+    for name in ("quickstart", "paper", "controller"):
         study = load_study(ROOT / "studies" / f"{name}.toml")
         assert "render" in study.configs
 
