@@ -27,7 +27,7 @@ from airsim.environment import Condition
 from airsim.runway_specs import RunwaySpec
 from airsim.sensor import Sensor, as_states
 
-Policy = Callable[[np.ndarray, np.ndarray | None], np.ndarray]
+Policy = Callable[[Any, Any], np.ndarray]  # (states (N, 3) or None, images (N, H, W, 3) or None) -> u (N,)
 SCHEMA = "trajectories/1"
 _ARRAYS = ("times", "states", "controls", "estimates", "alive", "failure_time", "failed", "speed_mps")
 

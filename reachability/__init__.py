@@ -1,3 +1,40 @@
-"""Neural reachable tubes (arrives with the tubes issue)."""
+"""Reachable tubes of a sampled closed-loop policy: DeepReach NRTs, a grid reference, queries, verification.
 
-__all__: list[str] = []
+```python
+samples = reachability.sample_state_policy(policy, "KMWH", ["morning-clear"])   # or PolicySamples(...)
+tube = reachability.train(samples, reachability.TrainConfig())                 # the NRT
+ref = reachability.grid_brt(samples)                                            # the grid reference
+tube.compare(ref, "morning-clear")                                              # iou, false_safe, ...
+reachability.verify(tube, policy, conditions=["morning-clear"], n=1000)         # rollouts, CP bounds
+```
+"""
+
+from reachability.deepreach import TrainConfig, hjb_residual, train
+from reachability.domain import ConditionTable, Domain
+from reachability.grid import GridBRT, grid_brt
+from reachability.policy_field import PolicyField
+from reachability.samples import PolicySamples, sample_state_policy
+from reachability.sets import ReachableSet
+from reachability.stats import clopper_pearson, clopper_pearson_upper
+from reachability.tube import Tube
+from reachability.verify import ConditionCheck, Verification, verify
+
+__all__ = [
+    "ConditionCheck",
+    "ConditionTable",
+    "Domain",
+    "GridBRT",
+    "PolicyField",
+    "PolicySamples",
+    "ReachableSet",
+    "TrainConfig",
+    "Tube",
+    "Verification",
+    "clopper_pearson",
+    "clopper_pearson_upper",
+    "grid_brt",
+    "hjb_residual",
+    "sample_state_policy",
+    "train",
+    "verify",
+]

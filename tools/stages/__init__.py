@@ -1,6 +1,3 @@
-"""The study stages, registered in run order: each module is one stage."""
+"""The study stages; each module is one stage (run order is `tools.study.ORDER`)."""
 
-from tools.stages import controller, preview, render, rollouts  # noqa: F401
-
-# registration order is run order: preview, render, controller, rollouts (imports above are
-# alphabetical, so the registry is sorted by `ORDER` in tools.study)
+from tools.stages import controller, policy, preview, render, rollouts, tube  # noqa: F401

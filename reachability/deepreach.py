@@ -1,0 +1,319 @@
+"""DeepReach for a fixed policy: fit ``V(x, d, t)`` to the avoid HJB variational inequality.
+
+With ``t`` the time to go (``V(x, d, 0) = l(x)``; the paper's real time ``s = T - t``, so its
+``D_s V = -D_t V``), the value of the closed loop ``x' = f(x, u(x, d))`` is
+``V(x, d, t) = min over tau in [0, t] of l(x(tau))`` and solves::
+
+    0 = min{ grad_x V . f(x, u(x, d)) - D_t V,  l(x) - V }            (HJB-VI, avoid, no control)
+
+The policy enters only through ``u`` from the ``PolicyField`` of the samples (no optimisation
+over controls). The loss on a batch of uniform points ``(x, d, t)`` is::
+
+    L = L_ham + lambda L_init,   L_ham = mean |min{grad_x V . f - D_t V, l - V}|,
+                                 L_init = mean |V(x, d, 0) - l(x)|      (vanilla form only)
+
+with input gradients from ``torch.autograd.grad``. Training first fits ``t = 0``
+(``pretrain_fraction`` of the iterations), then grows ``t_max`` linearly from 0 to ``T`` over
+``curriculum_fraction`` of the rest, sampling ``t ~ U[0, t_max]``, then trains on ``[0, T]``.
+Checkpoints every ``checkpoint_every`` steps hold the weights, Adam's state, the sampler's
+generator and the loss history, so ``train(..., resume=True)`` continues a run exactly.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from airsim import dynamics
+from airsim.datasets.store import code_version
+from reachability.policy_field import PolicyField
+from reachability.samples import PolicySamples
+from reachability.tube import Tube
+from reachability.value_net import FORMS, Architecture, Form, Normalisation, ValueNet
+
+CHECKPOINTS = "checkpoints"
+_KEEP = 2  # checkpoint files kept in the output folder
+_RESUMABLE = ("iterations", "checkpoint_every")  # fields a resumed run may change
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters of one DeepReach run; every field is recorded in the tube's card."""
+
+    hidden: int = 128  # units per hidden layer (paper 512; 3 x 128 is the 2-core CPU default)
+    layers: int = 3  # hidden layers
+    form: Form = "exact"  # "exact": V = l + (t/T) s NN (no boundary loss); "vanilla": V = s NN
+    omega0: float = 30.0  # SIREN frequency
+    iterations: int = 1000  # Adam steps in all (pretraining + curriculum + full horizon)
+    points: int = 8192  # collocation points (x, d, t) per step
+    lr: float = 1e-3  # Adam learning rate
+    lr_final_fraction: float = 0.1  # cosine decay of the learning rate to this fraction of `lr`
+    pretrain_fraction: float = 0.05  # of the iterations at t = 0
+    curriculum_fraction: float = 0.6  # of the remaining iterations over which t_max grows 0 -> T
+    init_weight: float = 10.0  # lambda of L_init (vanilla form only)
+    init_points_fraction: float = 0.1  # of each batch at t = 0 after pretraining (vanilla form only)
+    seed: int = 0  # weights and collocation points
+    device: str = "cpu"  # "cpu", or "cuda" where one is present
+    checkpoint_every: int = 500  # steps between checkpoints (with an output folder)
+
+    def __post_init__(self) -> None:
+        for name in ("hidden", "layers", "iterations", "points", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"`{name}` must be >= 1; got {getattr(self, name)}.")
+        if self.form not in FORMS:
+            raise ValueError(f"`form` must be one of {', '.join(FORMS)}; got {self.form!r}.")
+        for name in ("pretrain_fraction", "curriculum_fraction", "init_points_fraction", "lr_final_fraction"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"`{name}` must be in [0, 1]; got {v}.")
+        if not self.lr > 0 or self.init_weight < 0:
+            raise ValueError(f"`lr` must be > 0 and `init_weight` >= 0; got {self.lr}, {self.init_weight}.")
+        if self.device != "cpu" and not self.device.startswith("cuda"):
+            raise ValueError(f"`device` must be 'cpu' or 'cuda[:i]'; got {self.device!r}.")
+
+    @property
+    def architecture(self) -> Architecture:
+        return Architecture(hidden=self.hidden, layers=self.layers, form=self.form, omega0=self.omega0)
+
+    def t_max(self, step: int, horizon_s: float) -> float:
+        """Largest time to go [s] sampled at ``step`` (0-based): 0 in pretraining, then the linear curriculum."""
+        pre = round(self.pretrain_fraction * self.iterations)
+        if step < pre:
+            return 0.0
+        ramp = self.curriculum_fraction * (self.iterations - pre)
+        return horizon_s if ramp <= 0 else horizon_s * min(1.0, (step - pre + 1) / ramp)
+
+    def lr_at(self, step: int) -> float:
+        """Cosine decay from ``lr`` to ``lr_final_fraction * lr`` over the iterations."""
+        c = 0.5 * (1 + np.cos(np.pi * min(step / max(self.iterations - 1, 1), 1.0)))
+        return float(self.lr * (self.lr_final_fraction + (1 - self.lr_final_fraction) * c))
+
+
+def resolve_device(device: str) -> torch.device:
+    """The torch device of ``device``; 'cuda' without a CUDA device is an error, not a silent CPU run."""
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(
+            f"`device` must name a present device; got {device!r} but no CUDA device is available."
+        )
+    return torch.device(device)
+
+
+def hjb_residual(
+    model: ValueNet,
+    field: PolicyField,
+    params: torch.Tensor,
+    states: torch.Tensor,
+    t: torch.Tensor,
+    cond: torch.Tensor,
+    create_graph: bool = False,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``r = min{grad_x V . f(x, u(x, d)) - D_t V, l(x) - V}`` (B,) [m/s, m] and ``V`` (B,) [m].
+
+    ``states`` (B, 3) raw (px m, py m, theta deg), ``t`` (B,) time to go [s], ``cond`` (B,)
+    condition indices into ``params`` (C, k). ``r = 0`` where V solves the HJB-VI.
+    """
+    x = states.detach().requires_grad_(True)  # (B, 3)
+    tt = t.detach().requires_grad_(True)  # (B,)
+    v = model(x, tt, params[cond])  # (B,)
+    dv_dx, dv_dt = torch.autograd.grad(v.sum(), (x, tt), create_graph=create_graph)  # (B, 3), (B,)
+    with torch.no_grad():
+        u = field(x.detach(), cond).to(x.dtype)  # (B,) [rad/s]
+        fx = dynamics.f(x.detach(), u)  # (B, 3) [m/s, m/s, deg/s]
+        margin = dynamics.failure_margin(x.detach(), model.norm.half_width_m)  # (B,) l(x) [m]
+    ham = (dv_dx * fx).sum(dim=-1)  # (B,) grad_x V . f
+    return torch.minimum(ham - dv_dt, margin - v), v
+
+
+def sample_points(
+    field: PolicyField, n: int, t_max: float, gen: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Uniform collocation points: states (n, 3) over the domain, times (n,) in [0, t_max], conditions (n,)."""
+    lo = torch.from_numpy(field.domain.lower).float()
+    hi = torch.from_numpy(field.domain.upper).float()
+    x = lo + (hi - lo) * torch.rand(n, 3, generator=gen)  # (n, 3)
+    t = t_max * torch.rand(n, generator=gen)  # (n,)
+    c = torch.randint(len(field.table), (n,), generator=gen)  # (n,)
+    return x, t, c
+
+
+def _data_hash(policy: PolicySamples | PolicyField) -> str:
+    if isinstance(policy, PolicySamples):
+        return policy.content_hash()
+    return hashlib.sha256(policy.values.cpu().numpy().tobytes()).hexdigest()
+
+
+def _last_checkpoint(out: Path) -> Path | None:
+    files = sorted((out / CHECKPOINTS).glob("checkpoint-*.pt")) if (out / CHECKPOINTS).is_dir() else []
+    return files[-1] if files else None
+
+
+def _save_checkpoint(out: Path, state: dict[str, Any], step: int) -> None:
+    d = out / CHECKPOINTS
+    d.mkdir(parents=True, exist_ok=True)
+    tmp = d / f".checkpoint-{step:07d}.pt.tmp"
+    torch.save(state, tmp)
+    tmp.replace(d / f"checkpoint-{step:07d}.pt")
+    for old in sorted(d.glob("checkpoint-*.pt"))[:-_KEEP]:
+        old.unlink(missing_ok=True)
+
+
+def train(
+    policy: PolicySamples | PolicyField,
+    config: TrainConfig | None = None,
+    out: str | Path | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    stop_at: int | None = None,
+) -> Tube:
+    """Train the NRT of a sampled policy; returns the ``Tube`` (also saved into ``out`` when given).
+
+    ``out`` holds ``checkpoints/checkpoint-<step>.pt`` and, at the end, the tube (``model.pt``,
+    ``card.json``). ``resume=True`` continues from the last checkpoint there (its config must
+    equal ``config`` but for ``iterations`` and ``checkpoint_every``); without one it starts
+    afresh. ``stop_at`` ends the run after that many steps in all (the schedule still follows
+    ``config.iterations``), e.g. to split a long run.
+    """
+    cfg = config or TrainConfig()
+    device = resolve_device(cfg.device)
+    field = (policy if isinstance(policy, PolicyField) else PolicyField.from_samples(policy)).to(device)
+    domain, table = field.domain, field.table
+    T = domain.horizon_s
+    torch.manual_seed(cfg.seed)
+    model = ValueNet(
+        replace(cfg.architecture, n_params=table.params.shape[1]), Normalisation.of(domain, table)
+    ).to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    params = torch.from_numpy(table.params).to(device)  # (C, k)
+    history: list[list[float]] = []  # rows (step, L_ham, L_init, t_max)
+    start, elapsed0 = 0, 0.0
+    out_dir = Path(out) if out is not None else None
+    if resume and out_dir is not None and (ckpt := _last_checkpoint(out_dir)) is not None:
+        state = torch.load(ckpt, map_location=device, weights_only=True)
+        saved = dict(state["config"])
+        mine = asdict(cfg)
+        diff = [k for k in mine if k not in _RESUMABLE and saved.get(k) != mine[k]]
+        if diff:
+            k = diff[0]
+            raise ValueError(
+                f"`config.{k}` must equal the checkpoint's to resume ({ckpt.name}: {saved.get(k)!r}); got {mine[k]!r}."
+            )
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        gen.set_state(state["generator"])
+        history = [list(map(float, r)) for r in state["history"].tolist()]
+        start, elapsed0 = int(state["step"]), float(state["elapsed_s"])
+    end = cfg.iterations if stop_at is None else min(cfg.iterations, int(stop_at))
+    pre = round(cfg.pretrain_fraction * cfg.iterations)
+    n_init = round(cfg.init_points_fraction * cfg.points) if cfg.form == "vanilla" else 0
+    l_ham = l_init = torch.zeros(())
+    t0 = time.perf_counter()
+
+    def checkpoint(step: int) -> None:
+        if out_dir is None:
+            return
+        _save_checkpoint(
+            out_dir,
+            {
+                "model": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "generator": gen.get_state(),
+                "history": torch.tensor(history, dtype=torch.float64).reshape(-1, 4),
+                "step": step,
+                "elapsed_s": elapsed0 + time.perf_counter() - t0,
+                "config": asdict(cfg),
+            },
+            step,
+        )
+
+    columns = (
+        TextColumn("[bold]NRT[/]"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn(
+            "L_ham {task.fields[ham]:.4f}  L_init {task.fields[init]:.4f}  t_max {task.fields[tmax]:.1f} s"
+        ),
+        TimeRemainingColumn(),
+    )
+    model.train()
+    with Progress(*columns, disable=not progress, transient=True) as bar:
+        task = bar.add_task("train", total=cfg.iterations, completed=start, ham=0.0, init=0.0, tmax=0.0)
+        for step in range(start, end):
+            for g in opt.param_groups:
+                g["lr"] = cfg.lr_at(step)
+            t_max = cfg.t_max(step, T)
+            x, t, c = sample_points(field, cfg.points, t_max, gen)  # (P, 3), (P,), (P,)
+            x, t, c = x.to(device), t.to(device), c.to(device)
+            if n_init and step >= pre:
+                t[:n_init] = 0.0
+            r, v = hjb_residual(model, field, params, x, t, c, create_graph=True)  # (P,), (P,)
+            l_ham = r.abs().mean()
+            if cfg.form == "vanilla":
+                at0 = t == 0
+                margin = dynamics.failure_margin(x, domain.half_width_m)  # (P,) l(x)
+                l_init = (v[at0] - margin[at0]).abs().mean() if at0.any() else torch.zeros((), device=device)
+                loss = l_ham + cfg.init_weight * l_init
+            else:
+                loss = l_ham
+            opt.zero_grad(set_to_none=True)
+            loss.backward()  # type: ignore[no-untyped-call]
+            opt.step()
+            history.append([float(step), float(l_ham.detach()), float(l_init.detach()), t_max])
+            if (step + 1) % 10 == 0 or step + 1 == end:
+                bar.update(task, completed=step + 1, ham=history[-1][1], init=history[-1][2], tmax=t_max)
+            if (step + 1) % cfg.checkpoint_every == 0 and step + 1 < end:
+                checkpoint(step + 1)
+    if end > start:
+        checkpoint(end)
+    model.eval()
+    elapsed = elapsed0 + time.perf_counter() - t0
+    tube = Tube(model, domain, table)
+    tube.card = {
+        "training": {
+            "config": asdict(cfg),
+            "data_sha256": _data_hash(policy),
+            "policy": policy.config.get("policy") if isinstance(policy, PolicySamples) else None,
+            "steps_done": end,
+            "train_time_s": round(elapsed, 3),
+        },
+        "metrics": {**_final_losses(history), **residual_metrics(tube, field, seed=cfg.seed + 1)},
+        "code_version": code_version(),
+    }
+    if out_dir is not None and end == cfg.iterations:
+        tube.save(out_dir)
+    return tube
+
+
+def _final_losses(history: list[list[float]], last: int = 50) -> dict[str, float]:
+    if not history:
+        return {}
+    h = np.asarray(history[-last:])
+    return {"loss_ham": float(h[:, 1].mean()), "loss_init": float(h[:, 2].mean())}
+
+
+def residual_metrics(tube: Tube, field: PolicyField, n: int = 16384, seed: int = 1) -> dict[str, float]:
+    """HJB-VI residual ``|r|`` on ``n`` fresh uniform points with ``t ~ U[0, T]``: mean, 95th percentile, max."""
+    gen = torch.Generator().manual_seed(seed)
+    device = next(tube.model.parameters()).device
+    field = field.to(device)
+    x, t, c = sample_points(field, n, tube.domain.horizon_s, gen)
+    params = torch.from_numpy(tube.table.params).to(device)
+    r, _ = hjb_residual(tube.model, field, params, x.to(device), t.to(device), c.to(device))
+    a = r.detach().abs().double().cpu().numpy()
+    return {
+        "residual_mean": float(a.mean()),
+        "residual_p95": float(np.quantile(a, 0.95)),
+        "residual_max": float(a.max()),
+    }
+
+
+def config_fields() -> list[str]:
+    """Names of the ``TrainConfig`` fields (for CLIs and study files)."""
+    return [f.name for f in fields(TrainConfig)]

@@ -1,0 +1,116 @@
+"""Queries shared by every reachable tube: value, membership, slices, volumes and agreement.
+
+A tube answers ``V(x, d)`` [m] at the horizon ``T`` for states ``x`` in its domain and the
+conditions ``d`` of its table; the tube (the states that leave the runway within ``T``) is::
+
+    NRT(d) = {x : V(x, d) <= 0}
+
+Volumes and comparisons are midpoint sums over a regular grid of cells: the fraction of cell
+centres inside the tube. Comparisons count only initially safe states ``|px| < B``: the
+failure set itself lies in every tube and would inflate agreement.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from reachability.domain import ConditionTable, Domain
+
+Condition = str | Sequence[float] | np.ndarray
+VOLUME_CELLS = (120, 8, 120)  # (px, py, theta) cells of the midpoint sums (0.25 m x 25 m x 0.5 deg on KMWH)
+
+
+def midpoints(lo: float, hi: float, n: int) -> np.ndarray:
+    """Centres (n,) of n equal cells over [lo, hi]."""
+    if n < 1:
+        raise ValueError(f"`n` must be >= 1 cells; got {n}.")
+    return lo + (np.arange(n) + 0.5) * (hi - lo) / n
+
+
+class ReachableSet(ABC):
+    """A tube over ``domain`` for the conditions of ``table``: subclasses give ``V`` at the horizon."""
+
+    domain: Domain
+    table: ConditionTable
+
+    @abstractmethod
+    def _values(self, states: np.ndarray, row: int) -> np.ndarray:
+        """V (N,) [m] at states (N, 3) float64 inside the domain, for condition row ``row``."""
+
+    @property
+    def conditions(self) -> list[str]:
+        return list(self.table.names)
+
+    def value(self, states: Any, condition: Condition) -> np.ndarray:
+        """``V(x, d)`` (N,) [m] at ``T`` of states (N, 3) (px m, py m, theta deg); <= 0 inside the tube."""
+        row = self.table.index(condition)
+        x = self.domain.check(states)
+        return self._values(x, row)
+
+    def contains(self, states: Any, condition: Condition) -> np.ndarray:
+        """Whether states (N, 3) lie in the tube, ``V <= 0`` (bool (N,)): they leave the runway within T."""
+        return self.value(states, condition) <= 0.0
+
+    def slice(
+        self, condition: Condition, py: float = 110.0, n_px: int = 121, n_theta: int = 121
+    ) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+        """``V`` over the (px, theta) plane at down-track ``py`` [m].
+
+        Returns ``values (n_theta, n_px)`` with ``values[i, j] = V(px_j, py, theta_i)`` on
+        ``px_j = linspace(-X, X, n_px)``, ``theta_i = linspace(th_min, th_max, n_theta)``, and
+        ``extent = (px_min, px_max, th_min, th_max)``.
+        """
+        if n_px < 2 or n_theta < 2:
+            raise ValueError(f"`n_px` and `n_theta` must be >= 2; got {n_px}, {n_theta}.")
+        X = self.domain.domain_half_width_m
+        t0, t1 = self.domain.theta_range_deg
+        px, th = np.linspace(-X, X, n_px), np.linspace(t0, t1, n_theta)
+        T, P = np.meshgrid(th, px, indexing="ij")  # (n_theta, n_px)
+        states = np.stack([P.ravel(), np.full(P.size, float(py)), T.ravel()], axis=1)
+        return self.value(states, condition).reshape(n_theta, n_px), (-X, X, t0, t1)
+
+    def cell_centres(self, cells: Sequence[int] = VOLUME_CELLS, safe_start: bool = False) -> np.ndarray:
+        """Centres (M, 3) of the (px, py, theta) cells of the domain, or of its part ``|px| < B``."""
+        nx, ny, nt = (int(n) for n in cells)
+        half = self.domain.half_width_m if safe_start else self.domain.domain_half_width_m
+        axes = (
+            midpoints(-half, half, nx),
+            midpoints(*self.domain.py_range_m, ny),
+            midpoints(*self.domain.theta_range_deg, nt),
+        )
+        mesh = np.meshgrid(*axes, indexing="ij")
+        return np.stack([m.ravel() for m in mesh], axis=1)
+
+    def volume(self, condition: Condition, n: Sequence[int] = VOLUME_CELLS) -> float:
+        """Fraction of the domain in the tube: ``mean over cell centres of [V <= 0]`` on ``n`` cells."""
+        return float(self.contains(self.cell_centres(n), condition).mean())
+
+    def volume_safe_start(self, condition: Condition, n: Sequence[int] = VOLUME_CELLS) -> float:
+        """Fraction of the initially safe states ``|px| < B`` that leave the runway within T."""
+        return float(self.contains(self.cell_centres(n, safe_start=True), condition).mean())
+
+    def compare(
+        self, other: ReachableSet, condition: Condition, n: Sequence[int] = VOLUME_CELLS
+    ) -> dict[str, float]:
+        """Agreement with a reference tube ``other`` over initially safe cell centres ``|px| < B``.
+
+        ``iou = |A & R| / |A | R|`` (A = this tube, R = the reference; 1 when both are empty),
+        ``false_safe = |R \\ A| / M`` (this tube calls safe what the reference does not) and
+        ``false_unsafe = |A \\ R| / M``, as fractions of the M compared states.
+        """
+        x = self.cell_centres(n, safe_start=True)
+        a = self.contains(x, condition)
+        r = other.contains(x, condition)
+        union = int((a | r).sum())
+        return {
+            "iou": float((a & r).sum() / union) if union else 1.0,
+            "false_safe": float((r & ~a).mean()),
+            "false_unsafe": float((a & ~r).mean()),
+            "volume": float(a.mean()),
+            "volume_reference": float(r.mean()),
+            "n": len(x),
+        }

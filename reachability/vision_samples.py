@@ -1,0 +1,87 @@
+"""Policy samples of a vision policy: render the grid through the dataset machinery, run the controller.
+
+The images are a resumable dataset (``OUT/images``: units, executors, progress, manifest);
+the controller's estimates and ``u`` over it become ``OUT/samples`` in the policy-samples
+schema. The grid and row order are the dataset's (condition-major, then px, py, theta), which
+is the schema's grid order, so the solvers read them directly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
+from reachability.domain import PY_RANGE_M, THETA_RANGE_DEG, Domain
+from reachability.samples import PolicySamples, grid_states, sample_state_policy
+
+STATE_POLICIES = ("true", "gps")
+
+
+def sample_policy(
+    controller: str | Path,
+    runway: str,
+    conditions: Sequence[str],
+    out: str | Path,
+    *,
+    grid: tuple[int, int, int] = (31, 11, 31),
+    py_range: tuple[float, float] = PY_RANGE_M,
+    theta_range: tuple[float, float] = THETA_RANGE_DEG,
+    resolution: tuple[int, int] = (360, 200),
+    workers: int = 2,
+    executor: str = "local",
+    address: str | None = None,
+    progress: bool = True,
+) -> PolicySamples:
+    """Samples of ``controller`` (``true``, ``gps`` or a saved TaxiNet) on a grid per condition, saved to ``OUT/samples``."""
+    out = Path(out)
+    if min(grid) < 2:
+        raise ValueError(
+            f"`grid` counts must all be >= 2 for policy samples; got {','.join(map(str, grid))}."
+        )
+    if str(controller) in STATE_POLICIES:
+        from airsim.rollout_jobs import make_policy
+
+        samples = sample_state_policy(
+            make_policy(str(controller)), runway, list(conditions), grid, py_range, theta_range
+        )
+        samples.save(out / "samples")
+        return samples
+    from airsim.taxinet import load, p_control
+
+    ctrl = load(controller)  # fail on a bad path before rendering anything
+    cfg = DatasetConfig(
+        runways=(runway,),
+        conditions=tuple(conditions),
+        states=StatesSpec(mode="grid", grid=grid, py_range_m=py_range, theta_range_deg=theta_range),
+        resolution=resolution,
+    )
+    render_dataset(
+        cfg, out / "images", workers=workers, executor=executor, address=address, progress=progress
+    )
+    ds = Dataset(out / "images")
+    est = np.concatenate([ctrl.estimate(b.images) for b in ds.batches(512)])  # (N, 2), dataset row order
+    domain = Domain.of_runway(runway, py_range, theta_range)
+    nodes = grid_states(domain, grid)  # (M, 3)
+    assert np.allclose(ds.state[: len(nodes)], nodes, atol=1e-3), "dataset grid and schema grid differ"
+    samples = PolicySamples(
+        states=ds.state,
+        condition=ds.condition,
+        condition_names=list(ds.conditions),
+        condition_index=ds.condition_index,
+        estimates=est,
+        u=p_control(est),
+        domain=domain,
+        grid_shape=grid,
+        config={
+            "policy": str(controller),
+            "source": "sample_policy",
+            "images": str(out / "images"),
+            "images_digest": ds.manifest["digest"],
+            "controller_card": dict(ctrl.card.get("metrics", {})),
+        },
+    )
+    samples.save(out / "samples")
+    return samples

@@ -1,0 +1,112 @@
+"""Tube queries: volume and slices agree with membership, storage round trip, errors for bad queries."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from reachability import GridBRT, ReachableSet, Tube
+from tests.reachability.conftest import CONDITIONS
+
+
+@pytest.fixture(params=["nrt", "grid"])
+def tube(request: pytest.FixtureRequest) -> ReachableSet:
+    return request.getfixturevalue(request.param)  # type: ignore[no-any-return]
+
+
+def test_value_contains_and_failure_set(tube: ReachableSet) -> None:
+    rng = np.random.default_rng(0)
+    x = rng.uniform(tube.domain.lower, tube.domain.upper, (5000, 3))
+    v = tube.value(x, "morning-clear")
+    assert v.shape == (5000,) and np.isfinite(v).all()
+    np.testing.assert_array_equal(tube.contains(x, "morning-clear"), v <= 0)
+    # V <= l(x): the failure set |px| >= B lies in the tube
+    outside = np.abs(x[:, 0]) >= 10.0
+    assert tube.contains(x[outside], "morning-clear").all()
+    # a state on the centreline heading straight stays on the runway
+    assert not tube.contains([[0.0, 150.0, 0.0]], "morning-clear")[0]
+    # the condition by name, by 'hour=..,cloud=..' and by parameter vector
+    np.testing.assert_array_equal(tube.value(x[:10], [22.5, 0.9]), tube.value(x[:10], "night-overcast"))
+    np.testing.assert_array_equal(
+        tube.value(x[:10], "hour=22.5,cloud=0.9"), tube.value(x[:10], "night-overcast")
+    )
+
+
+def test_volume_and_slice_agree_with_contains(tube: ReachableSet) -> None:
+    c = "night-overcast"
+    n = (60, 4, 60)  # cell edges at |px| = B
+    # volume = mean membership of the cell centres; by Monte Carlo within its sampling error
+    vol = tube.volume(c, n)
+    assert vol == pytest.approx(tube.contains(tube.cell_centres(n), c).mean())
+    rng = np.random.default_rng(1)
+    x = rng.uniform(tube.domain.lower, tube.domain.upper, (40_000, 3))
+    assert vol == pytest.approx(tube.contains(x, c).mean(), abs=0.01)
+    # all of |px| >= B is in the tube: vol = (1 - B/X) + (B/X) vol_safe_start
+    B, X = tube.domain.half_width_m, tube.domain.domain_half_width_m
+    assert vol == pytest.approx((1 - B / X) + B / X * tube.volume_safe_start(c, n), abs=0.02)
+    # a slice is V on its (theta, px) grid
+    values, extent = tube.slice(c, py=180.0, n_px=31, n_theta=21)
+    assert values.shape == (21, 31) and extent == (-15.0, 15.0, -30.0, 30.0)
+    px, th = np.linspace(-15, 15, 31), np.linspace(-30, 30, 21)
+    i, j = 14, 27
+    np.testing.assert_allclose(values[i, j], tube.value([[px[j], 180.0, th[i]]], c)[0], atol=1e-6)
+    T, P = np.meshgrid(th, px, indexing="ij")
+    states = np.stack([P.ravel(), np.full(P.size, 180.0), T.ravel()], 1)
+    np.testing.assert_array_equal((values <= 0).ravel(), tube.contains(states, c))
+    # heading toward the left edge near it is unsafe, heading back is safe
+    assert values[-1, -3] <= 0 < values[0, -8]
+
+
+def test_nrt_save_load_round_trip(nrt: Tube, tmp_path: Path) -> None:
+    nrt.save(tmp_path / "tube")
+    back = Tube.load(tmp_path / "tube")
+    x = np.random.default_rng(2).uniform(nrt.domain.lower, nrt.domain.upper, (3000, 3))
+    for c in CONDITIONS:
+        np.testing.assert_array_equal(back.value(x, c), nrt.value(x, c))
+    card = back.card_json()
+    assert card["architecture"]["hidden"] == 64 and card["architecture"]["form"] == "exact"
+    assert card["conditions"]["names"] == CONDITIONS and card["domain"]["half_width_m"] == 10.0
+    assert len(card["training"]["data_sha256"]) == 64 and card["metrics"]["residual_mean"] > 0
+    # weights are a plain state_dict: weights_only loading
+    state = torch.load(tmp_path / "tube" / "model.pt", weights_only=True)
+    assert all(isinstance(v, torch.Tensor) for v in state.values())
+
+
+def test_value_at_time_zero_is_the_margin(nrt: Tube) -> None:
+    x = np.random.default_rng(3).uniform(nrt.domain.lower, nrt.domain.upper, (1000, 3))
+    np.testing.assert_allclose(nrt.value(x, CONDITIONS[0], time_s=0.0), 10.0 - np.abs(x[:, 0]), atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("state", "message"),
+    [
+        (
+            [16.0, 150.0, 0.0],
+            r"must lie in the domain \(px in \[-15, 15\], py in \[100, 300\], theta in \[-30, 30\]\); row 0 has px = 16",
+        ),
+        ([0.0, 320.0, 0.0], "row 0 has py = 320"),
+        ([0.0, 150.0, -31.0], "row 0 has theta = -31"),
+        ([0.0, np.nan, 0.0], "must be finite"),
+    ],
+)
+def test_queries_outside_the_domain(tube: ReachableSet, state: list[float], message: str) -> None:
+    with pytest.raises(ValueError, match=message) as err:
+        tube.value([state], "morning-clear")
+    assert "\n" not in str(err.value)
+
+
+def test_unknown_condition_lists_the_valid_ones(tube: ReachableSet) -> None:
+    with pytest.raises(
+        ValueError,
+        match=r"one of this tube's conditions \(morning-clear, night-overcast\); got 'evening-clear'",
+    ):
+        tube.contains([[0.0, 150.0, 0.0]], "evening-clear")
+    with pytest.raises(ValueError, match="got parameters"):
+        tube.value([[0.0, 150.0, 0.0]], [12.0, 0.5])
+
+
+def test_grid_is_a_reachable_set(grid: GridBRT) -> None:
+    assert isinstance(grid, ReachableSet) and grid.dt == 0.1 and grid.conditions == CONDITIONS

@@ -1,0 +1,45 @@
+"""Verification by rollouts: verdict counts and exact bounds; a correct tube has no false safes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from airsim.taxinet import TrueStateController
+from reachability import GridBRT, Tube, verify
+from reachability.stats import clopper_pearson_upper
+from reachability.verify import check
+
+
+def test_check_counts_by_hand() -> None:
+    values = np.array([1.0, 2.0, -0.5, -1.0, 0.3, -2.0])
+    failed = np.array([False, True, True, False, False, True])
+    on_runway = np.array([True, True, True, True, True, False])
+    c = check(values, failed, on_runway, "morning-clear")
+    assert (c.n_tube_safe, c.false_safe, c.n_tube_unsafe_on_runway, c.false_unsafe) == (3, 1, 2, 1)
+    assert c.false_safe_rate == pytest.approx(1 / 3) and c.false_unsafe_rate == 0.5
+    assert c.false_safe_upper == pytest.approx(clopper_pearson_upper(1, 3))
+    assert c.delta == 2.0  # {V > 2} held no failure
+
+
+def test_grid_reference_has_no_false_safes(grid: GridBRT) -> None:
+    result = verify(grid, TrueStateController(), "KMWH", ["night-overcast"], n=400, seed=0)
+    c = result.checks["night-overcast"]
+    assert c.n == 400 and c.n_failed >= 400 * (1 - 10 / 15) * 0.9  # the failure set is a third of the domain
+    assert c.false_safe == 0 and c.false_safe_upper == pytest.approx(1 - 0.05 ** (1 / c.n_tube_safe))
+    assert c.delta is not None and c.delta <= 0.05
+    assert result.to_json()["bound"] == "one-sided Clopper-Pearson upper"
+
+
+def test_nrt_false_safe_rate_is_small(nrt: Tube) -> None:
+    result = verify(nrt, TrueStateController(), conditions=["morning-clear"], n=400, seed=1)
+    c = result.checks["morning-clear"]
+    assert c.false_safe_rate <= 0.02 and c.false_safe_upper < 0.05
+    assert result.values["morning-clear"].shape == (400,)
+
+
+def test_verify_rejects_another_runway_and_unknown_conditions(grid: GridBRT) -> None:
+    with pytest.raises(ValueError, match="`runway` must be the tube's runway 'KMWH'; got 'KATL'"):
+        verify(grid, TrueStateController(), "KATL", n=5)
+    with pytest.raises(ValueError, match="one of this tube's conditions"):
+        verify(grid, TrueStateController(), conditions=["evening-clear"], n=5)

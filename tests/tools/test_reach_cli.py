@@ -1,0 +1,70 @@
+"""The reachability commands end to end on the true-state controller (no rendering): sample, train, query, verify."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "tools.cli", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**__import__("os").environ, "OMP_NUM_THREADS": "1"},
+    )
+
+
+def test_sample_train_slice_volume_verify(tmp_path: Path) -> None:
+    res = cli(
+        "policy",
+        "sample",
+        "--controller",
+        "true",
+        "--runway",
+        "KMWH",
+        "--conditions",
+        "morning-clear",
+        "--grid",
+        "41,3,41",
+        "--out",
+        str(tmp_path / "ps"),
+    )
+    assert res.returncode == 0, res.stderr
+    assert "5043 policy samples" in res.stdout
+    res = cli(
+        "reach",
+        "train",
+        "--samples",
+        str(tmp_path / "ps" / "samples"),
+        "--out",
+        str(tmp_path / "tube"),
+        "--hidden",
+        "64",
+        "--layers",
+        "2",
+        "--iterations",
+        "150",
+        "--points",
+        "2048",
+    )
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "tube" / "card.json").exists()
+    res = cli("reach", "volume", str(tmp_path / "tube"))
+    assert res.returncode == 0 and "morning-clear" in res.stdout, res.stderr
+    res = cli("reach", "slice", str(tmp_path / "tube"), "--py", "110", "--png", str(tmp_path / "s.png"))
+    assert res.returncode == 0 and (tmp_path / "s.png").stat().st_size > 5000, res.stderr
+    res = cli("reach", "verify", str(tmp_path / "tube"), "--controller", "true", "--n", "100")
+    assert res.returncode == 0 and "Clopper-Pearson" in res.stdout, res.stderr
+
+
+def test_reach_bad_inputs_are_one_line_errors(tmp_path: Path) -> None:
+    res = cli("reach", "volume", str(tmp_path / "missing"))
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    res = cli("policy", "sample", "--controller", "true", "--grid", "1,3,3", "--out", str(tmp_path / "x"))
+    assert res.returncode == 2 and "`grid` counts must all be >= 2" in res.stderr, res.stderr

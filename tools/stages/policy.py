@@ -1,0 +1,60 @@
+"""Stage `policy`: policy samples of the trained controller (renders on a grid per condition)."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from tools.study import Context, StageResult, stage
+
+
+class PolicyStageConfig(BaseModel):
+    """Where and how densely the controller is sampled."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    runway: str = "KMWH"
+    conditions: tuple[str, ...] = Field(("morning-clear", "night-clear"), min_length=1)
+    grid: tuple[int, int, int] = Field((31, 11, 31), description="nodes along px, py (100-300 m), theta")
+    resolution: tuple[int, int] = (360, 200)
+    workers: int = Field(2, ge=0)
+
+
+@stage("policy", PolicyStageConfig, needs=("controller",))
+def run(cfg: PolicyStageConfig, ctx: Context) -> StageResult:
+    """Render the grid per condition and record the controller's estimates and u (the tube's input)."""
+    import numpy as np
+
+    from reachability.vision_samples import sample_policy
+
+    model = str(ctx.artifact("controller", "model"))
+    s = sample_policy(
+        model,
+        cfg.runway,
+        list(cfg.conditions),
+        ctx.stage_dir,
+        grid=cfg.grid,
+        resolution=cfg.resolution,
+        workers=cfg.workers,
+    )
+    res = StageResult(artifacts={"samples": str((ctx.stage_dir / "samples").relative_to(ctx.run_dir))})
+    res.metrics.update(samples=len(s), renders=len(s), grid="x".join(map(str, cfg.grid)))
+    rows = []
+    for i, c in enumerate(s.condition_names):
+        sel = s.condition_index == i
+        err = s.estimates[sel] - s.states[sel][:, [0, 2]]
+        rows.append(
+            [
+                c,
+                int(sel.sum()),
+                float(np.sqrt((err[:, 0] ** 2).mean())),
+                float(np.sqrt((err[:, 1] ** 2).mean())),
+            ]
+        )
+    res.tables.append(
+        (
+            "controller error over the sampling grid",
+            ["condition", "samples", "CTE RMSE [m]", "HE RMSE [deg]"],
+            rows,
+        )
+    )
+    return res

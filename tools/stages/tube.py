@@ -1,0 +1,151 @@
+"""Stage `tube`: the DeepReach NRT of the sampled policy, its grid reference, verification by rollouts, figures."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from tools.study import Context, StageResult, stage
+
+
+class TubeStageConfig(BaseModel):
+    """NRT training (CPU defaults), the grid reference, and how many vision-in-the-loop rollouts check it."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    hidden: int = Field(128, ge=8, description="units per hidden layer (paper: 512)")
+    layers: int = Field(3, ge=1)
+    iterations: int = Field(1000, ge=1)
+    points: int = Field(8192, ge=64)
+    lr: float = Field(1e-3, gt=0)
+    seed: int = 0
+    grid_shape: tuple[int, int, int] = Field(
+        (121, 9, 121), description="grid reference nodes (px, py, theta)"
+    )
+    verify_n: int = Field(100, ge=1, description="vision-in-the-loop rollouts per condition")
+    slice_py: float = 110.0
+    overlay: tuple[str, str] | None = Field(
+        None, description="(base, over) conditions, e.g. morning-clear, night-clear"
+    )
+
+
+@stage("tube", TubeStageConfig, needs=("policy", "controller"))
+def run(cfg: TubeStageConfig, ctx: Context) -> StageResult:
+    """Train the NRT, solve the grid reference, compare them, verify by rollouts, draw the slices."""
+    import time
+
+    import torch
+
+    from airsim import rollout
+    from airsim.taxinet import load
+    from reachability import PolicySamples, TrainConfig, grid_brt, train, verify
+    from tools.figures import fig4_png, inside_one_outside_other, overlay_png, slices_png
+
+    samples = PolicySamples.load(ctx.artifact("policy", "samples"))
+    conds = list(samples.condition_names)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a 3x128 sine MLP trains fastest on one thread here
+    try:
+        t0 = time.perf_counter()
+        tube = train(
+            samples,
+            TrainConfig(
+                hidden=cfg.hidden,
+                layers=cfg.layers,
+                iterations=cfg.iterations,
+                points=cfg.points,
+                lr=cfg.lr,
+                seed=cfg.seed,
+            ),
+            out=ctx.stage_dir / "nrt",
+            resume=True,
+        )
+        train_s = time.perf_counter() - t0
+    finally:
+        torch.set_num_threads(threads)
+    t0 = time.perf_counter()
+    ref = grid_brt(samples, shape=cfg.grid_shape)
+    grid_s = time.perf_counter() - t0
+    ctrl = load(ctx.artifact("controller", "model"))
+    ver = verify(tube, ctrl, conditions=conds, n=cfg.verify_n, seed=cfg.seed)
+    res = StageResult(artifacts={"tube": str((ctx.stage_dir / "nrt").relative_to(ctx.run_dir))})
+    res.metrics.update(train_seconds=round(train_s, 1), grid_seconds=round(grid_s, 1))
+    rows = []
+    for c in conds:
+        cmp = tube.compare(ref, c)
+        chk = ver.checks[c]
+        rows.append(
+            [
+                c,
+                round(100 * tube.volume(c), 2),
+                round(100 * tube.volume_safe_start(c), 2),
+                round(100 * ref.volume_safe_start(c), 2),
+                round(cmp["iou"], 3),
+                round(100 * cmp["false_safe"], 2),
+                chk.n,
+                chk.false_safe,
+                round(chk.false_safe_rate, 4),
+                round(chk.false_safe_upper, 4),
+                chk.false_unsafe,
+                round(chk.false_unsafe_rate, 4),
+            ]
+        )
+        res.metrics[f"iou_vs_grid[{c}]"] = round(cmp["iou"], 3)
+        res.metrics[f"false_safe_upper95[{c}]"] = round(chk.false_safe_upper, 4)
+    res.tables.append(
+        (
+            "tube per condition (volumes in % ; IoU and false-safe vs grid over safe starts |px| < B; "
+            "rollouts with vision in the loop, one-sided 95% Clopper-Pearson upper bound)",
+            [
+                "condition",
+                "NRT volume (domain)",
+                "NRT (safe starts)",
+                "grid (safe starts)",
+                "IoU vs grid",
+                "false-safe vs grid %",
+                "rollouts",
+                "false-safe",
+                "false-safe rate",
+                "upper 95%",
+                "false-unsafe",
+                "false-unsafe rate",
+            ],
+            rows,
+        )
+    )
+    fig = slices_png({"NRT": tube, "grid": ref}, conds, ctx.stage_dir / "slices.png", py=cfg.slice_py)
+    res.figures.append(
+        (
+            f"slices at py = {cfg.slice_py:g} m (NRT above, grid reference below)",
+            str(fig.relative_to(ctx.run_dir)),
+        )
+    )
+    if cfg.overlay:
+        base, over = cfg.overlay
+        fig = overlay_png(tube, base, over, ctx.stage_dir / "overlay.png", py=cfg.slice_py)
+        res.figures.append((f"{over} over {base}", str(fig.relative_to(ctx.run_dir))))
+        x0 = inside_one_outside_other(tube, over, base, py=cfg.slice_py)
+        if x0 is not None:
+            trajs = {
+                c: rollout.run(
+                    ctrl,
+                    samples.domain.runway,
+                    c,
+                    x0[None],
+                    horizon=samples.domain.horizon_s,
+                    keep_frames=True,
+                )
+                for c in (base, over)
+            }
+            fig = fig4_png(trajs, ctx.stage_dir / "fig4.png")
+            res.figures.append(
+                (
+                    f"a start inside the {over} tube but outside the {base} tube: both runs and the "
+                    f"frames the camera saw (px={x0[0]:.1f} m, theta={x0[2]:.1f} deg)",
+                    str(fig.relative_to(ctx.run_dir)),
+                )
+            )
+        else:
+            res.notes.append(
+                f"No state at py = {cfg.slice_py:g} m lies in the {over} tube and outside the {base} tube."
+            )
+    return res
