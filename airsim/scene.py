@@ -25,7 +25,7 @@ GRASS_HALF_M = 2900.0
 GRASS_TILE_M = 25.0
 SKY_RADIUS_M = 2800.0  # inside zfar; the grass beyond it is hidden by the dome's skirt
 SKY_ROWS = 64
-SHADOW_GROUP = 4  # the shadow geom: hidden when there is no sun
+SHADOW_GROUPS = (4, 5)  # two shadow meshes, drawn in turn: one is rewritten while the other is in use
 PLANE_GRID_M = 200.0  # MuJoCo draws a plane as a grid of this spacing; 0 = its default
 
 
@@ -237,9 +237,8 @@ def build(runway: RunwaySpec, camera: CameraConfig | None = None) -> Scene:
     tri = np.array([[0, 0, 0], [0.5, 0, 0], [0, 0.5, 0]])
     sverts = (base[:, None] + tri[None]).reshape(-1, 3)
     sfaces = np.arange(3 * SHADOW_MAX_TRIANGLES).reshape(-1, 3)
-    _add_mesh_geom(
-        spec, shadow_body, names.SHADOW_MESH, sverts, sfaces, names.SHADOW_MESH, group=SHADOW_GROUP
-    )
+    for name, group in zip(names.SHADOW_MESHES, SHADOW_GROUPS, strict=True):
+        _add_mesh_geom(spec, shadow_body, name, sverts, sfaces, names.SHADOW_MESH, group=group)
 
     # --- the sun (directional; shadows are projected, not mapped)
     sun = wb.add_light(name=names.SUN, pos=[0, 0, 200], dir=[0, 0, -1], castshadow=False)
@@ -259,13 +258,14 @@ def build(runway: RunwaySpec, camera: CameraConfig | None = None) -> Scene:
     )
 
     model = spec.compile()
-    _prepare_shadow(model)
+    for name in names.SHADOW_MESHES:
+        _prepare_shadow(model, name)
     return Scene(model=model, runway=runway, camera=camera)
 
 
-def _prepare_shadow(model: mujoco.MjModel) -> None:
-    """Put the shadow geom's frame at its body's origin so vertices can be written relative to the aircraft."""
-    gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, names.SHADOW_GEOM)
+def _prepare_shadow(model: mujoco.MjModel, name: str) -> None:
+    """Put a shadow geom's frame at its body's origin so vertices can be written relative to the aircraft."""
+    gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
     mid = model.geom_dataid[gid]
     assert model.mesh_vertnum[mid] == 3 * SHADOW_MAX_TRIANGLES, "the compiler merged shadow vertices"
     model.geom_pos[gid] = 0.0

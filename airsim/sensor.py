@@ -18,7 +18,7 @@ from airsim import gl, names, shadow
 from airsim.camera import CameraConfig
 from airsim.environment import Condition, Lighting, condition, lighting
 from airsim.runway_specs import RunwaySpec, runway
-from airsim.scene import NIGHT_GROUP, SHADOW_GROUP, SHADOW_MAX_TRIANGLES, Scene, build
+from airsim.scene import NIGHT_GROUP, SHADOW_GROUPS, SHADOW_MAX_TRIANGLES, Scene, build
 
 log = logging.getLogger(__name__)
 
@@ -84,7 +84,8 @@ class Sensor:
         self._sun = ids(mujoco.mjtObj.mjOBJ_LIGHT, names.SUN)
         self._aircraft_mocap = m.body_mocapid[ids(mujoco.mjtObj.mjOBJ_BODY, names.AIRCRAFT_BODY)]
         self._shadow_mocap = m.body_mocapid[ids(mujoco.mjtObj.mjOBJ_BODY, names.SHADOW_BODY)]
-        self._shadow_mesh = ids(mujoco.mjtObj.mjOBJ_MESH, names.SHADOW_MESH)
+        self._shadow_meshes = [ids(mujoco.mjtObj.mjOBJ_MESH, n) for n in names.SHADOW_MESHES]
+        self._shadow_front = 0  # which of the two shadow meshes is drawn
         self._shadow_mat = ids(mujoco.mjtObj.mjOBJ_MATERIAL, names.SHADOW_MESH)
         self._sky = ids(mujoco.mjtObj.mjOBJ_TEXTURE, names.SKY_TEXTURE)
         self._lamp = ids(mujoco.mjtObj.mjOBJ_MATERIAL, names.RUNWAY_LIGHTS)
@@ -96,6 +97,7 @@ class Sensor:
         self._condition: Condition | None = None
         self._lighting: Lighting | None = None
         self._shadow_key: tuple[int, tuple[float, float, float]] | None = None
+        self._shadows_on = False
         self._haze_key: tuple[float, float] | None = None
         self._haze_rows = slice(0, 0)
         self._haze_weight = np.zeros((0, 1, 1), np.float32)
@@ -119,7 +121,9 @@ class Sensor:
             m.mat_emission[self._lamp] = 0.15 + 0.85 * L.night
         m.mat_rgba[self._shadow_mat, 3] = L.shadow_alpha
         self._option.geomgroup[NIGHT_GROUP] = L.night > 0.01
-        self._option.geomgroup[SHADOW_GROUP] = L.shadow_alpha > 0.005
+        self._shadows_on = L.shadow_alpha > 0.005
+        for i, g in enumerate(SHADOW_GROUPS):
+            self._option.geomgroup[g] = self._shadows_on and i == self._shadow_front
         self._condition, self._lighting = c, L
 
     def _write_sky(self, L: Lighting) -> None:
@@ -150,7 +154,13 @@ class Sensor:
         mujoco.mj_camlight(self.model, d)
 
     def _upload_shadow(self, tris: np.ndarray) -> None:
-        m, mid = self.model, self._shadow_mesh
+        """Write the triangles into the shadow mesh not drawn last, then draw that one.
+
+        Rewriting the buffer the previous frame still reads would make the GL driver wait for
+        that frame; alternating two meshes keeps frames pipelined.
+        """
+        back = 1 - self._shadow_front
+        m, mid = self.model, self._shadow_meshes[back]
         n = min(len(tris), SHADOW_MAX_TRIANGLES)
         if len(tris) > SHADOW_MAX_TRIANGLES:
             log.warning("shadow has %d triangles; drawing the first %d", len(tris), SHADOW_MAX_TRIANGLES)
@@ -162,6 +172,9 @@ class Sensor:
         m.mesh_face[fa : fa + SHADOW_MAX_TRIANGLES] = np.arange(3 * SHADOW_MAX_TRIANGLES).reshape(-1, 3)
         self._make_current()
         mujoco.mjr_uploadMesh(m, self.renderer._mjr_context, mid)  # noqa: SLF001
+        self._option.geomgroup[SHADOW_GROUPS[back]] = self._shadows_on
+        self._option.geomgroup[SHADOW_GROUPS[self._shadow_front]] = False
+        self._shadow_front = back
 
     def _make_current(self) -> None:
         """Uploads go to the current GL context: make it this sensor's (several sensors may live in a process)."""

@@ -114,7 +114,8 @@ def test_overcast_has_less_contrast_than_clear(sensors: dict, time: str) -> None
 def _shadow_darkening(s: airsim.Sensor, cond: str, state: tuple[float, float, float]) -> float:
     """Mean brightness lost in the lower half of the image when the aircraft's shadow is drawn."""
     with_shadow = s.render(state, cond).astype(np.float32)
-    s._option.geomgroup[airsim.scene.SHADOW_GROUP] = False  # noqa: SLF001 (test-only: hide the shadow)
+    for g in airsim.scene.SHADOW_GROUPS:
+        s._option.geomgroup[g] = False  # noqa: SLF001 (test-only: hide the shadow)
     s.renderer.update_scene(s.data, camera=s._cam, scene_option=s._option)  # noqa: SLF001
     without = s._haze(s.renderer.render()).astype(np.float32)  # noqa: SLF001
     s._condition = None  # noqa: SLF001 (re-apply the condition, shadow group included, next time)

@@ -1,0 +1,153 @@
+"""Commands of reachability: policy sample, reach train/slice/volume/verify."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from tools.cli.app import app, console
+from tools.cli.sim import parse_counts
+
+policy_app = typer.Typer(no_args_is_help=True, help="Sample a policy for the reachability solvers.")
+app.add_typer(policy_app, name="policy")
+
+
+@policy_app.command("sample")
+def policy_sample(
+    controller: str = typer.Option(..., "--controller", help="true | gps | a saved controller path"),
+    runway: str = typer.Option("KMWH", "--runway"),
+    conditions: str = typer.Option("all", "--conditions", help="'all' or a comma list"),
+    grid: str = typer.Option("31,11,31", "--grid", help="grid counts along px,py,theta"),
+    out: Path = typer.Option(..., "--out", help="folder: OUT/images (the renders) and OUT/samples"),
+    resolution: str = typer.Option("360x200", "--resolution"),
+    workers: int = typer.Option(2, "--workers"),
+    executor: str = typer.Option("local", "--executor", help="local | ray"),
+    address: str = typer.Option(None, "--address"),
+) -> None:
+    """Render a grid per condition, run the controller, store (x, d, estimates, u) as policy samples."""
+    from airsim.camera import parse_resolution
+    from airsim.environment import parse_list
+    from reachability.vision_samples import sample_policy
+
+    s = sample_policy(
+        controller,
+        runway,
+        parse_list(conditions),
+        out,
+        grid=parse_counts(grid),
+        resolution=parse_resolution(resolution),
+        workers=workers,
+        executor=executor,
+        address=address,
+    )
+    console.print(
+        f"{len(s)} policy samples over {len(s.condition_names)} condition(s): {Path(out) / 'samples'}"
+    )
+
+
+reach_app = typer.Typer(no_args_is_help=True, help="Neural reachable tubes: train, slice, volume, verify.")
+app.add_typer(reach_app, name="reach")
+
+
+@reach_app.command("train")
+def reach_train(
+    samples: Path = typer.Option(
+        ..., "--samples", help="policy samples folder (workbench policy sample .../samples)"
+    ),
+    out: Path = typer.Option(..., "--out", help="tube folder (model.pt, card.json, checkpoints/)"),
+    hidden: int = typer.Option(128, "--hidden", help="units per layer (paper: 512; GPU)"),
+    layers: int = typer.Option(3, "--layers"),
+    iterations: int = typer.Option(1000, "--iterations"),
+    points: int = typer.Option(8192, "--points", help="collocation points per step"),
+    lr: float = typer.Option(1e-3, "--lr"),
+    seed: int = typer.Option(0, "--seed"),
+    device: str = typer.Option("cpu", "--device", help="cpu | cuda"),
+    resume: bool = typer.Option(True, "--resume/--fresh", help="continue from the last checkpoint in --out"),
+) -> None:
+    """Train the DeepReach NRT of sampled policy (exact-boundary form, time curriculum, checkpoints)."""
+    from reachability import PolicySamples, TrainConfig, train
+
+    cfg = TrainConfig(
+        hidden=hidden, layers=layers, iterations=iterations, points=points, lr=lr, seed=seed, device=device
+    )
+    tube = train(PolicySamples.load(samples), cfg, out=out, resume=resume)
+    for c in tube.table.names:
+        console.print(
+            f"{c}: {100 * tube.volume_safe_start(c):.2f}% of the initially safe states leave the runway"
+        )
+    console.print(f"tube: {out}")
+
+
+@reach_app.command("slice")
+def reach_slice(
+    tube: Path = typer.Argument(..., help="tube folder"),
+    py: float = typer.Option(110.0, "--py", help="down-track position of the slice [m]"),
+    condition: str = typer.Option(None, "--condition", help="a condition of the tube (default: all)"),
+    png: Path = typer.Option(..., "--png"),
+) -> None:
+    """A PNG of V over (px, theta) at one py, per condition (red inside the tube)."""
+    from reachability import Tube
+    from tools.figures import slices_png
+
+    t = Tube.load(tube)
+    conds = [condition] if condition else list(t.table.names)
+    console.print(f"slice: {slices_png({'NRT': t}, conds, png, py=py)}")
+
+
+@reach_app.command("volume")
+def reach_volume(tube: Path = typer.Argument(..., help="tube folder")) -> None:
+    """Tube volume per condition: share of the domain, and of the initially safe states."""
+    from reachability import Tube
+
+    t = Tube.load(tube)
+    table = Table(title=f"volume of {tube}")
+    for col in ("condition", "domain [%]", "safe starts |px| < B [%]"):
+        table.add_column(col)
+    for c in t.table.names:
+        table.add_row(c, f"{100 * t.volume(c):.2f}", f"{100 * t.volume_safe_start(c):.2f}")
+    console.print(table)
+
+
+@reach_app.command("verify")
+def reach_verify(
+    tube: Path = typer.Argument(..., help="tube folder"),
+    controller: str = typer.Option(
+        ..., "--controller", help="the policy the tube is of: true | gps | a saved controller"
+    ),
+    n: int = typer.Option(1000, "--n", help="rollouts per condition"),
+    seed: int = typer.Option(0, "--seed"),
+) -> None:
+    """Closed-loop rollouts (rendering every step) against the tube: false-safe / false-unsafe with 95% bounds."""
+    from airsim.rollout_jobs import make_policy
+    from reachability import Tube, verify
+
+    t = Tube.load(tube)
+    ver = verify(t, make_policy(controller, seed), n=n, seed=seed, progress=True)
+    table = Table(title="verification (one-sided 95% Clopper-Pearson upper bounds)")
+    for col in (
+        "condition",
+        "rollouts",
+        "false-safe",
+        "rate",
+        "upper",
+        "false-unsafe",
+        "rate",
+        "upper",
+        "delta [m]",
+    ):
+        table.add_column(col)
+    for c, k in ver.checks.items():
+        table.add_row(
+            c,
+            str(k.n),
+            str(k.false_safe),
+            f"{k.false_safe_rate:.4f}",
+            f"{k.false_safe_upper:.4f}",
+            str(k.false_unsafe),
+            f"{k.false_unsafe_rate:.4f}",
+            f"{k.false_unsafe_upper:.4f}",
+            "-" if k.delta is None else f"{k.delta:.3f}",
+        )
+    console.print(table)

@@ -1,0 +1,63 @@
+"""Commands over runs: study (batch studies) and view (rerun recordings)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from tools.cli.app import UserError, app, console
+
+
+@app.command()
+def study(
+    file: Path = typer.Argument(..., help="study file (TOML), e.g. studies/quickstart.toml"),
+    only: str = typer.Option(
+        None, "--only", help="run only these stages (comma list); the others must be done"
+    ),
+    force: str = typer.Option(
+        None, "--force", help="rerun these stages (comma list) and what depends on them"
+    ),
+    runs: Path = typer.Option(Path("runs"), "--runs", help="where run folders go"),
+) -> None:
+    """Run a study file's stages in order into runs/<study>/, skipping unchanged stages."""
+    from tools.study import run_study
+
+    split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None  # noqa: E731
+    res = run_study(file, runs=runs, only=split(only), force=split(force))
+    console.print(
+        f"ran: {', '.join(res.ran) or 'nothing'}; skipped (unchanged): {', '.join(res.skipped) or 'nothing'}"
+    )
+    console.print(f"report: {res.report}")
+    console.print(f"metrics: {res.metrics}")
+
+
+@app.command()
+def view(
+    target: Path = typer.Argument(..., help="a trajectories folder, a run folder or an .rrd"),
+    out: Path = typer.Option(None, "--out", help="where to write the .rrd"),
+    spawn: bool = typer.Option(False, "--spawn", help="open the rerun viewer (needs a display)"),
+) -> None:
+    """Write a rerun recording of trajectories (and open the viewer where a display exists).
+
+    TARGET is a trajectories folder, an .rrd, or a run folder: then every trajectories folder in
+    it gets its recording.
+    """
+    import json
+
+    from tools.rerun_log import view as rr_view
+
+    target = Path(target)
+    if target.is_dir() and not (target / "manifest.json").exists():
+        found = sorted(
+            p.parent
+            for p in target.rglob("manifest.json")
+            if json.loads(p.read_text()).get("schema", "").startswith("trajectories")
+        )
+        if not found:
+            raise UserError(f"{target} holds no trajectories (no trajectories manifest.json below it).")
+        for d in found:
+            console.print(f"recording: {rr_view(d, spawn=False)}")
+        return
+    path = rr_view(target, out=out, spawn=spawn)
+    console.print(f"recording: {path}")

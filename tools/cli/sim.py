@@ -1,0 +1,147 @@
+"""Commands of the simulator and its datasets: scenes, render, dataset info/check."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from tools.cli.app import UserError, app, console
+
+
+@app.command()
+def scenes() -> None:
+    """List the registered runways and conditions."""
+    import airsim
+    from airsim.environment import PRESETS
+
+    t = Table(title="runways (assets/runways/*.toml)")
+    for col in ("name", "B [m]", "X [m]", "length [m]", "pavement", "description"):
+        t.add_column(col)
+    for name in airsim.runways():
+        r = airsim.runway(name)
+        t.add_row(
+            name,
+            f"{r.half_width_m:g}",
+            f"{r.domain_half_width_m:g}",
+            f"{r.length_m:g}",
+            r.pavement.kind,
+            r.description,
+        )
+    console.print(t)
+    c = Table(title="conditions (<time>-<cloud>, or hour=H,cloud=C)")
+    for col in ("name", "sun hour", "cloud cover"):
+        c.add_column(col)
+    for name, p in PRESETS.items():
+        c.add_row(name, f"{p.sun_hour:g}", f"{p.cloud_cover:g}")
+    console.print(c)
+
+
+@app.command()
+def render(
+    runway: list[str] = typer.Option(None, "--runway", help="runway name or spec file (repeat for several)"),
+    conditions: str = typer.Option(
+        "all", "--conditions", help="'all' or a comma list, e.g. morning-clear,night-overcast"
+    ),
+    states: str = typer.Option(
+        "uniform", "--states", help="uniform | grid | a .npy/.csv file of px,py,theta rows"
+    ),
+    n: int = typer.Option(1000, "--n", help="states per runway (uniform)"),
+    grid: str = typer.Option("11,7,9", "--grid", help="grid counts along px,py,theta (--states grid)"),
+    resolution: str = typer.Option("360x200", "--resolution", help="image size WxH"),
+    seed: int = typer.Option(0, "--seed", help="seed of the state sampling"),
+    out: Path = typer.Option(None, "--out", help="dataset folder (zarr); resumed if it holds this dataset"),
+    workers: int = typer.Option(2, "--workers", help="worker processes (0 = this process)"),
+    executor: str = typer.Option("local", "--executor", help="local | ray"),
+    address: str = typer.Option(None, "--address", help="Ray cluster address (--executor ray)"),
+    unit_size: int = typer.Option(64, "--unit-size", help="images per work unit (= per zarr chunk)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace a different dataset in --out"),
+    preview: str = typer.Option(None, "--preview", help="instead: one labelled PNG sheet of this runway"),
+) -> None:
+    """Render an image dataset (resumable), or with `--preview RUNWAY` a sheet of the six conditions."""
+    from airsim.camera import parse_resolution
+
+    size = parse_resolution(resolution)
+    if preview is not None:
+        from airsim.runway_specs import runway as get_runway
+        from tools.preview import preview_sheet
+
+        spec = get_runway(preview)
+        path = preview_sheet(preview, Path(out or "runs/preview") / f"{spec.name}.png", size)
+        console.print(f"preview sheet: {path}")
+        return
+    if not runway:
+        raise UserError("render needs --runway R (repeat for several) or --preview RUNWAY.")
+    if out is None:
+        raise UserError("render needs --out DIR for the dataset.")
+    from airsim.datasets import DatasetConfig, StatesSpec, render_dataset
+    from airsim.environment import parse_list
+
+    if states in ("uniform", "grid"):
+        spec_states = StatesSpec(mode=states, n=n, grid=parse_counts(grid))  # type: ignore[arg-type]
+    else:
+        from airsim.datasets.config import load_states_file
+
+        load_states_file(states)  # validate now: one line for a bad file
+        spec_states = StatesSpec(mode="file", file=str(Path(states).resolve()))
+    if n < 1:
+        raise UserError(f"`--n` must be >= 1; got {n}.")
+    if workers < 0:
+        raise UserError(f"`--workers` must be >= 0; got {workers}.")
+    config = DatasetConfig(
+        runways=tuple(runway),
+        conditions=tuple(parse_list(conditions)),
+        states=spec_states,
+        resolution=size,
+        seed=seed,
+        unit_size=unit_size,
+    )
+    summary = render_dataset(
+        config, out, workers=workers, executor=executor, address=address, overwrite=overwrite
+    )
+    if summary.rendered == 0:
+        console.print(f"{out}: complete, {summary.rows} images; nothing to do.")
+        return
+    console.print(
+        f"{out}: rendered {summary.rendered} of {summary.rows} images in {summary.seconds:.1f} s "
+        f"({summary.rate:.0f} img/s), {summary.size_bytes / 1e6:.1f} MB on disk"
+        + (f"; resumed after {summary.units_done_before} finished units" if summary.units_done_before else "")
+    )
+
+
+def parse_counts(text: str) -> tuple[int, int, int]:
+    try:
+        a, b, c = (int(x) for x in text.split(","))
+    except ValueError:
+        raise UserError(f"`--grid` must be three counts NX,NY,NTHETA; got {text!r}.") from None
+    return a, b, c
+
+
+dataset_app = typer.Typer(no_args_is_help=True, help="Inspect rendered datasets.")
+app.add_typer(dataset_app, name="dataset")
+
+
+@dataset_app.command("info")
+def dataset_info(path: Path) -> None:
+    """What a dataset holds and how it was made."""
+    from airsim.datasets.writer import info
+
+    t = Table(title=str(path), show_header=False)
+    for k, v in info(path).items():
+        t.add_row(k, ", ".join(v) if isinstance(v, list) else str(v))
+    console.print(t)
+
+
+@dataset_app.command("check")
+def dataset_check(path: Path) -> None:
+    """Every unit present, counts right, hashes matching; exit 1 with a report if not."""
+    from airsim.datasets.writer import check
+
+    problems = check(path)
+    if problems:
+        for p in problems:
+            console.print(f"[red]problem[/red]: {p}")
+        console.print(f"{path}: {len(problems)} problem(s)")
+        raise typer.Exit(1)
+    console.print(f"{path}: ok")
