@@ -61,6 +61,12 @@ def test_sample_train_slice_volume_verify(tmp_path: Path) -> None:
     assert res.returncode == 0 and (tmp_path / "s.png").stat().st_size > 5000, res.stderr
     res = cli("reach", "verify", str(tmp_path / "tube"), "--controller", "true", "--n", "100")
     assert res.returncode == 0 and "Clopper-Pearson" in res.stdout, res.stderr
+    res = cli("view", str(tmp_path / "tube"), "--out", str(tmp_path / "tube.rrd"))
+    assert res.returncode == 0, res.stderr
+    import rerun as rr
+
+    paths = {str(p) for p in rr.chunk.RrdReader(str(tmp_path / "tube.rrd")).store().schema().entity_paths()}
+    assert any("morning-clear" in p and "slices" in p for p in paths), paths
 
 
 def test_reach_bad_inputs_are_one_line_errors(tmp_path: Path) -> None:

@@ -40,14 +40,19 @@ def view(
 ) -> None:
     """Write a rerun recording of trajectories (and open the viewer where a display exists).
 
-    TARGET is a trajectories folder, an .rrd, or a run folder: then every trajectories folder in
-    it gets its recording.
+    TARGET is a trajectories folder, a tube folder (slices and the tube surface), an .rrd, or a
+    run folder: then every trajectories folder in it gets its recording.
     """
     import json
 
     from tools.rerun_log import view as rr_view
 
     target = Path(target)
+    if target.is_dir() and (target / "card.json").exists():  # a tube
+        from tools.tube_recording import tube_recording
+
+        console.print(f"recording: {tube_recording(target, out=out)}")
+        return
     if target.is_dir() and not (target / "manifest.json").exists():
         found = sorted(
             p.parent
