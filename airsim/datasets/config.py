@@ -17,7 +17,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from airsim.environment import PARAMETERS, condition, conditions
+from airsim.environment import PARAMETERS, condition
 from airsim.runway_specs import RunwaySpec, runway
 
 SCHEMA_VERSION = 1
@@ -85,10 +85,6 @@ class DatasetConfig(BaseModel):
 
         CameraConfig(resolution=v)
         return v
-
-
-def all_conditions() -> tuple[str, ...]:
-    return tuple(conditions())
 
 
 def _sha256_file(path: Path) -> str:
