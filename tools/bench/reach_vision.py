@@ -22,7 +22,14 @@ from typing import Any
 import numpy as np
 
 RUNWAY = "KMWH"
-CONDITIONS = ("morning-clear", "morning-overcast", "evening-clear", "evening-overcast", "night-clear", "night-overcast")
+CONDITIONS = (
+    "morning-clear",
+    "morning-overcast",
+    "evening-clear",
+    "evening-overcast",
+    "night-clear",
+    "night-overcast",
+)
 GRIDS = ((11, 3, 11), (21, 5, 21), (31, 11, 31))
 
 
@@ -36,16 +43,25 @@ def run(quick: bool = False) -> dict[str, Any]:
 
     model = Path(os.environ.get("WORKBENCH_CONTROLLER", "runs/controller/controller/model"))
     if not model.with_suffix(".pt").exists():
-        raise FileNotFoundError(f"no controller at {model}: run `workbench study studies/controller.toml` first "
-                                "or set WORKBENCH_CONTROLLER.")
+        raise FileNotFoundError(
+            f"no controller at {model}: run `workbench study studies/controller.toml` first "
+            "or set WORKBENCH_CONTROLLER."
+        )
     grids = GRIDS[:2] if quick else GRIDS
     work = RESULTS / "reach_vision"
     torch.set_num_threads(1)
     runs: list[dict[str, Any]] = []
     for g in grids:
         t = time.perf_counter()
-        samples = sample_policy(str(model), RUNWAY, list(CONDITIONS), work / "x".join(map(str, g)), grid=g,
-                                workers=2, progress=False)
+        samples = sample_policy(
+            str(model),
+            RUNWAY,
+            list(CONDITIONS),
+            work / "x".join(map(str, g)),
+            grid=g,
+            workers=2,
+            progress=False,
+        )
         sample_s = time.perf_counter() - t
         t = time.perf_counter()
         nrt = train(samples, TrainConfig(iterations=300 if quick else 1000), progress=False)
@@ -53,15 +69,33 @@ def run(quick: bool = False) -> dict[str, Any]:
         t = time.perf_counter()
         ref = grid_brt(samples)
         grid_s = time.perf_counter() - t
-        runs.append({"grid": g, "renders": len(samples), "sample_s": sample_s, "train_s": train_s, "grid_s": grid_s,
-                     "nrt": nrt, "ref": ref})
+        runs.append(
+            {
+                "grid": g,
+                "renders": len(samples),
+                "sample_s": sample_s,
+                "train_s": train_s,
+                "grid_s": grid_s,
+                "nrt": nrt,
+                "ref": ref,
+            }
+        )
     truth = runs[-1]["ref"]  # the grid reference of the densest sampling
     rows_cost = []
     for r in runs:
         iou_nrt = np.mean([r["nrt"].compare(truth, c)["iou"] for c in CONDITIONS])
         iou_grid = np.mean([r["ref"].compare(truth, c)["iou"] for c in CONDITIONS])
-        rows_cost.append(["x".join(map(str, r["grid"])), r["renders"], round(r["sample_s"], 1), round(r["train_s"], 1),
-                          round(r["grid_s"], 1), round(float(iou_nrt), 3), round(float(iou_grid), 3)])
+        rows_cost.append(
+            [
+                "x".join(map(str, r["grid"])),
+                r["renders"],
+                round(r["sample_s"], 1),
+                round(r["train_s"], 1),
+                round(r["grid_s"], 1),
+                round(float(iou_nrt), 3),
+                round(float(iou_grid), 3),
+            ]
+        )
     best = runs[-1]
     ctrl = load(model)
     n = 60 if quick else 300
@@ -72,15 +106,53 @@ def run(quick: bool = False) -> dict[str, Any]:
     for c in CONDITIONS:
         cmp = best["nrt"].compare(best["ref"], c)
         k = ver.checks[c]
-        rows.append([c, round(100 * best["nrt"].volume_safe_start(c), 1), round(cmp["iou"], 3),
-                     round(100 * cmp["false_safe"], 2), k.n, k.n_tube_safe, k.false_safe, round(k.false_safe_rate, 4),
-                     round(k.false_safe_upper, 4)])
-    summary = {"controller": str(model), "verify_s": verify_s, "verify_n_per_condition": n,
-               "seconds_per_vision_trajectory": verify_s / (n * len(CONDITIONS)),
-               "accuracy_vs_renders": rows_cost}
-    report("reach_vision_cost", ["sampling grid", "renders", "sample s", "NRT train s", "grid s",
-                                 "NRT IoU vs densest grid", "grid IoU vs densest grid"], rows_cost)
-    report("reach_vision", ["condition", "NRT tube % of safe starts", "IoU vs grid", "false-safe vs grid %",
-                            "rollouts", "tube-safe starts", "false-safe", "rate", "95% upper"], rows,
-           extra={"summary": summary})
+        rows.append(
+            [
+                c,
+                round(100 * best["nrt"].volume_safe_start(c), 1),
+                round(cmp["iou"], 3),
+                round(100 * cmp["false_safe"], 2),
+                k.n,
+                k.n_tube_safe,
+                k.false_safe,
+                round(k.false_safe_rate, 4),
+                round(k.false_safe_upper, 4),
+            ]
+        )
+    summary = {
+        "controller": str(model),
+        "verify_s": verify_s,
+        "verify_n_per_condition": n,
+        "seconds_per_vision_trajectory": verify_s / (n * len(CONDITIONS)),
+        "accuracy_vs_renders": rows_cost,
+    }
+    report(
+        "reach_vision_cost",
+        [
+            "sampling grid",
+            "renders",
+            "sample s",
+            "NRT train s",
+            "grid s",
+            "NRT IoU vs densest grid",
+            "grid IoU vs densest grid",
+        ],
+        rows_cost,
+    )
+    report(
+        "reach_vision",
+        [
+            "condition",
+            "NRT tube % of safe starts",
+            "IoU vs grid",
+            "false-safe vs grid %",
+            "rollouts",
+            "tube-safe starts",
+            "false-safe",
+            "rate",
+            "95% upper",
+        ],
+        rows,
+        extra={"summary": summary},
+    )
     return summary
