@@ -166,7 +166,13 @@ def error_map_png(ds: Dataset, pred: np.ndarray, out: str | Path) -> Path:
     cols = min(4, len(groups))
     rows = (len(groups) + cols - 1) // cols
     fig, axes = plt.subplots(
-        rows, cols, figsize=(3.6 * cols, 3.0 * rows), squeeze=False, sharex=True, sharey=True
+        rows,
+        cols,
+        figsize=(3.6 * cols, 3.0 * rows),
+        squeeze=False,
+        sharex=True,
+        sharey=True,
+        layout="constrained",
     )
     err = np.abs(pred[:, 0] - ds.state[:, 0])
     for ax, (r, c) in zip(axes.flat, groups, strict=False):
