@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import os
 from dataclasses import dataclass
 
 import cv2
@@ -341,7 +342,8 @@ def paint_runway(spec: RunwaySpec, *, use_cache: bool = True) -> Array:
     img = _Painter(spec).paint()
     if use_cache:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npy")
+        # one temporary file per process: workers painting the same runway on a cold cache must not collide
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npy")
         np.save(tmp, img)
         tmp.replace(path)
     return img

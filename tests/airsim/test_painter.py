@@ -54,3 +54,26 @@ def test_painting_is_deterministic() -> None:
     assert np.array_equal(
         painter.paint_runway(spec, use_cache=False), painter.paint_runway(spec, use_cache=False)
     )
+
+
+def test_two_processes_painting_one_runway_on_a_cold_cache_do_not_collide(monkeypatch, tmp_path) -> None:
+    # The race of two render workers on a fresh machine: A writes its temporary file, B writes
+    # and renames its own, then A renames. With one shared temporary name A's file is gone.
+    monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
+    spec = airsim.runway("KMWH")
+    real_save, real_pid = np.save, painter.os.getpid
+    raced = []
+
+    def save_then_let_another_worker_finish(file, arr, *args, **kwargs):  # type: ignore[no-untyped-def]
+        real_save(file, arr, *args, **kwargs)
+        if not raced:
+            raced.append(True)
+            monkeypatch.setattr(painter.os, "getpid", lambda: real_pid() + 1)
+            painter.paint_runway(spec)
+            monkeypatch.setattr(painter.os, "getpid", real_pid)
+
+    monkeypatch.setattr(painter.np, "save", save_then_let_another_worker_finish)
+    img = painter.paint_runway(spec)
+    cached = sorted(p.name for p in (tmp_path / "textures").iterdir())
+    assert len(cached) == 1 and cached[0].endswith(".npy") and not cached[0].startswith(".")
+    assert np.array_equal(np.load(tmp_path / "textures" / cached[0]), img)
