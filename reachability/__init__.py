@@ -3,7 +3,8 @@
 ```python
 samples = reachability.sample_state_policy(policy, "KMWH", ["morning-clear"])   # or PolicySamples(...)
 tube = reachability.train(samples, reachability.TrainConfig())                 # the NRT
-ref = reachability.grid_brt(samples)                                            # the grid reference
+ref = reachability.flow_brt(samples)                                            # the exact reference
+grid = reachability.grid_brt(samples)                                           # the grid reference
 tube.compare(ref, "morning-clear")                                              # iou, false_safe, ...
 reachability.verify(tube, policy, conditions=["morning-clear"], n=1000)         # rollouts, CP bounds
 ```
@@ -11,6 +12,7 @@ reachability.verify(tube, policy, conditions=["morning-clear"], n=1000)         
 
 from reachability.deepreach import TrainConfig, hjb_residual, train
 from reachability.domain import ConditionTable, Domain
+from reachability.flow import FlowBRT, flow_brt
 from reachability.grid import GridBRT, grid_brt
 from reachability.policy_field import PolicyField
 from reachability.samples import PolicySamples, sample_state_policy
@@ -23,6 +25,7 @@ __all__ = [
     "ConditionCheck",
     "ConditionTable",
     "Domain",
+    "FlowBRT",
     "GridBRT",
     "PolicyField",
     "PolicySamples",
@@ -32,6 +35,7 @@ __all__ = [
     "Verification",
     "clopper_pearson",
     "clopper_pearson_upper",
+    "flow_brt",
     "grid_brt",
     "hjb_residual",
     "sample_state_policy",

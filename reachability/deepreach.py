@@ -15,8 +15,13 @@ over controls). The loss on a batch of uniform points ``(x, d, t)`` is::
 with input gradients from ``torch.autograd.grad``. Training first fits ``t = 0``
 (``pretrain_fraction`` of the iterations), then grows ``t_max`` linearly from 0 to ``T`` over
 ``curriculum_fraction`` of the rest, sampling ``t ~ U[0, t_max]``, then trains on ``[0, T]``.
+Collocation states reach past the domain (``beyond_*``: px and theta both sides, py past
+``py_max``), where the trajectories from its edges go and its edge values come from. With ``focus_fraction > 0`` that share of each batch after pretraining
+is drawn from a pool of points in proportion to their residual near the zero level set
+(``FocusPool``, RAR-D in a band of ``V``), so the steps go to the tube's boundary rather than
+to where ``V`` is already right.
 Checkpoints every ``checkpoint_every`` steps hold the weights, Adam's state, the sampler's
-generator and the loss history, so ``train(..., resume=True)`` continues a run exactly.
+generator, the focus pool and the loss history, so ``train(..., resume=True)`` continues a run exactly.
 """
 
 from __future__ import annotations
@@ -60,24 +65,59 @@ class TrainConfig:
     curriculum_fraction: float = 0.6  # of the remaining iterations over which t_max grows 0 -> T
     init_weight: float = 10.0  # lambda of L_init (vanilla form only)
     init_points_fraction: float = 0.1  # of each batch at t = 0 after pretraining (vanilla form only)
+    focus_fraction: float = (
+        0.0  # of each batch drawn from a pool of points by their |residual| (0: all uniform)
+    )
+    focus_pool: int = 65536  # candidate points of that pool, redrawn uniformly and rescored ...
+    focus_every: int = 25  # ... every this many steps
+    focus_band_m: float = 1.0  # pool weight |r| exp(-|V| / band): the zero level set decides the tube
+    # collocation states reach past the domain, where the trajectories from its edges go (README):
+    beyond_px_m: float = 0.0  # both sides of px (past |px| = X the aircraft has failed long since)
+    beyond_py_m: float = 50.0  # past py_max only (the aircraft moves down the runway, v T = 50 m)
+    beyond_theta_deg: float = 15.0  # both sides of theta (30 loses more accuracy inside than it gains)
     seed: int = 0  # weights and collocation points
     device: str = "cpu"  # "cpu", or "cuda" where one is present
     checkpoint_every: int = 500  # steps between checkpoints (with an output folder)
 
     def __post_init__(self) -> None:
-        for name in ("hidden", "layers", "iterations", "points", "checkpoint_every"):
+        for name in (
+            "hidden",
+            "layers",
+            "iterations",
+            "points",
+            "checkpoint_every",
+            "focus_pool",
+            "focus_every",
+        ):
             if getattr(self, name) < 1:
                 raise ValueError(f"`{name}` must be >= 1; got {getattr(self, name)}.")
         if self.form not in FORMS:
             raise ValueError(f"`form` must be one of {', '.join(FORMS)}; got {self.form!r}.")
-        for name in ("pretrain_fraction", "curriculum_fraction", "init_points_fraction", "lr_final_fraction"):
+        for name in (
+            "pretrain_fraction",
+            "curriculum_fraction",
+            "init_points_fraction",
+            "lr_final_fraction",
+            "focus_fraction",
+        ):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"`{name}` must be in [0, 1]; got {v}.")
+        if not self.focus_band_m > 0:
+            raise ValueError(f"`focus_band_m` must be > 0; got {self.focus_band_m}.")
+        if min(self.beyond) < 0:
+            raise ValueError(
+                f"`beyond_px_m`, `beyond_py_m`, `beyond_theta_deg` must be >= 0; got {self.beyond}."
+            )
         if not self.lr > 0 or self.init_weight < 0:
             raise ValueError(f"`lr` must be > 0 and `init_weight` >= 0; got {self.lr}, {self.init_weight}.")
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise ValueError(f"`device` must be 'cpu' or 'cuda[:i]'; got {self.device!r}.")
+
+    @property
+    def beyond(self) -> tuple[float, float, float]:
+        """How far collocation states reach past the domain: (px m, py m, theta deg)."""
+        return (self.beyond_px_m, self.beyond_py_m, self.beyond_theta_deg)
 
     @property
     def architecture(self) -> Architecture:
@@ -133,15 +173,91 @@ def hjb_residual(
 
 
 def sample_points(
-    field: PolicyField, n: int, t_max: float, gen: torch.Generator
+    field: PolicyField,
+    n: int,
+    t_max: float,
+    gen: torch.Generator,
+    beyond: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Uniform collocation points: states (n, 3) over the domain, times (n,) in [0, t_max], conditions (n,)."""
+    """Uniform collocation points: states (n, 3) over the domain, times (n,) in [0, t_max], conditions (n,).
+
+    ``beyond`` (px m, py m, theta deg) widens the box: px and theta on both sides, py past
+    ``py_max`` only. ``V`` at a state is carried along its trajectory, which leaves the
+    domain through its edges (the aircraft only moves down the runway, and turns past the
+    theta range). Without collocation points out there the network is free to make up the
+    values that flow back in. The policy field holds its boundary value outside its grid, as
+    the references assume.
+    """
     lo = torch.from_numpy(field.domain.lower).float()
     hi = torch.from_numpy(field.domain.upper).float()
+    bx, by, bt = beyond
+    lo = lo - torch.tensor([bx, 0.0, bt])
+    hi = hi + torch.tensor([bx, by, bt])
     x = lo + (hi - lo) * torch.rand(n, 3, generator=gen)  # (n, 3)
     t = t_max * torch.rand(n, generator=gen)  # (n,)
     c = torch.randint(len(field.table), (n,), generator=gen)  # (n,)
     return x, t, c
+
+
+class FocusPool:
+    """Residual-weighted collocation near the zero level set: a uniform pool scored by ``|r| exp(-|V| / band)``.
+
+    A uniform batch spends most of its points where ``V`` is already right. The tube is the
+    sign of ``V`` at ``T``, and its zero level set evolves by the HJB-VI locally, so the points
+    that decide it are those with small ``|V|`` (at every ``t``) where the residual is large
+    (RAR-D, restricted to a band). Every ``every`` steps the pool is redrawn over
+    ``[0, t_max]`` and rescored with the current network; in between, ``draw`` picks points in
+    proportion to their weight.
+    """
+
+    def __init__(
+        self, size: int, every: int, band_m: float = 1.0, beyond: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    ) -> None:
+        self.size, self.every, self.band_m, self.beyond = size, every, band_m, beyond
+        self.points: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None  # (N, 3), (N,), (N,)
+        self.weights: torch.Tensor | None = None  # (N,) |r|
+        self.refreshed_at = -1
+
+    def refresh(
+        self,
+        step: int,
+        model: ValueNet,
+        field: PolicyField,
+        params: torch.Tensor,
+        t_max: float,
+        gen: torch.Generator,
+        device: torch.device,
+        chunk: int = 16384,
+    ) -> None:
+        """Redraw and rescore the pool when ``every`` steps have passed since the last refresh."""
+        if self.points is not None and step - self.refreshed_at < self.every:
+            return
+        x, t, c = sample_points(field, self.size, t_max, gen, self.beyond)
+        scores = []
+        for i in range(0, self.size, chunk):
+            xs, ts, cs = (a[i : i + chunk].to(device) for a in (x, t, c))
+            r, v = hjb_residual(model, field, params, xs, ts, cs)
+            scores.append((r.detach().abs() * torch.exp(-v.detach().abs() / self.band_m)).cpu())
+        self.points, self.weights, self.refreshed_at = (x, t, c), torch.cat(scores), step
+
+    def draw(self, n: int, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``n`` points of the pool, with replacement, in proportion to their weights."""
+        assert self.points is not None and self.weights is not None, "refresh() before draw()"
+        w = self.weights.double() + 1e-12  # a pool with r = 0 everywhere falls back to uniform
+        idx = torch.multinomial(w, n, replacement=True, generator=gen)  # (n,)
+        x, t, c = self.points
+        return x[idx], t[idx], c[idx]
+
+    def state(self) -> dict[str, Any]:
+        if self.points is None or self.weights is None:
+            return {}
+        x, t, c = self.points
+        return {"x": x, "t": t, "c": c, "weights": self.weights, "refreshed_at": self.refreshed_at}
+
+    def load(self, state: dict[str, Any]) -> None:
+        if state:
+            self.points = (state["x"], state["t"], state["c"])
+            self.weights, self.refreshed_at = state["weights"], int(state["refreshed_at"])
 
 
 def _data_hash(policy: PolicySamples | PolicyField) -> str:
@@ -210,6 +326,7 @@ def train(
     data_digest = _field_digest(field)
     ckpt = _last_checkpoint(out_dir) if resume and out_dir is not None else None
     state: dict[str, Any] | None = None
+    focus_state: dict[str, Any] = {}
     if ckpt is not None and out_dir is not None:
         state = torch.load(ckpt, map_location=device, weights_only=True)
         if state.get("data_digest") != data_digest:
@@ -233,11 +350,15 @@ def train(
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         gen.set_state(state["generator"])
+        focus_state = state.get("focus", {})
         history = [list(map(float, r)) for r in state["history"].tolist()]
         start, elapsed0 = int(state["step"]), float(state["elapsed_s"])
     end = cfg.iterations if stop_at is None else min(cfg.iterations, int(stop_at))
     pre = round(cfg.pretrain_fraction * cfg.iterations)
     n_init = round(cfg.init_points_fraction * cfg.points) if cfg.form == "vanilla" else 0
+    n_focus = round(cfg.focus_fraction * cfg.points)
+    focus = FocusPool(cfg.focus_pool, cfg.focus_every, cfg.focus_band_m, cfg.beyond)
+    focus.load(focus_state)
     l_ham = l_init = torch.zeros(())
     t0 = time.perf_counter()
 
@@ -255,6 +376,7 @@ def train(
                 "elapsed_s": elapsed0 + time.perf_counter() - t0,
                 "config": asdict(cfg),
                 "data_digest": data_digest,
+                "focus": focus.state(),
             },
             step,
         )
@@ -275,7 +397,11 @@ def train(
             for g in opt.param_groups:
                 g["lr"] = cfg.lr_at(step)
             t_max = cfg.t_max(step, T)
-            x, t, c = sample_points(field, cfg.points, t_max, gen)  # (P, 3), (P,), (P,)
+            focusing = n_focus > 0 and step >= pre
+            x, t, c = sample_points(field, cfg.points - focusing * n_focus, t_max, gen, cfg.beyond)
+            if focusing:
+                focus.refresh(step, model, field, params, t_max, gen, device)
+                x, t, c = (torch.cat(ab) for ab in zip((x, t, c), focus.draw(n_focus, gen), strict=True))
             x, t, c = x.to(device), t.to(device), c.to(device)
             if n_init and step >= pre:
                 t[:n_init] = 0.0

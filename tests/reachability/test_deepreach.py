@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from reachability import GridBRT, PolicySamples, TrainConfig, Tube, grid_brt, train
-from reachability.deepreach import hjb_residual, residual_metrics, sample_points
+from reachability.deepreach import FocusPool, hjb_residual, residual_metrics, sample_points
 from reachability.policy_field import PolicyField
 from reachability.value_net import Architecture, Normalisation, ValueNet
 from tests.reachability.conftest import CONDITIONS, GRID_SHAPE, SMALL, Biased
@@ -77,15 +77,18 @@ def test_mirrored_policy_gives_a_mirrored_nrt() -> None:
     assert (a & c).sum() / (a | c).sum() < 0.7
 
 
-def test_checkpoint_resume_continues_exactly(samples: PolicySamples, tmp_path: Path) -> None:
-    straight = train(samples, TINY, out=tmp_path / "straight", progress=False)
-    part = train(samples, TINY, out=tmp_path / "split", progress=False, stop_at=30)
+@pytest.mark.parametrize("focus", [0.0, 0.5], ids=["uniform", "focused"])
+def test_checkpoint_resume_continues_exactly(samples: PolicySamples, tmp_path: Path, focus: float) -> None:
+    # focused: the pool is refreshed at steps 3, 10, 17, 24, 31, so step 30 stops between refreshes
+    cfg = dataclasses.replace(TINY, focus_fraction=focus, focus_pool=2048, focus_every=7)
+    straight = train(samples, cfg, out=tmp_path / "straight", progress=False)
+    part = train(samples, cfg, out=tmp_path / "split", progress=False, stop_at=30)
     assert part.card["training"]["steps_done"] == 30
     assert not (tmp_path / "split" / "model.pt").exists()  # unfinished: checkpoints only
     ckpts = sorted((tmp_path / "split" / "checkpoints").glob("checkpoint-*.pt"))
     assert [p.name for p in ckpts] == ["checkpoint-0000020.pt", "checkpoint-0000030.pt"]
     first = torch.load(ckpts[-1], weights_only=True)["history"]
-    resumed = train(samples, TINY, out=tmp_path / "split", resume=True, progress=False)
+    resumed = train(samples, cfg, out=tmp_path / "split", resume=True, progress=False)
     assert resumed.card["training"]["steps_done"] == 60
     last = torch.load(tmp_path / "split" / "checkpoints" / "checkpoint-0000060.pt", weights_only=True)
     history = last["history"].numpy()
@@ -99,6 +102,38 @@ def test_checkpoint_resume_continues_exactly(samples: PolicySamples, tmp_path: P
     back = Tube.load(tmp_path / "split")
     x = np.random.default_rng(0).uniform(back.domain.lower, back.domain.upper, (100, 3))
     np.testing.assert_array_equal(back.value(x, CONDITIONS[0]), straight.value(x, CONDITIONS[0]))
+
+
+def test_focus_pool_draws_points_in_proportion_to_their_residual(samples: PolicySamples) -> None:
+    field = PolicyField.from_samples(samples)
+    pool = FocusPool(size=4096, every=10, band_m=1e9)  # no band: weights |r|
+    model = ValueNet(Architecture(hidden=16, layers=2), Normalisation.of(samples.domain, samples.table))
+    params = torch.from_numpy(samples.table.params)
+    gen = torch.Generator().manual_seed(0)
+    pool.refresh(0, model, field, params, 10.0, gen, torch.device("cpu"))
+    assert pool.weights is not None and pool.points is not None
+    first = pool.points[0].clone()
+    pool.refresh(5, model, field, params, 10.0, gen, torch.device("cpu"))  # too soon: kept
+    torch.testing.assert_close(pool.points[0], first)
+    # the drawn points' mean |r| is the pool's |r|-weighted mean, above its plain mean
+    w = pool.weights.double()
+    x2, t2, c2 = pool.draw(20_000, torch.Generator().manual_seed(2))
+    drawn = hjb_residual(model, field, params, x2, t2, c2)[0].detach().abs().double().mean()
+    weighted = (w * w).sum() / w.sum()
+    assert abs(float(drawn) - float(weighted)) < 0.05 * float(weighted)
+    assert float(weighted) > 1.2 * float(w.mean())
+    # with a band, the drawn points lie nearer the zero level set than the pool's
+    near = FocusPool(size=4096, every=10, band_m=0.5)
+    near.refresh(0, model, field, params, 10.0, gen, torch.device("cpu"))
+    x3, t3, c3 = near.draw(4000, gen)
+    assert near.points is not None
+    v_pool = hjb_residual(model, field, params, *near.points)[1].detach().abs().median()
+    v_drawn = hjb_residual(model, field, params, x3, t3, c3)[1].detach().abs().median()
+    assert float(v_drawn) < 0.5 * float(v_pool)
+    # a pool with zero residual everywhere is drawn uniformly
+    pool.weights = torch.zeros_like(pool.weights)
+    _, _, c = pool.draw(8000, gen)
+    assert abs(float((c == 0).double().mean()) - float((pool.points[2] == 0).double().mean())) < 0.03
 
 
 def test_resume_refuses_another_config(samples: PolicySamples, tmp_path: Path) -> None:

@@ -1,11 +1,13 @@
 """Reachability of the vision controller: one runway x six conditions with the default controller.
 
 Measures the time to sample the policy (rendering every grid node), to train the NRT and to
-solve the grid reference; the NRT's IoU and false-safe fraction against the grid (initially
-safe states), and its false-safe rate against vision-in-the-loop rollouts (one-sided 95%
-Clopper-Pearson bound). Rendering dominates the cost, so it also shows accuracy against the
-number of rendered samples, for the NRT and for the grid reference given the same renders,
-both scored against the grid reference of the densest sampling.
+solve the references; the NRT's IoU and false-safe fraction (initially safe states) against
+the exact reference (``flow_brt``: the sampled policy's closed loop simulated from every
+scored state) and against the grid, the grid's own IoU against the exact reference, and the
+NRT's false-safe rate against vision-in-the-loop rollouts (one-sided 95% Clopper-Pearson
+bound). Rendering dominates the cost, so it also shows accuracy against the number of
+rendered samples, for the NRT and for the grid reference given the same renders, both scored
+against the exact reference of the densest sampling.
 
 Needs a trained controller: ``runs/controller/controller/model`` (from
 ``workbench study studies/controller.toml``) or ``WORKBENCH_CONTROLLER=PATH``. Renders are
@@ -35,7 +37,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     import torch
 
     from airsim.taxinet import load
-    from reachability import TrainConfig, grid_brt, train, verify
+    from reachability import TrainConfig, flow_brt, grid_brt, train, verify
     from reachability.vision_samples import sample_policy
     from tools.bench.common import RESULTS, report, trained_controller
 
@@ -62,6 +64,10 @@ def run(quick: bool = False) -> dict[str, Any]:
         t = time.perf_counter()
         ref = grid_brt(samples)
         grid_s = time.perf_counter() - t
+        t = time.perf_counter()
+        exact = flow_brt(samples)
+        exact_volumes = {c: exact.volume_safe_start(c) for c in CONDITIONS}  # one pass over the cells, timed
+        flow_s = time.perf_counter() - t
         runs.append(
             {
                 "grid": g,
@@ -69,11 +75,14 @@ def run(quick: bool = False) -> dict[str, Any]:
                 "sample_s": sample_s,
                 "train_s": train_s,
                 "grid_s": grid_s,
+                "flow_s": flow_s,
                 "nrt": nrt,
                 "ref": ref,
+                "exact": exact,
+                "exact_volumes": exact_volumes,
             }
         )
-    truth = runs[-1]["ref"]  # the grid reference of the densest sampling
+    truth = runs[-1]["exact"]  # the exact reference of the densest sampling
     rows_cost = []
     for r in runs:
         iou_nrt = np.mean([r["nrt"].compare(truth, c)["iou"] for c in CONDITIONS])
@@ -85,6 +94,7 @@ def run(quick: bool = False) -> dict[str, Any]:
                 round(r["sample_s"], 1),
                 round(r["train_s"], 1),
                 round(r["grid_s"], 1),
+                round(r["flow_s"], 1),
                 round(float(iou_nrt), 3),
                 round(float(iou_grid), 3),
             ]
@@ -96,20 +106,30 @@ def run(quick: bool = False) -> dict[str, Any]:
     ver = verify(best["nrt"], ctrl, conditions=list(CONDITIONS), n=n, seed=0)
     verify_s = time.perf_counter() - t
     rows = []
+    exact_safe = {}  # the exact reference's own verdicts on the same rollouts: the sampling's share
     for c in CONDITIONS:
-        cmp = best["nrt"].compare(best["ref"], c)
+        cmp = best["nrt"].compare(best["exact"], c)
+        on_grid = best["nrt"].compare(best["ref"], c)
+        grid_exact = best["ref"].compare(best["exact"], c)
         k = ver.checks[c]
+        called_safe = ~best["exact"].contains(ver.states[c], c)
+        exact_safe[c] = [int(called_safe.sum()), int((called_safe & ver.failed[c]).sum())]
         rows.append(
             [
                 c,
                 round(100 * best["nrt"].volume_safe_start(c), 1),
+                round(100 * best["exact_volumes"][c], 1),
                 round(cmp["iou"], 3),
                 round(100 * cmp["false_safe"], 2),
+                round(on_grid["iou"], 3),
+                round(grid_exact["iou"], 3),
                 k.n,
                 k.n_tube_safe,
                 k.false_safe,
                 round(k.false_safe_rate, 4),
                 round(k.false_safe_upper, 4),
+                f"{exact_safe[c][1]}/{exact_safe[c][0]}",
+                None if k.delta is None else round(k.delta, 2),
             ]
         )
     summary = {
@@ -118,6 +138,8 @@ def run(quick: bool = False) -> dict[str, Any]:
         "verify_n_per_condition": n,
         "seconds_per_vision_trajectory": verify_s / (n * len(CONDITIONS)),
         "accuracy_vs_renders": rows_cost,
+        "exact_reference_false_safe": exact_safe,
+        "train_config": {k: v for k, v in vars(TrainConfig(iterations=300 if quick else 1000)).items()},
     }
     report(
         "reach_vision_cost",
@@ -127,8 +149,9 @@ def run(quick: bool = False) -> dict[str, Any]:
             "sample s",
             "NRT train s",
             "grid s",
-            "NRT IoU vs densest grid",
-            "grid IoU vs densest grid",
+            "exact ref s",
+            "NRT IoU vs densest exact",
+            "grid IoU vs densest exact",
         ],
         rows_cost,
     )
@@ -137,13 +160,18 @@ def run(quick: bool = False) -> dict[str, Any]:
         [
             "condition",
             "NRT tube % of safe starts",
-            "IoU vs grid",
-            "false-safe vs grid %",
+            "exact tube %",
+            "IoU vs exact",
+            "false-safe vs exact %",
+            "NRT IoU vs grid",
+            "grid IoU vs exact",
             "rollouts",
             "tube-safe starts",
             "false-safe",
             "rate",
             "95% upper",
+            "exact ref false-safe",
+            "delta",
         ],
         rows,
         extra={"summary": summary},

@@ -1,0 +1,63 @@
+"""The exact BRT of a sampled policy along its characteristics: simulate the field's closed loop from each query.
+
+A fixed policy makes the HJB-VI a transport equation, whose characteristics are the closed
+loop's trajectories. So ``V`` at a state is computable exactly, point by point::
+
+    x_0 = x,   x_{k+1} = step(x_k, u(x_k, d), dt),   V(x, d) = min over k <= T / dt of l(x_k)
+
+with ``u`` the same ``PolicyField`` the NRT and the grid read, ``step`` the exact flow with
+``u`` held over ``dt = CONTROL_PERIOD_S`` (the sampled-data loop of ``airsim.rollout.run``)
+and ``l(x) = B - |px|``. Nothing is interpolated but the policy, so this is the reference
+without discretisation error: the grid's trilinear interpolation of ``V`` smears the fine
+structure a vision policy gives ``V`` (its IoU against this converges as its py nodes grow).
+A query costs one vectorised rollout per state (about 30 us on this CPU), so the comparison
+cells of ``ReachableSet.compare`` (115,200 safe starts) take a few seconds per condition.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from airsim import dynamics
+from reachability.policy_field import PolicyField
+from reachability.samples import PolicySamples
+from reachability.sets import ReachableSet
+
+CHUNK = 65536  # states simulated at once
+
+
+class FlowBRT(ReachableSet):
+    """``V(x, d)`` at the horizon by simulating the sampled policy's closed loop from ``x`` (exact, no grid)."""
+
+    def __init__(self, field: PolicyField, dt: float = dynamics.CONTROL_PERIOD_S) -> None:
+        steps = round(field.domain.horizon_s / dt)
+        if not dt > 0 or steps < 1 or not math.isclose(steps * dt, field.domain.horizon_s, abs_tol=1e-9):
+            raise ValueError(
+                f"`dt` must divide the horizon {field.domain.horizon_s:g} s into whole steps; got {dt}."
+            )
+        self.field = field
+        self.domain = field.domain
+        self.table = field.table
+        self.dt = float(dt)
+        self.steps = steps
+
+    def _values(self, states: np.ndarray, row: int) -> np.ndarray:
+        out = np.empty(len(states))
+        B = self.domain.half_width_m
+        for i in range(0, len(states), CHUNK):
+            x = torch.from_numpy(np.asarray(states[i : i + CHUNK], np.float64))  # (n, 3)
+            c = torch.full((len(x),), row, dtype=torch.long)
+            v = dynamics.failure_margin(x, B)  # (n,) l(x_0)
+            for _ in range(self.steps):
+                x = dynamics.step(x, self.field(x, c), self.dt)
+                v = torch.minimum(v, dynamics.failure_margin(x, B))
+            out[i : i + CHUNK] = v.numpy()
+        return out
+
+
+def flow_brt(policy: PolicySamples | PolicyField, dt: float = dynamics.CONTROL_PERIOD_S) -> FlowBRT:
+    """The exact reference of ``policy`` (its samples or field): ``V`` by simulating its closed loop."""
+    return FlowBRT(policy if isinstance(policy, PolicyField) else PolicyField.from_samples(policy), dt)
