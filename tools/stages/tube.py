@@ -1,4 +1,4 @@
-"""Stage `tube`: the DeepReach NRT of the sampled policy, its grid reference, verification by rollouts, figures."""
+"""Stage `tube`: the DeepReach NRT of the sampled policy, its exact and grid references, rollout checks, figures."""
 
 from __future__ import annotations
 
@@ -30,14 +30,14 @@ class TubeStageConfig(BaseModel):
 
 @stage("tube", TubeStageConfig, needs=("policy", "controller"))
 def run(cfg: TubeStageConfig, ctx: Context) -> StageResult:
-    """Train the NRT, solve the grid reference, compare them, verify by rollouts, draw the slices."""
+    """Train the NRT, solve the exact and grid references, compare, verify by rollouts, draw the slices."""
     import time
 
     import torch
 
     from airsim import rollout
     from airsim.taxinet import load
-    from reachability import PolicySamples, TrainConfig, grid_brt, train, verify
+    from reachability import PolicySamples, TrainConfig, flow_brt, grid_brt, train, verify
     from tools.figures import fig4_png, inside_one_outside_other, overlay_png, slices_png
 
     samples = PolicySamples.load(ctx.artifact("policy", "samples"))
@@ -66,6 +66,7 @@ def run(cfg: TubeStageConfig, ctx: Context) -> StageResult:
     t0 = time.perf_counter()
     ref = grid_brt(samples, shape=cfg.grid_shape)
     grid_s = time.perf_counter() - t0
+    exact = flow_brt(samples)
     ctrl = load(ctx.artifact("controller", "model"))
     ver = verify(tube, ctrl, conditions=conds, n=cfg.verify_n, seed=cfg.seed)
     res = StageResult(artifacts={"tube": str((ctx.stage_dir / "nrt").relative_to(ctx.run_dir))})
@@ -73,15 +74,19 @@ def run(cfg: TubeStageConfig, ctx: Context) -> StageResult:
     rows = []
     for c in conds:
         cmp = tube.compare(ref, c)
+        on_exact = tube.compare(exact, c)
+        grid_exact = ref.compare(exact, c)
         chk = ver.checks[c]
         rows.append(
             [
                 c,
                 round(100 * tube.volume(c), 2),
                 round(100 * tube.volume_safe_start(c), 2),
-                round(100 * ref.volume_safe_start(c), 2),
+                round(100 * on_exact["volume_reference"], 2),
+                round(on_exact["iou"], 3),
+                round(100 * on_exact["false_safe"], 2),
                 round(cmp["iou"], 3),
-                round(100 * cmp["false_safe"], 2),
+                round(grid_exact["iou"], 3),
                 chk.n,
                 chk.false_safe,
                 round(chk.false_safe_rate, 4),
@@ -90,19 +95,23 @@ def run(cfg: TubeStageConfig, ctx: Context) -> StageResult:
                 round(chk.false_unsafe_rate, 4),
             ]
         )
+        res.metrics[f"iou_vs_exact[{c}]"] = round(on_exact["iou"], 3)
         res.metrics[f"iou_vs_grid[{c}]"] = round(cmp["iou"], 3)
         res.metrics[f"false_safe_upper95[{c}]"] = round(chk.false_safe_upper, 4)
     res.tables.append(
         (
-            "tube per condition (volumes in % ; IoU and false-safe vs grid over safe starts |px| < B; "
-            "rollouts with vision in the loop, one-sided 95% Clopper-Pearson upper bound)",
+            "tube per condition (volumes in %; IoU and false-safe over safe starts |px| < B against the "
+            "exact reference, the sampled policy's closed loop simulated from each state, and against the "
+            "grid; rollouts with vision in the loop, one-sided 95% Clopper-Pearson upper bound)",
             [
                 "condition",
                 "NRT volume (domain)",
                 "NRT (safe starts)",
-                "grid (safe starts)",
+                "exact (safe starts)",
+                "IoU vs exact",
+                "false-safe vs exact %",
                 "IoU vs grid",
-                "false-safe vs grid %",
+                "grid IoU vs exact",
                 "rollouts",
                 "false-safe",
                 "false-safe rate",
