@@ -16,10 +16,11 @@ with input gradients from ``torch.autograd.grad``. Training first fits ``t = 0``
 (``pretrain_fraction`` of the iterations), then grows ``t_max`` linearly from 0 to ``T`` over
 ``curriculum_fraction`` of the rest, sampling ``t ~ U[0, t_max]``, then trains on ``[0, T]``.
 Collocation states reach past the domain (``beyond_*``: px and theta both sides, py past
-``py_max``), where the trajectories from its edges go and its edge values come from. With ``focus_fraction > 0`` that share of each batch after pretraining
-is drawn from a pool of points in proportion to their residual near the zero level set
-(``FocusPool``, RAR-D in a band of ``V``), so the steps go to the tube's boundary rather than
-to where ``V`` is already right.
+``py_max``), where the trajectories from its edges go and its edge values come from. With
+``focus_fraction > 0`` that share of each batch after pretraining is drawn from a pool of
+points in proportion to their residual near the zero level set (``FocusPool``, RAR-D in a
+band of ``V``), so the steps go to the tube's boundary rather than to where ``V`` is
+already right.
 Checkpoints every ``checkpoint_every`` steps hold the weights, Adam's state, the sampler's
 generator, the focus pool and the loss history, so ``train(..., resume=True)`` continues a run exactly.
 """
@@ -65,9 +66,7 @@ class TrainConfig:
     curriculum_fraction: float = 0.6  # of the remaining iterations over which t_max grows 0 -> T
     init_weight: float = 10.0  # lambda of L_init (vanilla form only)
     init_points_fraction: float = 0.1  # of each batch at t = 0 after pretraining (vanilla form only)
-    focus_fraction: float = (
-        0.0  # of each batch drawn from a pool of points by their |residual| (0: all uniform)
-    )
+    focus_fraction: float = 0.0  # of each batch drawn from a pool by |residual| (0: uniform)
     focus_pool: int = 65536  # candidate points of that pool, redrawn uniformly and rescored ...
     focus_every: int = 25  # ... every this many steps
     focus_band_m: float = 1.0  # pool weight |r| exp(-|V| / band): the zero level set decides the tube
@@ -215,7 +214,7 @@ class FocusPool:
     ) -> None:
         self.size, self.every, self.band_m, self.beyond = size, every, band_m, beyond
         self.points: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None  # (N, 3), (N,), (N,)
-        self.weights: torch.Tensor | None = None  # (N,) |r|
+        self.weights: torch.Tensor | None = None  # (N,) |r| exp(-|V| / band)
         self.refreshed_at = -1
 
     def refresh(
