@@ -1,8 +1,8 @@
 """Verification of a tube by closed-loop rollouts: how often it calls safe a state that fails.
 
-Per condition ``d``, ``n`` states are drawn uniformly over the tube's domain and the real
-closed loop is run from each for ``T`` (``airsim.rollout.run``: a vision policy renders every
-control step). With ``A = {V <= 0}`` the tube and ``F`` the states whose rollout left the runway::
+Per condition ``d``, ``n`` states are drawn uniformly over the tube's domain (or over its safe
+set ``{V > 0}``, ``sampling="tube-safe"``) and the real closed loop is run from each for ``T``
+(``airsim.rollout.run``: a vision policy renders every control step). With ``A = {V <= 0}`` the tube and ``F`` the states whose rollout left the runway::
 
     false-safe rate   = |F \\ A| / |not A|               (of the states the tube calls safe)
     false-unsafe rate = |A \\ F| / |A and |px| < B|      (of the initially safe states it calls unsafe)
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -28,6 +28,8 @@ from reachability.sets import ReachableSet
 from reachability.stats import clopper_pearson_upper
 
 CONFIDENCE = 0.95
+Sampling = Literal["domain", "tube-safe"]
+SAMPLINGS = ("domain", "tube-safe")
 
 
 @dataclass(frozen=True)
@@ -103,6 +105,25 @@ def check(
     )
 
 
+def _draw(
+    tube: ReachableSet, condition: str, n: int, rng: np.random.Generator, tries: int = 100
+) -> np.ndarray:
+    """``n`` states (n, 3) uniform over the tube's safe set ``{V > 0}`` (rejection from the domain)."""
+    d = tube.domain
+    kept: list[np.ndarray] = []
+    got = 0
+    for _ in range(tries):
+        x = rng.uniform(d.lower, d.upper, size=(max(4 * n, 1024), 3))
+        kept.append(x[tube.value(x, condition) > 0.0])
+        got += len(kept[-1])
+        if got >= n:
+            return np.concatenate(kept)[:n]
+    raise ValueError(
+        f"`sampling='tube-safe'` needs safe states; the {condition!r} tube called {got} of "
+        f"{tries * max(4 * n, 1024)} uniform states safe, short of n = {n}."
+    )
+
+
 def verify(
     tube: ReachableSet,
     policy: Callable[..., Any],
@@ -114,12 +135,19 @@ def verify(
     sensor: Sensor | None = None,
     resolution: tuple[int, int] | None = None,
     progress: bool = False,
+    sampling: Sampling = "domain",
 ) -> Verification:
     """Roll ``policy`` out from ``n`` uniform states per condition and score ``tube`` against the outcomes.
 
     ``runway`` defaults to the tube's (and must equal it); ``conditions`` to all of the tube's.
     ``sensor``/``resolution`` go to ``airsim.rollout.run`` for policies that need images.
+    ``sampling="tube-safe"`` draws the states uniformly from the tube's safe set ``{V > 0}``
+    instead of the domain: the false-safe rate is a rate over that set, so every rollout
+    counts towards its bound (where the tube fills most of the domain, as at night, a
+    uniform draw wastes most rollouts); false-unsafe is then not measured.
     """
+    if sampling not in SAMPLINGS:
+        raise ValueError(f"`sampling` must be one of {', '.join(SAMPLINGS)}; got {sampling!r}.")
     d = tube.domain
     if runway is not None and runway != d.runway:
         raise ValueError(f"`runway` must be the tube's runway {d.runway!r}; got {runway!r}.")
@@ -131,7 +159,7 @@ def verify(
     rng = np.random.default_rng(seed)
     checks, states, values, failed = {}, {}, {}, {}
     for c in names:
-        x = rng.uniform(d.lower, d.upper, size=(n, 3))  # (n, 3)
+        x = _draw(tube, c, n, rng) if sampling == "tube-safe" else rng.uniform(d.lower, d.upper, (n, 3))
         traj = rollout.run(
             policy,
             d.runway,

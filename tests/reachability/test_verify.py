@@ -43,3 +43,28 @@ def test_verify_rejects_another_runway_and_unknown_conditions(grid: GridBRT) -> 
         verify(grid, TrueStateController(), "KATL", n=5)
     with pytest.raises(ValueError, match="one of this tube's conditions"):
         verify(grid, TrueStateController(), conditions=["evening-clear"], n=5)
+
+
+def test_tube_safe_sampling_starts_every_rollout_where_the_tube_says_safe(grid: GridBRT) -> None:
+    result = verify(
+        grid, TrueStateController(), conditions=["night-overcast"], n=150, seed=0, sampling="tube-safe"
+    )
+    c = result.checks["night-overcast"]
+    assert c.n == c.n_tube_safe == 150 and c.n_tube_unsafe_on_runway == 0
+    assert (result.values["night-overcast"] > 0).all()
+    assert c.false_safe == 0 and c.false_safe_upper < 0.02  # 150 tube-safe starts: the 2% bound is reachable
+
+
+def test_tube_safe_sampling_of_a_tube_with_no_safe_state_is_an_error() -> None:
+    from reachability import grid_brt, sample_state_policy
+    from tests.reachability.test_grid import Constant
+
+    doomed = grid_brt(
+        sample_state_policy(Constant(0.6), "KMWH", ["morning-clear"], grid=(3, 2, 3)), (31, 3, 31)
+    )
+    with pytest.raises(
+        ValueError, match=r"the 'morning-clear' tube called 0 of .* uniform states safe, short of n = 5"
+    ):
+        verify(doomed, TrueStateController(), n=5, sampling="tube-safe")
+    with pytest.raises(ValueError, match="`sampling` must be one of domain, tube-safe; got 'inside'"):
+        verify(doomed, TrueStateController(), n=5, sampling="inside")  # type: ignore[arg-type]

@@ -5,7 +5,8 @@ solve the references; the NRT's IoU and false-safe fraction (initially safe stat
 the exact reference (``flow_brt``: the sampled policy's closed loop simulated from every
 scored state) and against the grid, the grid's own IoU against the exact reference, and the
 NRT's false-safe rate against vision-in-the-loop rollouts (one-sided 95% Clopper-Pearson
-bound). Rendering dominates the cost, so it also shows accuracy against the number of
+bound): from uniform starts over the domain, and from starts drawn uniformly from the tube's
+safe set (``sampling="tube-safe"``), where every rollout counts towards the bound. Rendering dominates the cost, so it also shows accuracy against the number of
 rendered samples, for the NRT and for the grid reference given the same renders, both scored
 against the exact reference of the densest sampling.
 
@@ -105,6 +106,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     t = time.perf_counter()
     ver = verify(best["nrt"], ctrl, conditions=list(CONDITIONS), n=n, seed=0)
     verify_s = time.perf_counter() - t
+    n_safe = 30 if quick else 150  # 150 with no failure is a 1.98% upper bound
+    safe_ver = verify(best["nrt"], ctrl, conditions=list(CONDITIONS), n=n_safe, seed=1, sampling="tube-safe")
     rows = []
     exact_safe = {}  # the exact reference's own verdicts on the same rollouts: the sampling's share
     for c in CONDITIONS:
@@ -130,12 +133,15 @@ def run(quick: bool = False) -> dict[str, Any]:
                 round(k.false_safe_upper, 4),
                 f"{exact_safe[c][1]}/{exact_safe[c][0]}",
                 None if k.delta is None else round(k.delta, 2),
+                safe_ver.checks[c].false_safe,
+                round(safe_ver.checks[c].false_safe_upper, 4),
             ]
         )
     summary = {
         "controller": str(model),
         "verify_s": verify_s,
         "verify_n_per_condition": n,
+        "verify_tube_safe_n_per_condition": n_safe,
         "seconds_per_vision_trajectory": verify_s / (n * len(CONDITIONS)),
         "accuracy_vs_renders": rows_cost,
         "exact_reference_false_safe": exact_safe,
@@ -172,6 +178,8 @@ def run(quick: bool = False) -> dict[str, Any]:
             "95% upper",
             "exact ref false-safe",
             "delta",
+            f"false-safe of {n_safe} tube-safe starts",
+            "95% upper (tube-safe)",
         ],
         rows,
         extra={"summary": summary},

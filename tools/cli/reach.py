@@ -120,13 +120,16 @@ def reach_verify(
     ),
     n: int = typer.Option(1000, "--n", help="rollouts per condition"),
     seed: int = typer.Option(0, "--seed"),
+    sampling: str = typer.Option(
+        "domain", "--sampling", help="domain | tube-safe (starts only where the tube says safe)"
+    ),
 ) -> None:
     """Closed-loop rollouts (rendering every step) against the tube: false-safe / false-unsafe with 95% bounds."""
     from airsim.rollout_jobs import make_policy
     from reachability import Tube, verify
 
     t = Tube.load(tube)
-    ver = verify(t, make_policy(controller, seed), n=n, seed=seed, progress=True)
+    ver = verify(t, make_policy(controller, seed), n=n, seed=seed, progress=True, sampling=sampling)  # type: ignore[arg-type]
     table = Table(title="verification (one-sided 95% Clopper-Pearson upper bounds)")
     for col in (
         "condition",
