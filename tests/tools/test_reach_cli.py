@@ -48,6 +48,22 @@ def test_sample_train_slice_volume_verify(tmp_path: Path) -> None:
     assert res.returncode == 0 and (tmp_path / "s.png").stat().st_size > 5000, res.stderr
     res = cli("reach", "verify", str(tmp_path / "tube"), "--controller", "true", "--n", "100")
     assert res.returncode == 0 and "Clopper-Pearson" in res.stdout, res.stderr
+    res = cli(
+        "reach",
+        "verify",
+        str(tmp_path / "tube"),
+        "--controller",
+        "true",
+        "--n",
+        "50",
+        "--sampling",
+        "tube-safe",
+    )
+    assert res.returncode == 0 and "Clopper-Pearson" in res.stdout, res.stderr
+    res = cli(
+        "reach", "verify", str(tmp_path / "tube"), "--controller", "true", "--n", "5", "--sampling", "inside"
+    )
+    assert res.returncode != 0 and "`sampling` must be one of domain, tube-safe; got 'inside'" in res.stderr
     res = cli("view", str(tmp_path / "tube"), "--out", str(tmp_path / "tube.rrd"))
     assert res.returncode == 0, res.stderr
     import rerun as rr
