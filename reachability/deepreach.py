@@ -305,7 +305,8 @@ def train(
     equal ``config`` but for ``iterations`` and ``checkpoint_every``); without one it starts
     afresh. ``stop_at`` ends the run after that many steps in all (the schedule still follows
     ``config.iterations``), e.g. to split a long run. A checkpoint trained on other policy
-    samples is an error (``stale="error"``) or is discarded for a fresh start (``"restart"``).
+    samples or with another config is an error (``stale="error"``) or is discarded for a fresh
+    start (``"restart"``: a stage whose inputs or code changed).
     """
     cfg = config or TrainConfig()
     device = resolve_device(cfg.device)
@@ -328,24 +329,22 @@ def train(
     focus_state: dict[str, Any] = {}
     if ckpt is not None and out_dir is not None:
         state = torch.load(ckpt, map_location=device, weights_only=True)
+        saved, mine = dict(state["config"]), asdict(cfg)
+        diff = [k for k in mine if k not in _RESUMABLE and saved.get(k) != mine[k]]
         if state.get("data_digest") != data_digest:
-            if stale == "error":
-                raise ValueError(
-                    f"checkpoint {ckpt} was trained on other policy samples; "
-                    "start afresh (--fresh) or choose another --out."
-                )
+            why = f"checkpoint {ckpt} was trained on other policy samples; start afresh (--fresh) or choose another --out."
+        elif diff:  # e.g. a checkpoint of an older version, without a field this one has
+            k = diff[0]
+            why = f"`config.{k}` must equal the checkpoint's to resume ({ckpt.name}: {saved.get(k)!r}); got {mine[k]!r}."
+        else:
+            why = ""
+        if why and stale == "error":
+            raise ValueError(why)
+        if why:
             for old in (out_dir / CHECKPOINTS).glob("checkpoint-*.pt"):
                 old.unlink()
             state = None
     if state is not None and ckpt is not None:
-        saved = dict(state["config"])
-        mine = asdict(cfg)
-        diff = [k for k in mine if k not in _RESUMABLE and saved.get(k) != mine[k]]
-        if diff:
-            k = diff[0]
-            raise ValueError(
-                f"`config.{k}` must equal the checkpoint's to resume ({ckpt.name}: {saved.get(k)!r}); got {mine[k]!r}."
-            )
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         gen.set_state(state["generator"])

@@ -197,3 +197,22 @@ def test_resuming_from_a_checkpoint_of_other_samples_is_an_error_or_a_fresh_star
     np.testing.assert_allclose(
         fresh.value(x, samples.condition_names[0]), again.value(x, samples.condition_names[0])
     )
+
+
+def test_a_checkpoint_of_an_older_version_restarts_a_stage_rather_than_failing_it(
+    samples: PolicySamples, tmp_path: Path
+) -> None:
+    """A stage reruns when the code changed; a checkpoint whose config lacks a newer field must not stop it."""
+    cfg = TrainConfig(hidden=16, layers=2, iterations=20, points=256, checkpoint_every=10)
+    train(samples, cfg, out=tmp_path, progress=False, stop_at=10)
+    ckpt = tmp_path / "checkpoints" / "checkpoint-0000010.pt"
+    state = torch.load(ckpt, weights_only=True)
+    del state["config"]["beyond_theta_deg"]  # as written before the field existed
+    torch.save(state, ckpt)
+    with pytest.raises(ValueError, match=r"`config.beyond_theta_deg` must equal the checkpoint's"):
+        train(samples, cfg, out=tmp_path, resume=True, progress=False)
+    fresh = train(samples, cfg, out=tmp_path, resume=True, stale="restart", progress=False)
+    again = train(samples, cfg, progress=False)
+    x = np.array([[3.0, 120.0, 10.0], [-5.0, 200.0, -20.0]])
+    name = samples.condition_names[0]
+    np.testing.assert_allclose(fresh.value(x, name), again.value(x, name))
