@@ -11,11 +11,13 @@ and ``l(x) = B - |px|``. Nothing is interpolated but the policy, so this is the 
 without discretisation error: the grid's trilinear interpolation of ``V`` smears the fine
 structure a vision policy gives ``V`` (its IoU against this converges as its py nodes grow).
 A query costs one vectorised rollout per state (about 30 us on this CPU), so the comparison
-cells of ``ReachableSet.compare`` (115,200 safe starts) take a few seconds per condition.
+cells of ``ReachableSet.compare`` (115,200 safe starts) take a few seconds per condition; the
+last query's values are kept, since comparisons ask for the same cells again.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 
 import numpy as np
@@ -43,8 +45,17 @@ class FlowBRT(ReachableSet):
         self.table = field.table
         self.dt = float(dt)
         self.steps = steps
+        self._last: tuple[tuple[int, bytes], np.ndarray] | None = None  # comparisons re-query the same cells
 
     def _values(self, states: np.ndarray, row: int) -> np.ndarray:
+        key = (row, hashlib.sha1(np.ascontiguousarray(states).tobytes()).digest())
+        if self._last is not None and self._last[0] == key:
+            return self._last[1].copy()
+        out = self._simulate(states, row)
+        self._last = (key, out)
+        return out.copy()
+
+    def _simulate(self, states: np.ndarray, row: int) -> np.ndarray:
         out = np.empty(len(states))
         B = self.domain.half_width_m
         for i in range(0, len(states), CHUNK):

@@ -2,7 +2,8 @@
 
 Per condition ``d``, ``n`` states are drawn uniformly over the tube's domain (or over its safe
 set ``{V > 0}``, ``sampling="tube-safe"``) and the real closed loop is run from each for ``T``
-(``airsim.rollout.run``: a vision policy renders every control step). With ``A = {V <= 0}`` the tube and ``F`` the states whose rollout left the runway::
+(``airsim.rollout.run``: a vision policy renders every control step). With ``A = {V <= 0}``
+the tube and ``F`` the states whose rollout left the runway::
 
     false-safe rate   = |F \\ A| / |not A|               (of the states the tube calls safe)
     false-unsafe rate = |A \\ F| / |A and |px| < B|      (of the initially safe states it calls unsafe)

@@ -6,9 +6,10 @@ the exact reference (``flow_brt``: the sampled policy's closed loop simulated fr
 scored state) and against the grid, the grid's own IoU against the exact reference, and the
 NRT's false-safe rate against vision-in-the-loop rollouts (one-sided 95% Clopper-Pearson
 bound): from uniform starts over the domain, and from starts drawn uniformly from the tube's
-safe set (``sampling="tube-safe"``), where every rollout counts towards the bound. Rendering dominates the cost, so it also shows accuracy against the number of
-rendered samples, for the NRT and for the grid reference given the same renders, both scored
-against the exact reference of the densest sampling.
+safe set (``sampling="tube-safe"``), where every rollout counts towards the bound. Rendering
+dominates the cost, so it also shows accuracy against the number of rendered samples, for
+the NRT and for the grid reference given the same renders, both scored against the exact
+reference of the densest sampling.
 
 Needs a trained controller: ``runs/controller/controller/model`` (from
 ``workbench study studies/controller.toml``) or ``WORKBENCH_CONTROLLER=PATH``. Renders are
@@ -18,6 +19,7 @@ kept in ``runs/bench/reach_vision/`` and resumed by the next run.
 from __future__ import annotations
 
 import time
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
@@ -145,7 +147,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         "seconds_per_vision_trajectory": verify_s / (n * len(CONDITIONS)),
         "accuracy_vs_renders": rows_cost,
         "exact_reference_false_safe": exact_safe,
-        "train_config": {k: v for k, v in vars(TrainConfig(iterations=300 if quick else 1000)).items()},
+        "train_config": asdict(TrainConfig(iterations=300 if quick else 1000)),
     }
     report(
         "reach_vision_cost",
