@@ -16,10 +16,10 @@ from reachability.flow import FlowBRT, flow_brt
 from reachability.grid import GridBRT, grid_brt
 from reachability.policy_field import PolicyField
 from reachability.samples import PolicySamples, sample_state_policy
-from reachability.sets import ReachableSet
+from reachability.sets import LevelSet, ReachableSet
 from reachability.stats import clopper_pearson, clopper_pearson_upper
 from reachability.tube import Tube
-from reachability.verify import ConditionCheck, Verification, verify
+from reachability.verify import ConditionCheck, Verification, calibrated_levels, verify
 
 __all__ = [
     "ConditionCheck",
@@ -27,12 +27,14 @@ __all__ = [
     "Domain",
     "FlowBRT",
     "GridBRT",
+    "LevelSet",
     "PolicyField",
     "PolicySamples",
     "ReachableSet",
     "TrainConfig",
     "Tube",
     "Verification",
+    "calibrated_levels",
     "clopper_pearson",
     "clopper_pearson_upper",
     "flow_brt",

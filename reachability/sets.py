@@ -13,7 +13,7 @@ failure set itself lies in every tube and would inflate agreement.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -93,6 +93,15 @@ class ReachableSet(ABC):
         """Fraction of the initially safe states ``|px| < B`` that leave the runway within T."""
         return float(self.contains(self.cell_centres(n, safe_start=True), condition).mean())
 
+    def at_level(self, levels: Mapping[str, float] | float) -> LevelSet:
+        """This tube grown to ``{V <= level(d)}``, e.g. at a level calibrated by rollouts (``reachability.calibrated_levels``).
+
+        ``levels`` is one level [m] for every condition or a level per condition name (the
+        missing ones stay at 0). A level > 0 calls fewer states safe; the result is a tube like
+        any other (value, contains, volume, compare, verify).
+        """
+        return LevelSet(self, levels)
+
     def compare(
         self, other: ReachableSet, condition: Condition, n: Sequence[int] = VOLUME_CELLS
     ) -> dict[str, float]:
@@ -114,3 +123,28 @@ class ReachableSet(ABC):
             "volume_reference": float(r.mean()),
             "n": len(x),
         }
+
+
+class LevelSet(ReachableSet):
+    """A tube at other levels: ``V'(x, d) = V(x, d) - level(d)``, so its safe set is ``{V > level(d)}``."""
+
+    def __init__(self, base: ReachableSet, levels: Mapping[str, float] | float) -> None:
+        self.base, self.domain, self.table = base, base.domain, base.table
+        names = list(base.table.names)
+        if isinstance(levels, Mapping):
+            unknown = sorted(set(levels) - set(names))
+            if unknown:
+                raise ValueError(
+                    f"`levels` names unknown condition {unknown[0]!r}; the tube has {', '.join(names)}."
+                )
+            by_name = {c: float(levels.get(c, 0.0)) for c in names}
+        else:
+            by_name = dict.fromkeys(names, float(levels))
+        bad = {c: v for c, v in by_name.items() if not np.isfinite(v)}
+        if bad:
+            raise ValueError(f"`levels` must be finite metres; got {bad}.")
+        self.levels = by_name
+        self._row_levels = np.array([by_name[c] for c in names])
+
+    def _values(self, states: np.ndarray, row: int) -> np.ndarray:
+        return self.base._values(states, row) - self._row_levels[row]

@@ -13,6 +13,10 @@ in the failure set ``|px| >= B`` lie in every tube and fail at once, so they are
 false-unsafe denominator. ``delta = max V over failed starts`` is the smallest level whose
 super-level set ``{V > delta}`` held no failure on these rollouts (``delta <= 0`` when the tube
 was conservative; ``None`` when nothing failed).
+
+``calibrated_levels(ver)`` turns those into levels, and ``tube.at_level(levels)`` into the
+calibrated tube: the deepreach-verification step. Its false-safe rate is then measured on fresh rollouts (another
+seed), not on the ones that chose the level, which would score it 0 by construction.
 """
 
 from __future__ import annotations
@@ -178,3 +182,12 @@ def verify(
     return Verification(
         checks=checks, states=states, values=values, failed=failed, confidence=confidence, seed=seed
     )
+
+
+def calibrated_levels(ver: Verification) -> dict[str, float]:
+    """Per condition, the level [m] above which these rollouts held no failure: ``max(delta, 0)``.
+
+    0 where nothing failed or every failure was already inside the tube. ``tube.at_level`` of
+    them is the calibrated tube; verify it on rollouts of another seed.
+    """
+    return {c: max(k.delta, 0.0) if k.delta is not None else 0.0 for c, k in ver.checks.items()}

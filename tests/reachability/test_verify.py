@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from airsim.taxinet import TrueStateController
-from reachability import GridBRT, Tube, verify
+from reachability import GridBRT, Tube, calibrated_levels, verify
 from reachability.stats import clopper_pearson_upper
 from reachability.verify import check
 
@@ -68,3 +68,39 @@ def test_tube_safe_sampling_of_a_tube_with_no_safe_state_is_an_error() -> None:
         verify(doomed, TrueStateController(), n=5, sampling="tube-safe")
     with pytest.raises(ValueError, match="`sampling` must be one of domain, tube-safe; got 'inside'"):
         verify(doomed, TrueStateController(), n=5, sampling="inside")  # type: ignore[arg-type]
+
+
+def test_at_level_shifts_values_per_condition_and_grows_the_tube(grid: GridBRT) -> None:
+    x = np.random.default_rng(0).uniform(grid.domain.lower, grid.domain.upper, (500, 3))
+    grown = grid.at_level({"night-overcast": 0.5})
+    assert np.allclose(grown.value(x, "night-overcast"), grid.value(x, "night-overcast") - 0.5)
+    assert grown.volume("night-overcast") > grid.volume("night-overcast")
+    assert np.allclose(grid.at_level(-1.0).value(x, "night-overcast"), grid.value(x, "night-overcast") + 1.0)
+    with pytest.raises(ValueError, match="`levels` names unknown condition 'dusk'; the tube has"):
+        grid.at_level({"dusk": 1.0})
+    with pytest.raises(ValueError, match="`levels` must be finite metres"):
+        grid.at_level(float("nan"))
+
+
+def test_calibrated_level_removes_the_false_safes_of_an_optimistic_tube(grid: GridBRT) -> None:
+    optimistic = grid.at_level(-1.5)  # calls safe the states within 1.5 m of leaving the runway
+    cal = verify(
+        optimistic, TrueStateController(), conditions=["night-overcast"], n=150, seed=2, sampling="tube-safe"
+    )
+    assert cal.checks["night-overcast"].false_safe >= 5
+    level = calibrated_levels(cal)
+    assert 1.0 < level["night-overcast"] <= 1.6  # back to about the true tube
+    fresh = verify(
+        optimistic.at_level(level),
+        TrueStateController(),
+        conditions=["night-overcast"],
+        n=150,
+        seed=3,
+        sampling="tube-safe",
+    )
+    assert fresh.checks["night-overcast"].false_safe <= 1
+    assert calibrated_levels(fresh)["night-overcast"] < 0.2
+    exact = verify(
+        grid, TrueStateController(), conditions=["night-overcast"], n=50, seed=4, sampling="tube-safe"
+    )
+    assert calibrated_levels(exact) == {"night-overcast": 0.0}  # nothing failed: the level stays

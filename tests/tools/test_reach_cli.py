@@ -58,12 +58,21 @@ def test_sample_train_slice_volume_verify(tmp_path: Path) -> None:
         "50",
         "--sampling",
         "tube-safe",
+        "--calibrate",
+        "30",
     )
-    assert res.returncode == 0 and "Clopper-Pearson" in res.stdout, res.stderr
+    assert res.returncode == 0 and "levels from 30 other tube-safe rollouts" in res.stdout, res.stderr
+    assert "levels (m) from 30 tube-safe rollouts (seed 1): morning-clear" in " ".join(res.stdout.split())
     res = cli(
         "reach", "verify", str(tmp_path / "tube"), "--controller", "true", "--n", "5", "--sampling", "inside"
     )
     assert res.returncode != 0 and "`sampling` must be one of domain, tube-safe; got 'inside'" in res.stderr
+    res = cli(
+        "reach", "verify", str(tmp_path / "tube"), "--controller", "true", "--n", "5", "--calibrate", "-1"
+    )
+    assert (
+        res.returncode == 2 and "`--calibrate` must be >= 0 rollouts per condition; got -1" in res.stderr
+    ), res.stderr
     res = cli("view", str(tmp_path / "tube"), "--out", str(tmp_path / "tube.rrd"))
     assert res.returncode == 0, res.stderr
     import rerun as rr

@@ -123,14 +123,33 @@ def reach_verify(
     sampling: str = typer.Option(
         "domain", "--sampling", help="domain | tube-safe (starts only where the tube says safe)"
     ),
+    calibrate: int = typer.Option(
+        0,
+        "--calibrate",
+        help="first this many tube-safe rollouts (seed + 1) choose each condition's level delta; "
+        "then the n rollouts verify {V > delta}",
+    ),
 ) -> None:
     """Closed-loop rollouts (rendering every step) against the tube: false-safe / false-unsafe with 95% bounds."""
     from airsim.rollout_jobs import make_policy
-    from reachability import Tube, verify
+    from reachability import ReachableSet, Tube, calibrated_levels, verify
 
-    t = Tube.load(tube)
-    ver = verify(t, make_policy(controller, seed), n=n, seed=seed, progress=True, sampling=sampling)  # type: ignore[arg-type]
-    table = Table(title="verification (one-sided 95% Clopper-Pearson upper bounds)")
+    if calibrate < 0:
+        raise ValueError(f"`--calibrate` must be >= 0 rollouts per condition; got {calibrate}.")
+    t: ReachableSet = Tube.load(tube)
+    policy = make_policy(controller, seed)
+    level = dict.fromkeys(t.table.names, 0.0)
+    if calibrate:
+        cal = verify(t, policy, n=calibrate, seed=seed + 1, progress=True, sampling="tube-safe")
+        level = calibrated_levels(cal)
+        t = t.at_level(level)
+        shown = ", ".join(f"{c} {v:.3f}" for c, v in level.items())
+        console.print(f"levels (m) from {calibrate} tube-safe rollouts (seed {seed + 1}): {shown}")
+    ver = verify(t, policy, n=n, seed=seed, progress=True, sampling=sampling)  # type: ignore[arg-type]
+    title = "verification (one-sided 95% Clopper-Pearson upper bounds)"
+    if calibrate:
+        title += f" of {{V > level}}, the levels from {calibrate} other tube-safe rollouts"
+    table = Table(title=title)
     for col in (
         "condition",
         "rollouts",
@@ -141,6 +160,7 @@ def reach_verify(
         "rate",
         "upper",
         "delta [m]",
+        "level",
     ):
         table.add_column(col)
     for c, k in ver.checks.items():
@@ -154,5 +174,6 @@ def reach_verify(
             f"{k.false_unsafe_rate:.4f}",
             f"{k.false_unsafe_upper:.4f}",
             "-" if k.delta is None else f"{k.delta:.3f}",
+            f"{level[c]:.3f}",
         )
     console.print(table)

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from pydantic import BaseModel, ConfigDict, Field
 
 from tools.study import Context, StageResult, stage
+
+if TYPE_CHECKING:
+    from reachability import ReachableSet
 
 
 class TubeStageConfig(BaseModel):
@@ -22,6 +27,12 @@ class TubeStageConfig(BaseModel):
         (121, 9, 121), description="grid reference nodes (px, py, theta)"
     )
     verify_n: int = Field(100, ge=1, description="vision-in-the-loop rollouts per condition")
+    calibrate_n: int = Field(
+        0,
+        ge=0,
+        description="tube-safe rollouts per condition that choose the level delta, and as many fresh "
+        "ones that verify {V > delta} (0: no calibration)",
+    )
     slice_py: float = 110.0
     overlay: tuple[str, str] | None = Field(
         None, description="(base, over) conditions, e.g. morning-clear, night-clear"
@@ -122,6 +133,8 @@ def run(cfg: TubeStageConfig, ctx: Context) -> StageResult:
             rows,
         )
     )
+    if cfg.calibrate_n:
+        res.tables.append(_calibrated(tube, exact, ctrl, conds, cfg, res.metrics))
     fig = slices_png({"NRT": tube, "grid": ref}, conds, ctx.stage_dir / "slices.png", py=cfg.slice_py)
     res.figures.append(
         (
@@ -159,3 +172,53 @@ def run(cfg: TubeStageConfig, ctx: Context) -> StageResult:
                 f"No state at py = {cfg.slice_py:g} m lies in the {over} tube and outside the {base} tube."
             )
     return res
+
+
+def _calibrated(
+    tube: ReachableSet,
+    exact: ReachableSet,
+    ctrl: Any,
+    conds: list[str],
+    cfg: TubeStageConfig,
+    metrics: dict[str, Any],
+) -> tuple[str, list[str], list[list[Any]]]:
+    """deepreach-verification: tube-safe rollouts choose each level, fresh ones (another seed) test {V > level}."""
+    from reachability import calibrated_levels, verify
+
+    n = cfg.calibrate_n
+    first = verify(tube, ctrl, conditions=conds, n=n, seed=cfg.seed + 1, sampling="tube-safe")
+    level = calibrated_levels(first)
+    grown = tube.at_level(level)
+    fresh = verify(grown, ctrl, conditions=conds, n=n, seed=cfg.seed + 2, sampling="tube-safe")
+    rows = []
+    for c in conds:
+        k, h = first.checks[c], fresh.checks[c]
+        rows.append(
+            [
+                c,
+                k.false_safe,
+                round(k.false_safe_upper, 4),
+                round(level[c], 3),
+                round(100 * grown.volume_safe_start(c), 2),
+                round(grown.compare(exact, c)["iou"], 3),
+                h.false_safe,
+                round(h.false_safe_upper, 4),
+            ]
+        )
+        metrics[f"level_m[{c}]"] = round(level[c], 3)
+        metrics[f"calibrated_false_safe_upper95[{c}]"] = round(h.false_safe_upper, 4)
+    return (
+        f"calibrated tube: {n} rollouts per condition from the tube's safe set choose the level "
+        f"(the largest V of a failed start), {n} fresh ones verify {{V > level}}",
+        [
+            "condition",
+            f"false-safe of {n} tube-safe",
+            "upper 95%",
+            "level m",
+            "calibrated tube (safe starts) %",
+            "IoU vs exact",
+            f"false-safe of {n} fresh",
+            "upper 95%",
+        ],
+        rows,
+    )
