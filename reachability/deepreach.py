@@ -54,13 +54,13 @@ _RESUMABLE = ("iterations", "checkpoint_every")  # fields a resumed run may chan
 class TrainConfig:
     """Hyperparameters of one DeepReach run; every field is recorded in the tube's card."""
 
-    hidden: int = 128  # units per hidden layer (paper 512; 3 x 128 is the 2-core CPU default)
+    hidden: int = 256  # units per hidden layer (paper 512; 3 x 256 is the 2-core CPU default, README)
     layers: int = 3  # hidden layers
     form: Form = "exact"  # "exact": V = l + (t/T) s NN (no boundary loss); "vanilla": V = s NN
     omega0: float = 30.0  # SIREN frequency
-    iterations: int = 1000  # Adam steps in all (pretraining + curriculum + full horizon)
+    iterations: int = 2000  # Adam steps in all (pretraining + curriculum + full horizon)
     points: int = 8192  # collocation points (x, d, t) per step
-    lr: float = 1e-3  # Adam learning rate
+    lr: float = 3e-4  # Adam learning rate (3 x 256 diverges at 1e-3; 3 x 128 trains best at 1e-3)
     lr_final_fraction: float = 0.1  # cosine decay of the learning rate to this fraction of `lr`
     pretrain_fraction: float = 0.05  # of the iterations at t = 0
     curriculum_fraction: float = 0.6  # of the remaining iterations over which t_max grows 0 -> T
@@ -467,3 +467,14 @@ def residual_metrics(tube: Tube, field: PolicyField, n: int = 16384, seed: int =
 def config_fields() -> list[str]:
     """Names of the ``TrainConfig`` fields (for CLIs and study files)."""
     return [f.name for f in fields(TrainConfig)]
+
+
+def config_of(tube: Tube) -> TrainConfig:
+    """The ``TrainConfig`` a tube was trained with (its card); fields newer than the tube take their defaults."""
+    saved = tube.card.get("training", {}).get("config")
+    if not isinstance(saved, dict):
+        raise ValueError(
+            "`tube` must carry its training config in card.json ('training.config'); this one does not."
+        )
+    known = set(config_fields())
+    return TrainConfig(**{k: v for k, v in saved.items() if k in known})

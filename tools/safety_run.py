@@ -84,8 +84,9 @@ def evaluate_pipeline(
     out: str | Path,
     *,
     conditions: Sequence[str] | None = None,
-    iterations: int = 1000,
-    hidden: int = 128,
+    iterations: int | None = None,
+    hidden: int | None = None,
+    lr: float | None = None,
     verify_n: int = 40,
     rollouts_n: int = 40,
     seed: int = 0,
@@ -94,17 +95,19 @@ def evaluate_pipeline(
     """Tubes, rollouts, figures and the control rate of the pipeline against the VBC; files go into ``out``.
 
     ``samples_dir`` is a policy-samples folder of the VBC (``OUT/samples`` beside ``OUT/images``,
-    as ``workbench policy sample`` writes it); ``vbc_tube`` the VBC's tube of those samples.
+    as ``workbench policy sample`` writes it); ``vbc_tube`` the VBC's tube of those samples. The
+    pipeline's NRT is trained as the VBC's was (its card), but for the ``iterations``, ``hidden``
+    and ``lr`` given, so that the two tubes differ by the policy only.
     """
-    import torch
 
     from airsim import rollout
     from airsim.datasets import Dataset
     from airsim.taxinet import load
-    from reachability import PolicySamples, TrainConfig, Tube, train, verify
+    from reachability import PolicySamples, Tube, train, verify
     from safety.detector import FailureDetector
     from safety.pipeline import SafetyPipeline, pipeline_samples
     from tools.figures import slices_png
+    from tools.stages.tube import nrt_config
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -121,15 +124,10 @@ def evaluate_pipeline(
     # the pipeline's tube (GPS fallback), by the same machinery as the VBC's
     psamples = pipeline_samples(samples, images, det, make_fallback("gps", seed))
     psamples.save(out / "pipeline_samples")
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        t0 = time.perf_counter()
-        cfg = TrainConfig(hidden=hidden, iterations=iterations, seed=seed)
-        ptube = train(psamples, cfg, out=out / "pipeline_tube", resume=True, stale="restart")
-        train_s = time.perf_counter() - t0
-    finally:
-        torch.set_num_threads(threads)
+    t0 = time.perf_counter()
+    cfg = nrt_config(base, seed=seed, hidden=hidden, iterations=iterations, lr=lr)
+    ptube = train(psamples, cfg, out=out / "pipeline_tube", resume=True, stale="restart")
+    train_s = time.perf_counter() - t0
     gps = SafetyPipeline(ctrl, det, make_fallback("gps", seed))
     ver = verify(ptube, gps, conditions=conds, n=verify_n, seed=seed)
     flagged = psamples.config.get("n_flagged", 0)

@@ -28,3 +28,35 @@ def test_calibration_grows_an_optimistic_tube_until_fresh_rollouts_hold() -> Non
     assert fresh <= 1 and iou > 0.9  # ... so fresh starts hold and the tube is near the exact one
     assert metrics["level_m[night-overcast]"] == level
     assert "120 fresh ones verify {V > level}" in title and len(columns) == len(row)
+
+
+def test_stage_and_cli_nrt_defaults_are_the_library_defaults() -> None:
+    import inspect
+
+    from reachability import TrainConfig
+    from tools.cli.reach import reach_train
+
+    lib, stage = TrainConfig(), TubeStageConfig()
+    for name in ("hidden", "layers", "iterations", "points", "lr", "seed"):
+        assert getattr(stage, name) == getattr(lib, name), name
+        assert inspect.signature(reach_train).parameters[name].default.default == getattr(lib, name), name
+
+
+def test_later_tubes_are_trained_as_the_tube_was_but_for_what_is_given() -> None:
+    from dataclasses import replace
+
+    import pytest
+
+    from reachability import TrainConfig, train
+    from reachability.deepreach import config_of
+    from tools.stages.tube import nrt_config
+
+    samples = sample_state_policy(TrueStateController(), "KMWH", ["night-overcast"], grid=(5, 2, 5))
+    cfg = TrainConfig(hidden=16, layers=2, iterations=5, points=256, lr=2e-3)
+    tube = train(samples, cfg, progress=False)
+    assert config_of(tube) == cfg
+    assert nrt_config(tube, seed=3) == replace(cfg, seed=3)
+    assert nrt_config(tube, seed=0, iterations=7, hidden=32) == replace(cfg, iterations=7, hidden=32)
+    tube.card.pop("training")
+    with pytest.raises(ValueError, match=r"must carry its training config in card\.json"):
+        config_of(tube)

@@ -93,7 +93,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             s = PolicySamples.load(root / "policy" / r / "samples")
             train(
                 s,
-                TrainConfig(iterations=iters),
+                TrainConfig(hidden=128, lr=1e-3, iterations=iters),  # the fast NRT: tubes for labels
                 out=root / "tubes" / r,
                 resume=True,
                 stale="restart",

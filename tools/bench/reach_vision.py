@@ -48,8 +48,9 @@ def run(quick: bool = False) -> dict[str, Any]:
 
     model = trained_controller()
     grids = GRIDS[:2] if quick else GRIDS
+    train_config = TrainConfig(iterations=300) if quick else TrainConfig()  # the CPU default
     work = RESULTS / "reach_vision"
-    torch.set_num_threads(1)
+    torch.set_num_threads(2)  # the two cores: 3 x 256 trains 1.7x faster on two threads than on one
     runs: list[dict[str, Any]] = []
     for g in grids:
         t = time.perf_counter()
@@ -64,7 +65,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         )
         sample_s = time.perf_counter() - t
         t = time.perf_counter()
-        nrt = train(samples, TrainConfig(iterations=300 if quick else 1000), progress=False)
+        nrt = train(samples, train_config, progress=False)
         train_s = time.perf_counter() - t
         t = time.perf_counter()
         ref = grid_brt(samples)
@@ -166,7 +167,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         "accuracy_vs_renders": rows_cost,
         "exact_reference_false_safe": exact_safe,
         "calibrated_levels_m": level,
-        "train_config": asdict(TrainConfig(iterations=300 if quick else 1000)),
+        "train_config": asdict(train_config),
     }
     report(
         "reach_vision_cost",

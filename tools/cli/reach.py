@@ -59,11 +59,13 @@ def reach_train(
         ..., "--samples", help="policy samples folder (workbench policy sample .../samples)"
     ),
     out: Path = typer.Option(..., "--out", help="tube folder (model.pt, card.json, checkpoints/)"),
-    hidden: int = typer.Option(128, "--hidden", help="units per layer (paper: 512; GPU)"),
+    hidden: int = typer.Option(
+        256, "--hidden", help="units per layer (paper: 512; GPU; fast: 128 at --lr 1e-3)"
+    ),
     layers: int = typer.Option(3, "--layers"),
-    iterations: int = typer.Option(1000, "--iterations"),
+    iterations: int = typer.Option(2000, "--iterations"),
     points: int = typer.Option(8192, "--points", help="collocation points per step"),
-    lr: float = typer.Option(1e-3, "--lr"),
+    lr: float = typer.Option(3e-4, "--lr", help="Adam learning rate (1e-3 diverges at --hidden 256)"),
     seed: int = typer.Option(0, "--seed"),
     device: str = typer.Option("cpu", "--device", help="cpu | cuda"),
     resume: bool = typer.Option(True, "--resume/--fresh", help="continue from the last checkpoint in --out"),

@@ -14,8 +14,9 @@ class MitigationStageConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    hidden: int = Field(128, ge=8)
-    iterations: int = Field(1000, ge=1)
+    hidden: int | None = Field(None, ge=8, description="the pipeline tube's NRT (default: the VBC tube's)")
+    iterations: int | None = Field(None, ge=1, description="its Adam steps (default: the VBC tube's)")
+    lr: float | None = Field(None, gt=0, description="its learning rate (default: the VBC tube's)")
     verify_n: int = Field(40, ge=1, description="pipeline rollouts per condition checking its tube")
     rollouts_n: int = Field(40, ge=1, description="starts shared by the VBC and both pipelines")
     rate_frames: int = Field(150, ge=10, description="control steps per timing of the control rate")
@@ -35,6 +36,7 @@ def run(cfg: MitigationStageConfig, ctx: Context) -> StageResult:
         ctx.stage_dir,
         iterations=cfg.iterations,
         hidden=cfg.hidden,
+        lr=cfg.lr,
         verify_n=cfg.verify_n,
         rollouts_n=cfg.rollouts_n,
         seed=cfg.seed,

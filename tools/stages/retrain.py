@@ -25,8 +25,11 @@ class RetrainStageConfig(BaseModel):
     n: int = Field(1000, ge=1, description="failure states mined per condition")
     share: float = Field(0.3, gt=0, lt=1, description="mined images' share of the retraining set")
     epochs: int | None = Field(None, ge=1, description="default: the original recipe's")
-    hidden: int = Field(128, ge=8)
-    iterations: int = Field(1000, ge=1, description="NRT steps of the retrained controller's tube")
+    hidden: int | None = Field(
+        None, ge=8, description="NRT of the retrained controller (default: the tube's)"
+    )
+    iterations: int | None = Field(None, ge=1, description="its Adam steps (default: the tube's)")
+    lr: float | None = Field(None, gt=0, description="its learning rate (default: the tube's)")
     verify_n: int = Field(30, ge=1)
     test_runway: str = Field("KATL", description="a runway never trained on, for the trajectories")
     trajectories: int = Field(40, ge=1, description="shared starts per runway and condition (paper: 125)")
@@ -48,15 +51,14 @@ def run(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
     """Mine failures from the tube, retrain, and compare tubes, trajectories and errors before and after."""
     import time
 
-    import torch
-
     from airsim import rollout
     from airsim.runway_specs import runway as runway_spec
     from airsim.taxinet import load
-    from reachability import PolicySamples, TrainConfig, Tube, train, verify
+    from reachability import PolicySamples, Tube, train, verify
     from reachability.vision_samples import samples_of_images
     from safety.retrain import retrain
     from tools.figures import overlays_png, slices_png
+    from tools.stages.tube import nrt_config
 
     old_path = ctx.artifact("controller", "model")
     old_tube = Tube.load(ctx.artifact("tube", "tube"))
@@ -84,13 +86,8 @@ def run(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
         samples.domain.theta_range_deg,
     )
     new_samples.save(ctx.stage_dir / "samples")
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        tc = TrainConfig(hidden=cfg.hidden, iterations=cfg.iterations, seed=cfg.seed)
-        new_tube = train(new_samples, tc, out=ctx.stage_dir / "nrt", resume=True, stale="restart")
-    finally:
-        torch.set_num_threads(threads)
+    tc = nrt_config(old_tube, seed=cfg.seed, hidden=cfg.hidden, iterations=cfg.iterations, lr=cfg.lr)
+    new_tube = train(new_samples, tc, out=ctx.stage_dir / "nrt", resume=True, stale="restart")
     old, new = load(old_path), load(new_path)
     conds = list(samples.condition_names)
     ver = verify(new_tube, new, conditions=conds, n=cfg.verify_n, seed=cfg.seed)

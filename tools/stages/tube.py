@@ -9,7 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from tools.study import Context, StageResult, stage
 
 if TYPE_CHECKING:
-    from reachability import ReachableSet
+    from reachability import ReachableSet, TrainConfig, Tube
 
 
 class TubeStageConfig(BaseModel):
@@ -17,11 +17,12 @@ class TubeStageConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    hidden: int = Field(128, ge=8, description="units per hidden layer (paper: 512)")
+    # the library's defaults (``reachability.TrainConfig``; a test keeps them equal)
+    hidden: int = Field(256, ge=8, description="units per hidden layer (paper: 512)")
     layers: int = Field(3, ge=1)
-    iterations: int = Field(1000, ge=1)
+    iterations: int = Field(2000, ge=1)
     points: int = Field(8192, ge=64)
-    lr: float = Field(1e-3, gt=0)
+    lr: float = Field(3e-4, gt=0)
     seed: int = 0
     grid_shape: tuple[int, int, int] = Field(
         (121, 9, 121), description="grid reference nodes (px, py, theta)"
@@ -44,8 +45,6 @@ def run(cfg: TubeStageConfig, ctx: Context) -> StageResult:
     """Train the NRT, solve the exact and grid references, compare, verify by rollouts, draw the slices."""
     import time
 
-    import torch
-
     from airsim import rollout
     from airsim.taxinet import load
     from reachability import PolicySamples, TrainConfig, flow_brt, grid_brt, train, verify
@@ -53,27 +52,22 @@ def run(cfg: TubeStageConfig, ctx: Context) -> StageResult:
 
     samples = PolicySamples.load(ctx.artifact("policy", "samples"))
     conds = list(samples.condition_names)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # a 3x128 sine MLP trains fastest on one thread here
-    try:
-        t0 = time.perf_counter()
-        tube = train(
-            samples,
-            TrainConfig(
-                hidden=cfg.hidden,
-                layers=cfg.layers,
-                iterations=cfg.iterations,
-                points=cfg.points,
-                lr=cfg.lr,
-                seed=cfg.seed,
-            ),
-            out=ctx.stage_dir / "nrt",
-            resume=True,
-            stale="restart",  # the stage reruns because its inputs changed: old checkpoints are not this tube
-        )
-        train_s = time.perf_counter() - t0
-    finally:
-        torch.set_num_threads(threads)
+    t0 = time.perf_counter()
+    tube = train(
+        samples,
+        TrainConfig(
+            hidden=cfg.hidden,
+            layers=cfg.layers,
+            iterations=cfg.iterations,
+            points=cfg.points,
+            lr=cfg.lr,
+            seed=cfg.seed,
+        ),
+        out=ctx.stage_dir / "nrt",
+        resume=True,
+        stale="restart",  # the stage reruns because its inputs changed: old checkpoints are not this tube
+    )
+    train_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     ref = grid_brt(samples, shape=cfg.grid_shape)
     grid_s = time.perf_counter() - t0
@@ -222,3 +216,21 @@ def _calibrated(
         ],
         rows,
     )
+
+
+def nrt_config(
+    tube: Tube,
+    seed: int,
+    hidden: int | None = None,
+    iterations: int | None = None,
+    lr: float | None = None,
+) -> TrainConfig:
+    """The ``TrainConfig`` of ``tube`` (its card) with ``seed`` and any of the others given: a tube to compare with it."""
+    from dataclasses import replace
+
+    from reachability.deepreach import config_of
+
+    cfg = replace(config_of(tube), seed=seed)
+    cfg = cfg if hidden is None else replace(cfg, hidden=hidden)
+    cfg = cfg if iterations is None else replace(cfg, iterations=iterations)
+    return cfg if lr is None else replace(cfg, lr=lr)
