@@ -26,7 +26,7 @@ def sample_policy(
     conditions: Sequence[str],
     out: str | Path,
     *,
-    grid: tuple[int, int, int] = (31, 11, 31),
+    grid: tuple[int, int, int] = (31, 21, 31),
     py_range: tuple[float, float] = PY_RANGE_M,
     theta_range: tuple[float, float] = THETA_RANGE_DEG,
     resolution: tuple[int, int] = (360, 200),

@@ -35,7 +35,7 @@ CONDITIONS = (
     "night-clear",
     "night-overcast",
 )
-GRIDS = ((11, 3, 11), (21, 5, 21), (31, 11, 31))
+GRIDS = ((11, 3, 11), (21, 5, 21), (31, 11, 31), (31, 21, 31))
 
 
 def run(quick: bool = False) -> dict[str, Any]:

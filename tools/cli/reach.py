@@ -19,7 +19,7 @@ def policy_sample(
     controller: str = typer.Option(..., "--controller", help="true | gps | a saved controller path"),
     runway: str = typer.Option("KMWH", "--runway"),
     conditions: str = typer.Option("all", "--conditions", help="'all' or a comma list"),
-    grid: str = typer.Option("31,11,31", "--grid", help="grid counts along px,py,theta"),
+    grid: str = typer.Option("31,21,31", "--grid", help="grid counts along px,py,theta"),
     out: Path = typer.Option(..., "--out", help="folder: OUT/images (the renders) and OUT/samples"),
     resolution: str = typer.Option("360x200", "--resolution"),
     workers: int = typer.Option(2, "--workers"),

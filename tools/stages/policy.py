@@ -14,7 +14,9 @@ class PolicyStageConfig(BaseModel):
 
     runway: str = "KMWH"
     conditions: tuple[str, ...] = Field(("morning-clear", "night-clear"), min_length=1)
-    grid: tuple[int, int, int] = Field((31, 11, 31), description="nodes along px, py (100-300 m), theta")
+    grid: tuple[int, int, int] = Field(
+        (31, 21, 31), description="nodes along px, py (100-300 m, 10 m apart), theta"
+    )
     resolution: tuple[int, int] = (360, 200)
     workers: int = Field(2, ge=0)
 
