@@ -142,7 +142,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             "state_rollouts_1e6_s": state_traj_s * EXHAUSTIVE,
             "vision_rollout_s_per_trajectory": vision_traj_s,
             "vision_rollouts_1e6_h": None if vision_traj_s is None else vision_traj_s * EXHAUSTIVE / 3600,
-            "torch_threads": 1,
+            "torch_threads": torch.get_num_threads(),
             "conditions": per_condition,
             "dynamics": {"dt_s": airsim.dynamics.CONTROL_PERIOD_S, "speed_mps": airsim.dynamics.SPEED_MPS},
         }
