@@ -469,12 +469,18 @@ def config_fields() -> list[str]:
     return [f.name for f in fields(TrainConfig)]
 
 
-def config_of(tube: Tube) -> TrainConfig:
-    """The ``TrainConfig`` a tube was trained with (its card); fields newer than the tube take their defaults."""
+def config_of(tube: Tube, **changes: Any) -> TrainConfig:
+    """The ``TrainConfig`` a tube was trained with (its card), with ``changes`` that are not None.
+
+    Fields newer than the tube take their defaults. A later tube to compare with this one
+    (the pipeline's, the retrained controller's) is trained with it, so the two differ by
+    the policy only.
+    """
     saved = tube.card.get("training", {}).get("config")
     if not isinstance(saved, dict):
         raise ValueError(
             "`tube` must carry its training config in card.json ('training.config'); this one does not."
         )
     known = set(config_fields())
-    return TrainConfig(**{k: v for k, v in saved.items() if k in known})
+    cfg = TrainConfig(**{k: v for k, v in saved.items() if k in known})
+    return replace(cfg, **{k: v for k, v in changes.items() if v is not None})

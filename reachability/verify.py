@@ -15,8 +15,9 @@ super-level set ``{V > delta}`` held no failure on these rollouts (``delta <= 0`
 was conservative; ``None`` when nothing failed).
 
 ``calibrated_levels(ver)`` turns those into levels, and ``tube.at_level(levels)`` into the
-calibrated tube: the deepreach-verification step. Its false-safe rate is then measured on fresh rollouts (another
-seed), not on the ones that chose the level, which would score it 0 by construction.
+calibrated tube: the deepreach-verification step. Its false-safe rate is then measured on
+fresh rollouts (another seed), not on the ones that chose the level, which would score it 0
+by construction.
 """
 
 from __future__ import annotations

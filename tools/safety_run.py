@@ -104,10 +104,10 @@ def evaluate_pipeline(
     from airsim.datasets import Dataset
     from airsim.taxinet import load
     from reachability import PolicySamples, Tube, train, verify
+    from reachability.deepreach import config_of
     from safety.detector import FailureDetector
     from safety.pipeline import SafetyPipeline, pipeline_samples
     from tools.figures import slices_png
-    from tools.stages.tube import nrt_config
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -125,7 +125,7 @@ def evaluate_pipeline(
     psamples = pipeline_samples(samples, images, det, make_fallback("gps", seed))
     psamples.save(out / "pipeline_samples")
     t0 = time.perf_counter()
-    cfg = nrt_config(base, seed=seed, hidden=hidden, iterations=iterations, lr=lr)
+    cfg = config_of(base, seed=seed, hidden=hidden, iterations=iterations, lr=lr)
     ptube = train(psamples, cfg, out=out / "pipeline_tube", resume=True, stale="restart")
     train_s = time.perf_counter() - t0
     gps = SafetyPipeline(ctrl, det, make_fallback("gps", seed))

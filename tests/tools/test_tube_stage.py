@@ -49,14 +49,13 @@ def test_later_tubes_are_trained_as_the_tube_was_but_for_what_is_given() -> None
 
     from reachability import TrainConfig, train
     from reachability.deepreach import config_of
-    from tools.stages.tube import nrt_config
 
     samples = sample_state_policy(TrueStateController(), "KMWH", ["night-overcast"], grid=(5, 2, 5))
     cfg = TrainConfig(hidden=16, layers=2, iterations=5, points=256, lr=2e-3)
     tube = train(samples, cfg, progress=False)
     assert config_of(tube) == cfg
-    assert nrt_config(tube, seed=3) == replace(cfg, seed=3)
-    assert nrt_config(tube, seed=0, iterations=7, hidden=32) == replace(cfg, iterations=7, hidden=32)
+    assert config_of(tube, seed=3) == replace(cfg, seed=3)
+    assert config_of(tube, seed=0, iterations=7, hidden=32, lr=None) == replace(cfg, iterations=7, hidden=32)
     tube.card.pop("training")
     with pytest.raises(ValueError, match=r"must carry its training config in card\.json"):
         config_of(tube)

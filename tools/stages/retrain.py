@@ -55,10 +55,10 @@ def run(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
     from airsim.runway_specs import runway as runway_spec
     from airsim.taxinet import load
     from reachability import PolicySamples, Tube, train, verify
+    from reachability.deepreach import config_of
     from reachability.vision_samples import samples_of_images
     from safety.retrain import retrain
     from tools.figures import overlays_png, slices_png
-    from tools.stages.tube import nrt_config
 
     old_path = ctx.artifact("controller", "model")
     old_tube = Tube.load(ctx.artifact("tube", "tube"))
@@ -86,7 +86,7 @@ def run(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
         samples.domain.theta_range_deg,
     )
     new_samples.save(ctx.stage_dir / "samples")
-    tc = nrt_config(old_tube, seed=cfg.seed, hidden=cfg.hidden, iterations=cfg.iterations, lr=cfg.lr)
+    tc = config_of(old_tube, seed=cfg.seed, hidden=cfg.hidden, iterations=cfg.iterations, lr=cfg.lr)
     new_tube = train(new_samples, tc, out=ctx.stage_dir / "nrt", resume=True, stale="restart")
     old, new = load(old_path), load(new_path)
     conds = list(samples.condition_names)

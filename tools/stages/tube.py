@@ -9,7 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from tools.study import Context, StageResult, stage
 
 if TYPE_CHECKING:
-    from reachability import ReachableSet, TrainConfig, Tube
+    from reachability import ReachableSet
 
 
 class TubeStageConfig(BaseModel):
@@ -216,21 +216,3 @@ def _calibrated(
         ],
         rows,
     )
-
-
-def nrt_config(
-    tube: Tube,
-    seed: int,
-    hidden: int | None = None,
-    iterations: int | None = None,
-    lr: float | None = None,
-) -> TrainConfig:
-    """The ``TrainConfig`` of ``tube`` (its card) with ``seed`` and any of the others given: a tube to compare with it."""
-    from dataclasses import replace
-
-    from reachability.deepreach import config_of
-
-    cfg = replace(config_of(tube), seed=seed)
-    cfg = cfg if hidden is None else replace(cfg, hidden=hidden)
-    cfg = cfg if iterations is None else replace(cfg, iterations=iterations)
-    return cfg if lr is None else replace(cfg, lr=lr)
