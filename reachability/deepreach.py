@@ -20,7 +20,11 @@ Collocation states reach past the domain (``beyond_*``: px and theta both sides,
 ``focus_fraction > 0`` that share of each batch after pretraining is drawn from a pool of
 points in proportion to their residual near the zero level set (``FocusPool``, RAR-D in a
 band of ``V``), so the steps go to the tube's boundary rather than to where ``V`` is
-already right.
+already right. With ``supervise_points > 0`` (the default) each step after pretraining adds
+``L_sup = mean |V(x, d, t) - V_rollout|`` (weight ``supervise_weight``) on that many points
+of a pool of the sampled policy's own closed-loop trajectories (``RolloutTargets``: the
+interpolated field simulated, no renders). The residual alone blurs the cliffs a vision
+policy puts in ``V``, where neighbouring trajectories part; the rollout values pin them.
 Checkpoints every ``checkpoint_every`` steps hold the weights, Adam's state, the sampler's
 generator, the focus pool and the loss history, so ``train(..., resume=True)`` continues a run exactly.
 """
@@ -41,6 +45,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from airsim import dynamics
 from airsim.datasets.store import code_version
 from reachability.policy_field import PolicyField
+from reachability.rollout_targets import RolloutTargets
 from reachability.samples import PolicySamples
 from reachability.tube import Tube
 from reachability.value_net import FORMS, Architecture, Form, Normalisation, ValueNet
@@ -70,6 +75,10 @@ class TrainConfig:
     focus_pool: int = 65536  # candidate points of that pool, redrawn uniformly and rescored ...
     focus_every: int = 25  # ... every this many steps
     focus_band_m: float = 1.0  # pool weight |r| exp(-|V| / band): the zero level set decides the tube
+    # rollout supervision: L += w mean |V - V_rollout| on closed-loop values of the sampled policy
+    supervise_points: int = 8192  # supervised points per step, beside the collocation points (0: off)
+    supervise_weight: float = 1.0  # w
+    supervise_pool: int = 131072  # trajectories simulated once (seeded), from uniform starts
     # collocation states reach past the domain, where the trajectories from its edges go (README):
     beyond_px_m: float = 0.0  # both sides of px (past |px| = X the aircraft has failed long since)
     beyond_py_m: float = 50.0  # past py_max only (the aircraft moves down the runway, v T = 50 m)
@@ -87,6 +96,7 @@ class TrainConfig:
             "checkpoint_every",
             "focus_pool",
             "focus_every",
+            "supervise_pool",
         ):
             if getattr(self, name) < 1:
                 raise ValueError(f"`{name}` must be >= 1; got {getattr(self, name)}.")
@@ -102,6 +112,11 @@ class TrainConfig:
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"`{name}` must be in [0, 1]; got {v}.")
+        if self.supervise_points < 0 or not self.supervise_weight >= 0:
+            raise ValueError(
+                "`supervise_points` and `supervise_weight` must be >= 0; "
+                f"got {self.supervise_points}, {self.supervise_weight}."
+            )
         if not self.focus_band_m > 0:
             raise ValueError(f"`focus_band_m` must be > 0; got {self.focus_band_m}.")
         if min(self.beyond) < 0:
@@ -320,7 +335,7 @@ def train(
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
     params = torch.from_numpy(table.params).to(device)  # (C, k)
-    history: list[list[float]] = []  # rows (step, L_ham, L_init, t_max)
+    history: list[list[float]] = []  # rows (step, L_ham, L_init, t_max, L_sup)
     start, elapsed0 = 0, 0.0
     out_dir = Path(out) if out is not None else None
     data_digest = _field_digest(field)
@@ -357,7 +372,9 @@ def train(
     n_focus = round(cfg.focus_fraction * cfg.points)
     focus = FocusPool(cfg.focus_pool, cfg.focus_every, cfg.focus_band_m, cfg.beyond)
     focus.load(focus_state)
-    l_ham = l_init = torch.zeros(())
+    n_sup = cfg.supervise_points
+    targets = RolloutTargets(field, cfg.supervise_pool, cfg.seed + 2, cfg.beyond) if n_sup else None
+    l_ham = l_init = l_sup = torch.zeros(())
     t0 = time.perf_counter()
 
     def checkpoint(step: int) -> None:
@@ -369,7 +386,7 @@ def train(
                 "model": model.state_dict(),
                 "optimizer": opt.state_dict(),
                 "generator": gen.get_state(),
-                "history": torch.tensor(history, dtype=torch.float64).reshape(-1, 4),
+                "history": torch.tensor(history, dtype=torch.float64).reshape(-1, 5),
                 "step": step,
                 "elapsed_s": elapsed0 + time.perf_counter() - t0,
                 "config": asdict(cfg),
@@ -384,13 +401,16 @@ def train(
         BarColumn(),
         MofNCompleteColumn(),
         TextColumn(
-            "L_ham {task.fields[ham]:.4f}  L_init {task.fields[init]:.4f}  t_max {task.fields[tmax]:.1f} s"
+            "L_ham {task.fields[ham]:.4f}  L_init {task.fields[init]:.4f}  L_sup {task.fields[sup]:.4f}  "
+            "t_max {task.fields[tmax]:.1f} s"
         ),
         TimeRemainingColumn(),
     )
     model.train()
     with Progress(*columns, disable=not progress, transient=True) as bar:
-        task = bar.add_task("train", total=cfg.iterations, completed=start, ham=0.0, init=0.0, tmax=0.0)
+        task = bar.add_task(
+            "train", total=cfg.iterations, completed=start, ham=0.0, init=0.0, sup=0.0, tmax=0.0
+        )
         for step in range(start, end):
             for g in opt.param_groups:
                 g["lr"] = cfg.lr_at(step)
@@ -412,12 +432,19 @@ def train(
                 loss = l_ham + cfg.init_weight * l_init
             else:
                 loss = l_ham
+            if targets is not None and step >= pre:
+                xs, ts, cs, vs = (a.to(device) for a in targets.draw(n_sup, t_max, gen))
+                l_sup = (model(xs, ts, params[cs]) - vs).abs().mean()
+                loss = loss + cfg.supervise_weight * l_sup
             opt.zero_grad(set_to_none=True)
             loss.backward()  # type: ignore[no-untyped-call]
             opt.step()
-            history.append([float(step), float(l_ham.detach()), float(l_init.detach()), t_max])
+            history.append(
+                [float(step), float(l_ham.detach()), float(l_init.detach()), t_max, float(l_sup.detach())]
+            )
             if (step + 1) % 10 == 0 or step + 1 == end:
-                bar.update(task, completed=step + 1, ham=history[-1][1], init=history[-1][2], tmax=t_max)
+                h = history[-1]
+                bar.update(task, completed=step + 1, ham=h[1], init=h[2], sup=h[4], tmax=t_max)
             if (step + 1) % cfg.checkpoint_every == 0 and step + 1 < end:
                 checkpoint(step + 1)
     if end > start:
@@ -445,7 +472,11 @@ def _final_losses(history: list[list[float]], last: int = 50) -> dict[str, float
     if not history:
         return {}
     h = np.asarray(history[-last:])
-    return {"loss_ham": float(h[:, 1].mean()), "loss_init": float(h[:, 2].mean())}
+    return {
+        "loss_ham": float(h[:, 1].mean()),
+        "loss_init": float(h[:, 2].mean()),
+        "loss_sup": float(h[:, 4].mean()),
+    }
 
 
 def residual_metrics(tube: Tube, field: PolicyField, n: int = 16384, seed: int = 1) -> dict[str, float]:

@@ -14,7 +14,7 @@ layer is linear. Two forms of the value ``V(x, d, t)`` [m] (``t`` = time to go):
 
 with ``l(x) = B - |px|`` and the value scale ``s = B`` [m]. The paper's network is 3 x 512; on a
 2-core CPU a training step on 8,192 points with input gradients costs about 0.06 s at 3 x 128,
-0.14 s at 3 x 256 and 0.5 s at 3 x 512, hence the CPU default 3 x 128.
+0.14 s at 3 x 256 and 0.5 s at 3 x 512, hence the CPU default 3 x 256 (README).
 """
 
 from __future__ import annotations

@@ -17,8 +17,17 @@ RUNWAY = "KMWH"
 CONDITIONS = ["morning-clear", "night-overcast"]
 SAMPLE_GRID = (61, 3, 61)  # px every 0.5 m, theta every 1 deg: u = tan(phi) is smooth
 GRID_SHAPE = (121, 3, 121)  # the reference: px every 0.25 m, theta every 0.5 deg
-# test-size NRT: 3 x 64, 800 steps of 4096 points (~12 s on one core); IoU vs rollouts >= 0.94 over seeds 0-2
-SMALL = TrainConfig(hidden=64, layers=3, iterations=800, points=4096, lr=1e-3, seed=0, checkpoint_every=200)
+# test-size NRT: 3 x 64, 800 steps of 4096 points and as many supervised ones (~12 s on one core)
+SMALL = TrainConfig(
+    hidden=64,
+    layers=3,
+    iterations=800,
+    points=4096,
+    supervise_points=4096,
+    lr=1e-3,
+    seed=0,
+    checkpoint_every=200,
+)
 
 
 class Biased:

@@ -16,7 +16,9 @@ from reachability.value_net import Architecture, Normalisation, ValueNet
 from tests.reachability.conftest import CONDITIONS, GRID_SHAPE, SMALL, Biased
 from tests.reachability.test_grid import _two_policies
 
-TINY = dataclasses.replace(SMALL, hidden=32, iterations=60, points=1024, checkpoint_every=20)
+TINY = dataclasses.replace(
+    SMALL, hidden=32, iterations=60, points=1024, supervise_points=1024, checkpoint_every=20
+)
 
 
 @pytest.mark.parametrize("condition", CONDITIONS)
@@ -77,10 +79,16 @@ def test_mirrored_policy_gives_a_mirrored_nrt() -> None:
     assert (a & c).sum() / (a | c).sum() < 0.7
 
 
-@pytest.mark.parametrize("focus", [0.0, 0.5], ids=["uniform", "focused"])
-def test_checkpoint_resume_continues_exactly(samples: PolicySamples, tmp_path: Path, focus: float) -> None:
+@pytest.mark.parametrize(
+    "change",
+    [{}, {"focus_fraction": 0.5}, {"supervise_points": 256, "supervise_pool": 512}],
+    ids=["uniform", "focused", "supervised"],
+)
+def test_checkpoint_resume_continues_exactly(
+    samples: PolicySamples, tmp_path: Path, change: dict[str, float]
+) -> None:
     # focused: the pool is refreshed at steps 3, 10, 17, 24, 31, so step 30 stops between refreshes
-    cfg = dataclasses.replace(TINY, focus_fraction=focus, focus_pool=2048, focus_every=7)
+    cfg = dataclasses.replace(TINY, focus_pool=2048, focus_every=7, **change)  # type: ignore[arg-type]
     straight = train(samples, cfg, out=tmp_path / "straight", progress=False)
     part = train(samples, cfg, out=tmp_path / "split", progress=False, stop_at=30)
     assert part.card["training"]["steps_done"] == 30
@@ -94,9 +102,9 @@ def test_checkpoint_resume_continues_exactly(samples: PolicySamples, tmp_path: P
     history = last["history"].numpy()
     np.testing.assert_array_equal(history[:, 0], np.arange(60))  # step count continues from 30
     np.testing.assert_array_equal(history[:30], first.numpy())
-    # the loss continues where it was, rather than restarting from the untrained value
-    assert abs(history[30, 1] - history[29, 1]) < 0.5 * abs(history[0, 1] - history[29, 1])
-    # and the weights equal an uninterrupted run's
+    # the losses step by step, and the weights, equal an uninterrupted run's
+    whole = torch.load(tmp_path / "straight" / "checkpoints" / "checkpoint-0000060.pt", weights_only=True)
+    np.testing.assert_array_equal(history, whole["history"].numpy())
     for k, v in straight.model.state_dict().items():
         torch.testing.assert_close(resumed.model.state_dict()[k], v, rtol=0, atol=0)
     back = Tube.load(tmp_path / "split")
@@ -161,6 +169,7 @@ def test_vanilla_form_learns_the_initial_condition(samples: PolicySamples) -> No
         ({"iterations": 0}, "`iterations` must be >= 1; got 0"),
         ({"curriculum_fraction": 1.5}, r"`curriculum_fraction` must be in \[0, 1\]; got 1.5"),
         ({"device": "tpu"}, "`device` must be 'cpu' or 'cuda"),
+        ({"supervise_points": -1}, "`supervise_points` and `supervise_weight` must be >= 0; got -1"),
     ],
 )
 def test_bad_config(change: dict[str, object], message: str) -> None:

@@ -37,7 +37,7 @@ def test_stage_and_cli_nrt_defaults_are_the_library_defaults() -> None:
     from tools.cli.reach import reach_train
 
     lib, stage = TrainConfig(), TubeStageConfig()
-    for name in ("hidden", "layers", "iterations", "points", "lr", "seed"):
+    for name in ("hidden", "layers", "iterations", "points", "supervise_points", "lr", "seed"):
         assert getattr(stage, name) == getattr(lib, name), name
         assert inspect.signature(reach_train).parameters[name].default.default == getattr(lib, name), name
 

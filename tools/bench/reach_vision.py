@@ -11,7 +11,8 @@ tube-safe rollouts then choose each condition's level (``calibrated_levels``), a
 (another seed) verify the calibrated tube ``{V > level}``. Rendering
 dominates the cost, so it also shows accuracy against the number of rendered samples, for
 the NRT and for the grid reference given the same renders, both scored against the exact
-reference of the densest sampling.
+reference of the densest sampling. On the densest samples the NRT is also trained without
+rollout supervision (the HJB-VI residual only), side by side.
 
 Needs a trained controller: ``runs/controller/controller/model`` (from
 ``workbench study studies/controller.toml``) or ``WORKBENCH_CONTROLLER=PATH``. Renders are
@@ -21,7 +22,7 @@ kept in ``runs/bench/reach_vision/`` and resumed by the next run.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from typing import Any
 
 import numpy as np
@@ -82,6 +83,7 @@ def run(quick: bool = False) -> dict[str, Any]:
                 "train_s": train_s,
                 "grid_s": grid_s,
                 "flow_s": flow_s,
+                "samples": samples,
                 "nrt": nrt,
                 "ref": ref,
                 "exact": exact,
@@ -106,6 +108,10 @@ def run(quick: bool = False) -> dict[str, Any]:
             ]
         )
     best = runs[-1]
+    # side by side on the densest samples: the same NRT without rollout supervision (HJB-VI only)
+    t = time.perf_counter()
+    hjb_only = train(best["samples"], replace(train_config, supervise_points=0), progress=False)
+    hjb_only_s = time.perf_counter() - t
     ctrl = load(model)
     n = 60 if quick else 300
     t = time.perf_counter()
@@ -117,7 +123,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     level = calibrated_levels(safe_ver)
     calibrated = best["nrt"].at_level(level)
     held_out = verify(calibrated, ctrl, conditions=list(CONDITIONS), n=n_safe, seed=2, sampling="tube-safe")
-    rows, rows_cal = [], []
+    rows, rows_cal, rows_sup = [], [], []
     exact_safe = {}  # the exact reference's own verdicts on the same rollouts: the sampling's share
     for c in CONDITIONS:
         cmp = best["nrt"].compare(best["exact"], c)
@@ -146,6 +152,19 @@ def run(quick: bool = False) -> dict[str, Any]:
                 round(safe_ver.checks[c].false_safe_upper, 4),
             ]
         )
+        plain = hjb_only.compare(best["exact"], c)
+        plain_safe = ~hjb_only.contains(ver.states[c], c)
+        rows_sup.append(
+            [
+                c,
+                round(plain["iou"], 3),
+                round(cmp["iou"], 3),
+                round(100 * plain["false_safe"], 2),
+                round(100 * cmp["false_safe"], 2),
+                f"{int((plain_safe & ver.failed[c]).sum())}/{int(plain_safe.sum())}",
+                f"{k.false_safe}/{k.n_tube_safe}",
+            ]
+        )
         h = held_out.checks[c]
         rows_cal.append(
             [
@@ -168,7 +187,22 @@ def run(quick: bool = False) -> dict[str, Any]:
         "exact_reference_false_safe": exact_safe,
         "calibrated_levels_m": level,
         "train_config": asdict(train_config),
+        "hjb_only_train_s": hjb_only_s,
     }
+    report(
+        "reach_vision_supervision",
+        [
+            "condition",
+            "IoU vs exact: HJB-VI only",
+            "supervised (default)",
+            "false-safe vs exact %: HJB-VI only",
+            "supervised",
+            "uniform rollouts false-safe / tube-safe: HJB-VI only",
+            "supervised",
+        ],
+        rows_sup,
+        extra={"train_s": {"hjb_only": hjb_only_s, "supervised": best["train_s"]}},
+    )
     report(
         "reach_vision_cost",
         [

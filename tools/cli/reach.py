@@ -65,6 +65,9 @@ def reach_train(
     layers: int = typer.Option(3, "--layers"),
     iterations: int = typer.Option(2000, "--iterations"),
     points: int = typer.Option(8192, "--points", help="collocation points per step"),
+    supervise_points: int = typer.Option(
+        8192, "--supervise", help="rollout-supervised points per step (0: HJB-VI residual only)"
+    ),
     lr: float = typer.Option(3e-4, "--lr", help="Adam learning rate (1e-3 diverges at --hidden 256)"),
     seed: int = typer.Option(0, "--seed"),
     device: str = typer.Option("cpu", "--device", help="cpu | cuda"),
@@ -74,7 +77,14 @@ def reach_train(
     from reachability import PolicySamples, TrainConfig, train
 
     cfg = TrainConfig(
-        hidden=hidden, layers=layers, iterations=iterations, points=points, lr=lr, seed=seed, device=device
+        hidden=hidden,
+        layers=layers,
+        iterations=iterations,
+        points=points,
+        supervise_points=supervise_points,
+        lr=lr,
+        seed=seed,
+        device=device,
     )
     tube = train(PolicySamples.load(samples), cfg, out=out, resume=resume)
     for c in tube.table.names:

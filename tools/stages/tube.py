@@ -22,6 +22,9 @@ class TubeStageConfig(BaseModel):
     layers: int = Field(3, ge=1)
     iterations: int = Field(2000, ge=1)
     points: int = Field(8192, ge=64)
+    supervise_points: int = Field(
+        8192, ge=0, description="rollout-supervised points per step (0: HJB-VI residual only)"
+    )
     lr: float = Field(3e-4, gt=0)
     seed: int = 0
     grid_shape: tuple[int, int, int] = Field(
@@ -60,6 +63,7 @@ def run(cfg: TubeStageConfig, ctx: Context) -> StageResult:
             layers=cfg.layers,
             iterations=cfg.iterations,
             points=cfg.points,
+            supervise_points=cfg.supervise_points,
             lr=cfg.lr,
             seed=cfg.seed,
         ),
