@@ -15,6 +15,7 @@ from reachability.domain import ConditionTable, Domain
 from reachability.flow import FlowBRT, flow_brt
 from reachability.grid import GridBRT, grid_brt
 from reachability.policy_field import PolicyField
+from reachability.rollout_targets import RolloutTargets
 from reachability.samples import PolicySamples, sample_state_policy
 from reachability.sets import LevelSet, ReachableSet
 from reachability.stats import clopper_pearson, clopper_pearson_upper
@@ -31,6 +32,7 @@ __all__ = [
     "PolicyField",
     "PolicySamples",
     "ReachableSet",
+    "RolloutTargets",
     "TrainConfig",
     "Tube",
     "Verification",

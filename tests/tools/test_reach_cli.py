@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from tests.cli_run import cli
@@ -39,9 +40,13 @@ def test_sample_train_slice_volume_verify(tmp_path: Path) -> None:
         "150",
         "--points",
         "2048",
+        "--supervise",
+        "1024",
     )
     assert res.returncode == 0, res.stderr
-    assert (tmp_path / "tube" / "card.json").exists()
+    card = json.loads((tmp_path / "tube" / "card.json").read_text())
+    assert card["training"]["config"]["supervise_points"] == 1024
+    assert card["metrics"]["loss_sup"] > 0
     res = cli("reach", "volume", str(tmp_path / "tube"))
     assert res.returncode == 0 and "morning-clear" in res.stdout, res.stderr
     res = cli("reach", "slice", str(tmp_path / "tube"), "--py", "110", "--png", str(tmp_path / "s.png"))

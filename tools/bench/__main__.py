@@ -5,7 +5,16 @@ from __future__ import annotations
 import argparse
 import importlib
 
-BENCHES = ("sensor", "datasets", "controller", "reach", "reach_vision", "fd", "safety")
+BENCHES = (
+    "sensor",
+    "datasets",
+    "controller",
+    "reach",
+    "reach_vision",
+    "reach_vision_calibrated",
+    "fd",
+    "safety",
+)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -6,9 +6,8 @@ the exact reference (``flow_brt``: the sampled policy's closed loop simulated fr
 scored state) and against the grid, the grid's own IoU against the exact reference, and the
 NRT's false-safe rate against vision-in-the-loop rollouts (one-sided 95% Clopper-Pearson
 bound): from uniform starts over the domain, and from starts drawn uniformly from the tube's
-safe set (``sampling="tube-safe"``), where every rollout counts towards the bound. Those
-tube-safe rollouts then choose each condition's level (``calibrated_levels``), and fresh ones
-(another seed) verify the calibrated tube ``{V > level}``. Rendering
+safe set (``sampling="tube-safe"``), where every rollout counts towards the bound
+(``reach_vision_calibrated`` then calibrates the same NRT). Rendering
 dominates the cost, so it also shows accuracy against the number of rendered samples, for
 the NRT and for the grid reference given the same renders, both scored against the exact
 reference of the densest sampling. On the densest samples the NRT is also trained without
@@ -37,13 +36,14 @@ CONDITIONS = (
     "night-overcast",
 )
 GRIDS = ((11, 3, 11), (21, 5, 21), (31, 11, 31), (31, 21, 31))
+NRT_DIR = "nrt-31x21x31"  # the densest grid's NRT, kept for reach_vision_calibrated
 
 
 def run(quick: bool = False) -> dict[str, Any]:
     import torch
 
     from airsim.taxinet import load
-    from reachability import TrainConfig, calibrated_levels, flow_brt, grid_brt, train, verify
+    from reachability import TrainConfig, flow_brt, grid_brt, train, verify
     from reachability.vision_samples import sample_policy
     from tools.bench.common import RESULTS, report, trained_controller
 
@@ -119,11 +119,9 @@ def run(quick: bool = False) -> dict[str, Any]:
     verify_s = time.perf_counter() - t
     n_safe = 30 if quick else 150  # 150 with no failure is a 1.98% upper bound
     safe_ver = verify(best["nrt"], ctrl, conditions=list(CONDITIONS), n=n_safe, seed=1, sampling="tube-safe")
-    # deepreach-verification: those rollouts choose each condition's level, fresh ones (seed 2) test it
-    level = calibrated_levels(safe_ver)
-    calibrated = best["nrt"].at_level(level)
-    held_out = verify(calibrated, ctrl, conditions=list(CONDITIONS), n=n_safe, seed=2, sampling="tube-safe")
-    rows, rows_cal, rows_sup = [], [], []
+    if not quick:  # reach_vision_calibrated calibrates this NRT
+        best["nrt"].save(work / NRT_DIR)
+    rows, rows_sup = [], []
     exact_safe = {}  # the exact reference's own verdicts on the same rollouts: the sampling's share
     for c in CONDITIONS:
         cmp = best["nrt"].compare(best["exact"], c)
@@ -165,18 +163,6 @@ def run(quick: bool = False) -> dict[str, Any]:
                 f"{k.false_safe}/{k.n_tube_safe}",
             ]
         )
-        h = held_out.checks[c]
-        rows_cal.append(
-            [
-                c,
-                round(level[c], 3),
-                round(100 * calibrated.volume_safe_start(c), 1),
-                round(calibrated.compare(best["exact"], c)["iou"], 3),
-                h.false_safe,
-                round(h.false_safe_rate, 4),
-                round(h.false_safe_upper, 4),
-            ]
-        )
     summary = {
         "controller": str(model),
         "verify_s": verify_s,
@@ -185,7 +171,6 @@ def run(quick: bool = False) -> dict[str, Any]:
         "seconds_per_vision_trajectory": verify_s / (n * len(CONDITIONS)),
         "accuracy_vs_renders": rows_cost,
         "exact_reference_false_safe": exact_safe,
-        "calibrated_levels_m": level,
         "train_config": asdict(train_config),
         "hjb_only_train_s": hjb_only_s,
     }
@@ -216,19 +201,6 @@ def run(quick: bool = False) -> dict[str, Any]:
             "grid IoU vs densest exact",
         ],
         rows_cost,
-    )
-    report(
-        "reach_vision_calibrated",
-        [
-            "condition",
-            f"level m (from the {n_safe} tube-safe starts)",
-            "calibrated tube % of safe starts",
-            "IoU vs exact",
-            f"false-safe of {n_safe} fresh starts in {{V > level}}",
-            "rate",
-            "95% upper",
-        ],
-        rows_cal,
     )
     report(
         "reach_vision",

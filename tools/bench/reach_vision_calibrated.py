@@ -1,0 +1,106 @@
+"""Calibrated tubes of the vision controller: the level per condition from rollouts, verified on fresh ones.
+
+deepreach-verification's step on ``reach_vision``'s densest NRT (KMWH, six conditions,
+31 x 21 x 31 policy samples, the CPU default training; reused from
+``runs/bench/reach_vision/nrt-31x21x31`` when ``reach_vision`` left it there with the same
+config, else trained): 300 rollouts per condition from the tube's safe set (seed 1) choose
+each condition's level (``calibrated_levels``), and 300 fresh ones (seed 2) from the
+calibrated tube's safe set ``{V > level}`` give its false-safe rate with a one-sided 95%
+Clopper-Pearson bound (300 without a failure: 0.99%; one: 1.57%). A fresh draw can fail
+above the level by exchangeability (about one in n + 1 of the failures), so the bound wants
+more fresh rollouts than the calibration's 150 ``reach_vision`` uses for the raw tube.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+from typing import Any
+
+from tools.bench.reach_vision import CONDITIONS, GRIDS, NRT_DIR, RUNWAY
+
+N_CAL, N_FRESH = 300, 300
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    import torch
+
+    from airsim.taxinet import load
+    from reachability import TrainConfig, Tube, calibrated_levels, flow_brt, train, verify
+    from reachability.vision_samples import sample_policy
+    from tools.bench.common import RESULTS, report, trained_controller
+
+    model = trained_controller()
+    grid = GRIDS[0] if quick else GRIDS[-1]
+    n_cal, n_fresh = (30, 30) if quick else (N_CAL, N_FRESH)
+    cfg = TrainConfig(iterations=300) if quick else TrainConfig()
+    work = RESULTS / "reach_vision"
+    torch.set_num_threads(2)
+    samples = sample_policy(
+        str(model),
+        RUNWAY,
+        list(CONDITIONS),
+        work / "x".join(map(str, grid)),
+        grid=grid,
+        workers=2,
+        progress=False,
+    )
+    saved = work / NRT_DIR
+    nrt = Tube.load(saved) if (saved / "card.json").exists() and not quick else None
+    reused = nrt is not None and nrt.card["training"]["config"] == asdict(cfg)
+    if nrt is None or not reused:
+        nrt = train(samples, cfg, progress=False)
+    exact = flow_brt(samples)
+    ctrl = load(model)
+    t = time.perf_counter()
+    cal = verify(nrt, ctrl, conditions=list(CONDITIONS), n=n_cal, seed=1, sampling="tube-safe")
+    level = calibrated_levels(cal)
+    tube = nrt.at_level(level)
+    fresh = verify(tube, ctrl, conditions=list(CONDITIONS), n=n_fresh, seed=2, sampling="tube-safe")
+    rollout_s = time.perf_counter() - t
+    rows = []
+    for c in CONDITIONS:
+        raw, h = cal.checks[c], fresh.checks[c]
+        rows.append(
+            [
+                c,
+                raw.false_safe,
+                round(raw.false_safe_upper, 4),
+                round(level[c], 3),
+                round(100 * nrt.volume_safe_start(c), 1),
+                round(100 * tube.volume_safe_start(c), 1),
+                round(tube.compare(exact, c)["iou"], 3),
+                h.false_safe,
+                round(h.false_safe_rate, 4),
+                round(h.false_safe_upper, 4),
+            ]
+        )
+    pooled = sum(fresh.checks[c].false_safe for c in CONDITIONS)
+    summary = {
+        "controller": str(model),
+        "nrt_reused": reused,
+        "train_config": asdict(cfg),
+        "n_calibration": n_cal,
+        "n_fresh": n_fresh,
+        "rollout_s": rollout_s,
+        "levels_m": level,
+        "pooled_fresh_false_safe": [pooled, n_fresh * len(CONDITIONS)],
+    }
+    report(
+        "reach_vision_calibrated",
+        [
+            "condition",
+            f"raw tube: false-safe of {n_cal} tube-safe starts",
+            "95% upper",
+            "level m",
+            "raw tube %",
+            "calibrated tube % of safe starts",
+            "IoU vs exact",
+            f"false-safe of {n_fresh} fresh starts in {{V > level}}",
+            "rate",
+            "95% upper",
+        ],
+        rows,
+        extra={"summary": summary},
+    )
+    return summary
