@@ -3,7 +3,7 @@
 deepreach-verification's step on ``reach_vision``'s densest NRT (KMWH, six conditions,
 31 x 21 x 31 policy samples, the CPU default training; reused from
 ``runs/bench/reach_vision/nrt-31x21x31`` when ``reach_vision`` left it there with the same
-config, else trained): 300 rollouts per condition from the tube's safe set (seed 1) choose
+config, else trained; its policy samples too, when they are of the same controller): 300 rollouts per condition from the tube's safe set (seed 1) choose
 each condition's level (``calibrated_levels``), and 300 fresh ones (seed 2) from the
 calibrated tube's safe set ``{V > level}`` give its false-safe rate with a one-sided 95%
 Clopper-Pearson bound (300 without a failure: 0.99%; one: 1.57%). A fresh draw can fail
@@ -26,7 +26,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     import torch
 
     from airsim.taxinet import load
-    from reachability import TrainConfig, Tube, calibrated_levels, flow_brt, train, verify
+    from reachability import PolicySamples, TrainConfig, Tube, calibrated_levels, flow_brt, train, verify
     from reachability.vision_samples import sample_policy
     from tools.bench.common import RESULTS, report, trained_controller
 
@@ -36,15 +36,16 @@ def run(quick: bool = False) -> dict[str, Any]:
     cfg = TrainConfig(iterations=300) if quick else TrainConfig()
     work = RESULTS / "reach_vision"
     torch.set_num_threads(2)
-    samples = sample_policy(
-        str(model),
-        RUNWAY,
-        list(CONDITIONS),
-        work / "x".join(map(str, grid)),
-        grid=grid,
-        workers=2,
-        progress=False,
-    )
+    folder = work / "x".join(map(str, grid))
+    mine = (folder / "samples").is_dir() and PolicySamples.load(folder / "samples").config.get(
+        "policy"
+    ) == str(model)
+    if mine:
+        samples = PolicySamples.load(folder / "samples")  # reach_vision's, of this controller
+    else:
+        samples = sample_policy(
+            str(model), RUNWAY, list(CONDITIONS), folder, grid=grid, workers=2, progress=False
+        )
     saved = work / NRT_DIR
     nrt = Tube.load(saved) if (saved / "card.json").exists() and not quick else None
     reused = nrt is not None and nrt.card["training"]["config"] == asdict(cfg)
