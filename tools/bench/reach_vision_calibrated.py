@@ -4,11 +4,11 @@ deepreach-verification's step on ``reach_vision``'s densest NRT (KMWH, six condi
 31 x 21 x 31 policy samples, the CPU default training; reused from
 ``runs/bench/reach_vision/nrt-31x21x31`` when ``reach_vision`` left it there with the same
 config, else trained; its policy samples too, when they are of the same controller): 300 rollouts per condition from the tube's safe set (seed 1) choose
-each condition's level (``calibrated_levels``), and 300 fresh ones (seed 2) from the
+each condition's level (``calibrated_levels``), and 600 fresh ones (seed 2) from the
 calibrated tube's safe set ``{V > level}`` give its false-safe rate with a one-sided 95%
-Clopper-Pearson bound (300 without a failure: 0.99%; one: 1.57%). A fresh draw can fail
-above the level by exchangeability (about one in n + 1 of the failures), so the bound wants
-more fresh rollouts than the calibration's 150 ``reach_vision`` uses for the raw tube.
+Clopper-Pearson bound (600 without a failure: 0.50%; two: 1.05%; five: 1.75%). A fresh draw
+can fail above the level (by exchangeability, about one in n + 1 of the failures do), so
+the bound wants more fresh rollouts than calibration ones.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import Any
 
 from tools.bench.reach_vision import CONDITIONS, GRIDS, NRT_DIR, RUNWAY
 
-N_CAL, N_FRESH = 300, 300
+N_CAL, N_FRESH = 300, 600
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -51,6 +51,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     reused = nrt is not None and nrt.card["training"]["config"] == asdict(cfg)
     if nrt is None or not reused:
         nrt = train(samples, cfg, progress=False)
+        if not quick:
+            nrt.save(saved)  # the next run reuses it
     exact = flow_brt(samples)
     ctrl = load(model)
     t = time.perf_counter()
