@@ -4,8 +4,8 @@ deepreach-verification's step on ``reach_vision``'s densest NRT (KMWH, six condi
 31 x 21 x 31 policy samples, the CPU default training; reused from
 ``runs/bench/reach_vision/nrt-31x21x31`` when ``reach_vision`` left it there with the same
 config, else trained; its policy samples too, when they are of the same controller): 300 rollouts per condition from the tube's safe set (seed 1) choose
-each condition's level (``calibrated_levels``), and 600 fresh ones (seed 2) from the
-calibrated tube's safe set ``{V > level}`` give its false-safe rate with a one-sided 95%
+each condition's level (``calibrated_levels``), and ``N_FRESH`` (600) fresh ones (seed 2) from
+the calibrated tube's safe set ``{V > level}`` give its false-safe rate with a one-sided 95%
 Clopper-Pearson bound (600 without a failure: 0.50%; two: 1.05%; five: 1.75%). A fresh draw
 can fail above the level (by exchangeability, about one in n + 1 of the failures do), so
 the bound wants more fresh rollouts than calibration ones.
