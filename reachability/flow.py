@@ -56,17 +56,33 @@ class FlowBRT(ReachableSet):
         return out.copy()
 
     def _simulate(self, states: np.ndarray, row: int) -> np.ndarray:
-        out = np.empty(len(states))
-        B = self.domain.half_width_m
-        for i in range(0, len(states), CHUNK):
-            x = torch.from_numpy(np.asarray(states[i : i + CHUNK], np.float64))  # (n, 3)
-            c = torch.full((len(x),), row, dtype=torch.long)
-            v = dynamics.failure_margin(x, B)  # (n,) l(x_0)
-            for _ in range(self.steps):
-                x = dynamics.step(x, self.field(x, c), self.dt)
-                v = torch.minimum(v, dynamics.failure_margin(x, B))
-            out[i : i + CHUNK] = v.numpy()
-        return out
+        x = torch.from_numpy(np.asarray(states, np.float64))  # (n, 3)
+        c = torch.full((len(x),), row, dtype=torch.long)
+        return closed_loop_margins(self.field, x, c, self.dt, self.steps)[:, -1].numpy()
+
+
+def closed_loop_margins(
+    field: PolicyField, x0: torch.Tensor, cond: torch.Tensor, dt: float, steps: int, every_step: bool = False
+) -> torch.Tensor:
+    """Running minimum of ``l`` along the field's closed loop from ``x0`` (n, 3), conditions (n,).
+
+    Returns (n, 1) at the end, or (n, steps + 1) at every step with ``every_step`` (float64 [m]).
+    """
+    B = field.domain.half_width_m
+    out = torch.empty(len(x0), steps + 1 if every_step else 1, dtype=torch.float64)
+    for i in range(0, len(x0), CHUNK):
+        x, c = x0[i : i + CHUNK].to(torch.float64), cond[i : i + CHUNK]
+        v = dynamics.failure_margin(x, B)  # (m,) l(x_0)
+        if every_step:
+            out[i : i + CHUNK, 0] = v
+        for k in range(1, steps + 1):
+            x = dynamics.step(x, field(x, c), dt)
+            v = torch.minimum(v, dynamics.failure_margin(x, B))
+            if every_step:
+                out[i : i + CHUNK, k] = v
+        if not every_step:
+            out[i : i + CHUNK, 0] = v
+    return out
 
 
 def flow_brt(policy: PolicySamples | PolicyField, dt: float = dynamics.CONTROL_PERIOD_S) -> FlowBRT:

@@ -21,9 +21,8 @@ import math
 import torch
 
 from airsim import dynamics
+from reachability.flow import closed_loop_margins
 from reachability.policy_field import PolicyField
-
-CHUNK = 65536  # trajectories simulated at once
 
 
 class RolloutTargets:
@@ -48,20 +47,9 @@ class RolloutTargets:
         gen = torch.Generator().manual_seed(seed)
         x0, _, c = sample_points(field.to("cpu"), n, 0.0, gen, beyond)
         self.starts, self.conditions, self.dt, self.steps = x0, c, float(dt), steps
-        self.values = self._simulate(field.to("cpu"), x0.double(), c).float()  # (n, K + 1) [m]
-
-    def _simulate(self, field: PolicyField, x0: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-        B = field.domain.half_width_m
-        out = torch.empty(len(x0), self.steps + 1, dtype=torch.float64)
-        for i in range(0, len(x0), CHUNK):
-            x, ci = x0[i : i + CHUNK], c[i : i + CHUNK]
-            v = dynamics.failure_margin(x, B)  # (m,) l(x_0)
-            out[i : i + CHUNK, 0] = v
-            for k in range(1, self.steps + 1):
-                x = dynamics.step(x, field(x, ci), self.dt)
-                v = torch.minimum(v, dynamics.failure_margin(x, B))
-                out[i : i + CHUNK, k] = v
-        return out
+        self.values = closed_loop_margins(
+            field.to("cpu"), x0, c, dt, steps, every_step=True
+        ).float()  # (n, K+1) m
 
     def __len__(self) -> int:
         return len(self.starts)
