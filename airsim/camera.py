@@ -14,6 +14,8 @@ import math
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from airsim.errors import InputError
+
 MAX_SIDE_PX = 4096  # the offscreen framebuffer is allocated at the image size, up to this
 
 
@@ -37,7 +39,7 @@ class CameraConfig(BaseModel):
     def _resolution_fits(cls, v: tuple[int, int]) -> tuple[int, int]:
         w, h = v
         if not (8 <= w <= MAX_SIDE_PX and 8 <= h <= MAX_SIDE_PX):
-            raise ValueError(
+            raise InputError(
                 f"`resolution` must be WxH with both sides in [8, {MAX_SIDE_PX}] px; got {w}x{h}"
             )
         return v
@@ -55,7 +57,7 @@ def parse_resolution(text: str) -> tuple[int, int]:
     try:
         w, h = (int(s) for s in text.lower().split("x"))
     except ValueError:
-        raise ValueError(f"resolution must be WxH, e.g. 360x200; got {text!r}.") from None
+        raise InputError(f"resolution must be WxH, e.g. 360x200; got {text!r}.") from None
     CameraConfig(resolution=(w, h))
     return w, h
 

@@ -33,6 +33,8 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from airsim.errors import InputError
+
 CONTROL_PERIOD_S = 0.1  # the controller runs at 10 Hz: one image, one estimate, one u per period
 DT_S = CONTROL_PERIOD_S  # integration step; `step` is exact for constant u, so one step per period
 SPEED_MPS = 5.0  # taxi speed v of the paper
@@ -73,14 +75,14 @@ def step(states: Array, u: Any, dt: float = DT_S, speed_mps: Any = SPEED_MPS) ->
     that slows flagged aircraft. See the module docstring for the closed form.
     """
     if not dt > 0:
-        raise ValueError(f"`dt` must be > 0 s; got {dt}.")
+        raise InputError(f"`dt` must be > 0 s; got {dt}.")
     xp = _xp(states)
     x: Any = states
     if xp is np:
         batch = x.shape[:-1]
         for name, value in (("u", u), ("speed_mps", speed_mps)):
             if np.ndim(value) and np.shape(value) != batch:
-                raise ValueError(
+                raise InputError(
                     f"`{name}` must be a scalar or of shape {batch}; got shape {np.shape(value)}."
                 )
     th0 = x[..., 2] * (math.pi / 180.0)  # (...) [rad]

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from airsim.errors import InputError
+
 SUNRISE_H, SUNSET_H = 6.0, 19.0
 MAX_ELEVATION_DEG = 55.0
 
@@ -42,7 +44,7 @@ PRESETS: dict[str, Condition] = {
 }
 
 
-class ConditionError(ValueError):
+class ConditionError(InputError):
     """An unknown condition name or a malformed condition."""
 
 

@@ -9,10 +9,15 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
+import os
+import threading
+import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
+
+from airsim.errors import InputError, MissingExtra, WorkbenchError
 
 log = logging.getLogger(__name__)
 
@@ -22,7 +27,7 @@ OnResult = Callable[[Any, Any], None]
 Split = Callable[[Any], list[Any]]  # a multi-part item -> its unfinished parts, each an item
 
 
-class WorkerDied(RuntimeError):
+class WorkerDied(WorkbenchError, RuntimeError):
     """A worker died on the same item twice: the item is given up, finished work is kept."""
 
 
@@ -35,6 +40,8 @@ class WorkerDiedOn(WorkerDied):
 
 
 class Executor(Protocol):
+    def connect(self) -> None: ...
+
     def run(self, fn: Fn, items: Iterable[Any], on_result: OnResult, split: Split | None = None) -> None: ...
 
 
@@ -53,6 +60,9 @@ def _given_up(failed: list[int], who: str = "a worker") -> WorkerDiedOn:
 class InProcess:
     """Runs items one by one in this process (``--workers 0``): for debugging and tiny jobs."""
 
+    def connect(self) -> None:
+        """Nothing to connect to."""
+
     def run(self, fn: Fn, items: Iterable[Any], on_result: OnResult, split: Split | None = None) -> None:
         for item in items:
             on_result(item, fn(item))
@@ -63,11 +73,26 @@ class LocalPool:
 
     def __init__(self, workers: int) -> None:
         if workers < 1:
-            raise ValueError(f"`workers` must be >= 1 for a process pool; got {workers}.")
+            raise InputError(f"`workers` must be >= 1 for a process pool; got {workers}.")
         self.workers = workers
 
+    def connect(self) -> None:
+        """Nothing to connect to: workers start with the first item."""
+
     def _pool(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"))
+        return ProcessPoolExecutor(
+            max_workers=self.workers,
+            mp_context=mp.get_context("spawn"),
+            initializer=watch_parent,
+            initargs=(os.getpid(),),
+        )
+
+    @staticmethod
+    def _stop(pool: ProcessPoolExecutor) -> None:
+        """End the pool now: kill its workers (finished units are on disk; a unit in flight is redone)."""
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.kill()
+        pool.shutdown(wait=True, cancel_futures=True)
 
     def run(self, fn: Fn, items: Iterable[Any], on_result: OnResult, split: Split | None = None) -> None:
         """Run every item. When a worker dies, the items it may have held are re-run one at a time
@@ -118,10 +143,44 @@ class LocalPool:
                 else:
                     log.warning("a worker died while on unit %s; retrying it once", key)
                     suspects.insert(0, parts[0])
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+        except BaseException:  # Ctrl-C, SIGTERM or an error: do not wait for the workers' current items
+            self._stop(pool)
+            raise
+        pool.shutdown(wait=True, cancel_futures=True)
         if failed:
             raise _given_up(failed)
+
+
+def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """A ``HOST:PORT`` address must accept a TCP connection (Ray itself would retry for minutes)."""
+    import socket
+
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        return  # 'auto' and the like: Ray resolves them itself, and fails fast
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as err:
+        raise InputError(
+            f"`--address` must reach a running Ray cluster (`ray start --head` prints its address); "
+            f"got {address!r}: {err.strerror or err}."
+        ) from None
+
+
+def watch_parent(parent_pid: int, period_s: float = 0.5) -> None:
+    """Worker initializer: exit as soon as the process that started this worker is gone.
+
+    A killed ``workbench`` (``kill -9``) cannot stop its workers; each notices within
+    ``period_s`` that it has been re-parented and ends itself, so none renders on as an orphan.
+    """
+
+    def watch() -> None:
+        while True:
+            time.sleep(period_s)
+            if os.getppid() != parent_pid:
+                os._exit(0)
+
+    threading.Thread(target=watch, name="watch-parent", daemon=True).start()
 
 
 class RayExecutor:
@@ -131,23 +190,38 @@ class RayExecutor:
         try:
             import ray
         except ImportError:
-            raise ImportError(
+            raise MissingExtra(
                 "the Ray executor needs the ray extra: pip install 'runway-workbench[ray]'."
             ) from None
         self.ray = ray
         self.address = address
         self.workers = workers
 
+    def connect(self) -> None:
+        """Start or join the Ray cluster; an unreachable ``address`` is a one-line ``InputError``."""
+        ray = self.ray
+        if ray.is_initialized():
+            return
+        if self.address:
+            _check_reachable(self.address)
+        kwargs: dict[str, Any] = {"logging_level": logging.ERROR, "log_to_driver": False}
+        if self.address:
+            kwargs["address"] = self.address
+        elif self.workers:
+            kwargs["num_cpus"] = self.workers
+        try:
+            ray.init(**kwargs)
+        except Exception as err:  # ConnectionError, a timeout, a malformed address: ray's own types vary
+            first = (str(err).strip().splitlines() or [type(err).__name__])[0][:200]
+            raise InputError(
+                f"`--address` must reach a running Ray cluster (`ray start --head` prints one); "
+                f"got {self.address!r}: {first}"
+            ) from None
+
     def run(self, fn: Fn, items: Iterable[Any], on_result: OnResult, split: Split | None = None) -> None:
         """Ray retries a task whose worker died once (``max_retries``); a second death gives it up."""
         ray = self.ray
-        if not ray.is_initialized():
-            kwargs: dict[str, Any] = {"logging_level": logging.ERROR, "log_to_driver": False}
-            if self.address:
-                kwargs["address"] = self.address
-            elif self.workers:
-                kwargs["num_cpus"] = self.workers
-            ray.init(**kwargs)
+        self.connect()
         task = ray.remote(max_retries=MAX_ATTEMPTS - 1, num_cpus=1)(fn)
         pending = {task.remote(item): item for item in items}
         failed: list[int] = []
@@ -175,4 +249,4 @@ def make_executor(kind: str = "local", workers: int = 1, address: str | None = N
         return InProcess() if workers == 0 else LocalPool(workers)
     if kind == "ray":
         return RayExecutor(address=address, workers=workers or None)
-    raise ValueError(f"`executor` must be 'local' or 'ray'; got {kind!r}.")
+    raise InputError(f"`executor` must be 'local' or 'ray'; got {kind!r}.")

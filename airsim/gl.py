@@ -10,6 +10,8 @@ import logging
 import os
 import sys
 
+from airsim.errors import WorkbenchError
+
 log = logging.getLogger(__name__)
 
 BACKENDS = ("egl", "osmesa")
@@ -22,7 +24,7 @@ _FIXES = {
 }
 
 
-class GLBackendError(RuntimeError):
+class GLBackendError(WorkbenchError, RuntimeError):
     """No usable offscreen OpenGL backend; the message names the package that fixes it."""
 
 

@@ -28,6 +28,7 @@ from rich.progress import Progress
 
 from airsim import dynamics, environment, runway_specs
 from airsim.environment import Condition
+from airsim.errors import InputError, MissingInput
 from airsim.runway_specs import RunwaySpec
 from airsim.sensor import Sensor, as_states
 
@@ -120,12 +121,10 @@ class Trajectories:
         """Read trajectories written by ``save``."""
         d = Path(directory)
         if not (d / "manifest.json").is_file():
-            raise FileNotFoundError(
-                f"`directory` must hold saved trajectories; {d / 'manifest.json'} is missing."
-            )
+            raise MissingInput(f"`directory` must hold saved trajectories; {d / 'manifest.json'} is missing.")
         manifest = json.loads((d / "manifest.json").read_text())
         if manifest.get("schema") != SCHEMA:
-            raise ValueError(
+            raise InputError(
                 f"`schema` of {d / 'manifest.json'} must be {SCHEMA!r}; got {manifest.get('schema')!r}."
             )
         with np.load(d / "arrays.npz", allow_pickle=False) as z:
@@ -154,9 +153,9 @@ class Trajectories:
         from matplotlib.figure import Figure
 
         if color_by not in ("outcome", "speed"):
-            raise ValueError(f"`color_by` must be 'outcome' or 'speed'; got {color_by!r}.")
+            raise InputError(f"`color_by` must be 'outcome' or 'speed'; got {color_by!r}.")
         if color_by == "speed" and self.speeds is None:
-            raise ValueError("`color_by='speed'` needs per-step `speeds`; these trajectories have none.")
+            raise InputError("`color_by='speed'` needs per-step `speeds`; these trajectories have none.")
 
         spec = runway_spec or runway_specs.runway(self.runway)
         B, X = spec.half_width_m, spec.domain_half_width_m
@@ -216,7 +215,7 @@ def _speeds(speed_mps: float | np.ndarray, n: int) -> np.ndarray:
     if v.ndim == 0:
         v = np.full(n, float(v))
     if v.shape != (n,) or not (np.isfinite(v) & (v >= 0)).all():
-        raise ValueError(
+        raise InputError(
             f"`speed_mps` must be a scalar or ({n},) array of finite speeds >= 0; got {speed_mps!r}."
         )
     return v
@@ -248,9 +247,9 @@ def run(
     x0 = as_states(states)
     n = len(x0)
     if not (horizon > 0 and math.isfinite(horizon)):
-        raise ValueError(f"`horizon` must be a finite number of seconds > 0; got {horizon}.")
+        raise InputError(f"`horizon` must be a finite number of seconds > 0; got {horizon}.")
     if not dt > 0:
-        raise ValueError(f"`dt` must be > 0 s; got {dt}.")
+        raise InputError(f"`dt` must be > 0 s; got {dt}.")
     steps = math.ceil(horizon / dt - 1e-9)
     v0 = _speeds(getattr(policy, "speed_mps", dynamics.SPEED_MPS) if speed_mps is None else speed_mps, n)
     v = v0.copy()  # (N,) current speed [m/s]
@@ -258,7 +257,7 @@ def run(
     act = getattr(policy, "act", None)
     decide = getattr(policy, "decide", None)
     if sensor is not None and sensor.scene.runway.name != spec.name:
-        raise ValueError(
+        raise InputError(
             f"`sensor` must render runway {spec.name}; got a sensor of {sensor.scene.runway.name}."
         )
     own = sensor is None and needs_images
@@ -305,7 +304,7 @@ def run(
                     if a.speed_mps is not None:
                         vk = np.asarray(a.speed_mps, np.float64)
                         if vk.shape != (len(idx),) or not (np.isfinite(vk) & (vk >= 0)).all():
-                            raise ValueError(
+                            raise InputError(
                                 f"`policy` must return {len(idx)} finite speeds >= 0 [m/s]; got shape "
                                 f"{vk.shape}: {vk.ravel()[:4].tolist()}..."
                             )
@@ -320,7 +319,7 @@ def run(
                     u = policy(x.copy(), images)
                 u = np.asarray(u, np.float64).reshape(-1) if np.ndim(u) else np.full(len(idx), float(u))
                 if u.shape != (len(idx),) or not np.isfinite(u).all():
-                    raise ValueError(
+                    raise InputError(
                         f"`policy` must return {len(idx)} finite yaw rates; got shape {u.shape}, "
                         f"{int((~np.isfinite(u)).sum())} not finite."
                     )

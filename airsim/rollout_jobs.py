@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from airsim import rollout
+from airsim.errors import InputError, MissingInput
 from airsim.rollout import Trajectories
 
 CHUNK = 64  # aircraft per work item
@@ -30,7 +31,7 @@ def make_policy(name: str, seed: int = 0) -> Any:
     if name == "gps":
         return NoisyStateController(seed=seed)
     if not (Path(name).exists() or Path(f"{name}.pt").exists() or Path(f"{name}.json").exists()):
-        raise FileNotFoundError(
+        raise MissingInput(
             f"`controller` must be 'true', 'gps' or a saved controller; got {name!r} (no such file)."
         )
     return load(name)
@@ -105,5 +106,5 @@ def parse_start(text: str) -> np.ndarray:
     except ValueError:
         vals = []
     if len(vals) != 3:
-        raise ValueError(f"`--from` must be px,py,theta (m, m, deg); got {text!r}.")
+        raise InputError(f"`--from` must be px,py,theta (m, m, deg); got {text!r}.")
     return np.array([vals])

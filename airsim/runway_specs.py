@@ -15,6 +15,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from airsim.errors import InputError
 from airsim.paths import RUNWAY_SPECS
 
 
@@ -111,7 +112,7 @@ class RunwaySpec(_Frozen):
     @model_validator(mode="after")
     def _domain_covers_runway(self) -> RunwaySpec:
         if self.domain_half_width_m < self.half_width_m:
-            raise ValueError(
+            raise InputError(
                 f"`domain_half_width_m` must be >= `half_width_m`; got {self.domain_half_width_m} < {self.half_width_m}"
             )
         return self
@@ -122,7 +123,7 @@ class RunwaySpec(_Frozen):
         return hashlib.sha256(blob).hexdigest()[:16]
 
 
-class RunwayError(ValueError):
+class RunwayError(InputError):
     """An unknown runway name or a malformed runway file."""
 
 

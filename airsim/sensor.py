@@ -17,6 +17,7 @@ import numpy as np
 from airsim import gl, names, shadow
 from airsim.camera import CameraConfig
 from airsim.environment import Condition, Lighting, condition, lighting
+from airsim.errors import InputError
 from airsim.runway_specs import RunwaySpec, runway
 from airsim.scene import NIGHT_GROUP, SHADOW_GROUPS, SHADOW_MAX_TRIANGLES, Scene, build
 
@@ -40,10 +41,10 @@ def as_states(states: Iterable[float] | Iterable[Iterable[float]] | np.ndarray) 
     if arr.ndim == 1:
         arr = arr[None]
     if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"states must be (px, py, theta_deg) rows, shape (N, 3); got shape {arr.shape}.")
+        raise InputError(f"states must be (px, py, theta_deg) rows, shape (N, 3); got shape {arr.shape}.")
     if not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr).all(axis=1)).ravel()[:5].tolist()
-        raise ValueError(f"states must be finite; rows {bad} hold NaN or inf.")
+        raise InputError(f"states must be finite; rows {bad} hold NaN or inf.")
     return arr
 
 

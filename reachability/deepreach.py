@@ -43,7 +43,8 @@ import torch
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from airsim import dynamics
-from airsim.datasets.store import code_version
+from airsim.errors import InputError
+from airsim.provenance import code_version
 from reachability.policy_field import PolicyField
 from reachability.rollout_targets import RolloutTargets
 from reachability.samples import PolicySamples
@@ -99,9 +100,9 @@ class TrainConfig:
             "supervise_pool",
         ):
             if getattr(self, name) < 1:
-                raise ValueError(f"`{name}` must be >= 1; got {getattr(self, name)}.")
+                raise InputError(f"`{name}` must be >= 1; got {getattr(self, name)}.")
         if self.form not in FORMS:
-            raise ValueError(f"`form` must be one of {', '.join(FORMS)}; got {self.form!r}.")
+            raise InputError(f"`form` must be one of {', '.join(FORMS)}; got {self.form!r}.")
         for name in (
             "pretrain_fraction",
             "curriculum_fraction",
@@ -111,22 +112,22 @@ class TrainConfig:
         ):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
-                raise ValueError(f"`{name}` must be in [0, 1]; got {v}.")
+                raise InputError(f"`{name}` must be in [0, 1]; got {v}.")
         if self.supervise_points < 0 or not self.supervise_weight >= 0:
-            raise ValueError(
+            raise InputError(
                 "`supervise_points` and `supervise_weight` must be >= 0; "
                 f"got {self.supervise_points}, {self.supervise_weight}."
             )
         if not self.focus_band_m > 0:
-            raise ValueError(f"`focus_band_m` must be > 0; got {self.focus_band_m}.")
+            raise InputError(f"`focus_band_m` must be > 0; got {self.focus_band_m}.")
         if min(self.beyond) < 0:
-            raise ValueError(
+            raise InputError(
                 f"`beyond_px_m`, `beyond_py_m`, `beyond_theta_deg` must be >= 0; got {self.beyond}."
             )
         if not self.lr > 0 or self.init_weight < 0:
-            raise ValueError(f"`lr` must be > 0 and `init_weight` >= 0; got {self.lr}, {self.init_weight}.")
+            raise InputError(f"`lr` must be > 0 and `init_weight` >= 0; got {self.lr}, {self.init_weight}.")
         if self.device != "cpu" and not self.device.startswith("cuda"):
-            raise ValueError(f"`device` must be 'cpu' or 'cuda[:i]'; got {self.device!r}.")
+            raise InputError(f"`device` must be 'cpu' or 'cuda[:i]'; got {self.device!r}.")
 
     @property
     def beyond(self) -> tuple[float, float, float]:
@@ -154,7 +155,7 @@ class TrainConfig:
 def resolve_device(device: str) -> torch.device:
     """The torch device of ``device``; 'cuda' without a CUDA device is an error, not a silent CPU run."""
     if device.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(
+        raise InputError(
             f"`device` must name a present device; got {device!r} but no CUDA device is available."
         )
     return torch.device(device)
@@ -354,7 +355,7 @@ def train(
         else:
             why = ""
         if why and stale == "error":
-            raise ValueError(why)
+            raise InputError(why)
         if why:
             for old in (out_dir / CHECKPOINTS).glob("checkpoint-*.pt"):
                 old.unlink()
@@ -509,7 +510,7 @@ def config_of(tube: Tube, **changes: Any) -> TrainConfig:
     """
     saved = tube.card.get("training", {}).get("config")
     if not isinstance(saved, dict):
-        raise ValueError(
+        raise InputError(
             "`tube` must carry its training config in card.json ('training.config'); this one does not."
         )
     known = set(config_fields())

@@ -16,6 +16,7 @@ import numpy as np
 
 import airsim
 from airsim.environment import PARAMETERS, ConditionError
+from airsim.errors import InputError
 
 HORIZON_S = 10.0  # T of the paper
 PY_RANGE_M = (100.0, 300.0)  # down-track range: starts in [100, 250] travel <= v T = 50 m in T
@@ -37,13 +38,13 @@ class Domain:
     def __post_init__(self) -> None:
         B, X = self.half_width_m, self.domain_half_width_m
         if not 0 < B <= X:
-            raise ValueError(f"`half_width_m` must be in (0, domain_half_width_m={X}]; got {B}.")
+            raise InputError(f"`half_width_m` must be in (0, domain_half_width_m={X}]; got {B}.")
         for name in ("py_range_m", "theta_range_deg"):
             lo, hi = getattr(self, name)
             if not lo < hi:
-                raise ValueError(f"`{name}` must be (min, max) with min < max; got ({lo}, {hi}).")
+                raise InputError(f"`{name}` must be (min, max) with min < max; got ({lo}, {hi}).")
         if not self.horizon_s > 0:
-            raise ValueError(f"`horizon_s` must be > 0; got {self.horizon_s}.")
+            raise InputError(f"`horizon_s` must be > 0; got {self.horizon_s}.")
 
     @classmethod
     def of_runway(
@@ -84,18 +85,18 @@ class Domain:
         if x.ndim == 1:
             x = x[None]
         if x.ndim != 2 or x.shape[1] != 3:
-            raise ValueError(
+            raise InputError(
                 f"`{what}` must be (px, py, theta_deg) rows of shape (N, 3); got shape {x.shape}."
             )
         if not np.isfinite(x).all():
             row = int(np.argwhere(~np.isfinite(x).all(axis=1))[0, 0])
-            raise ValueError(f"`{what}` must be finite; row {row} is {x[row].tolist()}.")
+            raise InputError(f"`{what}` must be finite; row {row} is {x[row].tolist()}.")
         lo, hi = self.lower - tol, self.upper + tol
         bad = (x < lo) | (x > hi)  # (N, 3)
         if bad.any():
             row, col = (int(i) for i in np.argwhere(bad)[0])
             name = ("px", "py", "theta")[col]
-            raise ValueError(
+            raise InputError(
                 f"`{what}` must lie in the domain ({self.describe()}); "
                 f"row {row} has {name} = {x[row, col]:g}."
             )
@@ -133,12 +134,12 @@ class ConditionTable:
     def __post_init__(self) -> None:
         p = np.asarray(self.params, np.float32)
         if p.ndim != 2 or p.shape[0] != len(self.names) or p.shape[0] == 0:
-            raise ValueError(
+            raise InputError(
                 f"`params` must be (C, k) with one row per condition name ({len(self.names)}); "
                 f"got shape {p.shape}."
             )
         if len(set(self.names)) != len(self.names):
-            raise ValueError(f"`names` must be distinct; got {list(self.names)}.")
+            raise InputError(f"`names` must be distinct; got {list(self.names)}.")
         object.__setattr__(self, "params", p)
 
     @classmethod
@@ -147,7 +148,7 @@ class ConditionTable:
         if isinstance(conditions, str):
             conditions = [conditions]
         if not len(conditions):
-            raise ValueError("`conditions` must name at least one condition; got none.")
+            raise InputError("`conditions` must name at least one condition; got none.")
         rows = [airsim.condition(c).vector() for c in conditions]  # ConditionError on an unknown name
         return cls(names=tuple(str(c) for c in conditions), params=np.stack(rows).astype(np.float32))
 
@@ -176,18 +177,18 @@ class ConditionTable:
                 hit = self._match(vec)
                 if hit is not None:
                     return hit
-            raise ValueError(
+            raise InputError(
                 f"`condition` must be one of this tube's conditions ({valid}); got {condition!r}."
             )
         vec = np.asarray(condition, np.float64).reshape(-1)
         if vec.shape != (self.params.shape[1],):
-            raise ValueError(
+            raise InputError(
                 f"`condition` must be a name or a parameter vector of length {self.params.shape[1]}; "
                 f"got shape {vec.shape}."
             )
         hit = self._match(vec)
         if hit is None:
-            raise ValueError(
+            raise InputError(
                 f"`condition` must be one of this tube's conditions ({valid}); got parameters {vec.tolist()}."
             )
         return hit

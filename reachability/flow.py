@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from airsim import dynamics
+from airsim.errors import InputError
 from reachability.policy_field import PolicyField
 from reachability.samples import PolicySamples
 from reachability.sets import ReachableSet
@@ -37,7 +38,7 @@ class FlowBRT(ReachableSet):
     def __init__(self, field: PolicyField, dt: float = dynamics.CONTROL_PERIOD_S) -> None:
         steps = round(field.domain.horizon_s / dt)
         if not dt > 0 or steps < 1 or not math.isclose(steps * dt, field.domain.horizon_s, abs_tol=1e-9):
-            raise ValueError(
+            raise InputError(
                 f"`dt` must divide the horizon {field.domain.horizon_s:g} s into whole steps; got {dt}."
             )
         self.field = field

@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from airsim import dynamics
+from airsim.errors import InputError
 from reachability.domain import ConditionTable, Domain
 from reachability.interp import RegularGrid
 from reachability.policy_field import PolicyField
@@ -73,10 +74,10 @@ def grid_brt(
     domain = field.domain
     T = domain.horizon_s if horizon_s is None else float(horizon_s)
     if not dt > 0:
-        raise ValueError(f"`dt` must be > 0 s; got {dt}.")
+        raise InputError(f"`dt` must be > 0 s; got {dt}.")
     steps = round(T / dt)
     if steps < 1 or not math.isclose(steps * dt, T, rel_tol=1e-9, abs_tol=1e-9):
-        raise ValueError(f"`dt` must divide the horizon {T:g} s into whole steps; got {dt}.")
+        raise InputError(f"`dt` must divide the horizon {T:g} s into whole steps; got {dt}.")
     grid = RegularGrid(domain.lower, domain.upper, tuple(int(n) for n in shape))
     nodes = grid.nodes().to(field.values.device)  # (NX, NY, NT, 3)
     c = len(field.table)

@@ -16,6 +16,8 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from airsim.errors import InputError
+
 
 class RegularGrid:
     """Node coordinates of a regular 3-d grid: ``lower (3,)``, ``upper (3,)``, ``shape (NX, NY, NT)``."""
@@ -24,9 +26,9 @@ class RegularGrid:
         self, lower: Sequence[float] | np.ndarray, upper: Sequence[float] | np.ndarray, shape: Sequence[int]
     ) -> None:
         if len(lower) != 3 or len(upper) != 3 or len(shape) != 3:
-            raise ValueError(f"`shape` must be three counts; got {tuple(shape)}.")
+            raise InputError(f"`shape` must be three counts; got {tuple(shape)}.")
         if min(int(n) for n in shape) < 1:
-            raise ValueError(f"`shape` counts must all be >= 1; got {tuple(shape)}.")
+            raise InputError(f"`shape` counts must all be >= 1; got {tuple(shape)}.")
         self.shape = tuple(int(n) for n in shape)
         self.lower = [float(x) for x in lower]
         self.upper = [float(x) for x in upper]
@@ -35,7 +37,7 @@ class RegularGrid:
                 mid = (self.lower[j] + self.upper[j]) / 2
                 self.lower[j] = self.upper[j] = mid
             elif not self.upper[j] > self.lower[j]:
-                raise ValueError(f"`upper` must exceed `lower` on axis {j}; got {upper[j]} <= {lower[j]}.")
+                raise InputError(f"`upper` must exceed `lower` on axis {j}; got {upper[j]} <= {lower[j]}.")
 
     @property
     def spacing(self) -> list[float]:
@@ -68,7 +70,7 @@ class RegularGrid:
         if c.numel() == 1:
             c = c.expand(p.shape[0])
         if c.shape != (p.shape[0],):
-            raise ValueError(
+            raise InputError(
                 f"`cond` must have one condition per point ({p.shape[0]}); got {tuple(cond.shape)}."
             )
         corners = []  # per axis: lower index (P,), upper index (P,), upper weight (P,)
@@ -96,7 +98,7 @@ class RegularGrid:
         Returns (...) in the dtype of ``values``. Points outside the grid are clamped onto it.
         """
         if tuple(values.shape[1:]) != self.shape:
-            raise ValueError(f"`values` must have shape (C, {self.shape}); got {tuple(values.shape)}.")
+            raise InputError(f"`values` must have shape (C, {self.shape}); got {tuple(values.shape)}.")
         idx, w = self.stencil(points.to(values.device), cond)  # (P, 8), (P, 8)
         out = (values.reshape(-1)[idx] * w.to(values.dtype)).sum(dim=-1)  # (P,)
         return out.reshape(points.shape[:-1])

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from airsim.errors import InputError
 from reachability.domain import ConditionTable, Domain
 from reachability.interp import RegularGrid
 from reachability.samples import PolicySamples
@@ -29,11 +30,11 @@ class PolicyField:
         self, values: torch.Tensor, grid: RegularGrid, domain: Domain, table: ConditionTable
     ) -> None:
         if values.ndim != 4 or values.shape[0] != len(table) or tuple(values.shape[1:]) != grid.shape:
-            raise ValueError(
+            raise InputError(
                 f"`values` must have shape ({len(table)}, {grid.shape}); got {tuple(values.shape)}."
             )
         if not torch.isfinite(values).all():
-            raise ValueError("`values` must be finite; got NaN or inf in the policy field.")
+            raise InputError("`values` must be finite; got NaN or inf in the policy field.")
         self.values = values.to(torch.float64)  # (C, NX, NY, NT)
         self.grid = grid
         self.domain = domain
@@ -92,7 +93,7 @@ def _bin(samples: PolicySamples, grid: RegularGrid) -> torch.Tensor:
     for ci in range(c):
         have = np.flatnonzero(filled[ci])
         if not len(have):
-            raise ValueError(
+            raise InputError(
                 f"`samples` must hold at least one sample of every condition; "
                 f"{samples.condition_names[ci]!r} has none."
             )

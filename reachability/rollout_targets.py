@@ -21,6 +21,7 @@ import math
 import torch
 
 from airsim import dynamics
+from airsim.errors import InputError
 from reachability.flow import closed_loop_margins
 from reachability.policy_field import PolicyField
 
@@ -39,9 +40,9 @@ class RolloutTargets:
         T = field.domain.horizon_s
         steps = round(T / dt)
         if n < 1:
-            raise ValueError(f"`n` must be >= 1 trajectories; got {n}.")
+            raise InputError(f"`n` must be >= 1 trajectories; got {n}.")
         if not dt > 0 or steps < 1 or not math.isclose(steps * dt, T, abs_tol=1e-9):
-            raise ValueError(f"`dt` must divide the horizon {T:g} s into whole steps; got {dt}.")
+            raise InputError(f"`dt` must divide the horizon {T:g} s into whole steps; got {dt}.")
         from reachability.deepreach import sample_points  # deepreach imports this module
 
         gen = torch.Generator().manual_seed(seed)

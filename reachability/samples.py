@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from airsim.datasets.store import code_version, write_json_atomic
+from airsim.errors import InputError, MissingInput
+from airsim.provenance import code_version, write_json_atomic
 from reachability.domain import PY_RANGE_M, THETA_RANGE_DEG, ConditionTable, Domain
 
 SCHEMA = "policy-samples/1"
@@ -65,9 +66,9 @@ class PolicySamples:
         """Raise a one-line ValueError if the arrays disagree in shape, hold NaN, or leave the domain."""
         n = len(self.states)
         if self.states.ndim != 2 or self.states.shape[1] != 3:
-            raise ValueError(f"`states` must be (N, 3) (px, py, theta_deg); got shape {self.states.shape}.")
+            raise InputError(f"`states` must be (N, 3) (px, py, theta_deg); got shape {self.states.shape}.")
         if n == 0:
-            raise ValueError("`states` must hold at least one sample; got 0 rows.")
+            raise InputError("`states` must hold at least one sample; got 0 rows.")
         shapes = {
             "condition_index": (self.condition_index, (n,)),
             "estimates": (self.estimates, (n, 2)),
@@ -75,32 +76,32 @@ class PolicySamples:
         }
         for name, (arr, want) in shapes.items():
             if arr.shape != want:
-                raise ValueError(f"`{name}` must have shape {want} (one per state); got {arr.shape}.")
+                raise InputError(f"`{name}` must have shape {want} (one per state); got {arr.shape}.")
         if self.condition.ndim != 2 or len(self.condition) != n:
-            raise ValueError(f"`condition` must have shape ({n}, k); got {self.condition.shape}.")
+            raise InputError(f"`condition` must have shape ({n}, k); got {self.condition.shape}.")
         for name in ("states", "u"):
             arr = getattr(self, name)
             if not np.isfinite(arr).all():
                 bad = np.argwhere(~np.isfinite(arr.reshape(n, -1)).all(axis=1)).ravel()
-                raise ValueError(
+                raise InputError(
                     f"`{name}` must be finite; {len(bad)} rows hold NaN or inf (first: row {int(bad[0])})."
                 )
         table = self.table  # validates the names
         if self.condition.shape[1] != table.params.shape[1]:
-            raise ValueError(
+            raise InputError(
                 f"`condition` must have {table.params.shape[1]} parameters per row; "
                 f"got {self.condition.shape[1]}."
             )
         idx = self.condition_index
         if idx.min() < 0 or idx.max() >= len(table):
-            raise ValueError(
+            raise InputError(
                 f"`condition_index` must index the {len(table)} condition names; "
                 f"got values in [{int(idx.min())}, {int(idx.max())}]."
             )
         off = np.abs(self.condition - table.params[idx]).max(axis=1) > 1e-4  # (N,)
         if off.any():
             row = int(np.argmax(off))
-            raise ValueError(
+            raise InputError(
                 f"`condition` rows must equal the parameters of their condition name; row {row} has "
                 f"{self.condition[row].tolist()} but {self.condition_names[idx[row]]!r} is "
                 f"{table.params[idx[row]].tolist()}."
@@ -113,22 +114,22 @@ class PolicySamples:
         assert self.grid_shape is not None
         nx, ny, nt = self.grid_shape
         if min(self.grid_shape) < 1 or len(self.grid_shape) != 3:
-            raise ValueError(f"`grid_shape` must be three counts >= 1; got {self.grid_shape}.")
+            raise InputError(f"`grid_shape` must be three counts >= 1; got {self.grid_shape}.")
         c = len(self.condition_names)
         if len(self.states) != c * nx * ny * nt:
-            raise ValueError(
+            raise InputError(
                 f"`grid_shape` {self.grid_shape} with {c} conditions must hold {c * nx * ny * nt} "
                 f"samples; got {len(self.states)}."
             )
         want = np.tile(grid_states(self.domain, self.grid_shape), (c, 1))  # (N, 3)
         if np.abs(want - self.states).max() > 1e-4 * max(1.0, float(np.abs(want).max())):
-            raise ValueError(
+            raise InputError(
                 "`states` must lie on the regular grid of `grid_shape` in C order (condition, px, py, "
                 "theta); they do not (set `grid_shape=None` for scattered samples)."
             )
         ci = np.repeat(np.arange(c, dtype=np.int32), nx * ny * nt)
         if not np.array_equal(ci, self.condition_index):
-            raise ValueError("`condition_index` of grid samples must be condition-major (0...0, 1...1, ...).")
+            raise InputError("`condition_index` of grid samples must be condition-major (0...0, 1...1, ...).")
 
     # -- views ------------------------------------------------------------------------------
     @property
@@ -142,7 +143,7 @@ class PolicySamples:
     def grid_u(self) -> np.ndarray:
         """u on the grid (C, NX, NY, NT) [rad/s]; grid samples only."""
         if self.grid_shape is None:
-            raise ValueError("`grid_shape` must be set to view u on a grid; got scattered samples.")
+            raise InputError("`grid_shape` must be set to view u on a grid; got scattered samples.")
         return self.u.reshape(len(self.condition_names), *self.grid_shape)
 
     def content_hash(self) -> str:
@@ -177,10 +178,10 @@ class PolicySamples:
         """Read samples written by ``save``; the content hash must match the manifest."""
         d = Path(directory)
         if not (d / MANIFEST).is_file():
-            raise FileNotFoundError(f"`directory` must hold policy samples; {d / MANIFEST} is missing.")
+            raise MissingInput(f"`directory` must hold policy samples; {d / MANIFEST} is missing.")
         manifest = json.loads((d / MANIFEST).read_text())
         if manifest.get("schema") != SCHEMA:
-            raise ValueError(
+            raise InputError(
                 f"`schema` of {d / MANIFEST} must be {SCHEMA!r}; got {manifest.get('schema')!r}."
             )
         with np.load(d / ARRAYS, allow_pickle=False) as z:
@@ -194,7 +195,7 @@ class PolicySamples:
             config=manifest.get("config", {}),
         )
         if out.content_hash() != manifest["sha256"]:
-            raise ValueError(
+            raise InputError(
                 f"`sha256` of {d / MANIFEST} must match the arrays in {d / ARRAYS}; they differ (corrupt copy?)."
             )
         return out
@@ -206,7 +207,7 @@ def grid_axes(domain: Domain, grid: Sequence[int]) -> tuple[np.ndarray, np.ndarr
     An axis of one node sits at the middle of its range.
     """
     if len(grid) != 3 or min(int(g) for g in grid) < 1:
-        raise ValueError(f"`grid` must be three counts (NX, NY, NT) >= 1; got {tuple(grid)}.")
+        raise InputError(f"`grid` must be three counts (NX, NY, NT) >= 1; got {tuple(grid)}.")
     lo, hi = domain.lower, domain.upper
     return tuple(  # type: ignore[return-value]
         np.linspace(lo[i], hi[i], int(grid[i])) if int(grid[i]) > 1 else np.array([(lo[i] + hi[i]) / 2])
@@ -231,7 +232,7 @@ def evaluate(policy: Callable[..., Any], states: np.ndarray) -> tuple[np.ndarray
     Uses ``policy.act`` for the estimates when there is one; the estimates are NaN otherwise.
     """
     if bool(getattr(policy, "needs_images", True)):
-        raise ValueError(
+        raise InputError(
             f"`policy` must be a state policy (needs_images False) to be sampled without rendering; "
             f"got {_policy_name(policy)} which needs images."
         )
@@ -245,7 +246,7 @@ def evaluate(policy: Callable[..., Any], states: np.ndarray) -> tuple[np.ndarray
         est = np.full((len(x), 2), np.nan)
     u = np.asarray(u, np.float64).reshape(-1) if np.ndim(u) else np.full(len(x), float(u))
     if u.shape != (len(x),):
-        raise ValueError(f"`policy` must return {len(x)} yaw rates; got shape {u.shape}.")
+        raise InputError(f"`policy` must return {len(x)} yaw rates; got shape {u.shape}.")
     return u, est
 
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from airsim.errors import InputError
 from reachability.domain import ConditionTable, Domain
 
 Condition = str | Sequence[float] | np.ndarray
@@ -27,7 +28,7 @@ VOLUME_CELLS = (120, 8, 120)  # (px, py, theta) cells of the midpoint sums (0.25
 def midpoints(lo: float, hi: float, n: int) -> np.ndarray:
     """Centres (n,) of n equal cells over [lo, hi]."""
     if n < 1:
-        raise ValueError(f"`n` must be >= 1 cells; got {n}.")
+        raise InputError(f"`n` must be >= 1 cells; got {n}.")
     return lo + (np.arange(n) + 0.5) * (hi - lo) / n
 
 
@@ -65,7 +66,7 @@ class ReachableSet(ABC):
         ``extent = (px_min, px_max, th_min, th_max)``.
         """
         if n_px < 2 or n_theta < 2:
-            raise ValueError(f"`n_px` and `n_theta` must be >= 2; got {n_px}, {n_theta}.")
+            raise InputError(f"`n_px` and `n_theta` must be >= 2; got {n_px}, {n_theta}.")
         X = self.domain.domain_half_width_m
         t0, t1 = self.domain.theta_range_deg
         px, th = np.linspace(-X, X, n_px), np.linspace(t0, t1, n_theta)
@@ -134,7 +135,7 @@ class LevelSet(ReachableSet):
         if isinstance(levels, Mapping):
             unknown = sorted(set(levels) - set(names))
             if unknown:
-                raise ValueError(
+                raise InputError(
                     f"`levels` names unknown condition {unknown[0]!r}; the tube has {', '.join(names)}."
                 )
             by_name = {c: float(levels.get(c, 0.0)) for c in names}
@@ -142,7 +143,7 @@ class LevelSet(ReachableSet):
             by_name = dict.fromkeys(names, float(levels))
         bad = {c: v for c, v in by_name.items() if not np.isfinite(v)}
         if bad:
-            raise ValueError(f"`levels` must be finite metres; got {bad}.")
+            raise InputError(f"`levels` must be finite metres; got {bad}.")
         self.levels = by_name
         self._row_levels = np.array([by_name[c] for c in names])
 

@@ -16,13 +16,15 @@ from __future__ import annotations
 
 import math
 
+from airsim.errors import InputError
+
 _EPS = 1e-15
 _TINY = 1e-300
 
 
 def _check_counts(k: int, n: int) -> None:
     if n < 1 or not 0 <= k <= n:
-        raise ValueError(f"`k` must be in [0, n] and `n` >= 1; got k={k}, n={n}.")
+        raise InputError(f"`k` must be in [0, n] and `n` >= 1; got k={k}, n={n}.")
 
 
 def _beta_cf(a: float, b: float, x: float) -> float:
@@ -54,9 +56,9 @@ def _beta_cf(a: float, b: float, x: float) -> float:
 def betainc(a: float, b: float, x: float) -> float:
     """Regularised incomplete beta ``I_x(a, b) = B(x; a, b) / B(a, b)`` for ``a, b > 0``, ``x in [0, 1]``."""
     if not (a > 0 and b > 0):
-        raise ValueError(f"`a` and `b` must be > 0; got a={a}, b={b}.")
+        raise InputError(f"`a` and `b` must be > 0; got a={a}, b={b}.")
     if not 0.0 <= x <= 1.0:
-        raise ValueError(f"`x` must be in [0, 1]; got {x}.")
+        raise InputError(f"`x` must be in [0, 1]; got {x}.")
     if x == 0.0 or x == 1.0:
         return x
     ln_front = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
@@ -91,9 +93,9 @@ def _beta_quantile(q: float, a: float, b: float) -> float:
 def beta_quantile(q: float, a: float, b: float) -> float:
     """The ``q``-quantile of ``Beta(a, b)``: the x with ``I_x(a, b) = q``."""
     if not 0.0 <= q <= 1.0:
-        raise ValueError(f"`q` must be in [0, 1]; got {q}.")
+        raise InputError(f"`q` must be in [0, 1]; got {q}.")
     if not (a > 0 and b > 0):
-        raise ValueError(f"`a` and `b` must be > 0; got a={a}, b={b}.")
+        raise InputError(f"`a` and `b` must be > 0; got a={a}, b={b}.")
     return _beta_quantile(q, a, b)
 
 
@@ -101,7 +103,7 @@ def clopper_pearson_upper(k: int, n: int, confidence: float = 0.95) -> float:
     """One-sided upper confidence bound on a rate after ``k`` events in ``n`` trials (``P(p <= bound) >= confidence``)."""
     _check_counts(k, n)
     if not 0.0 < confidence < 1.0:
-        raise ValueError(f"`confidence` must be in (0, 1); got {confidence}.")
+        raise InputError(f"`confidence` must be in (0, 1); got {confidence}.")
     if k == n:
         return 1.0
     return _beta_quantile(confidence, k + 1, n - k)
@@ -111,7 +113,7 @@ def clopper_pearson_lower(k: int, n: int, confidence: float = 0.95) -> float:
     """One-sided lower confidence bound on a rate after ``k`` events in ``n`` trials."""
     _check_counts(k, n)
     if not 0.0 < confidence < 1.0:
-        raise ValueError(f"`confidence` must be in (0, 1); got {confidence}.")
+        raise InputError(f"`confidence` must be in (0, 1); got {confidence}.")
     if k == 0:
         return 0.0
     return _beta_quantile(1.0 - confidence, k, n - k + 1)

@@ -10,14 +10,15 @@ it (``reachability.sets``), never stored as its only copy.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from airsim.datasets.store import code_version, write_json_atomic
+from airsim import model_files
+from airsim.errors import InputError
+from airsim.provenance import code_version, write_json_atomic
 from reachability.domain import ConditionTable, Domain
 from reachability.sets import Condition, ReachableSet
 from reachability.value_net import Architecture, Normalisation, ValueNet
@@ -41,7 +42,7 @@ class Tube(ReachableSet):
         self, model: ValueNet, domain: Domain, table: ConditionTable, card: dict[str, Any] | None = None
     ) -> None:
         if model.arch.n_params != table.params.shape[1]:
-            raise ValueError(
+            raise InputError(
                 f"`table` must have {model.arch.n_params} parameters per condition; got {table.params.shape[1]}."
             )
         self.model = model.eval()
@@ -56,7 +57,7 @@ class Tube(ReachableSet):
         T = self.domain.horizon_s
         t = T if time_s is None else float(time_s)
         if not 0.0 <= t <= T:
-            raise ValueError(f"`time_s` must be in [0, {T:g}] s; got {time_s}.")
+            raise InputError(f"`time_s` must be in [0, {T:g}] s; got {time_s}.")
         return self._values(x, row, t)
 
     @torch.no_grad()
@@ -88,30 +89,27 @@ class Tube(ReachableSet):
         """Write ``model.pt`` (state_dict) and ``card.json`` into ``directory``; returns the directory."""
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
-        state = {k: v.detach().cpu() for k, v in self.model.state_dict().items()}
-        tmp = d / f".{WEIGHTS}.tmp"
-        torch.save(state, tmp)
-        tmp.replace(d / WEIGHTS)
-        write_json_atomic(d / CARD, self.card_json())
+        digest = model_files.write_weights(d / WEIGHTS, self.model.state_dict())
+        write_json_atomic(d / CARD, {**self.card_json(), "weights_sha256": digest})
         return d
 
     @classmethod
     def load(cls, directory: str | Path, device: str = "cpu") -> Tube:
         """Read a tube written by ``save`` (weights with ``torch.load(weights_only=True)``)."""
         d = Path(directory)
-        for name in (CARD, WEIGHTS):
-            if not (d / name).is_file():
-                raise FileNotFoundError(f"`directory` must hold a tube; {d / name} is missing.")
-        card = json.loads((d / CARD).read_text())
-        if card.get("schema") != SCHEMA:
-            raise ValueError(f"`schema` of {d / CARD} must be {SCHEMA!r}; got {card.get('schema')!r}.")
-        arch_d = {k: v for k, v in card["architecture"].items() if k != "n_inputs"}
-        model = ValueNet(Architecture(**arch_d), Normalisation.from_json(card["normalisation"]))
-        model.load_state_dict(torch.load(d / WEIGHTS, map_location=device, weights_only=True))
+        card = model_files.read_card(d / CARD, d / WEIGHTS, SCHEMA, "tube")
+        arch = model_files.build(
+            Architecture,
+            {k: v for k, v in card["architecture"].items() if k != "n_inputs"},
+            d / CARD,
+            "architecture",
+        )
+        model = ValueNet(arch, Normalisation.from_json(card["normalisation"]))
+        model_files.load_state(model, model_files.read_tensors(d / WEIGHTS, device), d / WEIGHTS)
         extra = {
             k: v
             for k, v in card.items()
-            if k not in {"schema", "architecture", "normalisation", "domain", "conditions"}
+            if k not in {"schema", "architecture", "normalisation", "domain", "conditions", "weights_sha256"}
         }
         return cls(
             model.to(device),

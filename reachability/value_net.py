@@ -28,6 +28,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from airsim.errors import InputError
 from reachability.domain import ConditionTable, Domain
 
 Form = Literal["exact", "vanilla"]
@@ -46,11 +47,11 @@ class Architecture:
 
     def __post_init__(self) -> None:
         if self.hidden < 1 or self.layers < 1:
-            raise ValueError(f"`hidden` and `layers` must be >= 1; got {self.hidden}, {self.layers}.")
+            raise InputError(f"`hidden` and `layers` must be >= 1; got {self.hidden}, {self.layers}.")
         if self.form not in FORMS:
-            raise ValueError(f"`form` must be one of {', '.join(FORMS)}; got {self.form!r}.")
+            raise InputError(f"`form` must be one of {', '.join(FORMS)}; got {self.form!r}.")
         if not self.omega0 > 0:
-            raise ValueError(f"`omega0` must be > 0; got {self.omega0}.")
+            raise InputError(f"`omega0` must be > 0; got {self.omega0}.")
 
     @property
     def n_inputs(self) -> int:
@@ -124,7 +125,7 @@ class ValueNet(nn.Module):
     def __init__(self, arch: Architecture, norm: Normalisation) -> None:
         super().__init__()
         if len(norm.param_mid) != arch.n_params:
-            raise ValueError(
+            raise InputError(
                 f"`n_params` must match the normalisation's {len(norm.param_mid)} parameters; got {arch.n_params}."
             )
         self.arch, self.norm = arch, norm

@@ -29,6 +29,7 @@ from typing import Any, Literal
 import numpy as np
 
 from airsim import rollout
+from airsim.errors import InputError
 from airsim.sensor import Sensor
 from reachability.sets import ReachableSet
 from reachability.stats import clopper_pearson_upper
@@ -124,7 +125,7 @@ def _draw(
         got += len(kept[-1])
         if got >= n:
             return np.concatenate(kept)[:n]
-    raise ValueError(
+    raise InputError(
         f"`sampling='tube-safe'` needs safe states; the {condition!r} tube called {got} of "
         f"{tries * max(4 * n, 1024)} uniform states safe, short of n = {n}."
     )
@@ -153,12 +154,12 @@ def verify(
     uniform draw wastes most rollouts); false-unsafe is then not measured.
     """
     if sampling not in SAMPLINGS:
-        raise ValueError(f"`sampling` must be one of {', '.join(SAMPLINGS)}; got {sampling!r}.")
+        raise InputError(f"`sampling` must be one of {', '.join(SAMPLINGS)}; got {sampling!r}.")
     d = tube.domain
     if runway is not None and runway != d.runway:
-        raise ValueError(f"`runway` must be the tube's runway {d.runway!r}; got {runway!r}.")
+        raise InputError(f"`runway` must be the tube's runway {d.runway!r}; got {runway!r}.")
     if n < 1:
-        raise ValueError(f"`n` must be >= 1 rollouts per condition; got {n}.")
+        raise InputError(f"`n` must be >= 1 rollouts per condition; got {n}.")
     names = list(conditions) if conditions is not None else list(tube.table.names)
     for c in names:
         tube.table.index(c)  # unknown conditions fail before any rollout

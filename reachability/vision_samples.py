@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
+from airsim.errors import InputError
 from reachability.domain import PY_RANGE_M, THETA_RANGE_DEG, Domain
 from reachability.samples import PolicySamples, grid_states, sample_state_policy
 
@@ -42,7 +43,7 @@ def sample_policy(
     """
     out = Path(out)
     if min(grid) < 2:
-        raise ValueError(
+        raise InputError(
             f"`grid` counts must all be >= 2 for policy samples; got {','.join(map(str, grid))}."
         )
     if str(controller) in STATE_POLICIES:
@@ -90,14 +91,14 @@ def samples_of_images(
     ctrl = load(controller)
     ds = Dataset(images)
     if len(ds.runways) != 1:
-        raise ValueError(f"`images` must show one runway; {images} holds {', '.join(ds.runways)}.")
+        raise InputError(f"`images` must show one runway; {images} holds {', '.join(ds.runways)}.")
     est = np.concatenate([ctrl.estimate(b.images) for b in ds.batches(512)])  # (N, 2), dataset row order
     domain = Domain.of_runway(ds.runways[0], py_range, theta_range)
     nodes = grid_states(domain, grid)  # (M, 3)
     if len(ds) != len(nodes) * len(ds.conditions) or not np.allclose(
         ds.state[: len(nodes)], nodes, atol=1e-3
     ):
-        raise ValueError(f"`images` at {images} are not the {'x'.join(map(str, grid))} grid of the domain.")
+        raise InputError(f"`images` at {images} are not the {'x'.join(map(str, grid))} grid of the domain.")
     return PolicySamples(
         states=ds.state,
         condition=ds.condition,

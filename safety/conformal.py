@@ -18,10 +18,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from airsim.errors import InputError
 from reachability.stats import beta_quantile, betainc
 
 
-class TooFewFailures(ValueError):
+class TooFewFailures(InputError):
     """The calibration set holds too few failures for the requested alpha."""
 
 
@@ -46,7 +47,7 @@ class Threshold:
 def _check_alpha(alpha: float) -> float:
     a = float(alpha)
     if not 0.0 < a < 1.0:
-        raise ValueError(f"`alpha` must be in (0, 1); got {alpha}.")
+        raise InputError(f"`alpha` must be in (0, 1); got {alpha}.")
     return a
 
 
@@ -71,7 +72,7 @@ def calibrate(failure_scores: Sequence[float] | np.ndarray, alpha: float) -> Thr
     s = np.asarray(failure_scores, np.float64).ravel()
     a = _check_alpha(alpha)
     if len(s) == 0 or not np.isfinite(s).all():
-        raise ValueError(
+        raise InputError(
             f"`failure_scores` must be a non-empty array of finite scores; got {len(s)} values, "
             f"{int((~np.isfinite(s)).sum())} not finite."
         )
@@ -101,7 +102,7 @@ def recall_over_splits(
     """Recall (repeats,) on the held-out failures of ``repeats`` random splits with ``n_cal`` for calibration."""
     s = np.asarray(failure_scores, np.float64).ravel()
     if not 1 <= n_cal < len(s):
-        raise ValueError(f"`n_cal` must be in [1, {len(s) - 1}] (leaving failures to test); got {n_cal}.")
+        raise InputError(f"`n_cal` must be in [1, {len(s) - 1}] (leaving failures to test); got {n_cal}.")
     rng = np.random.default_rng(seed)
     out = np.empty(repeats)
     for r in range(repeats):
@@ -132,7 +133,7 @@ class BetaReference:
                 f"alpha = {alpha:g} needs at least {failures_needed(alpha)} failures; got {n}."
             )
         if held_out is not None and held_out < 1:
-            raise ValueError(f"`held_out` must be >= 1 failures; got {held_out}.")
+            raise InputError(f"`held_out` must be >= 1 failures; got {held_out}.")
         return cls(float(k), float(n + 1 - k), held_out)
 
     @property

@@ -16,8 +16,6 @@ once calibrated). It loads with ``torch.load(weights_only=True)``.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -30,7 +28,9 @@ import torch
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from torch import nn
 
-from airsim.datasets.store import code_version, write_json_atomic
+from airsim import model_files
+from airsim.errors import InputError
+from airsim.provenance import code_version
 from safety.conformal import Threshold
 
 SCHEMA = "failure-detector/1"
@@ -42,7 +42,7 @@ def fd_inputs(images: np.ndarray) -> np.ndarray:
     """Camera images (N, H, W, 3) uint8 -> detector inputs (N, 3, 50, 90) uint8 (area-resized, channels first)."""
     imgs = np.asarray(images)
     if imgs.ndim != 4 or imgs.shape[-1] != 3 or imgs.dtype != np.uint8:
-        raise ValueError(f"`images` must be (N, H, W, 3) uint8; got shape {imgs.shape}, dtype {imgs.dtype}.")
+        raise InputError(f"`images` must be (N, H, W, 3) uint8; got shape {imgs.shape}, dtype {imgs.dtype}.")
     w, h = INPUT_SIZE
     out = np.empty((len(imgs), 3, h, w), np.uint8)
     for i, im in enumerate(imgs):
@@ -88,11 +88,11 @@ class FDTrainConfig:
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size"):
             if getattr(self, name) < 1:
-                raise ValueError(f"`{name}` must be >= 1; got {getattr(self, name)}.")
+                raise InputError(f"`{name}` must be >= 1; got {getattr(self, name)}.")
         if not self.lr > 0:
-            raise ValueError(f"`lr` must be > 0; got {self.lr}.")
+            raise InputError(f"`lr` must be > 0; got {self.lr}.")
         if not 0.0 <= self.val_fraction < 1.0:
-            raise ValueError(f"`val_fraction` must be in [0, 1); got {self.val_fraction}.")
+            raise InputError(f"`val_fraction` must be in [0, 1); got {self.val_fraction}.")
 
 
 class FailureDetector:
@@ -145,50 +145,41 @@ class FailureDetector:
     # -- storage ----------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
         """Write ``NAME.pt`` and ``NAME.json`` at ``path`` (``NAME`` or ``NAME.pt``); returns the ``.pt`` path."""
-        pt, js = _paths(path)
-        pt.parent.mkdir(parents=True, exist_ok=True)
-        tmp = pt.with_name(f".{pt.name}.tmp")
-        torch.save({k: v.detach().cpu() for k, v in self.model.state_dict().items()}, tmp)
-        tmp.replace(pt)
         card = {
             **self.card,
             "schema": SCHEMA,
             "arch_kwargs": self.model.arch_kwargs,
             "input_size": list(INPUT_SIZE),
-            "weights_sha256": hashlib.sha256(pt.read_bytes()).hexdigest(),
             "calibration": self.calibration.to_json() if self.calibration else None,
             "threshold": self.threshold,
             "code_version": self.card.get("code_version") or code_version(),
         }
-        write_json_atomic(js, card)
-        return pt
+        return model_files.write_pair(path, self.model.state_dict(), card)
 
     @classmethod
     def load(cls, path: str | Path) -> FailureDetector:
         """Read a detector written by ``save`` (weights with ``weights_only=True``)."""
-        pt, js = _paths(path)
-        for p in (js, pt):
-            if not p.is_file():
-                raise FileNotFoundError(f"`path` must name a failure detector; {p} is missing.")
-        card = json.loads(js.read_text())
-        if card.get("schema") != SCHEMA:
-            raise ValueError(f"`schema` of {js} must be {SCHEMA!r}; got {card.get('schema')!r}.")
-        model = FDNet(**card["arch_kwargs"])
-        model.load_state_dict(torch.load(pt, map_location="cpu", weights_only=True))
+        card, state = model_files.read_pair(path, SCHEMA, "failure detector")
+        pt, _ = model_files.pair_paths(path)
+        model = model_files.build(FDNet, card.get("arch_kwargs", {}), pt)
+        model_files.load_state(model, state, pt)
         cal = card.get("calibration")
         calibration = Threshold(alpha=cal["alpha"], n=cal["n"], k=cal["k"], qhat=cal["qhat"]) if cal else None
         extra = {
             k: v
             for k, v in card.items()
-            if k not in {"schema", "arch_kwargs", "input_size", "calibration", "threshold", "weights_sha256"}
+            if k
+            not in {
+                "schema",
+                "arch_kwargs",
+                "input_size",
+                "calibration",
+                "threshold",
+                "weights",
+                "weights_sha256",
+            }
         }
         return cls(model, extra, calibration)
-
-
-def _paths(path: str | Path) -> tuple[Path, Path]:
-    p = Path(path)
-    stem = p.with_suffix("") if p.suffix in (".pt", ".json") else p
-    return stem.with_name(stem.name + ".pt"), stem.with_name(stem.name + ".json")
 
 
 def train_detector(
@@ -203,13 +194,13 @@ def train_detector(
     y_all = np.asarray(labels)
     w, h = INPUT_SIZE
     if x_all.shape[1:] != (3, h, w) or x_all.dtype != np.uint8:
-        raise ValueError(
+        raise InputError(
             f"`inputs` must be fd_inputs of shape (N, 3, {h}, {w}) uint8; got {x_all.shape} {x_all.dtype}."
         )
     if y_all.shape != (len(x_all),) or not np.isin(y_all, (0, 1)).all():
-        raise ValueError(f"`labels` must be ({len(x_all)},) of 0/1; got shape {y_all.shape}.")
+        raise InputError(f"`labels` must be ({len(x_all)},) of 0/1; got shape {y_all.shape}.")
     if len(np.unique(y_all)) < 2:
-        raise ValueError("`labels` must hold both classes (safe 0 and failure 1); got one class only.")
+        raise InputError("`labels` must hold both classes (safe 0 and failure 1); got one class only.")
     cfg = config
     rng = np.random.default_rng(cfg.seed)
     perm = rng.permutation(len(x_all))

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from airsim.errors import InputError, MissingInput
 from airsim.taxinet.networks import TaxiNetwork
 from airsim.taxinet.recipe import recipe
 from airsim.taxinet.storage import load, save
@@ -54,10 +55,10 @@ def train_ensemble(
     HE [deg]); unset ``epochs``, ``batch_size``, ``lr`` take the architecture's recipe defaults.
     """
     if n < 1:
-        raise ValueError(f"`n` must be >= 1; got {n}.")
+        raise InputError(f"`n` must be >= 1; got {n}.")
     seeds = list(range(n)) if seeds is None else [int(s) for s in seeds]
     if len(seeds) != n or len(set(seeds)) != n:
-        raise ValueError(f"`seeds` must be {n} distinct integers, one per member; got {seeds}.")
+        raise InputError(f"`seeds` must be {n} distinct integers, one per member; got {seeds}.")
     feats = features_of(inputs, arch)  # (N, *feature_shape), computed once for all members
     members = []
     for seed in seeds:
@@ -77,14 +78,14 @@ class Ensemble:
         batch_size: int = 512,
     ) -> None:
         if len(members) < 2:
-            raise ValueError(f"`members` must hold at least 2 networks to disagree; got {len(members)}.")
+            raise InputError(f"`members` must hold at least 2 networks to disagree; got {len(members)}.")
         kinds = {(m.arch, json.dumps(m.arch_kwargs, sort_keys=True)) for m in members}
         if len(kinds) != 1:
-            raise ValueError(
+            raise InputError(
                 f"`members` must share one architecture and its arguments; got {sorted(k[0] for k in kinds)}."
             )
         if batch_size < 1:
-            raise ValueError(f"`batch_size` must be >= 1; got {batch_size}.")
+            raise InputError(f"`batch_size` must be >= 1; got {batch_size}.")
         self.members = [m.cpu().eval() for m in members]
         self.arch = members[0].arch
         self.card = dict(card or {})
@@ -138,10 +139,10 @@ class Ensemble:
         """The ensemble saved in ``directory`` by ``save``."""
         path = Path(directory) / CARD
         if not path.is_file():
-            raise FileNotFoundError(f"`directory` must hold a saved ensemble; {path} is missing.")
+            raise MissingInput(f"`directory` must hold a saved ensemble; {path} is missing.")
         card = json.loads(path.read_text())
         if card.get("schema") != SCHEMA:
-            raise ValueError(f"`schema` of {path} must be {SCHEMA!r}; got {card.get('schema')!r}.")
+            raise InputError(f"`schema` of {path} must be {SCHEMA!r}; got {card.get('schema')!r}.")
         members = [load(Path(directory) / name).model for name in card["members"]]
         extra = {k: v for k, v in card.items() if k not in ("schema", "arch", "members", "score")}
         return cls(members, card=extra, batch_size=batch_size)

@@ -20,6 +20,7 @@ from typing import Protocol
 import numpy as np
 
 from airsim import dynamics
+from airsim.errors import InputError
 from airsim.taxinet.controller import NoisyStateController
 
 
@@ -84,13 +85,13 @@ class SpeedFallback:
         self, decrement_mps: float = 0.01, v0: float = dynamics.SPEED_MPS, recover_mps: float | None = None
     ) -> None:
         if not (np.isfinite(decrement_mps) and decrement_mps >= 0):
-            raise ValueError(f"`decrement_mps` must be a finite speed >= 0 [m/s]; got {decrement_mps}.")
+            raise InputError(f"`decrement_mps` must be a finite speed >= 0 [m/s]; got {decrement_mps}.")
         recover = decrement_mps if recover_mps is None else recover_mps
         if not (np.isfinite(recover) and recover >= 0):
-            raise ValueError(f"`recover_mps` must be a finite speed >= 0 [m/s]; got {recover_mps}.")
+            raise InputError(f"`recover_mps` must be a finite speed >= 0 [m/s]; got {recover_mps}.")
         self.recover_mps = float(recover)
         if not (np.isfinite(v0) and v0 >= 0):
-            raise ValueError(f"`v0` must be a finite speed >= 0 [m/s]; got {v0}.")
+            raise InputError(f"`v0` must be a finite speed >= 0 [m/s]; got {v0}.")
         self.decrement_mps = float(decrement_mps)
         self.v0 = float(v0)
 
@@ -115,7 +116,7 @@ class SpeedFallback:
 def _flags(flags: np.ndarray, n: int) -> np.ndarray:
     f = np.asarray(flags)
     if f.shape != (n,) or f.dtype != bool:
-        raise ValueError(
+        raise InputError(
             f"`flags` must be ({n},) bool, one per aircraft; got shape {f.shape}, dtype {f.dtype}."
         )
     return f

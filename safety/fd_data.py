@@ -29,7 +29,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
-from airsim.datasets.store import code_version, write_json_atomic
+from airsim.errors import InputError, MissingInput
+from airsim.provenance import code_version, write_json_atomic
 from reachability.tube import Tube
 
 SCHEMA = "fd-data/1"
@@ -63,7 +64,7 @@ class FDDataConfig(BaseModel):
 
     def split(self, name: str) -> SplitSpec:
         if name not in SPLITS:
-            raise ValueError(f"`split` must be one of {', '.join(SPLITS)}; got {name!r}.")
+            raise InputError(f"`split` must be one of {', '.join(SPLITS)}; got {name!r}.")
         return getattr(self, name)  # type: ignore[no-any-return]
 
 
@@ -90,7 +91,7 @@ def load_tubes(paths: Sequence[str | Path]) -> dict[str, tuple[Tube, Path]]:
         t = Tube.load(p)
         r = t.domain.runway
         if r in out:
-            raise ValueError(f"`tubes` must hold one tube per runway; {out[r][1]} and {p} are both {r}.")
+            raise InputError(f"`tubes` must hold one tube per runway; {out[r][1]} and {p} are both {r}.")
         out[r] = (t, Path(p))
     return out
 
@@ -100,7 +101,7 @@ def check_coverage(config: FDDataConfig, tubes: Mapping[str, tuple[Tube, Path]])
     for name in SPLITS:  # missing tubes first: the commonest mistake
         for r in config.split(name).runways:
             if r not in tubes:
-                raise ValueError(
+                raise InputError(
                     f"split `{name}` needs a tube of runway {r}; the tubes given cover {', '.join(tubes) or 'none'}."
                 )
     for name in SPLITS:
@@ -109,7 +110,7 @@ def check_coverage(config: FDDataConfig, tubes: Mapping[str, tuple[Tube, Path]])
             have = tubes[r][0].conditions
             for c in sp.conditions:
                 if c not in have:
-                    raise ValueError(
+                    raise InputError(
                         f"split `{name}` needs condition {c!r} on {r}; its tube has {', '.join(have)}."
                     )
 
@@ -212,12 +213,12 @@ class FDData:
         self.path = Path(path)
         man = self.path / "manifest.json"
         if not man.is_file():
-            raise FileNotFoundError(
+            raise MissingInput(
                 f"{self.path} holds no failure-detector data (no manifest.json); run `workbench fd dataset`."
             )
         self.manifest: dict[str, Any] = json.loads(man.read_text())
         if self.manifest.get("schema") != SCHEMA:
-            raise ValueError(f"`schema` of {man} must be {SCHEMA!r}; got {self.manifest.get('schema')!r}.")
+            raise InputError(f"`schema` of {man} must be {SCHEMA!r}; got {self.manifest.get('schema')!r}.")
         with np.load(self.path / "labels.npz") as z:
             self._arrays = {k: z[k] for k in z.files}
 
@@ -233,7 +234,7 @@ class FDData:
 
     def split(self, name: str) -> Split:
         if name not in SPLITS:
-            raise ValueError(f"`split` must be one of {', '.join(SPLITS)}; got {name!r}.")
+            raise InputError(f"`split` must be one of {', '.join(SPLITS)}; got {name!r}.")
         return Split(
             name, Dataset(self.path / name), self._arrays[f"{name}_label"], self._arrays[f"{name}_value"]
         )

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from airsim.errors import InputError
+
 
 def _check(scores: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     s = np.asarray(scores, np.float64).ravel()
     y = np.asarray(labels).ravel().astype(bool)
     if s.shape != y.shape:
-        raise ValueError(f"`scores` and `labels` must have one value per image; got {s.shape} and {y.shape}.")
+        raise InputError(f"`scores` and `labels` must have one value per image; got {s.shape} and {y.shape}.")
     return s, y
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from airsim.datasets import DatasetConfig, StatesSpec, render_dataset
+from airsim.errors import InputError
 from reachability.tube import Tube
 
 MAX_DRAWS = 2_000_000  # uniform draws per condition before a too-small tube region is an error
@@ -25,7 +26,7 @@ def _range(name: str, given: Sequence[float] | None, domain: tuple[float, float]
         return domain
     lo, hi = float(given[0]), float(given[1])
     if not domain[0] <= lo < hi <= domain[1]:
-        raise ValueError(
+        raise InputError(
             f"`{name}` must be (min, max) with min < max inside the tube's ({domain[0]:g}, {domain[1]:g}); "
             f"got ({lo:g}, {hi:g})."
         )
@@ -50,9 +51,9 @@ def mine_failure_states(
     ``py_range_m`` / ``theta_range_deg`` narrow the box (default: the tube's domain).
     """
     if n < 1:
-        raise ValueError(f"`n` must be >= 1; got {n}.")
+        raise InputError(f"`n` must be >= 1; got {n}.")
     if max_draws < n:
-        raise ValueError(f"`max_draws` must be >= n = {n}; got {max_draws}.")
+        raise InputError(f"`max_draws` must be >= n = {n}; got {max_draws}.")
     dom = tube.domain
     B = dom.half_width_m
     half = B if safe_start else dom.domain_half_width_m
@@ -73,7 +74,7 @@ def mine_failure_states(
             found.append(x[keep])
             n_found += int(keep.sum())
         if n_found < n:
-            raise ValueError(
+            raise InputError(
                 f"`n` = {n} failure states is more than condition {c!r} gives: its tube region covers "
                 f"{100 * n_found / drawn:.3g}% of {box} ({n_found} found in {drawn} draws); "
                 "lower `n` or raise `max_draws`."
@@ -87,7 +88,7 @@ def check_condition(tube: Tube, condition: str) -> None:
     try:
         tube.table.index(condition)
     except ValueError:
-        raise ValueError(
+        raise InputError(
             f"`conditions` must be among the tube's ({', '.join(tube.conditions)}); got {condition!r}."
         ) from None
 
@@ -98,7 +99,7 @@ def _write_states(path: Path, states: np.ndarray, overwrite: bool) -> None:
         if np.array_equal(np.load(path, allow_pickle=False), states):
             return
         if not overwrite:
-            raise ValueError(
+            raise InputError(
                 f"{path} holds other mined states (another tube, seed or n); "
                 "use overwrite (--overwrite) to replace them, or another output folder."
             )
@@ -130,7 +131,7 @@ def render_mined(
     for c, states in states_by_condition.items():
         x = np.asarray(states, np.float32)
         if x.ndim != 2 or x.shape[1] != 3 or len(x) == 0:
-            raise ValueError(f"states of {c!r} must be (N >= 1, 3) rows of px,py,theta; got shape {x.shape}.")
+            raise InputError(f"states of {c!r} must be (N >= 1, 3) rows of px,py,theta; got shape {x.shape}.")
         file = root / f"{c}.npy"
         _write_states(file, x, overwrite)
         cfg = DatasetConfig(

@@ -15,6 +15,7 @@ import numpy as np
 
 from airsim import dynamics
 from airsim.datasets import Dataset
+from airsim.errors import InputError
 from airsim.rollout import Action
 from reachability.samples import PolicySamples
 from safety.fallback import Fallback, GPSFallback
@@ -41,9 +42,9 @@ class SafetyPipeline:
     def __init__(self, controller: Any, detector: Detector, fallback: Fallback) -> None:
         for name, obj, method in (("detector", detector, "flag"), ("fallback", fallback, "respond")):
             if not callable(getattr(obj, method, None)):
-                raise ValueError(f"`{name}` must have a `{method}` method; got {type(obj).__name__}.")
+                raise InputError(f"`{name}` must have a `{method}` method; got {type(obj).__name__}.")
         if not (callable(getattr(controller, "act", None)) or callable(controller)):
-            raise ValueError(f"`controller` must have `act` or be callable; got {type(controller).__name__}.")
+            raise InputError(f"`controller` must have `act` or be callable; got {type(controller).__name__}.")
         self.controller = controller
         self.detector = detector
         self.fallback = fallback
@@ -57,7 +58,7 @@ class SafetyPipeline:
     def decide(self, states: np.ndarray, images: np.ndarray, speed_mps: np.ndarray | None = None) -> Action:
         """One frame for n aircraft: VBC and detector on the images, the fallback on flagged rows."""
         if images is None:
-            raise ValueError("`images` must be given to a SafetyPipeline; got None.")
+            raise InputError("`images` must be given to a SafetyPipeline; got None.")
         x = np.asarray(states, np.float64)  # (n, 3)
         n = len(x)
         act = getattr(self.controller, "act", None)
@@ -112,24 +113,24 @@ def pipeline_samples(
     """
     fb = GPSFallback() if fallback is None else fallback
     if not isinstance(fb, GPSFallback):
-        raise ValueError(
+        raise InputError(
             f"`fallback` must be a GPSFallback (the speed fallback adds a 4th state, so it is "
             f"evaluated by rollouts); got {type(fb).__name__}."
         )
     s = vbc_samples
     if len(images) != len(s):
-        raise ValueError(f"`images` must hold one render per sample ({len(s)}); got {len(images)} rows.")
+        raise InputError(f"`images` must hold one render per sample ({len(s)}); got {len(images)} rows.")
     if list(images.conditions) != list(s.condition_names) or not np.array_equal(
         images.condition_index, s.condition_index
     ):
-        raise ValueError(
+        raise InputError(
             f"`images` must have the samples' conditions {s.condition_names} in row order; "
             f"got {list(images.conditions)}."
         )
     off = np.abs(np.asarray(images.state, np.float64) - s.states).max(axis=1) > 1e-3  # (N,)
     if off.any():
         row = int(np.argmax(off))
-        raise ValueError(
+        raise InputError(
             f"`images` must be the samples' renders in the same row order; row {row} is state "
             f"{np.asarray(images.state[row]).tolist()} but the sample is {s.states[row].tolist()}."
         )

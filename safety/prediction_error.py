@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from airsim.errors import InputError
 from airsim.sensor import as_states
 from airsim.taxinet.controller import MAX_STEER_DEG, steering_deg
 
@@ -24,11 +25,11 @@ from airsim.taxinet.controller import MAX_STEER_DEG, steering_deg
 def _estimates(estimates: np.ndarray, n: int) -> np.ndarray:
     est = np.asarray(estimates, np.float64)
     if est.shape != (n, 2):
-        raise ValueError(
+        raise InputError(
             f"`estimates` must be (CTE [m], HE [deg]) rows of shape ({n}, 2), one per state; got shape {est.shape}."
         )
     if not np.isfinite(est).all():
-        raise ValueError("`estimates` must be finite; got NaN or inf.")
+        raise InputError("`estimates` must be finite; got NaN or inf.")
     return est
 
 
@@ -44,5 +45,5 @@ def steering_error(estimates: np.ndarray, states: np.ndarray) -> np.ndarray:
 def prediction_error_labels(estimates: np.ndarray, states: np.ndarray, tau: float) -> np.ndarray:
     """Failure labels ``steering_error(estimates, states) > tau`` (N,) bool; ``tau`` in [0, 2)."""
     if not 0.0 <= tau < 2.0:
-        raise ValueError(f"`tau` must be in [0, 2) (a share of the steering limit); got {tau}.")
+        raise InputError(f"`tau` must be in [0, 2) (a share of the steering limit); got {tau}.")
     return steering_error(estimates, states) > tau

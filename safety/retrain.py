@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from airsim.datasets import Dataset
+from airsim.errors import InputError
 from airsim.runway_specs import runway as runway_spec
 from airsim.taxinet import load, save
 from airsim.taxinet.networks import architecture
@@ -48,13 +49,13 @@ def retraining_rows(n_original: int, n_mined: int, share: float, seed: int = 0) 
     replacement (upsampling); otherwise they are a random subset of ``m`` rows.
     """
     if not 0 < share < 1:
-        raise ValueError(f"`share` must be in (0, 1); got {share}.")
+        raise InputError(f"`share` must be in (0, 1); got {share}.")
     for name, v in (("n_original", n_original), ("n_mined", n_mined)):
         if v < 1:
-            raise ValueError(f"`{name}` must be >= 1; got {v}.")
+            raise InputError(f"`{name}` must be >= 1; got {v}.")
     m = round(share / (1 - share) * n_original)
     if m < 1:
-        raise ValueError(
+        raise InputError(
             f"`share` must add at least one mined row to {n_original} original rows (share > "
             f"{0.5 / (n_original + 0.5):.3g}); got {share}."
         )
@@ -79,12 +80,12 @@ class Part:
 def _open(path: str, digest: str, what: str) -> Dataset:
     ds = Dataset(path)
     if ds.manifest["digest"] != digest:
-        raise ValueError(
+        raise InputError(
             f"{what} {path} must be the dataset its card records (digest {digest}); "
             f"got digest {ds.manifest['digest']} (re-rendered or replaced)."
         )
     if not ds.complete:
-        raise ValueError(f"{what} {path} is incomplete; finish its render first.")
+        raise InputError(f"{what} {path} is incomplete; finish its render first.")
     return ds
 
 
@@ -92,7 +93,7 @@ def _round_parts(rnd: Mapping[str, Any], n_before: int) -> list[Part]:
     """The mined rows one iteration added to a training set of ``n_before`` rows."""
     k = rnd["iteration"]
     if rnd["rows"]["original"] != n_before:
-        raise ValueError(
+        raise InputError(
             f"iteration {k} was trained on {rnd['rows']['original']} earlier rows; its card's datasets give {n_before}."
         )
     sets = [_open(m["path"], m["digest"], f"mined dataset of iteration {k}") for m in rnd["mined"].values()]
@@ -108,7 +109,7 @@ def training_parts(card: Mapping[str, Any]) -> list[Part]:
     """A controller's training set from its card: its original rows, then each iteration's mined rows."""
     missing = [k for k in ("recipe", "training_data") if k not in card]
     if missing:
-        raise ValueError(
+        raise InputError(
             f"the controller's card must record `{missing[0]}` (a controller from `workbench controller train` "
             "or `retrain`); it has none."
         )
@@ -214,7 +215,7 @@ def retrain(
     ``resolution`` (default the training data's); ``epochs`` overrides the recipe's.
     """
     if _stem(out).resolve() == _stem(controller).resolve():
-        raise ValueError(f"`out` must differ from the controller retrained; got {out} for both.")
+        raise InputError(f"`out` must differ from the controller retrained; got {out} for both.")
     parent = load(controller).card  # checks the weights against the card
     parts = training_parts(parent)
     retraining_rows(sum(len(p.rows) for p in parts), 1, share)  # a bad share fails before anything runs
@@ -222,12 +223,12 @@ def retrain(
     data_cfg = parent["recipe"]["data"]
     trained_on = [runway_spec(r).name for r in data_cfg["runways"]]
     if t.domain.runway not in trained_on:
-        raise ValueError(
+        raise InputError(
             f"`tube` must be on a runway the controller was trained on ({', '.join(trained_on)}); "
             f"got a tube of {t.domain.runway}."
         )
     if not conditions or len(set(conditions)) != len(conditions):
-        raise ValueError(f"`conditions` must name distinct conditions; got {list(conditions)}.")
+        raise InputError(f"`conditions` must name distinct conditions; got {list(conditions)}.")
     for c in conditions:
         check_condition(t, c)
     cfg = TrainConfig(**{**parent["recipe"]["train"], **({"epochs": epochs} if epochs is not None else {})})

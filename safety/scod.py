@@ -28,7 +28,6 @@ it takes the top eigenvalues' relative error from ~1e-2 to ~1e-7; on TaxiCNN one
 from __future__ import annotations
 
 import hashlib
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -39,6 +38,8 @@ import torch
 from torch import nn
 from torch.func import functional_call, jacrev, vmap
 
+from airsim import model_files
+from airsim.errors import InputError
 from airsim.taxinet.controller import VisionController
 from airsim.taxinet.networks import TaxiNetwork, architecture
 
@@ -51,12 +52,6 @@ def _body(model: nn.Module | VisionController) -> nn.Module:
     if not isinstance(net, nn.Module):
         raise TypeError(f"`model` must be a torch module or VisionController; got {type(model).__name__}.")
     return net.body if isinstance(net, TaxiNetwork) else net
-
-
-def _paths(path: str | Path) -> tuple[Path, Path]:
-    p = Path(path)
-    stem = p.with_suffix("") if p.suffix in (".pt", ".json") else p
-    return stem.with_name(stem.name + ".pt"), stem.with_name(stem.name + ".json")
 
 
 class SCOD:
@@ -78,13 +73,13 @@ class SCOD:
         seed: int = 0,
     ) -> None:
         if k < 1:
-            raise ValueError(f"`k` must be >= 1; got {k}.")
+            raise InputError(f"`k` must be >= 1; got {k}.")
         if oversample < 0:
-            raise ValueError(f"`oversample` must be >= 0; got {oversample}.")
+            raise InputError(f"`oversample` must be >= 0; got {oversample}.")
         if not eps > 0:
-            raise ValueError(f"`eps` (prior precision) must be > 0; got {eps}.")
+            raise InputError(f"`eps` (prior precision) must be > 0; got {eps}.")
         if power_iters < 0:
-            raise ValueError(f"`power_iters` must be >= 0; got {power_iters}.")
+            raise InputError(f"`power_iters` must be >= 0; got {power_iters}.")
         net = model.model if isinstance(model, VisionController) else model
         self.arch = net.arch if isinstance(net, TaxiNetwork) else None
         self.net = _body(model).eval()
@@ -92,7 +87,7 @@ class SCOD:
         self.buffers = {n: b.detach() for n, b in self.net.named_buffers()}
         self.n_params = sum(p.numel() for p in self.params.values())
         if k > self.n_params:
-            raise ValueError(f"`k` must be <= the network's {self.n_params} parameters; got {k}.")
+            raise InputError(f"`k` must be <= the network's {self.n_params} parameters; got {k}.")
         self.k, self.oversample, self.eps, self.power_iters, self.seed = k, oversample, eps, power_iters, seed
         self.eigenvalues: torch.Tensor | None = None  # (k,) float64, descending
         self.eigenvectors: torch.Tensor | None = None  # (P, k) float64, orthonormal columns
@@ -107,11 +102,11 @@ class SCOD:
         x = torch.as_tensor(np.asarray(inputs) if not isinstance(inputs, torch.Tensor) else inputs)
         dtype = next(iter(self.params.values())).dtype
         if x.ndim < 2 or len(x) < 1:
-            raise ValueError(
+            raise InputError(
                 f"`inputs` must be a batch (N >= 1, ...) of network inputs; got shape {tuple(x.shape)}."
             )
         if not fitting and self.input_shape is not None and tuple(x.shape[1:]) != self.input_shape:
-            raise ValueError(
+            raise InputError(
                 f"`inputs` must have the fit inputs' shape (N, {', '.join(map(str, self.input_shape))}); "
                 f"got shape {tuple(x.shape)}."
             )
@@ -137,7 +132,7 @@ class SCOD:
     def fit(self, inputs: np.ndarray | torch.Tensor, batch_size: int = 64) -> SCOD:
         """Sketch the top-``k`` eigenpairs of the Fisher over ``inputs`` (N, ...) network inputs; returns self."""
         if batch_size < 1:
-            raise ValueError(f"`batch_size` must be >= 1; got {batch_size}.")
+            raise InputError(f"`batch_size` must be >= 1; got {batch_size}.")
         t0 = time.perf_counter()
         x = self._inputs(inputs, fitting=True)  # (N, ...)
         s = min(self.k + self.oversample, self.n_params)
@@ -165,7 +160,7 @@ class SCOD:
         if self.eigenvalues is None or self.eigenvectors is None:
             raise RuntimeError("SCOD must be fit before scoring; call fit(inputs) or SCOD.load first.")
         if batch_size < 1:
-            raise ValueError(f"`batch_size` must be >= 1; got {batch_size}.")
+            raise InputError(f"`batch_size` must be >= 1; got {batch_size}.")
         x = self._inputs(inputs)
         shrink = self.eigenvalues / (self.eigenvalues + self.eps)  # (k,)
         out = []
@@ -200,9 +195,6 @@ class SCOD:
         """Write the sketch as ``NAME.pt`` (a dict of tensors) beside ``NAME.json`` (its card); returns the ``.pt``."""
         if self.eigenvalues is None or self.eigenvectors is None or self.input_shape is None:
             raise RuntimeError("SCOD must be fit before saving; call fit(inputs) first.")
-        weights, card_path = _paths(path)
-        weights.parent.mkdir(parents=True, exist_ok=True)
-        torch.save({"eigenvalues": self.eigenvalues, "eigenvectors": self.eigenvectors}, weights)
         card = {
             "schema": SCHEMA,
             "score": "(1/eps)(||J||_F^2 - sum_j lam_j/(lam_j+eps) ||J u_j||^2), J = dz/dw of normalised outputs",
@@ -217,28 +209,16 @@ class SCOD:
             "params_sha256": self.params_sha256(),
             "eigenvalues": self.eigenvalues.tolist(),
             **self.info,
-            "weights": weights.name,
-            "weights_sha256": hashlib.sha256(weights.read_bytes()).hexdigest(),
         }
-        card_path.write_text(json.dumps(card, indent=2) + "\n")
-        return weights
+        return model_files.write_pair(
+            path, {"eigenvalues": self.eigenvalues, "eigenvectors": self.eigenvectors}, card
+        )
 
     @classmethod
     def load(cls, path: str | Path, model: nn.Module | VisionController) -> SCOD:
         """The sketch saved at ``path`` (``NAME``, ``NAME.pt`` or ``NAME.json``), on the ``model`` it was fit on."""
-        weights, card_path = _paths(path)
-        for p in (weights, card_path):
-            if not p.is_file():
-                raise FileNotFoundError(
-                    f"`path` must name a saved SCOD (NAME.pt and NAME.json); {p} is missing."
-                )
-        card = json.loads(card_path.read_text())
-        if card.get("schema") != SCHEMA:
-            raise ValueError(f"`schema` of {card_path} must be {SCHEMA!r}; got {card.get('schema')!r}.")
-        if card.get("weights_sha256") != hashlib.sha256(weights.read_bytes()).hexdigest():
-            raise ValueError(
-                f"`weights_sha256` of {card_path} must match {weights.name}; the sketch was changed."
-            )
+        card, state = model_files.read_pair(path, SCHEMA, "SCOD sketch")
+        _, card_path = model_files.pair_paths(path)
         scod = cls(
             model,
             k=card["k"],
@@ -248,8 +228,7 @@ class SCOD:
             seed=card["seed"],
         )
         if scod.params_sha256() != card["params_sha256"]:
-            raise ValueError(f"`model` must be the network {card_path} was fit on; its parameters differ.")
-        state = torch.load(weights, map_location="cpu", weights_only=True)
+            raise InputError(f"`model` must be the network {card_path} was fit on; its parameters differ.")
         scod.eigenvalues, scod.eigenvectors = state["eigenvalues"], state["eigenvectors"]
         scod.input_shape = tuple(card["input_shape"])
         scod.info = {k: card[k] for k in ("n_fit", "sketch_size", "fit_seconds") if k in card}

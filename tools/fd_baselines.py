@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from airsim.errors import InputError
+
 SCOD_FIT_IMAGES = 1000  # training images the Fisher sketch sums over (~5 s for TaxiCNN on one core)
 
 
@@ -21,7 +23,7 @@ def _training_rows(card: dict[str, Any]) -> tuple[Any, np.ndarray]:
 
     data = card.get("training_data", {}).get("path")
     if not data or not Path(data).exists():
-        raise ValueError(
+        raise InputError(
             f"the baselines need the controller's training data; its card names {data!r}, which does not exist."
         )
     ds = Dataset(data)

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from airsim.errors import InputError
 from safety.conformal import Threshold, calibrate
 from safety.detector import FailureDetector, FDTrainConfig, train_detector
 from safety.fd_data import FDData, dataset_inputs
@@ -272,7 +273,7 @@ def _label_maps(
 
     runway, cond = where
     if runway not in d.manifest["tubes"]:
-        raise ValueError(
+        raise InputError(
             f"`label_map` runway must have a tube in the data ({', '.join(d.manifest['tubes'])}); got {runway}."
         )
     tube = Tube.load(d.manifest["tubes"][runway]["path"])

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from airsim.errors import InputError
 from tools.study import StageResult
 
 FALLBACKS = ("gps", "speed")
@@ -30,7 +31,7 @@ def make_fallback(name: str, seed: int = 0) -> Any:
         return GPSFallback(seed=seed)
     if name == "speed":
         return SpeedFallback()
-    raise ValueError(f"`fallback` must be one of {', '.join(FALLBACKS)}; got {name!r}.")
+    raise InputError(f"`fallback` must be one of {', '.join(FALLBACKS)}; got {name!r}.")
 
 
 def control_rate(

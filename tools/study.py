@@ -22,10 +22,12 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from airsim.errors import InputError
+
 log = logging.getLogger(__name__)
 
 
-class StudyError(ValueError):
+class StudyError(InputError):
     """A malformed study file, an unknown stage, or a stage that cannot run."""
 
 
@@ -263,7 +265,7 @@ def run_study(
         else:
             res = st.run(cfg, Context(run_dir, sdir, upstream))
         res.metrics.setdefault("seconds", round(time.perf_counter() - t0, 2))
-        from airsim.datasets.store import write_json_atomic
+        from airsim.provenance import write_json_atomic
 
         write_json_atomic(
             record,
@@ -346,7 +348,7 @@ def write_report(path: str | Path, title: str, results: dict[str, StageResult]) 
 
 
 def _write_report(study: Study, run_dir: Path, results: dict[str, StageResult]) -> tuple[Path, Path]:
-    from airsim.datasets.store import code_version, write_json_atomic
+    from airsim.provenance import code_version, write_json_atomic
     from tools.bench.common import machine
 
     m = machine()

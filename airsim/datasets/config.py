@@ -18,6 +18,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from airsim.environment import PARAMETERS, condition
+from airsim.errors import InputError, MissingInput
 from airsim.runway_specs import RunwaySpec, runway
 
 SCHEMA_VERSION = 1
@@ -40,13 +41,13 @@ class StatesSpec(BaseModel):
     @classmethod
     def _grid_positive(cls, v: tuple[int, int, int]) -> tuple[int, int, int]:
         if min(v) < 1:
-            raise ValueError(f"`grid` counts must all be >= 1; got {','.join(map(str, v))}")
+            raise InputError(f"`grid` counts must all be >= 1; got {','.join(map(str, v))}")
         return v
 
     @model_validator(mode="after")
     def _file_given(self) -> StatesSpec:
         if self.mode == "file" and not self.file:
-            raise ValueError("`states` file mode needs a path; got none")
+            raise InputError("`states` file mode needs a path; got none")
         return self
 
 
@@ -68,7 +69,7 @@ class DatasetConfig(BaseModel):
         for c in v:
             condition(c)
         if len(set(v)) != len(v):
-            raise ValueError(f"`conditions` must not repeat; got {','.join(v)}")
+            raise InputError(f"`conditions` must not repeat; got {','.join(v)}")
         return v
 
     @field_validator("runways")
@@ -99,24 +100,24 @@ def load_states_file(path: str | Path) -> np.ndarray:
     """States (N, 3) float64 from a .npy or a .csv (columns px, py, theta; a header line is allowed)."""
     p = Path(path)
     if not p.exists():
-        raise FileNotFoundError(f"states file {p} does not exist.")
+        raise MissingInput(f"states file {p} does not exist.")
     if p.suffix == ".npy":
         arr = np.load(p, allow_pickle=False)
     elif p.suffix in (".csv", ".txt"):
         try:
             arr = np.loadtxt(p, delimiter=",", ndmin=2, comments="#", skiprows=_header_rows(p))
         except ValueError as err:
-            raise ValueError(f"states file {p}: {err}") from None
+            raise InputError(f"states file {p}: {err}") from None
     else:
-        raise ValueError(f"states file must be .npy or .csv; got {p.name!r}.")
+        raise InputError(f"states file must be .npy or .csv; got {p.name!r}.")
     arr = np.asarray(arr, np.float64)
     if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"states file {p} must hold (N, 3) rows of px,py,theta; got shape {arr.shape}.")
+        raise InputError(f"states file {p} must hold (N, 3) rows of px,py,theta; got shape {arr.shape}.")
     if len(arr) == 0:
-        raise ValueError(f"states file {p} holds no states.")
+        raise InputError(f"states file {p} holds no states.")
     bad = np.argwhere(~np.isfinite(arr).all(axis=1)).ravel()
     if len(bad):
-        raise ValueError(f"states file {p} must be finite; rows {bad[:5].tolist()} hold NaN or inf.")
+        raise InputError(f"states file {p} must be finite; rows {bad[:5].tolist()} hold NaN or inf.")
     return arr
 
 

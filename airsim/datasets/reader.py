@@ -17,6 +17,7 @@ import numpy as np
 import zarr
 
 from airsim.datasets import store
+from airsim.errors import InputError, MissingInput
 
 
 @dataclass
@@ -41,7 +42,7 @@ class Dataset:
         self.path = Path(path)
         manifest = store.read_manifest(self.path)
         if manifest is None:
-            raise FileNotFoundError(f"{self.path} holds no dataset (no {store.MANIFEST}).")
+            raise MissingInput(f"{self.path} holds no dataset (no {store.MANIFEST}).")
         self.manifest = manifest
         self.group = zarr.open_group(str(self.path), mode="r")
         self.images: Any = store.array(self.group, "images")
@@ -107,7 +108,7 @@ class Dataset:
     ) -> Iterator[Batch]:
         """Batches over ``rows`` (default: all). Shuffled: chunk groups in random order, rows shuffled within."""
         if batch_size < 1:
-            raise ValueError(f"`batch_size` must be >= 1; got {batch_size}.")
+            raise InputError(f"`batch_size` must be >= 1; got {batch_size}.")
         rows = np.arange(len(self)) if rows is None else np.asarray(rows, np.int64)
         chunk_of = rows // self.chunk_rows
         chunks = np.unique(chunk_of)

@@ -4,7 +4,7 @@
 DIR/zarr.json, images/, state/, condition/, runway_index/, condition_index/   (zarr v3)
 DIR/manifest.json      schema, config, code version, seeds, input hashes (deterministic)
 DIR/done/<unit>.json   written atomically after the unit's chunk: its content hash
-DIR/run.json           timings of the last run (not part of the dataset's identity)
+DIR/run.json           timings of the last run that rendered (not part of the dataset's identity)
 ```
 """
 
@@ -12,48 +12,56 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import subprocess
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from airsim.paths import REPO_ROOT
+from airsim.errors import InputError
+from airsim.provenance import code_version, read_json, write_json_atomic
+
+__all__ = ["code_version", "write_json_atomic"]  # re-exported from airsim.provenance for the writer
 
 MANIFEST = "manifest.json"
 DONE = "done"
 
 
-def code_version() -> str:
-    """Package version and git commit (with '+dirty' for local changes) of the code that wrote a dataset."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        v = version("runway-workbench")
-    except PackageNotFoundError:
-        v = "unknown"
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=5
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        sha = ""
-    return f"{v}+{sha}" if sha else v
-
-
-def write_json_atomic(path: Path, obj: Any) -> None:
-    """Write JSON to a temporary file and rename it: a killed writer leaves the old file or none."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True))
-    os.replace(tmp, path)
-
-
 def read_manifest(root: Path) -> dict[str, Any] | None:
+    """The dataset's manifest, or None where there is none; a damaged one is an error naming the file."""
     p = Path(root) / MANIFEST
-    if not p.exists():
+    if not p.is_file():
         return None
-    return json.loads(p.read_text())  # type: ignore[no-any-return]
+    return read_json(p, "dataset manifest")
+
+
+# What a dataset folder holds (all of it written by the workbench): what `--overwrite` may remove.
+ENTRIES = (
+    "zarr.json",
+    "images",
+    "state",
+    "condition",
+    "runway_index",
+    "condition_index",
+    MANIFEST,
+    DONE,
+    "run.json",
+)
+
+
+def chunk_file(root: Path, index: int) -> Path:
+    """The file of unit ``index``'s image chunk (zarr v3's default ``c/`` key encoding)."""
+    return Path(root) / "images" / "c" / str(index) / "0" / "0" / "0"
+
+
+def damaged_on_disk(root: Path, done: dict[int, dict[str, Any]]) -> list[int]:
+    """Done units whose chunk file is missing or not the size its marker recorded (a cheap stat each)."""
+    bad = []
+    for index, rec in done.items():
+        f = chunk_file(root, index)
+        size = rec.get("chunk_bytes")
+        if not f.is_file() or (size is not None and f.stat().st_size != size):
+            bad.append(index)
+    return sorted(bad)
 
 
 def unit_hash(images: np.ndarray, state: np.ndarray) -> str:
@@ -70,14 +78,21 @@ def marker(root: Path, index: int) -> Path:
 
 def done_units(root: Path) -> dict[int, str]:
     """Unit index -> recorded hash, for every unit marked done."""
+    return {k: rec["sha256"] for k, rec in done_records(root).items()}
+
+
+def done_records(root: Path) -> dict[int, dict[str, Any]]:
+    """Unit index -> its marker (``sha256``, ``rows``, ``chunk_bytes``), for every unit marked done."""
     d = Path(root) / DONE
-    out: dict[int, str] = {}
+    out: dict[int, dict[str, Any]] = {}
     if not d.exists():
         return out
     for p in d.glob("*.json"):
         try:
-            out[int(p.stem)] = json.loads(p.read_text())["sha256"]
-        except (ValueError, KeyError, json.JSONDecodeError):
+            rec = json.loads(p.read_text())
+            if isinstance(rec.get("sha256"), str):
+                out[int(p.stem)] = rec
+        except (ValueError, AttributeError, json.JSONDecodeError):
             continue  # an unreadable marker counts as not done
     return out
 
@@ -97,7 +112,7 @@ def array(group: Any, name: str) -> Any:
     """A zarr array of a group (typed ``Any``: zarr's stubs return Array | Group)."""
     arr = group[name]
     if not hasattr(arr, "shape"):
-        raise ValueError(f"dataset entry {name!r} must be an array; got a group.")
+        raise InputError(f"dataset entry {name!r} must be an array; got a group.")
     return arr
 
 

@@ -25,11 +25,13 @@ from zarr.codecs import ZstdCodec
 from airsim.datasets import store
 from airsim.datasets.config import SCHEMA_VERSION, DatasetConfig, Plan
 from airsim.environment import PARAMETERS
+from airsim.errors import InputError, MissingInput
+from airsim.outputs import claim_output
 
 log = logging.getLogger(__name__)
 
 
-class DatasetMismatch(ValueError):
+class DatasetMismatch(InputError):
     """The output folder holds another dataset (or other files)."""
 
 
@@ -110,22 +112,35 @@ def _create(root: Path, plan: Plan) -> None:
     store.write_json_atomic(root / store.MANIFEST, manifest)
 
 
+def _replace(out: Path) -> None:
+    """Remove the dataset in ``out``: only the entries a dataset has, never other files beside them."""
+    for name in store.ENTRIES:
+        p = out / name
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+    for p in out.glob(".fault-*"):
+        p.unlink()
+
+
 def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[Plan, dict[int, str]]:
-    """Validate ``out`` against ``config``: create the store, or return the units already done."""
+    """Validate ``out`` against ``config``: create the store, or return the units already done.
+
+    ``out`` must be new, empty or a dataset (``claim_output``); ``overwrite`` replaces only a
+    dataset of another config. Done units whose chunk file is missing or has changed size are
+    un-marked here, so the run renders them again.
+    """
     plan = Plan(config)
-    out = Path(out)
+    out = claim_output(out, "image-dataset", allowed=store.ENTRIES)  # a half-created store is resumed
     manifest = store.read_manifest(out)
-    if manifest is not None and manifest.get("digest") != plan.digest() and not overwrite:
-        raise DatasetMismatch(
-            f"{out} holds a different dataset ({_differences(manifest.get('identity', {}), plan.identity())}); "
-            "use --overwrite to replace it."
-        )
-    if manifest is None and out.exists() and any(out.iterdir()) and not overwrite:
-        raise DatasetMismatch(
-            f"{out} is not empty and holds no dataset; choose another --out or use --overwrite."
-        )
-    if overwrite and out.exists() and (manifest is None or manifest.get("digest") != plan.digest()):
-        shutil.rmtree(out)
+    if manifest is not None and manifest.get("digest") != plan.digest():
+        if not overwrite:
+            raise DatasetMismatch(
+                f"{out} holds a different dataset ({_differences(manifest.get('identity', {}), plan.identity())}); "
+                "use --overwrite to replace it."
+            )
+        _replace(out)
         manifest = None
     if manifest is None:
         out.mkdir(parents=True, exist_ok=True)
@@ -134,7 +149,24 @@ def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[
     swept = store.sweep_partials(out)
     if swept:
         log.info("swept %d orphan .partial chunk files", swept)
-    return plan, store.done_units(out)
+    records = store.done_records(out)
+    for index in store.damaged_on_disk(out, records):
+        log.warning("unit %d's chunk is missing or damaged; rendering it again", index)
+        store.marker(out, index).unlink(missing_ok=True)
+        del records[index]
+    return plan, {k: rec["sha256"] for k, rec in records.items()}
+
+
+def repair(root: str | Path) -> list[int]:
+    """Un-mark every unit that ``check`` finds missing, unreadable or changed; returns their indices.
+
+    The next run of the same render command renders exactly those units again.
+    """
+    root = Path(root)
+    bad = sorted(index for index, _ in _problems(root) if index is not None)
+    for index in bad:
+        store.marker(root, index).unlink(missing_ok=True)
+    return bad
 
 
 # --- the worker side ---------------------------------------------------------------------------
@@ -202,8 +234,10 @@ def _write_unit(
     unit = plan.units[index]
     images[unit.start : unit.stop] = pixels
     digest = store.unit_hash(pixels, states)
+    size = store.chunk_file(Path(root), index).stat().st_size
     store.write_json_atomic(
-        store.marker(Path(root), index), {"sha256": digest, "rows": [unit.start, unit.stop]}
+        store.marker(Path(root), index),
+        {"sha256": digest, "rows": [unit.start, unit.stop], "chunk_bytes": size},
     )
 
 
@@ -253,12 +287,15 @@ def render_dataset(
     from airsim.executors import WorkerDied, WorkerDiedOn, make_executor
 
     root = Path(out)
+    # everything that can refuse comes first: the executor (and a Ray cluster's connection), the
+    # states, the output folder; only then may `overwrite` replace an old dataset
+    ex = make_executor(executor, workers=workers, address=address)
+    ex.connect()
     plan, done = prepare(config, root, overwrite=overwrite)
     todo = [u for u in plan.units if u.index not in done]
     t0 = time.perf_counter()
     rendered = 0
     if todo:
-        ex = make_executor(executor, workers=workers, address=address)
         per_job = max(1, min(UNITS_PER_JOB, len(todo) // max(1, 2 * workers)))
         jobs = [
             (todo[i].index, str(root), tuple(u.index for u in todo[i : i + per_job]))
@@ -302,10 +339,11 @@ def render_dataset(
     now = store.done_units(root)
     rendered = sum(u.stop - u.start for u in plan.units if u.index in now and u.index not in done)
     summary = RenderSummary(root, plan.n_rows, rendered, len(done), seconds, store.size_on_disk(root))
-    store.write_json_atomic(
-        root / "run.json",
-        {"rendered": rendered, "seconds": seconds, "workers": workers, "executor": executor},
-    )
+    if todo:  # a run with nothing to do writes nothing (a complete dataset may be read-only)
+        store.write_json_atomic(
+            root / "run.json",
+            {"rendered": rendered, "seconds": seconds, "workers": workers, "executor": executor},
+        )
     return summary
 
 
@@ -314,7 +352,7 @@ def info(root: str | Path) -> dict[str, Any]:
     root = Path(root)
     manifest = store.read_manifest(root)
     if manifest is None:
-        raise FileNotFoundError(f"{root} holds no dataset (no {store.MANIFEST}).")
+        raise MissingInput(f"{root} holds no dataset (no {store.MANIFEST}).")
     done = store.done_units(root)
     cfg = manifest["config"]
     return {
@@ -334,37 +372,38 @@ def info(root: str | Path) -> dict[str, Any]:
 
 def check(root: str | Path) -> list[str]:
     """Every unit present and readable with its recorded hash, counts right; returns the problems found."""
-    root = Path(root)
+    return [text for _, text in _problems(Path(root))]
+
+
+def _problems(root: Path) -> list[tuple[int | None, str]]:
+    """(unit index or None for the whole dataset, problem) for everything ``check`` reports."""
     manifest = store.read_manifest(root)
     if manifest is None:
-        return [f"{root} holds no dataset (no {store.MANIFEST})"]
+        return [(None, f"{root} holds no dataset (no {store.MANIFEST})")]
     plan = Plan(DatasetConfig.model_validate(manifest["config"]))
-    problems: list[str] = []
+    problems: list[tuple[int | None, str]] = []
     if plan.digest() != manifest["digest"]:
         problems.append(
-            "manifest digest does not match its config (edited by hand, or written by other code)"
+            (None, "manifest digest does not match its config (edited by hand, or written by other code)")
         )
     done = store.done_units(root)
     group = zarr.open_group(str(root), mode="r")
     images, state = store.array(group, "images"), store.array(group, "state")
     if images.shape[0] != plan.n_rows or state.shape[0] != plan.n_rows:
-        problems.append(f"row count {images.shape[0]} != {plan.n_rows} planned")
+        problems.append((None, f"row count {images.shape[0]} != {plan.n_rows} planned"))
     for u in plan.units:
+        where = f"unit {u.index} (rows {u.start}-{u.stop})"
         if u.index not in done:
-            problems.append(f"unit {u.index} (rows {u.start}-{u.stop}) missing")
+            problems.append((u.index, f"{where} missing"))
             continue
         try:
             got = store.unit_hash(np.asarray(images[u.start : u.stop]), np.asarray(state[u.start : u.stop]))
         except Exception as err:  # a truncated or corrupted chunk fails to decode
-            problems.append(
-                f"unit {u.index} (rows {u.start}-{u.stop}) unreadable: {type(err).__name__}: {err}"
-            )
+            problems.append((u.index, f"{where} unreadable: {type(err).__name__}: {err}"))
             continue
         if got != done[u.index]:
-            problems.append(
-                f"unit {u.index} (rows {u.start}-{u.stop}) hash mismatch: its chunk changed after it was written"
-            )
-    extra = json.dumps(sorted(set(done) - {u.index for u in plan.units}))
-    if extra != "[]":
-        problems.append(f"markers for units that do not exist: {extra}")
+            problems.append((u.index, f"{where} hash mismatch: its chunk changed after it was written"))
+    extra = sorted(set(done) - {u.index for u in plan.units})
+    if extra:
+        problems.append((None, f"markers for units that do not exist: {json.dumps(extra)}"))
     return problems

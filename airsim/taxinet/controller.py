@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from airsim.errors import InputError
 from airsim.sensor import as_states
 from airsim.taxinet.networks import TaxiNetwork, architecture
 
@@ -41,9 +42,9 @@ def p_control(estimates: np.ndarray) -> np.ndarray:
     """Yaw rate ``u = tan(phi)`` [rad/s] (N,) of estimates (N, 2) = (CTE [m], HE [deg])."""
     est = np.asarray(estimates, np.float64)
     if est.ndim != 2 or est.shape[1] != 2:
-        raise ValueError(f"`estimates` must be (CTE, HE) rows of shape (N, 2); got shape {est.shape}.")
+        raise InputError(f"`estimates` must be (CTE, HE) rows of shape (N, 2); got shape {est.shape}.")
     if not np.isfinite(est).all():
-        raise ValueError("`estimates` must be finite; got NaN or inf from the estimator.")
+        raise InputError("`estimates` must be finite; got NaN or inf from the estimator.")
     return np.tan(np.deg2rad(steering_deg(est[:, 0], est[:, 1])))
 
 
@@ -83,7 +84,7 @@ class NoisyStateController(StateController):
     def __init__(self, std: Sequence[float] = (1.0, 1.0), seed: int = 0) -> None:
         self.std = np.asarray(std, np.float64).reshape(2)
         if (self.std < 0).any():
-            raise ValueError(f"`std` must be >= 0 (m, deg); got {tuple(self.std)}.")
+            raise InputError(f"`std` must be >= 0 (m, deg); got {tuple(self.std)}.")
         self.rng = np.random.default_rng(seed)
 
     def estimate(self, states: np.ndarray, images: np.ndarray | None = None) -> np.ndarray:
@@ -108,7 +109,7 @@ class VisionController:
         batch_size: int = 512,
     ) -> None:
         if batch_size < 1:
-            raise ValueError(f"`batch_size` must be >= 1; got {batch_size}.")
+            raise InputError(f"`batch_size` must be >= 1; got {batch_size}.")
         self.arch = architecture(model.arch)
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
@@ -119,7 +120,7 @@ class VisionController:
     def estimate(self, images: np.ndarray, states: np.ndarray | None = None) -> np.ndarray:
         """(CTE [m], HE [deg]) (N, 2) float64 of camera images (N, H, W, 3) uint8."""
         if images is None:
-            raise ValueError("`images` must be given to a VisionController; got None.")
+            raise InputError("`images` must be given to a VisionController; got None.")
         feats = self.arch.features(images)  # (N, *feature_shape)
         out = np.empty((len(feats), 2), np.float64)
         for i in range(0, len(feats), self.batch_size):

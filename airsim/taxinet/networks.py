@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from airsim.errors import InputError
 from airsim.taxinet import preprocess
 
 OUTPUTS = ("cte_m", "he_deg")  # what every network predicts, in this order
@@ -131,7 +132,7 @@ ARCHITECTURES: dict[str, Architecture] = {
 def architecture(name: str) -> Architecture:
     """The registered architecture ``name``; an unknown name lists the valid ones."""
     if name not in ARCHITECTURES:
-        raise ValueError(f"`arch` must be one of {', '.join(ARCHITECTURES)}; got {name!r}.")
+        raise InputError(f"`arch` must be one of {', '.join(ARCHITECTURES)}; got {name!r}.")
     return ARCHITECTURES[name]
 
 

@@ -19,6 +19,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from airsim.errors import InputError
+
 CAPTURE_SIZE = (360, 200)  # (width, height) the crop below is written for [px]
 CROP_ROWS = (5, 135)  # [start, end) rows of the 360x200 capture
 CROP_COLS = (55, 360)  # [start, end) columns of the 360x200 capture
@@ -34,7 +36,7 @@ def _check_images(images: np.ndarray) -> np.ndarray:
     if arr.ndim == 3:
         arr = arr[None]
     if arr.ndim != 4 or arr.shape[-1] != 3 or arr.dtype != np.uint8:
-        raise ValueError(
+        raise InputError(
             f"`images` must be uint8 RGB of shape (N, H, W, 3); got {arr.dtype} of shape {arr.shape}."
         )
     return arr
@@ -46,7 +48,7 @@ def crop_box(width: int, height: int) -> tuple[slice, slice]:
     r0, r1 = (int(v * sy + 0.5) for v in CROP_ROWS)
     c0, c1 = (int(v * sx + 0.5) for v in CROP_COLS)
     if r1 - r0 < 1 or c1 - c0 < 1:
-        raise ValueError(f"`images` must be large enough to crop; got {width}x{height} px.")
+        raise InputError(f"`images` must be large enough to crop; got {width}x{height} px.")
     return slice(r0, r1), slice(c0, c1)
 
 
@@ -65,7 +67,7 @@ def brightest_block_means(gray: np.ndarray, block: int = BLOCK_PX, k: int = BRIG
     """Mean of the ``k`` brightest pixels of each ``block`` x ``block`` tile: (N, H, W) -> (N, H/block, W/block)."""
     n, h, w = gray.shape
     if h % block or w % block or not 1 <= k <= block * block:
-        raise ValueError(
+        raise InputError(
             f"`gray` must tile into {block}x{block} blocks with k <= {block * block}; got {h}x{w}, k={k}."
         )
     tiles = gray.reshape(n, h // block, block, w // block, block).transpose(0, 1, 3, 2, 4)  # (N, 8, 16, b, b)

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec
+from airsim.errors import InputError
 from airsim.taxinet.networks import architecture
 from airsim.taxinet.storage import load, save
 from airsim.taxinet.training import TrainConfig, split_indices, train
@@ -101,14 +102,14 @@ def train_from_dataset(
     """
     ds = Dataset(data)
     if not ds.complete:
-        raise ValueError(
+        raise InputError(
             f"dataset {data} is incomplete; finish it with the same `workbench render` command first."
         )
     rows = np.arange(len(ds))
     if conditions:
         unknown = [c for c in conditions if c not in ds.conditions]
         if unknown:
-            raise ValueError(
+            raise InputError(
                 f"`conditions` must be among the dataset's {', '.join(ds.conditions)}; got {unknown[0]!r}."
             )
         keep = [ds.conditions.index(c) for c in conditions]

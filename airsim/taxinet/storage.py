@@ -7,7 +7,6 @@ hash, capture resolution). Loading uses ``torch.load(weights_only=True)``: no pi
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from airsim import model_files
+from airsim.errors import InputError
 from airsim.taxinet import controller
 from airsim.taxinet.controller import VisionController
 from airsim.taxinet.networks import OUTPUTS, TaxiNetwork, architecture, build
@@ -32,13 +33,6 @@ RESERVED = (
 )
 
 
-def _paths(path: str | Path) -> tuple[Path, Path]:
-    """(weights, card) paths of ``path`` given as ``NAME``, ``NAME.pt`` or ``NAME.json``."""
-    p = Path(path)
-    stem = p.with_suffix("") if p.suffix in (".pt", ".json") else p
-    return stem.with_name(stem.name + ".pt"), stem.with_name(stem.name + ".json")
-
-
 def _jsonable(value: Any) -> Any:
     if isinstance(value, np.generic):
         return value.item()
@@ -49,10 +43,6 @@ def _jsonable(value: Any) -> Any:
     raise TypeError(
         f"`card` values must be JSON numbers, strings, lists or dicts; got {type(value).__name__}."
     )
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def save(model: TaxiNetwork | VisionController, path: str | Path, card: dict[str, Any] | None = None) -> Path:
@@ -67,13 +57,9 @@ def save(model: TaxiNetwork | VisionController, path: str | Path, card: dict[str
     extra = dict(card or {})
     clash = sorted(set(extra) & set(RESERVED))
     if clash:
-        raise ValueError(
+        raise InputError(
             f"`card` must not set the reserved keys {', '.join(RESERVED)}; got {', '.join(clash)}."
         )
-    weights, card_path = _paths(path)
-    weights.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
-    torch.save(state, weights)
     full = {
         "schema": SCHEMA,
         "arch": net.arch,
@@ -85,30 +71,16 @@ def save(model: TaxiNetwork | VisionController, path: str | Path, card: dict[str
             "gain_he": controller.GAIN_HE,
             "max_steer_deg": controller.MAX_STEER_DEG,
         },
-        "weights": weights.name,
-        "weights_sha256": _sha256(weights),
-        **extra,
+        **json.loads(json.dumps(extra, default=_jsonable)),
     }
-    card_path.write_text(json.dumps(full, indent=2, default=_jsonable) + "\n")
-    return weights
+    return model_files.write_pair(path, net.state_dict(), full)
 
 
 def load(path: str | Path, device: str | torch.device = "cpu") -> VisionController:
     """The ``VisionController`` saved at ``path`` (``NAME``, ``NAME.pt`` or ``NAME.json``)."""
-    weights, card_path = _paths(path)
-    for p in (weights, card_path):
-        if not p.is_file():
-            raise FileNotFoundError(
-                f"`path` must name a saved controller (NAME.pt and NAME.json); {p} is missing."
-            )
-    card = json.loads(card_path.read_text())
-    if card.get("schema") != SCHEMA:
-        raise ValueError(f"`schema` of {card_path} must be {SCHEMA!r}; got {card.get('schema')!r}.")
-    if card.get("weights_sha256") not in (None, _sha256(weights)):
-        raise ValueError(
-            f"`weights_sha256` of {card_path} must match {weights.name}; the weights were changed."
-        )
-    architecture(card["arch"])
-    net = build(card["arch"], **card.get("arch_kwargs", {}))
-    net.load_state_dict(torch.load(weights, map_location="cpu", weights_only=True))
+    card, state = model_files.read_pair(path, SCHEMA, "controller")
+    weights, _ = model_files.pair_paths(path)
+    architecture(card.get("arch", ""))
+    net = model_files.build(lambda **kw: build(card["arch"], **kw), card.get("arch_kwargs", {}), weights)
+    model_files.load_state(net, state, weights)
     return VisionController(net, card=card, device=device)

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+from airsim.errors import InputError
 from airsim.taxinet.networks import OUTPUTS, TaxiNetwork, architecture, build
 
 
@@ -36,13 +37,13 @@ class TrainConfig:
     def __post_init__(self) -> None:
         architecture(self.arch)
         if self.epochs < 1:
-            raise ValueError(f"`epochs` must be >= 1; got {self.epochs}.")
+            raise InputError(f"`epochs` must be >= 1; got {self.epochs}.")
         if self.batch_size < 1:
-            raise ValueError(f"`batch_size` must be >= 1; got {self.batch_size}.")
+            raise InputError(f"`batch_size` must be >= 1; got {self.batch_size}.")
         if not self.lr > 0:
-            raise ValueError(f"`lr` must be > 0; got {self.lr}.")
+            raise InputError(f"`lr` must be > 0; got {self.lr}.")
         if not 0 < self.val_fraction < 1:
-            raise ValueError(f"`val_fraction` must be in (0, 1); got {self.val_fraction}.")
+            raise InputError(f"`val_fraction` must be in (0, 1); got {self.val_fraction}.")
 
 
 def features_of(inputs: np.ndarray, arch: str) -> np.ndarray:
@@ -52,7 +53,7 @@ def features_of(inputs: np.ndarray, arch: str) -> np.ndarray:
     if x.dtype == np.uint8 and x.ndim == 4 and x.shape[-1] == 3:
         return a.features(x)
     if x.shape[1:] != a.feature_shape:
-        raise ValueError(
+        raise InputError(
             f"`inputs` must be images (N, H, W, 3) uint8 or {arch} features (N, {', '.join(map(str, a.feature_shape))}); "
             f"got {x.dtype} of shape {x.shape}."
         )
@@ -93,7 +94,7 @@ def train(
     threads for the call (TinyTaxiNet is fastest on 1, far slower on cores another process uses).
     """
     if threads is not None and threads < 1:
-        raise ValueError(f"`threads` must be >= 1; got {threads}.")
+        raise InputError(f"`threads` must be >= 1; got {threads}.")
     before = torch.get_num_threads()
     if threads is not None:
         torch.set_num_threads(threads)
@@ -110,13 +111,13 @@ def _fit(
     x_all = features_of(inputs, arch)  # (N, *feature_shape)
     y_all = np.asarray(targets, np.float64)
     if y_all.shape != (len(x_all), 2) or not np.isfinite(y_all).all():
-        raise ValueError(
+        raise InputError(
             f"`targets` must be finite (CTE, HE) rows of shape ({len(x_all)}, 2); got shape {y_all.shape}."
         )
     n = len(x_all)
     n_val = round(n * cfg.val_fraction)
     if n_val < 1 or n - n_val < 1:
-        raise ValueError(
+        raise InputError(
             f"`inputs` must hold enough samples for a {cfg.val_fraction} validation split; got {n}."
         )
     val, tr = split_indices(n, cfg.val_fraction, seed)

@@ -17,6 +17,7 @@ import airsim
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
 from airsim.datasets.writer import DatasetMismatch, check
 from airsim.executors import WorkerDied
+from airsim.outputs import OutputRefused
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = DatasetConfig(
@@ -192,8 +193,8 @@ def test_a_folder_holding_another_dataset_is_refused_naming_the_difference(
     junk = tmp_path / "junk"
     junk.mkdir()
     (junk / "notes.txt").write_text("mine")
-    with pytest.raises(DatasetMismatch, match="not empty"):
-        render_dataset(TINY, junk, workers=0, progress=False)
+    with pytest.raises(OutputRefused, match="not empty"):
+        render_dataset(TINY, junk, workers=0, progress=False, overwrite=True)
     assert (junk / "notes.txt").read_text() == "mine"
 
 

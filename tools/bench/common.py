@@ -14,6 +14,8 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from airsim.errors import MissingInput
+
 RESULTS = Path(os.environ.get("WORKBENCH_BENCH_OUT", "runs/bench"))
 
 
@@ -44,7 +46,7 @@ def trained_controller() -> Path:
     """``controller_path()``, which must exist: a one-line error says how to make it."""
     model = controller_path()
     if not model.with_suffix(".pt").exists():
-        raise FileNotFoundError(
+        raise MissingInput(
             f"no controller at {model}: run `workbench study studies/controller.toml` first "
             "or set WORKBENCH_CONTROLLER."
         )

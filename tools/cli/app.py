@@ -7,12 +7,15 @@ a traceback means a bug.
 from __future__ import annotations
 
 import logging
+import signal
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import typer
 from rich.console import Console
+
+from airsim.errors import InputError, WorkbenchError
 
 app = typer.Typer(
     add_completion=False, no_args_is_help=True, help="Runway workbench: safety of vision-based controllers."
@@ -20,32 +23,48 @@ app = typer.Typer(
 console = Console(soft_wrap=True)  # long paths stay on one line
 
 
-class UserError(Exception):
+class UserError(InputError):
     """A mistake in the command line or an input file: reported in one line."""
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
+    """The project's own error types (raised by its validators) and pydantic's: user mistakes, one line.
+
+    Anything else (a ``ValueError`` from numpy, a ``KeyError``) is a bug and keeps its traceback.
+    """
     from pydantic import ValidationError
 
-    from airsim.environment import ConditionError
-    from airsim.executors import WorkerDied
-    from airsim.gl import GLBackendError
-    from airsim.runway_specs import RunwayError
-    from tools.study import StudyError
+    return (WorkbenchError, ValidationError)
 
-    # ImportError: a missing extra (ray) names the pip command; WorkerDied names the unit given up
-    return (
-        UserError,
-        RunwayError,
-        ConditionError,
-        GLBackendError,
-        ValidationError,
-        ValueError,
-        FileNotFoundError,
-        StudyError,
-        WorkerDied,
-        ImportError,
-    )
+
+def _usage_errors() -> tuple[type[BaseException], ...]:
+    """The command line's own usage errors: typer >= 0.29 bundles click, older typer uses click itself."""
+    found: list[type[BaseException]] = []
+    bundled = getattr(typer, "TyperException", None)
+    if isinstance(bundled, type):
+        found.append(bundled)
+    try:
+        import click
+
+        found.append(click.ClickException)
+    except ImportError:  # typer without click
+        pass
+    return tuple(found)
+
+
+INTERRUPTED = 130  # the exit code typer returns for Ctrl-C (its KeyboardInterrupt becomes Exit(130))
+_signals: list[int] = []  # the stopping signals received
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    """SIGTERM stops a run as cleanly as Ctrl-C: the same KeyboardInterrupt unwinds it."""
+    _signals.append(signum)
+    raise KeyboardInterrupt()
+
+
+def _interrupted() -> NoReturn:
+    print("interrupted; run the same command again to resume.", file=sys.stderr, flush=True)
+    sys.exit(128 + signal.SIGTERM if signal.SIGTERM in _signals else INTERRUPTED)
 
 
 def show_result(res: Any, out: Path, title: str, section: str) -> Path:
@@ -75,18 +94,37 @@ def validation_line(err: BaseException) -> str:
     return one_line(err)  # type: ignore[arg-type]
 
 
+def _usage_line(err: BaseException, argv: list[str]) -> str:
+    """One line of a command-line usage error: what was wrong, the value given, and where help is."""
+    fmt = getattr(err, "format_message", None)
+    text = " ".join((fmt() if callable(fmt) else str(err)).split()).rstrip(".")
+    param = getattr(err, "param", None)
+    for opt in getattr(param, "opts", None) or []:
+        if opt in argv[:-1] and "got" not in text:
+            text += f"; got {argv[argv.index(opt) + 1]!r}"
+            break
+    ctx = getattr(err, "ctx", None)
+    path = getattr(ctx, "command_path", None) or "workbench"
+    return f"error: {text} (see `{path} --help`)."
+
+
+def commands() -> typer.Typer:
+    """The app with every command group loaded (each module adds its commands to ``app``)."""
+    from tools.cli import control, fd, reach, runs, safety_cmd, sim  # noqa: F401
+
+    return app
+
+
 def main() -> None:
-    """Entry point: run the app, turning user mistakes into one line and exit code 2."""
+    """Run the app, turning user mistakes into one line and exit code 2, and SIGTERM into Ctrl-C."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        user_errors = _user_errors()  # imports airsim, which picks the GL backend
-    except Exception as err:
-        if type(err).__name__ != "GLBackendError":
-            raise
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    user_errors = _user_errors()
+    usage_errors = _usage_errors()
     try:
         rc = app(standalone_mode=False)  # click returns an Exit's code instead of raising it here
+        if rc == INTERRUPTED:
+            _interrupted()
         if isinstance(rc, int) and rc:
             sys.exit(rc)
     except user_errors as err:
@@ -96,20 +134,19 @@ def main() -> None:
         print(f"error: {msg}", file=sys.stderr)
         sys.exit(2)
     except (typer.Abort, KeyboardInterrupt):
-        print("interrupted; run the same command again to resume.", file=sys.stderr)
-        sys.exit(130)
+        _interrupted()
     except typer.Exit as err:
+        if err.exit_code == INTERRUPTED:
+            _interrupted()
         sys.exit(err.exit_code)
-    except SystemExit:
-        raise
-    except Exception as err:  # click usage errors come through as ClickException
-        import click
-
-        if isinstance(err, click.ClickException):
-            err.show()
-            sys.exit(err.exit_code)
-        raise
+    except usage_errors as err:
+        if type(err).__name__ == "NoArgsIsHelpError":  # `workbench` or a group alone: its help
+            err.show()  # type: ignore[attr-defined]
+            sys.exit(0)
+        print(_usage_line(err, sys.argv[1:]), file=sys.stderr)
+        sys.exit(int(getattr(err, "exit_code", 2)) or 2)
 
 
 if __name__ == "__main__":
+    commands()
     main()

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
+from airsim.errors import InputError
 from tools.cli.app import app, console
 from tools.cli.sim import parse_counts
 
@@ -147,7 +148,7 @@ def reach_verify(
     from reachability import ReachableSet, Tube, calibrated_levels, verify
 
     if calibrate < 0:
-        raise ValueError(f"`--calibrate` must be >= 0 rollouts per condition; got {calibrate}.")
+        raise InputError(f"`--calibrate` must be >= 0 rollouts per condition; got {calibrate}.")
     t: ReachableSet = Tube.load(tube)
     policy = make_policy(controller, seed)
     level = dict.fromkeys(t.table.names, 0.0)

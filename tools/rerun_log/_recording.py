@@ -10,6 +10,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from airsim.errors import InputError
+
 if TYPE_CHECKING:
     import rerun as rr
     import rerun.blueprint as rrb
@@ -29,7 +31,7 @@ def rrd_path(out_path: str | Path) -> Path:
     """Check that ``out_path`` names an ``.rrd`` file and create its folder."""
     out = Path(out_path)
     if out.suffix != ".rrd":
-        raise ValueError(f"`out_path` must end in .rrd; got {str(out)!r}.")
+        raise InputError(f"`out_path` must end in .rrd; got {str(out)!r}.")
     out.parent.mkdir(parents=True, exist_ok=True)
     return out
 
@@ -72,7 +74,7 @@ def encode_jpeg(image: np.ndarray, quality: int) -> bytes:
 
     ok, buf = cv2.imencode(".jpg", image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:  # pragma: no cover - OpenCV fails only on malformed input
-        raise ValueError(f"`image` could not be JPEG-encoded; got shape {image.shape}.")
+        raise InputError(f"`image` could not be JPEG-encoded; got shape {image.shape}.")
     return bytes(buf.tobytes())
 
 
@@ -88,4 +90,4 @@ def image_archetype(image: np.ndarray, jpeg_quality: int | None) -> rr.Image | r
 def check_jpeg_quality(jpeg_quality: int | None) -> None:
     """Validate the optional JPEG quality (1..100) of logged frames."""
     if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
-        raise ValueError(f"`jpeg_quality` must be None or in 1..100; got {jpeg_quality}.")
+        raise InputError(f"`jpeg_quality` must be None or in 1..100; got {jpeg_quality}.")

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from airsim.errors import InputError
 from tools.rerun_log import blueprints
 from tools.rerun_log import entities as E
 from tools.rerun_log._recording import (
@@ -45,16 +46,16 @@ def log_detector(
     f = np.asarray(flags).reshape(-1)
     n = len(imgs)
     if imgs.ndim != 4 or imgs.shape[-1] != 3 or imgs.dtype != np.uint8:
-        raise ValueError(f"`images` must be a (T, H, W, 3) uint8 array; got {imgs.shape} {imgs.dtype}.")
+        raise InputError(f"`images` must be a (T, H, W, 3) uint8 array; got {imgs.shape} {imgs.dtype}.")
     if s.shape != (n,) or f.shape != (n,):
-        raise ValueError(
+        raise InputError(
             f"`scores` and `flags` must have {n} entries (one per image); got {s.shape}, {f.shape}."
         )
     f = f.astype(bool)
     if times_s is not None:
         t = np.asarray(times_s, np.float64).reshape(-1)
         if t.shape != (n,) or not (np.diff(t) >= 0).all():
-            raise ValueError(f"`times_s` must be {n} non-decreasing times [s]; got shape {t.shape}.")
+            raise InputError(f"`times_s` must be {n} non-decreasing times [s]; got shape {t.shape}.")
         timeline, index = TIMELINE, rr.TimeColumn(TIMELINE, duration=t)
     else:
         t = np.arange(n, dtype=np.float64)

@@ -15,6 +15,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from airsim.errors import InputError
+
 # cube corners (i, j, k) offsets, and the six tetrahedra sharing the diagonal 0-6
 _CORNERS = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]])
 _TETS = np.array([[0, 5, 1, 6], [0, 1, 2, 6], [0, 2, 3, 6], [0, 3, 7, 6], [0, 7, 4, 6], [0, 4, 5, 6]])
@@ -52,15 +54,15 @@ def surface_from_grid(
     """
     v = np.asarray(values, np.float64)
     if v.ndim != 3 or min(v.shape) < 2:
-        raise ValueError(f"`values` must be a 3D grid with >= 2 points per axis; got shape {v.shape}.")
+        raise InputError(f"`values` must be a 3D grid with >= 2 points per axis; got shape {v.shape}.")
     if len(axes) != 3:
-        raise ValueError(f"`axes` must hold 3 coordinate vectors; got {len(axes)}.")
+        raise InputError(f"`axes` must hold 3 coordinate vectors; got {len(axes)}.")
     ax = [np.asarray(a, np.float64) for a in axes]
     for i, a in enumerate(ax):
         if a.shape != (v.shape[i],) or not (np.diff(a) > 0).all():
-            raise ValueError(f"`axes[{i}]` must be {v.shape[i]} increasing coordinates; got shape {a.shape}.")
+            raise InputError(f"`axes[{i}]` must be {v.shape[i]} increasing coordinates; got shape {a.shape}.")
     if not np.isfinite(v).all():
-        raise ValueError("`values` must be finite everywhere.")
+        raise InputError("`values` must be finite everywhere.")
 
     n0, n1, n2 = v.shape
     flat = v.ravel()

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from airsim.errors import InputError
 from tools.rerun_log import blueprints
 from tools.rerun_log import entities as E
 from tools.rerun_log._recording import (
@@ -80,7 +81,7 @@ def _log_runway(rec: rr.RecordingStream, spec: RunwaySpec) -> None:
 def _check_frames(frames: np.ndarray, n: int, t: int) -> np.ndarray:
     frames = np.asarray(frames)
     if frames.ndim != 5 or frames.shape[:2] != (n, t) or frames.shape[-1] != 3 or frames.dtype != np.uint8:
-        raise ValueError(
+        raise InputError(
             f"`frames` must be a ({n}, {t}, H, W, 3) uint8 array; got {frames.shape} {frames.dtype}."
         )
     return frames

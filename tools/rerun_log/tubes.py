@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from airsim.errors import InputError
 from tools.rerun_log import blueprints
 from tools.rerun_log import entities as E
 from tools.rerun_log._recording import SAFE_RGB, UNSAFE_RGB, entity_part, recording
@@ -37,7 +38,7 @@ def value_image(values: np.ndarray, scale: float | None = None) -> np.ndarray:
 def _check_extent(extent: Sequence[float]) -> tuple[float, float, float, float]:
     e = tuple(float(x) for x in extent)
     if len(e) != 4 or not (e[0] < e[1] and e[2] < e[3]):
-        raise ValueError(
+        raise InputError(
             f"`extent` must be (px_min, px_max, theta_min, theta_max) with min < max; got {tuple(extent)}."
         )
     return e  # type: ignore[return-value]
@@ -46,9 +47,9 @@ def _check_extent(extent: Sequence[float]) -> tuple[float, float, float, float]:
 def _check_mesh(mesh: Mesh, what: str) -> Mesh:
     v, f = np.asarray(mesh[0], np.float64), np.asarray(mesh[1])
     if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
-        raise ValueError(f"`{what}` must be (vertices (V, 3), faces (F, 3)); got {v.shape}, {f.shape}.")
+        raise InputError(f"`{what}` must be (vertices (V, 3), faces (F, 3)); got {v.shape}, {f.shape}.")
     if len(f) and (f.min() < 0 or f.max() >= len(v)):
-        raise ValueError(
+        raise InputError(
             f"`{what}` faces must index its {len(v)} vertices; got indices {f.min()}..{f.max()}."
         )
     return v, f.astype(np.int64)
@@ -72,13 +73,13 @@ def log_slices(
     import rerun as rr
 
     if not slices:
-        raise ValueError("`slices` must hold at least one condition; got none.")
+        raise InputError("`slices` must hold at least one condition; got none.")
     px0, px1, th0, th1 = _check_extent(extent)
     maps = {}
     for cond, values in slices.items():
         v = np.asarray(values)
         if v.ndim != 2 or min(v.shape) < 2:
-            raise ValueError(f"`slices[{cond!r}]` must be a (n_theta, n_px) map; got shape {v.shape}.")
+            raise InputError(f"`slices[{cond!r}]` must be a (n_theta, n_px) map; got shape {v.shape}.")
         maps[cond] = v
     scale = max(float(np.nanmax(np.abs(v))) for v in maps.values())  # one shade scale for all conditions
     entities = {cond: f"{E.SLICES}/{entity_part(cond)}" for cond in maps}

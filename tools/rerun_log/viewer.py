@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from airsim.errors import MissingInput
+
 TRAJECTORIES_RRD = "trajectories.rrd"
 """File name of the recording written beside saved trajectories when no ``out`` is given."""
 
@@ -49,7 +51,7 @@ def recording_of(
 
         traj = Trajectories.load(p)
         return log_trajectories(traj, None, out or p / TRAJECTORIES_RRD, jpeg_quality=jpeg_quality)
-    raise FileNotFoundError(
+    raise MissingInput(
         f"`path_or_dir` must be an .rrd file or a folder written by Trajectories.save (with manifest.json); got {str(p)!r}."
     )
 

@@ -1,0 +1,116 @@
+"""Saved models: a dict of tensors (``.pt``, read with ``torch.load(weights_only=True)``) beside a
+JSON card that names its schema and records the weights' SHA-256.
+
+Every saved model of the workbench (controllers, failure detectors, SCOD sketches, tubes)
+writes and reads through these functions, so every one refuses the same things in one line:
+a missing file, a damaged card, another schema, a card without (or with another) weights
+hash, a file that is not a tensor dict, weights of another architecture, unknown arguments.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+import torch
+
+from airsim.errors import InputError, MissingInput
+from airsim.provenance import read_json, sha256_file, write_json_atomic
+
+T = TypeVar("T")
+
+
+def pair_paths(path: str | Path) -> tuple[Path, Path]:
+    """(weights, card) of ``path`` given as ``NAME``, ``NAME.pt`` or ``NAME.json``."""
+    p = Path(path)
+    stem = p.with_suffix("") if p.suffix in (".pt", ".json") else p
+    return stem.with_name(stem.name + ".pt"), stem.with_name(stem.name + ".json")
+
+
+def write_weights(path: Path, tensors: Mapping[str, torch.Tensor]) -> str:
+    """Write ``tensors`` to ``path`` atomically (temporary file, then rename); returns its SHA-256."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    torch.save({k: v.detach().cpu().clone() for k, v in tensors.items()}, tmp)
+    os.replace(tmp, path)
+    return sha256_file(path)
+
+
+def write_pair(path: str | Path, tensors: Mapping[str, torch.Tensor], card: dict[str, Any]) -> Path:
+    """Write ``NAME.pt`` and ``NAME.json`` (``card`` plus ``weights`` and ``weights_sha256``); returns the ``.pt``."""
+    weights, card_path = pair_paths(path)
+    digest = write_weights(weights, tensors)
+    write_json_atomic(card_path, {**card, "weights": weights.name, "weights_sha256": digest})
+    return weights
+
+
+def read_card(card_path: Path, weights: Path, schema: str, what: str) -> dict[str, Any]:
+    """The card at ``card_path`` after checking both files exist, its schema and the weights' hash."""
+    for p in (weights, card_path):
+        if not p.is_file():
+            raise MissingInput(
+                f"`path` must name a saved {what} ({weights.name} and {card_path.name}); {p} is missing."
+            )
+    card = read_json(card_path, f"the card of the {what}")
+    if card.get("schema") != schema:
+        raise InputError(f"`schema` of {card_path} must be {schema!r}; got {card.get('schema')!r}.")
+    recorded = card.get("weights_sha256")
+    if not isinstance(recorded, str):
+        raise InputError(
+            f"{card_path} must record `weights_sha256` of {weights.name}; it has none, so the weights "
+            "cannot be checked (save the model again)."
+        )
+    if recorded != sha256_file(weights):
+        raise InputError(
+            f"`weights_sha256` of {card_path} must match {weights.name}; the weights were changed."
+        )
+    return card
+
+
+def read_pair(path: str | Path, schema: str, what: str) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    """(card, tensors) of the model saved at ``path``, every check of ``read_card`` and ``read_tensors`` passed."""
+    weights, card_path = pair_paths(path)
+    card = read_card(card_path, weights, schema, what)
+    return card, read_tensors(weights)
+
+
+def read_tensors(path: Path, device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:
+    """The dict of tensors in ``path`` (``weights_only=True``); anything else is a one-line ``InputError``."""
+    try:
+        obj = torch.load(path, map_location=device, weights_only=True)
+    except Exception as err:  # truncated zip, a pickle of other objects, not a torch file at all
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0][:160]
+        raise InputError(
+            f"{path} must be a torch file of tensors (a state_dict); it cannot be read safely: {first}"
+        ) from None
+    if not isinstance(obj, dict) or not all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in obj.items()
+    ):
+        raise InputError(f"{path} must hold a state_dict (names to tensors); got a {type(obj).__name__}.")
+    return obj
+
+
+def load_state(module: torch.nn.Module, tensors: Mapping[str, torch.Tensor], where: Path) -> None:
+    """``module.load_state_dict(tensors)``; weights of another architecture are a one-line ``InputError``."""
+    try:
+        module.load_state_dict(tensors)
+    except RuntimeError as err:
+        first = str(err).strip().splitlines()
+        detail = first[1].strip() if len(first) > 1 else first[0]
+        raise InputError(
+            f"{where} must hold weights of the architecture its card names; they do not fit ({detail[:160]})."
+        ) from None
+
+
+def build(factory: Callable[..., T], kwargs: Mapping[str, Any], where: Path, field: str = "arch_kwargs") -> T:
+    """``factory(**kwargs)``; unknown or bad arguments recorded in a card are a one-line ``InputError``."""
+    if not isinstance(kwargs, Mapping):
+        raise InputError(f"`{field}` of {where} must be an object of arguments; got {kwargs!r}.")
+    try:
+        return factory(**kwargs)
+    except TypeError as err:
+        raise InputError(
+            f"`{field}` of {where} must be arguments of {getattr(factory, '__name__', factory)}; {err}."
+        ) from None
