@@ -82,10 +82,22 @@ def name_of(c: Condition) -> str:
 
 
 def parse_list(spec: str) -> list[str]:
-    """``'all'`` or a comma list of preset names -> validated names."""
+    """``'all'`` or a list of conditions -> validated names.
+
+    Conditions are separated by commas or semicolons; a custom one keeps its parameters
+    together, so ``morning-clear,hour=17.2,cloud=0.4`` is two conditions (``cloud=`` belongs
+    to the ``hour=`` before it).
+    """
     if spec.strip() == "all":
         return conditions()
-    names = [s.strip() for s in spec.split(",") if s.strip()]
+    names: list[str] = []
+    for tok in (t.strip() for t in spec.replace(";", ",").split(",")):
+        if not tok:
+            continue
+        if "=" in tok and not tok.startswith("hour=") and names and names[-1].startswith("hour="):
+            names[-1] += "," + tok  # a parameter of the custom condition before it
+        else:
+            names.append(tok)
     if not names:
         raise ConditionError(
             f"conditions must be 'all' or a comma list of {', '.join(conditions())}; got {spec!r}."

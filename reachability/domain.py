@@ -163,9 +163,12 @@ class ConditionTable:
             else tuple(f"p{i}" for i in range(self.params.shape[1]))
         )
 
-    def index(self, condition: str | Sequence[float] | np.ndarray) -> int:
-        """Row of a condition given by name, by ``hour=H,cloud=C`` or by its parameter vector (k,)."""
+    def index(self, condition: str | airsim.Condition | Sequence[float] | np.ndarray) -> int:
+        """Row of a condition given by name, by ``hour=H,cloud=C``, as an ``airsim.Condition`` or by
+        its parameter vector (k,)."""
         valid = ", ".join(self.names)
+        if isinstance(condition, airsim.Condition):
+            condition = condition.vector()
         if isinstance(condition, str):
             if condition in self.names:
                 return self.names.index(condition)

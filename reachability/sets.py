@@ -18,10 +18,11 @@ from typing import Any
 
 import numpy as np
 
+import airsim
 from airsim.errors import InputError
 from reachability.domain import ConditionTable, Domain
 
-Condition = str | Sequence[float] | np.ndarray
+Condition = str | airsim.Condition | Sequence[float] | np.ndarray  # a name, a point d, or its parameters
 VOLUME_CELLS = (120, 8, 120)  # (px, py, theta) cells of the midpoint sums (0.25 m x 25 m x 0.5 deg on KMWH)
 
 

@@ -12,6 +12,7 @@ When ``k > n`` no threshold can promise the recall and we refuse (DESIGN §5).
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -20,6 +21,8 @@ import numpy as np
 
 from airsim.errors import InputError
 from reachability.stats import beta_quantile, betainc
+
+log = logging.getLogger(__name__)
 
 
 class TooFewFailures(InputError):
@@ -69,8 +72,20 @@ def failures_needed(alpha: float) -> int:
 
 def calibrate(failure_scores: Sequence[float] | np.ndarray, alpha: float) -> Threshold:
     """The conformal threshold from detector scores ``sigma`` (n,) of failure-only calibration images."""
-    s = np.asarray(failure_scores, np.float64).ravel()
+    raw = np.asarray(failure_scores, np.float64)
+    if raw.ndim > 1:
+        log.warning(
+            "`failure_scores` has shape %s; calibrating on its %d values flattened", raw.shape, raw.size
+        )
+    s = raw.ravel()
     a = _check_alpha(alpha)
+    outside = int(((s < 0) | (s > 1)).sum()) if np.isfinite(s).all() else 0
+    if outside:
+        log.warning(
+            "%d of %d `failure_scores` lie outside [0, 1]: sigma is a probability; is this a logit?",
+            outside,
+            len(s),
+        )
     if len(s) == 0 or not np.isfinite(s).all():
         raise InputError(
             f"`failure_scores` must be a non-empty array of finite scores; got {len(s)} values, "

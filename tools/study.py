@@ -164,6 +164,7 @@ def load_study(path: str | Path) -> Study:
             variants = [(f"{param}={v}", {**table, param: v}) for v in values]
         validated = []
         for label, body in variants:
+            _warn_coerced(st.config, body, f"{path.name} [{sname}]")
             try:
                 validated.append((label, st.config.model_validate(body)))
             except ValidationError as err:
@@ -181,6 +182,24 @@ def load_study(path: str | Path) -> Study:
     if not configs:
         raise StudyError(f"{path.name} names no stage; valid stages: {', '.join(registry)}.")
     return Study(name, description, configs, path, sweeps)
+
+
+def _warn_coerced(config: type[BaseModel], body: dict[str, Any], where: str) -> None:
+    """Warn where a study value of the wrong type would be converted silently (e.g. ``n = "40"``)."""
+    try:
+        config.model_validate_json(json.dumps(body), strict=True)
+    except ValidationError as err:
+        try:
+            config.model_validate(body)
+        except ValidationError:
+            return  # a real mistake: the lax validation reports it
+        e = err.errors()[0]
+        field = ".".join(str(p) for p in e["loc"])
+        log.warning(
+            "%s `%s` = %r is of the wrong type (%s); it is converted", where, field, e.get("input"), e["msg"]
+        )
+    except (TypeError, ValueError):
+        return  # not JSON-able: the lax validation decides
 
 
 def _key(sname: str, configs: list[tuple[str, BaseModel]], upstream_keys: list[str]) -> str:

@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
+import math
+import pickle
+import warnings
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -21,7 +25,9 @@ from airsim.environment import PARAMETERS, condition
 from airsim.errors import InputError, MissingInput
 from airsim.runway_specs import RunwaySpec, runway
 
+log = logging.getLogger(__name__)
 SCHEMA_VERSION = 1
+MAX_STATES = 100_000_000  # states per runway, uniform or grid: more would not fit memory (2.4 GB of states)
 
 
 class StatesSpec(BaseModel):
@@ -30,7 +36,7 @@ class StatesSpec(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     mode: Literal["uniform", "grid", "file"] = Field("uniform", description="how states are chosen")
-    n: int = Field(1000, ge=1, le=100_000_000, description="states per runway (uniform)")
+    n: int = Field(1000, ge=1, le=MAX_STATES, description="states per runway (uniform)")
     grid: tuple[int, int, int] = Field((11, 7, 9), description="grid counts along (px, py, theta)")
     file: str | None = Field(None, description="path of a .npy (N, 3) or .csv (px,py,theta) file")
     file_sha256: str | None = Field(None, description="content hash of `file`, filled in by `resolve`")
@@ -42,6 +48,11 @@ class StatesSpec(BaseModel):
     def _grid_positive(cls, v: tuple[int, int, int]) -> tuple[int, int, int]:
         if min(v) < 1:
             raise InputError(f"`grid` counts must all be >= 1; got {','.join(map(str, v))}")
+        if math.prod(v) > MAX_STATES:
+            raise InputError(
+                f"`grid` must hold at most {MAX_STATES:,} states (NX*NY*NTHETA); "
+                f"got {','.join(map(str, v))} = {math.prod(v):,}"
+            )
         return v
 
     @model_validator(mode="after")
@@ -102,12 +113,26 @@ def load_states_file(path: str | Path) -> np.ndarray:
     if not p.exists():
         raise MissingInput(f"states file {p} does not exist.")
     if p.suffix == ".npy":
-        arr = np.load(p, allow_pickle=False)
+        try:
+            arr = np.load(p, allow_pickle=False)
+        except (ValueError, OSError, EOFError, pickle.UnpicklingError) as err:
+            raise InputError(
+                f"states file {p} must be a .npy array of numbers (N, 3), saved without pickled objects; "
+                f"it cannot be read as one ({str(err).splitlines()[0][:120]})."
+            ) from None
+        if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "biuf":
+            raise InputError(
+                f"states file {p} must hold numbers (px, py, theta rows); got dtype {getattr(arr, 'dtype', '?')}."
+            )
     elif p.suffix in (".csv", ".txt"):
         try:
-            arr = np.loadtxt(p, delimiter=",", ndmin=2, comments="#", skiprows=_header_rows(p))
-        except ValueError as err:
-            raise InputError(f"states file {p}: {err}") from None
+            with warnings.catch_warnings():  # an empty file: numpy warns, we say it in one line below
+                warnings.simplefilter("ignore", UserWarning)
+                arr = np.loadtxt(p, delimiter=",", ndmin=2, comments="#", skiprows=_header_rows(p))
+        except (ValueError, UnicodeDecodeError) as err:
+            raise InputError(f"states file {p} must be px,py,theta rows of numbers: {err}") from None
+        if arr.size == 0:
+            raise InputError(f"states file {p} holds no states (px,py,theta rows).")
     else:
         raise InputError(f"states file must be .npy or .csv; got {p.name!r}.")
     arr = np.asarray(arr, np.float64)
@@ -121,8 +146,16 @@ def load_states_file(path: str | Path) -> np.ndarray:
     return arr
 
 
+def outside_domain(states: np.ndarray, spec: RunwaySpec) -> np.ndarray:
+    """Rows of ``states`` far outside what the runway's scene shows: |px| > 2 X, py off the runway, |theta| > 90."""
+    x = np.asarray(states, np.float64)
+    far = (np.abs(x[:, 0]) > 2 * spec.domain_half_width_m) | (np.abs(x[:, 2]) > 90.0)
+    far |= (x[:, 1] < -spec.length_m) | (x[:, 1] > 2 * spec.length_m)
+    return np.nonzero(far)[0]
+
+
 def _header_rows(p: Path) -> int:
-    with open(p) as f:
+    with open(p, errors="replace") as f:
         first = f.readline()
     try:
         [float(x) for x in first.split(",")]
@@ -189,6 +222,23 @@ class Plan:
         block, state = np.divmod(i, self.n_states)
         rw, cond = np.divmod(block, len(self.config.conditions))
         return rw, cond, state
+
+    def warn_outside_domain(self) -> None:
+        """Log, once, states of a states file that lie far outside a runway's scene (likely a unit mistake)."""
+        if self.config.states.mode != "file":
+            return
+        for spec, s in zip(self.specs, self.states, strict=True):
+            far = outside_domain(s, spec)
+            if len(far):
+                log.warning(
+                    "%d of %d states lie far outside %s's domain (first: row %d = %s); "
+                    "their images show little or no runway",
+                    len(far),
+                    len(s),
+                    spec.name,
+                    far[0],
+                    s[far[0]].tolist(),
+                )
 
     def condition_table(self) -> dict[str, list[float]]:
         """Condition name -> parameter vector (sun_hour, cloud_cover)."""

@@ -67,11 +67,7 @@ class Dataset:
     def _rows(self, idx: np.ndarray, transform: Callable[[np.ndarray], Any] | None) -> Batch:
         order = np.argsort(idx, kind="stable")
         sorted_idx = idx[order]
-        imgs = (
-            np.asarray(self.images.oindex[sorted_idx])
-            if len(idx)
-            else np.empty((0, *self.images.shape[1:]), np.uint8)
-        )
+        imgs = self._read(sorted_idx) if len(idx) else np.empty((0, *self.images.shape[1:]), np.uint8)
         inv = np.empty_like(order)
         inv[order] = np.arange(len(order))
         imgs = imgs[inv]
@@ -83,6 +79,19 @@ class Dataset:
             self.runway_index[idx],
             self.condition_index[idx],
         )
+
+    def _read(self, sorted_idx: np.ndarray) -> np.ndarray:
+        """Images of sorted rows; a chunk that fails to decode names its unit and the command that finds all."""
+        try:
+            return np.asarray(self.images.oindex[sorted_idx])
+        except Exception as err:  # zstd or zarr fail on a truncated or corrupted chunk file
+            units = sorted({int(i) // self.chunk_rows for i in sorted_idx})
+            bad = next((u for u in units if not _decodes(self.images, u, self.chunk_rows)), units[0])
+            raise InputError(
+                f"dataset {self.path}: unit {bad} (rows {bad * self.chunk_rows}-"
+                f"{min((bad + 1) * self.chunk_rows, len(self))}) cannot be read ({type(err).__name__}); run "
+                f"`workbench dataset check {self.path} --repair`, then the same render command again."
+            ) from None
 
     def __getitem__(self, key: int | slice | np.ndarray | list[int]) -> Batch:
         """Rows by index, slice or index array (any order; repeated rows allowed)."""
@@ -129,3 +138,12 @@ class Dataset:
         rest = np.concatenate(buffer) if buffer else np.empty(0, np.int64)
         if len(rest):
             yield self._rows(rest, transform)
+
+
+def _decodes(images: Any, unit: int, rows: int) -> bool:
+    """Whether the chunk of ``unit`` decodes."""
+    try:
+        images[unit * rows : (unit + 1) * rows]
+    except Exception:  # the damaged chunk
+        return False
+    return True

@@ -132,6 +132,7 @@ def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[
     un-marked here, so the run renders them again.
     """
     plan = Plan(config)
+    plan.warn_outside_domain()
     out = claim_output(out, "image-dataset", allowed=store.ENTRIES)  # a half-created store is resumed
     manifest = store.read_manifest(out)
     if manifest is not None and manifest.get("digest") != plan.digest():

@@ -67,6 +67,9 @@ def _interrupted() -> NoReturn:
     sys.exit(128 + signal.SIGTERM if signal.SIGTERM in _signals else INTERRUPTED)
 
 
+REPORT_FILES = ("report.md", "metrics.json", "*.png", "baselines")  # what a command's report folder holds
+
+
 def show_result(res: Any, out: Path, title: str, section: str) -> Path:
     """Print a command's tables and write ``out/report.md`` and ``out/metrics.json`` (figures relative to ``out``)."""
     import json

@@ -80,9 +80,12 @@ def rollout_cmd(
     import numpy as np
 
     from airsim.camera import parse_resolution
+    from airsim.datasets.config import outside_domain
+    from airsim.outputs import claim_output
     from airsim.rollout_jobs import parse_start, run_many
     from airsim.runway_specs import runway as get_runway
 
+    claim_output(out, "trajectories")
     given = [x is not None for x in (start, states, n)]
     if sum(given) != 1:
         raise UserError("rollout needs exactly one of --from px,py,theta, --states FILE or --n N.")
@@ -97,6 +100,12 @@ def rollout_cmd(
             raise UserError(f"`--n` must be >= 1; got {n}.")
         X = get_runway(runway).domain_half_width_m
         x0 = np.random.default_rng(seed).uniform([-X, 100, -30], [X, 250, 30], size=(n, 3))
+    far = outside_domain(x0, get_runway(runway))
+    if len(far):
+        console.print(
+            f"[yellow]warning[/yellow]: {len(far)} of {len(x0)} starts lie far outside {runway}'s domain "
+            f"(first: {x0[far[0]].tolist()}); the camera sees little or no runway there"
+        )
     traj = run_many(
         controller,
         runway,
@@ -108,7 +117,7 @@ def rollout_cmd(
         keep_frames=frames,
         seed=seed,
     )
-    traj.save(out)
+    traj.save(out)  # claimed above: new, empty, or earlier trajectories (replaced)
     png = traj.top_view_png(Path(out) / "top_view.png")
     console.print(
         f"{int(traj.failed.sum())}/{len(traj)} aircraft left the runway; trajectories: {out}; top view: {png}"

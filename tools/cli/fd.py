@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from tools.cli.app import UserError, app, console, show_result
+from tools.cli.app import REPORT_FILES, UserError, app, console, show_result
 
 fd_app = typer.Typer(
     no_args_is_help=True, help="Failure detector: data from tubes, training, conformal calibration."
@@ -57,8 +57,10 @@ def fd_dataset(
 ) -> None:
     """Render images at uniform states and label them 1 where the state lies in its condition's tube."""
     from airsim.camera import parse_resolution
+    from airsim.outputs import claim_output
     from safety.fd_data import PAPER_SIZES, FDDataConfig, build_fd_data
 
+    claim_output(out, "fd-data", allowed=("train", "calib", "test", "*.npz", "*.json"))
     base = PAPER_SIZES if paper else FDDataConfig()
     cfg = FDDataConfig(
         train=_split(train, base.train),  # type: ignore[arg-type]
@@ -133,10 +135,12 @@ def fd_eval(
 ) -> None:
     """Table I (recall and accuracy without CP, offline CP, online CP), qhat-alpha, ROC, galleries, baselines."""
 
+    from airsim.outputs import claim_output
     from safety.detector import FailureDetector
     from tools.fd_baselines import fit_baselines
     from tools.fd_run import ALPHA, evaluate_fd
 
+    claim_output(out, "report", allowed=REPORT_FILES)
     det = FailureDetector.load(detector)
     a = alpha if alpha is not None else (det.calibration.alpha if det.calibration else ALPHA)
     if (ensemble or scod or label_map) and controller is None:

@@ -31,8 +31,10 @@ def policy_sample(
     """Render a grid per condition, run the controller, store (x, d, estimates, u) as policy samples."""
     from airsim.camera import parse_resolution
     from airsim.environment import parse_list
+    from airsim.outputs import claim_output
     from reachability.vision_samples import sample_policy
 
+    claim_output(out, "policy samples folder", allowed=("images", "samples"))
     s = sample_policy(
         controller,
         runway,
@@ -75,8 +77,10 @@ def reach_train(
     resume: bool = typer.Option(True, "--resume/--fresh", help="continue from the last checkpoint in --out"),
 ) -> None:
     """Train the DeepReach NRT of sampled policy (exact-boundary form, time curriculum, checkpoints)."""
+    from airsim.outputs import claim_output
     from reachability import PolicySamples, TrainConfig, train
 
+    claim_output(out, "tube", allowed=("checkpoints", "*.tmp"))
     cfg = TrainConfig(
         hidden=hidden,
         layers=layers,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from tools.cli.app import UserError, app, show_result
+from tools.cli.app import REPORT_FILES, UserError, app, show_result
 
 safety_app = typer.Typer(
     no_args_is_help=True, help="The safety pipeline: detector + fallback against the VBC."
@@ -39,8 +39,10 @@ def safety_eval(
     ),
 ) -> None:
     """Tube of the pipeline (GPS fallback) against the VBC's, rollouts with both fallbacks, control rates."""
+    from airsim.outputs import claim_output
     from tools.safety_run import FALLBACKS, evaluate_pipeline
 
+    claim_output(out, "report", allowed=(*REPORT_FILES, "pipeline_samples", "pipeline_tube", "paths_*"))
     if fallback not in FALLBACKS:
         raise UserError(f"--fallback must be one of {', '.join(FALLBACKS)}; got {fallback!r}.")
     res = evaluate_pipeline(

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import typer
 from rich.table import Table
 
 from tools.cli.app import UserError, app, console
+
+log = logging.getLogger("workbench")
 
 
 @app.command()
@@ -68,11 +71,18 @@ def render(
         from tools.preview import preview_sheet
 
         spec = get_runway(preview)
-        path = preview_sheet(preview, Path(out or "runs/preview") / f"{spec.name}.png", size)
+        folder = Path(out or "runs/preview")
+        if folder.exists() and not folder.is_dir():
+            raise UserError(f"`--out` of --preview must be a folder for {spec.name}.png; {folder} is a file.")
+        path = preview_sheet(preview, folder / f"{spec.name}.png", size)
         console.print(f"preview sheet: {path}")
         return
     if not runway:
         raise UserError("render needs --runway R (repeat for several) or --preview RUNWAY.")
+    if len(set(runway)) != len(runway):
+        dup = next(r for r in runway if runway.count(r) > 1)
+        log.warning("--runway %s is given twice; it is rendered once", dup)
+        runway = list(dict.fromkeys(runway))
     if out is None:
         raise UserError("render needs --out DIR for the dataset.")
     from airsim.datasets import DatasetConfig, StatesSpec, render_dataset
@@ -101,7 +111,10 @@ def render(
         config, out, workers=workers, executor=executor, address=address, overwrite=overwrite
     )
     if summary.rendered == 0:
-        console.print(f"{out}: complete, {summary.rows} images; nothing to do.")
+        console.print(
+            f"{out}: complete, {summary.rows} images; nothing to do "
+            "(`workbench dataset check` verifies every chunk, `--repair` marks damaged ones for a rerun)."
+        )
         return
     console.print(
         f"{out}: rendered {summary.rendered} of {summary.rows} images in {summary.seconds:.1f} s "
@@ -134,14 +147,26 @@ def dataset_info(path: Path) -> None:
 
 
 @dataset_app.command("check")
-def dataset_check(path: Path) -> None:
+def dataset_check(
+    path: Path,
+    repair: bool = typer.Option(
+        False, "--repair", help="un-mark the damaged units, so the same render command renders them again"
+    ),
+) -> None:
     """Every unit present, counts right, hashes matching; exit 1 with a report if not."""
     from airsim.datasets.writer import check
+    from airsim.datasets.writer import repair as repair_units
 
     problems = check(path)
     if problems:
         for p in problems:
             console.print(f"[red]problem[/red]: {p}")
         console.print(f"{path}: {len(problems)} problem(s)")
+        if repair:
+            units = repair_units(path)
+            console.print(
+                f"{path}: un-marked {len(units)} unit(s) ({', '.join(map(str, units)) or 'none'}); "
+                "run the same `workbench render` command again to render exactly those."
+            )
         raise typer.Exit(1)
     console.print(f"{path}: ok")
