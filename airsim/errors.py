@@ -34,7 +34,7 @@ def one_line(err: ValidationError) -> str:
     """'`field` rule; got value.' from the first error of a ValidationError."""
     e = err.errors()[0]
     text = str(e["msg"]).removeprefix("Value error, ")
-    if "got" in text:
+    if "got" in text or e["type"] == "value_error":  # the project's validators name the value themselves
         return text.rstrip(".") + "."
     where = ".".join(str(p) for p in e["loc"]) or "(value)"
     return f"`{where}` {text}; got {e.get('input')!r}."

@@ -81,7 +81,7 @@ def read_tensors(path: Path, device: str | torch.device = "cpu") -> dict[str, to
     try:
         obj = torch.load(path, map_location=device, weights_only=True)
     except Exception as err:  # truncated zip, a pickle of other objects, not a torch file at all
-        first = (str(err).strip().splitlines() or [type(err).__name__])[0][:160]
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0].split(". ")[0][:120]
         raise InputError(
             f"{path} must be a torch file of tensors (a state_dict); it cannot be read safely: {first}"
         ) from None
@@ -104,13 +104,20 @@ def load_state(module: torch.nn.Module, tensors: Mapping[str, torch.Tensor], whe
         ) from None
 
 
-def build(factory: Callable[..., T], kwargs: Mapping[str, Any], where: Path, field: str = "arch_kwargs") -> T:
+def build(
+    factory: Callable[..., T],
+    kwargs: Mapping[str, Any],
+    where: Path,
+    field: str = "arch_kwargs",
+    what: str = "",
+) -> T:
     """``factory(**kwargs)``; unknown or bad arguments recorded in a card are a one-line ``InputError``."""
     if not isinstance(kwargs, Mapping):
         raise InputError(f"`{field}` of {where} must be an object of arguments; got {kwargs!r}.")
     try:
         return factory(**kwargs)
     except TypeError as err:
+        name = what or getattr(factory, "__name__", "the model")
         raise InputError(
-            f"`{field}` of {where} must be arguments of {getattr(factory, '__name__', factory)}; {err}."
+            f"`{field}` of {where} must be arguments of {name}; got {dict(kwargs)} ({err})."
         ) from None

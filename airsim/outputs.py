@@ -79,8 +79,8 @@ def claim_output(
         return path
     if found is not None:
         raise OutputRefused(
-            f"`{option}` {folder} holds a {found}, not a {kind}; choose another {option} "
-            "(nothing was written)."
+            f"`{option}` {folder} holds another kind of artifact ({found}), not {kind}; "
+            f"choose another {option} (nothing was written)."
         )
     strays = [e.name for e in path.iterdir() if not any(fnmatch.fnmatch(e.name, pat) for pat in allowed)]
     if strays:

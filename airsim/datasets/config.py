@@ -115,10 +115,10 @@ def load_states_file(path: str | Path) -> np.ndarray:
     if p.suffix == ".npy":
         try:
             arr = np.load(p, allow_pickle=False)
-        except (ValueError, OSError, EOFError, pickle.UnpicklingError) as err:
+        except (ValueError, OSError, EOFError, pickle.UnpicklingError):
             raise InputError(
-                f"states file {p} must be a .npy array of numbers (N, 3), saved without pickled objects; "
-                f"it cannot be read as one ({str(err).splitlines()[0][:120]})."
+                f"states file {p} must be a .npy array of numbers (N, 3); it is not one (objects or other "
+                "bytes, which would need pickle: refused, as pickles can run code)."
             ) from None
         if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "biuf":
             raise InputError(

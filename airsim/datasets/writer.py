@@ -70,7 +70,7 @@ def _create(root: Path, plan: Plan) -> None:
     cfg = plan.config
     w, h = cfg.resolution
     n, size = plan.n_rows, cfg.unit_size
-    group = zarr.open_group(str(root), mode="w")
+    group = zarr.open_group(str(root), mode="a")  # never mode "w": it empties the whole folder
     # zstd level 1: 3x faster to write than zarr's default level for ~15% more bytes
     group.create_array(
         "images", shape=(n, h, w, 3), chunks=(size, h, w, 3), dtype="uint8", compressors=[ZstdCodec(level=1)]
@@ -145,6 +145,7 @@ def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[
         manifest = None
     if manifest is None:
         out.mkdir(parents=True, exist_ok=True)
+        _replace(out)  # what a killed creation left (only dataset entries: claim_output checked)
         _create(out, plan)
         return plan, {}
     swept = store.sweep_partials(out)

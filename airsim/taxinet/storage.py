@@ -81,6 +81,12 @@ def load(path: str | Path, device: str | torch.device = "cpu") -> VisionControll
     card, state = model_files.read_pair(path, SCHEMA, "controller")
     weights, _ = model_files.pair_paths(path)
     architecture(card.get("arch", ""))
-    net = model_files.build(lambda **kw: build(card["arch"], **kw), card.get("arch_kwargs", {}), weights)
+    arch = card["arch"]
+    net = model_files.build(
+        lambda **kw: build(arch, **kw),
+        card.get("arch_kwargs", {}),
+        weights,
+        what=f"the {arch!r} architecture",
+    )
     model_files.load_state(net, state, weights)
     return VisionController(net, card=card, device=device)

@@ -1,0 +1,226 @@
+"""Nothing lost: overwrite safety, damaged units repaired by a rerun, workers that die with their parent,
+interrupts that say how to resume, and reruns that write nothing. Through the real console script."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from airsim.datasets import Dataset
+from airsim.datasets.store import chunk_file
+from airsim.datasets.writer import check
+
+ROOT = Path(__file__).resolve().parents[2]
+WORKBENCH = Path(sys.executable).parent / "workbench"
+SMALL = ["render", "--runway", "KMWH", "--conditions", "morning-clear,night-clear", "--n", "24",
+         "--resolution", "48x27", "--unit-size", "8", "--seed", "2", "--workers", "0"]  # fmt: skip
+LONG = ["render", "--runway", "KMWH", "--conditions", "morning-clear", "--n", "3000",
+        "--resolution", "120x68", "--unit-size", "8", "--workers", "2"]  # fmt: skip
+
+
+def run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(WORKBENCH), *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+
+
+def start(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [str(WORKBENCH), *args], cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        start_new_session=True,
+    )  # fmt: skip
+
+
+def snapshot(folder: Path) -> dict[str, tuple[str, int]]:
+    """Every file below ``folder`` -> (content hash, mtime): what must not change."""
+    return {
+        str(p.relative_to(folder)): (hashlib.sha256(p.read_bytes()).hexdigest(), p.stat().st_mtime_ns)
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+def images(path: Path) -> np.ndarray:
+    return np.asarray(Dataset(path).images[:])
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("small") / "ds"
+    res = run(*SMALL, "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def test_overwrite_never_deletes_a_folder_that_holds_no_dataset(tmp_path: Path) -> None:
+    proj = tmp_path / "proj"
+    (proj / "src").mkdir(parents=True)
+    (proj / "src" / "main.py").write_text("print('mine')\n")
+    (proj / "notes.txt").write_text("mine")
+    before = snapshot(proj)
+    res = run(*SMALL, "--out", str(proj), "--overwrite")
+    assert res.returncode == 2 and "holds no image-dataset" in res.stderr and "--overwrite" not in res.stderr
+    assert snapshot(proj) == before
+
+
+def test_overwrite_refuses_the_working_directory_and_its_parents(tmp_path: Path) -> None:
+    (tmp_path / "keep.txt").write_text("mine")
+    (tmp_path / "sub").mkdir()
+    before = snapshot(tmp_path)
+    for out in (".", ".."):
+        res = run(*SMALL, "--out", out, "--overwrite", cwd=tmp_path / "sub" if out == ".." else tmp_path)
+        assert res.returncode == 2 and "working directory" in res.stderr, res.stderr
+    assert snapshot(tmp_path) == before
+
+
+def test_overwrite_keeps_files_a_user_put_beside_a_dataset(small: Path, tmp_path: Path) -> None:
+    ds = tmp_path / "ds"
+    shutil.copytree(small, ds)
+    (ds / "README.txt").write_text("my notes on this dataset")
+    res = run(*[a if a != "2" else "7" for a in SMALL], "--out", str(ds), "--overwrite")  # another seed
+    assert res.returncode == 0, res.stderr
+    assert (ds / "README.txt").read_text() == "my notes on this dataset"
+    assert check(ds) == [] and json.loads((ds / "manifest.json").read_text())["config"]["seed"] == 7
+
+
+@pytest.mark.parametrize(
+    "executor",
+    [["--executor", "bogus"], ["--executor", "ray", "--address", "127.0.0.1:9"]],
+    ids=["bogus", "ray"],
+)
+def test_overwrite_keeps_the_old_dataset_when_the_executor_cannot_start(
+    small: Path, tmp_path: Path, executor: list[str]
+) -> None:
+    if "ray" in executor:
+        pytest.importorskip("ray", reason="the ray extra is installed by `make venv`")
+    ds = tmp_path / "ds"
+    shutil.copytree(small, ds)
+    before = snapshot(ds)
+    other = [a if a != "2" else "7" for a in SMALL]  # another seed: --overwrite would replace it
+    res = run(*other, "--out", str(ds), "--overwrite", *executor)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert snapshot(ds) == before and check(ds) == []
+
+
+def test_rollout_refuses_an_output_folder_holding_a_dataset(small: Path, tmp_path: Path) -> None:
+    ds = tmp_path / "ds"
+    shutil.copytree(small, ds)
+    before = snapshot(ds)
+    res = run("rollout", "--controller", "true", "--n", "2", "--horizon", "1", "--out", str(ds))
+    assert res.returncode == 2 and "image-dataset" in res.stderr, res.stderr
+    assert snapshot(ds) == before
+    assert run("dataset", "info", str(ds)).returncode == 0
+
+
+def test_a_rerun_renders_a_truncated_unit_again_pixel_for_pixel(small: Path, tmp_path: Path) -> None:
+    ds = tmp_path / "ds"
+    shutil.copytree(small, ds)
+    chunk = chunk_file(ds, 2)
+    chunk.write_bytes(chunk.read_bytes()[: chunk.stat().st_size // 2])
+    assert any("unit 2" in p for p in check(ds))
+    res = run(*SMALL, "--out", str(ds))
+    assert res.returncode == 0 and "rendered 8 of 48" in res.stdout, res.stdout + res.stderr
+    assert check(ds) == [] and np.array_equal(images(ds), images(small))
+
+
+def test_check_repair_marks_a_corrupted_unit_so_the_rerun_renders_exactly_it(
+    small: Path, tmp_path: Path
+) -> None:
+    ds = tmp_path / "ds"
+    shutil.copytree(small, ds)
+    chunk = chunk_file(ds, 4)
+    raw = bytearray(chunk.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF  # same size: only the hash can tell
+    chunk.write_bytes(bytes(raw))
+    assert "nothing to do" in run(*SMALL, "--out", str(ds)).stdout  # the cheap rerun check cannot see it
+    res = run("dataset", "check", str(ds), "--repair")
+    assert res.returncode == 1 and "un-marked 1 unit(s) (4)" in res.stdout, res.stdout
+    res = run(*SMALL, "--out", str(ds))
+    assert res.returncode == 0 and "rendered 8 of 48" in res.stdout, res.stdout + res.stderr
+    assert check(ds) == [] and np.array_equal(images(ds), images(small))
+
+
+def test_reading_a_damaged_dataset_names_the_unit_and_the_fix(small: Path, tmp_path: Path) -> None:
+    ds = tmp_path / "ds"
+    shutil.copytree(small, ds)
+    chunk_file(ds, 3).write_bytes(b"\x00" * 40)
+    from airsim.errors import InputError
+
+    with pytest.raises(InputError, match=r"unit 3 \(rows 24-32\).*dataset check .* --repair"):
+        Dataset(ds)[np.arange(48)]
+
+
+def test_a_rerun_of_a_complete_dataset_writes_nothing(small: Path, tmp_path: Path) -> None:
+    ds = tmp_path / "ds"
+    shutil.copytree(small, ds)
+    before = snapshot(ds)
+    res = run(*SMALL, "--out", str(ds))
+    assert res.returncode == 0 and "nothing to do" in res.stdout
+    assert snapshot(ds) == before
+
+
+def _alive(pids: list[int]) -> list[int]:
+    out = []
+    for pid in pids:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().split()[2]
+        except FileNotFoundError:
+            continue
+        if state != "Z":
+            out.append(pid)
+    return out
+
+
+def _wait_for_units(out: Path, proc: subprocess.Popen[str], k: int) -> None:
+    deadline = time.time() + 180
+    while proc.poll() is None and time.time() < deadline and len(list(out.glob("done/*.json"))) < k:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the render ended before it could be stopped"
+
+
+def _workers_of(pid: int) -> list[int]:
+    res = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True)
+    return [int(p) for p in res.stdout.split()]
+
+
+def test_workers_exit_when_their_parent_is_killed(tmp_path: Path) -> None:
+    out = tmp_path / "ds"
+    proc = start(*LONG, "--out", str(out))
+    _wait_for_units(out, proc, 3)
+    workers = _workers_of(proc.pid)
+    assert workers, "the render runs no worker processes"
+    os.kill(proc.pid, signal.SIGKILL)  # the driver only, as `kill -9 PID` does
+    proc.wait()
+    deadline = time.time() + 10
+    while _alive(workers) and time.time() < deadline:
+        time.sleep(0.1)
+    assert _alive(workers) == [], "orphaned workers kept rendering"
+    assert run(*LONG, "--out", str(out)).returncode == 0 and check(out) == []
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)], ids=["TERM", "INT"])
+def test_an_interrupt_says_how_to_resume_and_the_rerun_completes(tmp_path: Path, sig: int, code: int) -> None:
+    out = tmp_path / "ds"
+    proc = start(*LONG, "--out", str(out))
+    _wait_for_units(out, proc, 3)
+    workers = _workers_of(proc.pid)
+    if sig == signal.SIGINT:
+        os.killpg(proc.pid, sig)  # Ctrl-C reaches the whole process group
+    else:
+        os.kill(proc.pid, sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code and "interrupted; run the same command again to resume." in err, err
+    time.sleep(1.0)
+    assert _alive(workers) == []
+    assert check(out)  # stopped mid-run
+    res = run(*LONG, "--out", str(out))
+    assert res.returncode == 0 and "resumed after" in res.stdout, res.stdout + res.stderr
+    assert check(out) == []

@@ -1,0 +1,252 @@
+"""User mistakes through the real `workbench` console script: one line naming the value, exit 2, nothing written."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from airsim.taxinet import storage
+from airsim.taxinet.networks import build
+
+ROOT = Path(__file__).resolve().parents[2]
+WORKBENCH = Path(sys.executable).parent / "workbench"  # the console script pip installed
+
+
+def workbench(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    assert WORKBENCH.exists(), f"the console script {WORKBENCH} is missing: run `make venv`"
+    return subprocess.run(
+        [str(WORKBENCH), *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+
+
+def snapshot(folder: Path) -> dict[str, str]:
+    """Every file below ``folder`` -> its content hash."""
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+def one_line(res: subprocess.CompletedProcess[str], *needles: str) -> str:
+    assert res.returncode == 2, (res.returncode, res.stdout[-500:], res.stderr[-2000:])
+    assert "Traceback" not in res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, res.stderr
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
+# --- files the cases read -------------------------------------------------------------------------
+def _controller(tmp: Path) -> Path:
+    torch.manual_seed(0)
+    storage.save(build("tiny"), tmp / "ctrl")
+    return tmp / "ctrl"
+
+
+def _truncated_with_matching_hash(tmp: Path) -> Path:
+    ctrl = _controller(tmp)
+    pt = ctrl.with_suffix(".pt")
+    pt.write_bytes(pt.read_bytes()[:200])
+    _set_card(ctrl, weights_sha256=hashlib.sha256(pt.read_bytes()).hexdigest())
+    return ctrl
+
+
+def _set_card(ctrl: Path, **changes: object) -> None:
+    import json
+
+    card_path = ctrl.with_suffix(".json")
+    card = json.loads(card_path.read_text())
+    for k, v in changes.items():
+        if v is None:
+            card.pop(k, None)
+        else:
+            card[k] = v
+    card_path.write_text(json.dumps(card))
+
+
+def _not_a_state_dict(tmp: Path) -> Path:
+    ctrl = _controller(tmp)
+    pt = ctrl.with_suffix(".pt")
+    torch.save([torch.zeros(3)], pt)
+    _set_card(ctrl, weights_sha256=hashlib.sha256(pt.read_bytes()).hexdigest())
+    return ctrl
+
+
+def _other_architecture(tmp: Path) -> Path:
+    ctrl = _controller(tmp)
+    pt = ctrl.with_suffix(".pt")
+    torch.save(build("cnn").state_dict(), pt)  # another architecture's weights
+    _set_card(ctrl, weights_sha256=hashlib.sha256(pt.read_bytes()).hexdigest())
+    return ctrl
+
+
+def _unknown_arch_kwargs(tmp: Path) -> Path:
+    ctrl = _controller(tmp)
+    _set_card(ctrl, arch_kwargs={"wings": 3})
+    return ctrl
+
+
+def _no_weights_hash(tmp: Path) -> Path:
+    ctrl = _controller(tmp)
+    _set_card(ctrl, weights_sha256=None)
+    return ctrl
+
+
+def _corrupt_card(tmp: Path) -> Path:
+    ctrl = _controller(tmp)
+    ctrl.with_suffix(".json").write_text('{"schema": "taxinet-controller/1", ')
+    return ctrl
+
+
+def _npy_of_objects(tmp: Path) -> Path:
+    np.save(tmp / "objects.npy", np.array([{"px": 1}, None], dtype=object), allow_pickle=True)
+    return tmp / "objects.npy"
+
+
+def _npy_of_bytes(tmp: Path) -> Path:
+    (tmp / "bytes.npy").write_bytes(b"\x00\x01 not numpy at all" * 10)
+    return tmp / "bytes.npy"
+
+
+def _csv(text: str) -> Callable[[Path], Path]:
+    def make(tmp: Path) -> Path:
+        (tmp / "states.csv").write_text(text)
+        return tmp / "states.csv"
+
+    return make
+
+
+def _a_file(tmp: Path) -> Path:
+    (tmp / "a_file").write_text("mine")
+    return tmp / "a_file"
+
+
+def _corrupt_manifest(tmp: Path) -> Path:
+    (tmp / "ds").mkdir()
+    (tmp / "ds" / "manifest.json").write_text("{ not json")
+    return tmp / "ds"
+
+
+RENDER = ["render", "--runway", "KMWH", "--conditions", "morning-clear", "--resolution", "48x27"]
+MISTAKES: list[tuple[str, Callable[[Path], Path] | None, list[str], list[str]]] = [
+    # (id, makes the file the command reads (as {f}), the arguments, fragments of the one line)
+    ("unknown option", None, ["render", "--runwy", "KMWH"], ["--runwy", "--runway"]),
+    ("bad option type", None, [*RENDER, "--n", "ten", "--out", "{tmp}/o"], ["--n", "'ten'"]),
+    ("unknown command", None, ["rendr"], ["rendr", "render"]),
+    ("unknown runway", None, ["render", "--runway", "KXYZ", "--out", "{tmp}/o"], ["KXYZ", "KMWH"]),
+    ("unknown condition", None, [*RENDER[:3], "--conditions", "dusk", "--out", "{tmp}/o"], ["'dusk'"]),
+    ("out is a file", _a_file, [*RENDER, "--n", "2", "--out", "{f}"], ["is a file"]),
+    ("preview out is a file", _a_file, ["render", "--preview", "KMWH", "--out", "{f}"], ["is a file"]),
+    ("out is the working directory", None, [*RENDER, "--n", "2", "--out", ".", "--overwrite"], ["'.'"]),
+    (
+        "grid too large",
+        None,
+        [*RENDER, "--states", "grid", "--grid", "2000,2000,2000", "--out", "{tmp}/o"],
+        ["2000,2000,2000", "at most"],
+    ),
+    ("grid malformed", None, [*RENDER, "--states", "grid", "--grid", "3,3", "--out", "{tmp}/o"], ["'3,3'"]),
+    ("npy of objects", _npy_of_objects, [*RENDER, "--states", "{f}", "--out", "{tmp}/o"], ["objects.npy"]),
+    ("npy of bytes", _npy_of_bytes, [*RENDER, "--states", "{f}", "--out", "{tmp}/o"], ["bytes.npy"]),
+    ("empty csv", _csv(""), [*RENDER, "--states", "{f}", "--out", "{tmp}/o"], ["states.csv", "no states"]),
+    (
+        "header-only csv",
+        _csv("px,py,theta\n"),
+        [*RENDER, "--states", "{f}", "--out", "{tmp}/o"],
+        ["states.csv", "no states"],
+    ),
+    (
+        "csv of words",
+        _csv("a,b,c\nx,y,z\n"),
+        [*RENDER, "--states", "{f}", "--out", "{tmp}/o"],
+        ["states.csv"],
+    ),
+    ("bad executor", None, [*RENDER, "--n", "2", "--out", "{tmp}/o", "--executor", "bogus"], ["'bogus'"]),
+    ("corrupt manifest", _corrupt_manifest, ["dataset", "info", "{f}"], ["manifest.json", "not valid JSON"]),
+    (
+        "truncated weights",
+        _truncated_with_matching_hash,
+        ["controller", "eval", "{f}", "--data", "x"],
+        ["ctrl.pt"],
+    ),
+    ("not a state_dict", _not_a_state_dict, ["controller", "eval", "{f}", "--data", "x"], ["state_dict"]),
+    (
+        "other architecture",
+        _other_architecture,
+        ["controller", "eval", "{f}", "--data", "x"],
+        ["architecture"],
+    ),
+    ("unknown arch_kwargs", _unknown_arch_kwargs, ["controller", "eval", "{f}", "--data", "x"], ["wings"]),
+    ("card without hash", _no_weights_hash, ["controller", "eval", "{f}", "--data", "x"], ["weights_sha256"]),
+    ("corrupt card", _corrupt_card, ["controller", "eval", "{f}", "--data", "x"], ["ctrl.json", "JSON"]),
+]
+
+
+@pytest.mark.parametrize(("make", "args", "needles"), [m[1:] for m in MISTAKES], ids=[m[0] for m in MISTAKES])
+def test_a_user_mistake_is_one_line_and_exit_2(
+    tmp_path: Path, make: Callable[[Path], Path] | None, args: list[str], needles: list[str]
+) -> None:
+    f = make(tmp_path) if make else tmp_path
+    before = snapshot(tmp_path)
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    (cwd / "keep.txt").write_text("mine")
+    res = workbench(*(a.format(tmp=tmp_path, f=f) for a in args), cwd=cwd if "." in args else ROOT)
+    one_line(res, *needles)
+    after = snapshot(tmp_path)
+    assert after == {**before, "cwd/keep.txt": after["cwd/keep.txt"]}  # nothing written or lost
+    assert not (tmp_path / "o").exists()
+
+
+def test_workbench_alone_prints_its_help_without_a_traceback() -> None:
+    res = workbench()
+    assert res.returncode == 0 and "Traceback" not in res.stderr + res.stdout
+    assert "render" in res.stdout and "study" in res.stdout
+
+
+def test_a_custom_condition_with_cloud_is_accepted_in_a_list(tmp_path: Path) -> None:
+    res = workbench(
+        "render", "--runway", "KMWH", "--conditions", "morning-clear,hour=17.2,cloud=0.4",
+        "--n", "2", "--resolution", "48x27", "--workers", "0", "--out", str(tmp_path / "ds"),
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    from airsim.datasets import Dataset
+
+    assert Dataset(tmp_path / "ds").conditions == ["morning-clear", "hour=17.2,cloud=0.4"]
+
+
+def test_an_unwritable_output_folder_is_refused_before_anything_is_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # as root (CI) every folder is writable, so the refusal is exercised through os.access
+    from airsim.errors import InputError
+    from airsim.outputs import claim_output
+
+    (tmp_path / "ro").mkdir()
+    monkeypatch.setattr(os, "access", lambda path, mode: Path(path) != tmp_path / "ro")
+    with pytest.raises(InputError, match="not writable"):
+        claim_output(tmp_path / "ro", "image-dataset")
+    with pytest.raises(InputError, match="cannot be created"):
+        claim_output(tmp_path / "ro" / "new", "image-dataset")
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders; covered through os.access")
+def test_a_read_only_output_folder_is_one_line(tmp_path: Path) -> None:
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    one_line(workbench(*RENDER, "--n", "2", "--out", str(ro / "ds")), "writable")
