@@ -45,7 +45,9 @@ def scenes() -> None:
 def render(
     runway: list[str] = typer.Option(None, "--runway", help="runway name or spec file (repeat for several)"),
     conditions: str = typer.Option(
-        "all", "--conditions", help="'all' or a comma list, e.g. morning-clear,night-overcast"
+        "all",
+        "--conditions",
+        help="'all' or a comma list, e.g. morning-clear,night-overcast,hour=17.2,cloud=0.4",
     ),
     states: str = typer.Option(
         "uniform", "--states", help="uniform | grid | a .npy/.csv file of px,py,theta rows"
