@@ -20,7 +20,7 @@ from safety.detector import FailureDetector, FDTrainConfig, train_detector
 from safety.fd_data import FDData, dataset_inputs
 from safety.fd_eval import calibrated_comparison, table_one
 from tools.fd_baselines import score_rows
-from tools.study import StageResult
+from tools.report import StageResult
 
 ALPHA = 0.05  # default target miss rate: recall >= 95% (the paper's Table I used 0.005 on 40K failures)
 

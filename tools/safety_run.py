@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from airsim.errors import InputError
-from tools.study import StageResult
+from tools.report import StageResult
 
 FALLBACKS = ("gps", "speed")
 

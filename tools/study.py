@@ -14,7 +14,6 @@ import json
 import logging
 import time
 import tomllib
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -22,95 +21,12 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-from airsim.errors import InputError
+from tools.report import StageResult, result_markdown
+from tools.stages import stages
+from tools.stages.base import Context, Stage, StudyError
 
+__all__ = ["Study", "StudyError", "StudyRun", "load_study", "run_study"]
 log = logging.getLogger(__name__)
-
-
-class StudyError(InputError):
-    """A malformed study file, an unknown stage, or a stage that cannot run."""
-
-
-@dataclass
-class StageResult:
-    """What a stage reports: numbers, tables and figures (paths relative to the run folder)."""
-
-    metrics: dict[str, Any] = field(default_factory=dict)
-    tables: list[tuple[str, list[str], list[list[Any]]]] = field(default_factory=list)
-    figures: list[tuple[str, str]] = field(default_factory=list)
-    artifacts: dict[str, str] = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "metrics": self.metrics,
-            "tables": self.tables,
-            "figures": self.figures,
-            "artifacts": self.artifacts,
-            "notes": self.notes,
-        }
-
-    @classmethod
-    def from_json(cls, d: dict[str, Any]) -> StageResult:
-        return cls(
-            d.get("metrics", {}),
-            [tuple(t) for t in d.get("tables", [])],  # type: ignore[misc]
-            [tuple(f) for f in d.get("figures", [])],
-            d.get("artifacts", {}),
-            d.get("notes", []),
-        )  # type: ignore[misc]
-
-
-@dataclass
-class Context:
-    """What a stage sees: the run folder, its own folder, and the results of the stages before it."""
-
-    run_dir: Path
-    stage_dir: Path
-    upstream: dict[str, StageResult]
-
-    def artifact(self, stage: str, name: str) -> Path:
-        """An upstream stage's artifact path (absolute)."""
-        if stage not in self.upstream:
-            raise StudyError(f"this stage needs the `{stage}` stage before it in the study file.")
-        return self.run_dir / self.upstream[stage].artifacts[name]
-
-
-@dataclass(frozen=True)
-class Stage:
-    """A registered stage: its config schema, the stages it reads, and the function that runs it."""
-
-    name: str
-    config: type[BaseModel]
-    needs: tuple[str, ...]
-    run: Callable[[Any, Context], StageResult]
-    doc: str
-
-
-_REGISTRY: dict[str, Stage] = {}
-
-
-def stage(
-    name: str, config: type[BaseModel], needs: tuple[str, ...] = ()
-) -> Callable[[Callable[[Any, Context], StageResult]], Callable[[Any, Context], StageResult]]:
-    """Register a stage function (the order of registration is the order stages run in)."""
-
-    def deco(fn: Callable[[Any, Context], StageResult]) -> Callable[[Any, Context], StageResult]:
-        _REGISTRY[name] = Stage(name, config, needs, fn, (fn.__doc__ or "").strip().splitlines()[0])
-        return fn
-
-    return deco
-
-
-ORDER = ("preview", "render", "controller", "rollouts", "policy", "tube", "detector", "mitigation", "retrain")
-
-
-def stages() -> dict[str, Stage]:
-    """The registered stages, in run order (``ORDER``)."""
-    import tools.stages  # noqa: F401  (registers the stages)
-
-    rank = {n: i for i, n in enumerate(ORDER)}
-    return dict(sorted(_REGISTRY.items(), key=lambda kv: rank.get(kv[0], len(ORDER))))
 
 
 @dataclass(frozen=True)
@@ -329,41 +245,6 @@ def _run_sweep(
         first.figures += [(f"{title} ({label})", rel) for title, rel in r.figures]
     first.notes.insert(0, f"Swept: {', '.join(label for label, _ in variants)}.")
     return first
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return str(v)
-
-
-def result_markdown(res: StageResult) -> list[str]:
-    """Markdown lines of one stage's result: notes, a metrics table, its tables and figures."""
-    lines: list[str] = []
-    for note in res.notes:
-        lines += [note, ""]
-    if res.metrics:
-        lines += (
-            ["| metric | value |", "|---|---|"]
-            + [f"| {k} | {_fmt(v)} |" for k, v in res.metrics.items()]
-            + [""]
-        )
-    for title, cols, rows in res.tables:
-        lines += [f"**{title}**", "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-        lines += ["| " + " | ".join(_fmt(v) for v in r) + " |" for r in rows] + [""]
-    for title, rel in res.figures:
-        lines += [f"**{title}**", "", f"![{title}]({rel})", ""]
-    return lines
-
-
-def write_report(path: str | Path, title: str, results: dict[str, StageResult]) -> Path:
-    """A standalone ``report.md`` of results outside a study (figure paths relative to its folder)."""
-    lines = [f"# {title}", ""]
-    for name, res in results.items():
-        lines += [f"## {name}", "", *result_markdown(res)]
-    out = Path(path)
-    out.write_text("\n".join(lines))
-    return out
 
 
 def _write_report(study: Study, run_dir: Path, results: dict[str, StageResult]) -> tuple[Path, Path]:

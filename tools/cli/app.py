@@ -76,7 +76,7 @@ def show_result(res: Any, out: Path, title: str, section: str) -> Path:
 
     from rich.table import Table
 
-    from tools.study import write_report
+    from tools.report import write_report
 
     res.figures = [(t, str(Path(f).resolve().relative_to(out.resolve()))) for t, f in res.figures]
     (out / "metrics.json").write_text(json.dumps(res.metrics, indent=2))

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tools.study import Context, StageResult, stage
+from tools.report import StageResult
+from tools.stages.base import Context, Stage
 
 
 class ControllerStageConfig(BaseModel):
@@ -26,8 +27,7 @@ class ControllerStageConfig(BaseModel):
     )
 
 
-@stage("controller", ControllerStageConfig, needs=("render",))
-def run(cfg: ControllerStageConfig, ctx: Context) -> StageResult:
+def run_controller(cfg: ControllerStageConfig, ctx: Context) -> StageResult:
     """Train the controller on the rendered dataset and measure its prediction error per condition."""
     from airsim.taxinet.recipe import evaluate_on_dataset, recipe, train_from_dataset
 
@@ -83,3 +83,6 @@ def run(cfg: ControllerStageConfig, ctx: Context) -> StageResult:
         )
     )
     return res
+
+
+STAGE = Stage("controller", ControllerStageConfig, ("render",), run_controller)

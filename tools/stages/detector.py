@@ -7,7 +7,8 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field
 
 from safety.fd_data import FDDataConfig, SplitSpec
-from tools.study import Context, StageResult, stage
+from tools.report import StageResult
+from tools.stages.base import Context, Stage
 
 
 class DetectorStageConfig(BaseModel):
@@ -34,8 +35,7 @@ class DetectorStageConfig(BaseModel):
     workers: int = Field(2, ge=0)
 
 
-@stage("detector", DetectorStageConfig, needs=("tube", "controller"))
-def run(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
+def run_detector(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
     """Render and label the splits, train and calibrate the detector, evaluate it and the baselines."""
     from safety.detector import FDTrainConfig
     from safety.fd_data import build_fd_data
@@ -86,3 +86,6 @@ def run(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
         f"n = {th.n}, k = {th.k}, qhat = {th.qhat:.4f}, alpha = {th.alpha:g})."
     )
     return res
+
+
+STAGE = Stage("detector", DetectorStageConfig, ("tube", "controller"), run_detector)

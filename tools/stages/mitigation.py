@@ -6,7 +6,8 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tools.study import Context, StageResult, stage
+from tools.report import StageResult
+from tools.stages.base import Context, Stage
 
 
 class MitigationStageConfig(BaseModel):
@@ -23,8 +24,7 @@ class MitigationStageConfig(BaseModel):
     seed: int = 0
 
 
-@stage("mitigation", MitigationStageConfig, needs=("policy", "tube", "detector", "controller"))
-def run(cfg: MitigationStageConfig, ctx: Context) -> StageResult:
+def run_mitigation(cfg: MitigationStageConfig, ctx: Context) -> StageResult:
     """The pipeline's tube with the GPS fallback, rollouts with both fallbacks, the control rate."""
     from tools.safety_run import evaluate_pipeline
 
@@ -45,3 +45,8 @@ def run(cfg: MitigationStageConfig, ctx: Context) -> StageResult:
     res.figures = [(t, str(Path(f).relative_to(ctx.run_dir))) for t, f in res.figures]
     res.artifacts["pipeline_tube"] = str((ctx.stage_dir / "pipeline_tube").relative_to(ctx.run_dir))
     return res
+
+
+STAGE = Stage(
+    "mitigation", MitigationStageConfig, ("policy", "tube", "detector", "controller"), run_mitigation
+)

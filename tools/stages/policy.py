@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tools.study import Context, StageResult, stage
+from tools.report import StageResult
+from tools.stages.base import Context, Stage
 
 
 class PolicyStageConfig(BaseModel):
@@ -21,8 +22,7 @@ class PolicyStageConfig(BaseModel):
     workers: int = Field(2, ge=0)
 
 
-@stage("policy", PolicyStageConfig, needs=("controller",))
-def run(cfg: PolicyStageConfig, ctx: Context) -> StageResult:
+def run_policy(cfg: PolicyStageConfig, ctx: Context) -> StageResult:
     """Render the grid per condition and record the controller's estimates and u (the tube's input)."""
     import numpy as np
 
@@ -61,3 +61,6 @@ def run(cfg: PolicyStageConfig, ctx: Context) -> StageResult:
         )
     )
     return res
+
+
+STAGE = Stage("policy", PolicyStageConfig, ("controller",), run_policy)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tools.study import Context, StageResult, stage
+from tools.report import StageResult
+from tools.stages.base import Context, Stage
 
 
 class PreviewConfig(BaseModel):
@@ -16,8 +17,7 @@ class PreviewConfig(BaseModel):
     resolution: tuple[int, int] = (360, 200)
 
 
-@stage("preview", PreviewConfig)
-def run(cfg: PreviewConfig, ctx: Context) -> StageResult:
+def run_preview(cfg: PreviewConfig, ctx: Context) -> StageResult:
     """Preview sheets: each runway under the six conditions at four states."""
     from tools.preview import preview_sheet
 
@@ -27,3 +27,6 @@ def run(cfg: PreviewConfig, ctx: Context) -> StageResult:
         res.figures.append((f"{name}: six conditions at four states", str(path.relative_to(ctx.run_dir))))
     res.metrics["runways"] = len(cfg.runways)
     return res
+
+
+STAGE = Stage("preview", PreviewConfig, (), run_preview)

@@ -9,7 +9,8 @@ import numpy as np
 from pydantic import Field
 
 from airsim.datasets import Dataset, DatasetConfig, render_dataset
-from tools.study import Context, StageResult, stage
+from tools.report import StageResult
+from tools.stages.base import Context, Stage
 
 
 class RenderStageConfig(DatasetConfig):
@@ -47,8 +48,7 @@ def contact_sheet(ds: Dataset, out: Path, per_condition: int = 4) -> Path:
     return out
 
 
-@stage("render", RenderStageConfig)
-def run(cfg: RenderStageConfig, ctx: Context) -> StageResult:
+def run_render(cfg: RenderStageConfig, ctx: Context) -> StageResult:
     """Render the image dataset (resumes a partial one)."""
     data_cfg = DatasetConfig.model_validate(cfg.model_dump(exclude={"workers"}))
     out = ctx.stage_dir / "dataset"
@@ -66,3 +66,6 @@ def run(cfg: RenderStageConfig, ctx: Context) -> StageResult:
     )
     res.figures.append(("sample images per runway and condition", str(sheet.relative_to(ctx.run_dir))))
     return res
+
+
+STAGE = Stage("render", RenderStageConfig, (), run_render)

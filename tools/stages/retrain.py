@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from tools.study import Context, StageResult, stage
+from tools.report import StageResult
+from tools.stages.base import Context, Stage
 
 
 class RetrainStageConfig(BaseModel):
@@ -46,8 +47,7 @@ def _error(traj: Any) -> tuple[float, float]:
     )
 
 
-@stage("retrain", RetrainStageConfig, needs=("policy", "tube", "controller"))
-def run(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
+def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
     """Mine failures from the tube, retrain, and compare tubes, trajectories and errors before and after."""
     import time
 
@@ -204,3 +204,6 @@ def run(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
 
 def _rel(path: Path, ctx: Context) -> str:
     return str(Path(path).relative_to(ctx.run_dir))
+
+
+STAGE = Stage("retrain", RetrainStageConfig, ("policy", "tube", "controller"), run_retrain)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from tools.study import Context, StageResult, stage
+from tools.report import StageResult
+from tools.stages.base import Context, Stage
 
 
 class RolloutStageConfig(BaseModel):
@@ -24,8 +25,7 @@ class RolloutStageConfig(BaseModel):
     resolution: tuple[int, int] = (360, 200)
 
 
-@stage("rollouts", RolloutStageConfig, needs=("controller",))
-def run(cfg: RolloutStageConfig, ctx: Context) -> StageResult:
+def run_rollouts(cfg: RolloutStageConfig, ctx: Context) -> StageResult:
     """Closed-loop rollouts of the trained controller per condition, beside the true-state controller."""
     from airsim.rollout_jobs import run_many
     from airsim.runway_specs import runway
@@ -92,3 +92,6 @@ def run(cfg: RolloutStageConfig, ctx: Context) -> StageResult:
         "some begin too close to an edge, heading out, to be saved by any controller (the true-state column)."
     )
     return res
+
+
+STAGE = Stage("rollouts", RolloutStageConfig, ("controller",), run_rollouts)

@@ -6,7 +6,8 @@ from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tools.study import Context, StageResult, stage
+from tools.report import StageResult
+from tools.stages.base import Context, Stage
 
 if TYPE_CHECKING:
     from reachability import ReachableSet
@@ -43,8 +44,7 @@ class TubeStageConfig(BaseModel):
     )
 
 
-@stage("tube", TubeStageConfig, needs=("policy", "controller"))
-def run(cfg: TubeStageConfig, ctx: Context) -> StageResult:
+def run_tube(cfg: TubeStageConfig, ctx: Context) -> StageResult:
     """Train the NRT, solve the exact and grid references, compare, verify by rollouts, draw the slices."""
     import time
 
@@ -220,3 +220,6 @@ def _calibrated(
         ],
         rows,
     )
+
+
+STAGE = Stage("tube", TubeStageConfig, ("policy", "controller"), run_tube)
