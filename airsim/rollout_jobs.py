@@ -23,16 +23,16 @@ _CACHE: dict[Any, Any] = {}
 
 
 def make_policy(name: str, seed: int = 0) -> Any:
-    """``true``, ``gps`` or a saved controller path -> a rollout policy."""
-    from airsim.taxinet import NoisyStateController, TrueStateController, load
+    """A named state policy (``airsim.taxinet.controller.NAMED_POLICIES``) or a saved controller's path."""
+    from airsim.taxinet import load
+    from airsim.taxinet.controller import NAMED_POLICIES, named_policy
 
-    if name == "true":
-        return TrueStateController()
-    if name == "gps":
-        return NoisyStateController(seed=seed)
+    if name in NAMED_POLICIES:
+        return named_policy(name, seed)
     if not (Path(name).exists() or Path(f"{name}.pt").exists() or Path(f"{name}.json").exists()):
         raise MissingInput(
-            f"`controller` must be 'true', 'gps' or a saved controller; got {name!r} (no such file)."
+            f"`controller` must be one of {', '.join(NAMED_POLICIES)} or a saved controller; "
+            f"got {name!r} (no such file)."
         )
     return load(name)
 

@@ -14,7 +14,8 @@ aircraft do over the next control period.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -120,3 +121,28 @@ def _flags(flags: np.ndarray, n: int) -> np.ndarray:
             f"`flags` must be ({n},) bool, one per aircraft; got shape {f.shape}, dtype {f.dtype}."
         )
     return f
+
+
+@dataclass(frozen=True)
+class FallbackEntry:
+    """A registered fallback: how to make it from a seed, and what it does (for listings and errors)."""
+
+    make: Callable[[int], Fallback]
+    doc: str
+
+
+FALLBACKS: dict[str, FallbackEntry] = {
+    "gps": FallbackEntry(lambda seed: GPSFallback(seed=seed), "P-controller on GPS: (px, theta) + N(0, I)"),
+    "speed": FallbackEntry(lambda seed: SpeedFallback(), "-0.01 m/s per flagged frame, down to a stop"),
+}
+
+
+def fallback(name: str, seed: int = 0) -> Fallback:
+    """The registered fallback ``name`` (seeded where it draws noise); an unknown name lists the valid ones.
+
+    ``gps`` here and the policy ``gps`` of ``airsim.rollout_jobs`` are one law: ``GPSFallback``
+    is the ``NoisyStateController`` with ``respond``, so the same seed gives the same controls.
+    """
+    if name not in FALLBACKS:
+        raise InputError(f"`fallback` must be one of {', '.join(FALLBACKS)}; got {name!r}.")
+    return FALLBACKS[name].make(seed)

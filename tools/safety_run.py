@@ -17,21 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from airsim.errors import InputError
+from safety.fallback import GPSFallback, fallback
 from tools.report import StageResult
-
-FALLBACKS = ("gps", "speed")
-
-
-def make_fallback(name: str, seed: int = 0) -> Any:
-    """The fallback called ``name``: ``gps`` (noisy true state, N(0, I)) or ``speed`` (-0.01 m/s per flagged frame)."""
-    from safety.fallback import GPSFallback, SpeedFallback
-
-    if name == "gps":
-        return GPSFallback(seed=seed)
-    if name == "speed":
-        return SpeedFallback()
-    raise InputError(f"`fallback` must be one of {', '.join(FALLBACKS)}; got {name!r}.")
 
 
 def control_rate(
@@ -43,7 +30,7 @@ def control_rate(
     from airsim import Sensor, rollout
     from safety.pipeline import SafetyPipeline
 
-    pipe = SafetyPipeline(controller, detector, make_fallback("gps"))
+    pipe = SafetyPipeline(controller, detector, fallback("gps"))
     start = np.array([[1.0, 110.0, 2.0]])
     horizon = frames * 0.1
     before = torch.get_num_threads()
@@ -123,13 +110,13 @@ def evaluate_pipeline(
     res = StageResult()
 
     # the pipeline's tube (GPS fallback), by the same machinery as the VBC's
-    psamples = pipeline_samples(samples, images, det, make_fallback("gps", seed))
+    psamples = pipeline_samples(samples, images, det, GPSFallback(seed=seed))
     psamples.save(out / "pipeline_samples")
     t0 = time.perf_counter()
     cfg = config_of(base, seed=seed, hidden=hidden, iterations=iterations, lr=lr)
     ptube = train(psamples, cfg, out=out / "pipeline_tube", resume=True, stale="restart")
     train_s = time.perf_counter() - t0
-    gps = SafetyPipeline(ctrl, det, make_fallback("gps", seed))
+    gps = SafetyPipeline(ctrl, det, fallback("gps", seed))
     ver = verify(ptube, gps, conditions=conds, n=verify_n, seed=seed)
     flagged = psamples.config.get("n_flagged", 0)
     res.metrics.update(
@@ -190,7 +177,7 @@ def evaluate_pipeline(
     policies: dict[str, Any] = {
         "VBC": ctrl,
         "pipeline, GPS fallback": gps,
-        "pipeline, speed fallback": SafetyPipeline(ctrl, det, make_fallback("speed")),
+        "pipeline, speed fallback": SafetyPipeline(ctrl, det, fallback("speed")),
     }
     roll_rows = []
     for c in conds:

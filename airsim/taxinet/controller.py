@@ -17,7 +17,7 @@ Every policy is called ``policy(states, images) -> u`` with states (N, 3) and im
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -90,6 +90,22 @@ class NoisyStateController(StateController):
     def estimate(self, states: np.ndarray, images: np.ndarray | None = None) -> np.ndarray:
         true = super().estimate(states)
         return true + self.rng.standard_normal(true.shape) * self.std  # (N, 2)
+
+
+# The state policies known by name (``workbench rollout --controller NAME``): name -> factory of a seed.
+NAMED_POLICIES: dict[str, Callable[[int], StateController]] = {
+    "true": lambda seed: TrueStateController(),  # the P-controller on the true state
+    "gps": lambda seed: NoisyStateController(
+        seed=seed
+    ),  # ... on (px, theta) + N(0, I): the GPS fallback's law
+}
+
+
+def named_policy(name: str, seed: int = 0) -> StateController:
+    """The state policy registered as ``name``; an unknown name lists the valid ones."""
+    if name not in NAMED_POLICIES:
+        raise InputError(f"`policy` must be one of {', '.join(NAMED_POLICIES)}; got {name!r}.")
+    return NAMED_POLICIES[name](seed)
 
 
 class VisionController:

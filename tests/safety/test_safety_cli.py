@@ -42,7 +42,7 @@ def test_safety_eval_writes_the_pipeline_tube_rollouts_and_control_rate(
     out = tmp_path / "safety"
     res = cli(
         "safety", "eval", "--fd", str(det), "--controller", str(tiny_controller), "--tube", str(tube),
-        "--samples", str(policy), "--out", str(out), "--fallback", "speed", "--iterations", "40",
+        "--samples", str(policy), "--out", str(out), "--iterations", "40",
         "--verify-n", "2", "--n", "3", "--rate-frames", "20",
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
@@ -54,14 +54,3 @@ def test_safety_eval_writes_the_pipeline_tube_rollouts_and_control_rate(
     assert (out / "pipeline_tube" / "card.json").is_file() and (out / "pipeline_slices.png").is_file()
     report = (out / "report.md").read_text()
     assert "control rate" in report and "pipeline_slices.png" in report
-
-
-def test_safety_eval_with_an_unknown_fallback_is_one_line(tmp_path: Path) -> None:
-    res = cli(
-        "safety", "eval", "--fd", "x", "--controller", "x", "--tube", "x", "--samples", "x",
-        "--out", str(tmp_path), "--fallback", "brakes",
-    )  # fmt: skip
-    assert (
-        res.returncode == 2
-        and res.stderr.strip() == "error: --fallback must be one of gps, speed; got 'brakes'."
-    )

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from tools.cli.app import REPORT_FILES, UserError, app, show_result
+from tools.cli.app import REPORT_FILES, app, show_result
 
 safety_app = typer.Typer(
     no_args_is_help=True, help="The safety pipeline: detector + fallback against the VBC."
@@ -27,9 +27,6 @@ def safety_eval(
     out: Path = typer.Option(
         ..., "--out", help="folder for report.md, metrics.json, the pipeline tube, figures"
     ),
-    fallback: str = typer.Option(
-        "gps", "--fallback", help="gps | speed: which pipeline's paths to show first"
-    ),
     iterations: int = typer.Option(1000, "--iterations", help="NRT steps of the pipeline tube"),
     verify_n: int = typer.Option(40, "--verify-n", help="pipeline rollouts per condition checking its tube"),
     n: int = typer.Option(40, "--n", help="starts shared by the VBC and both pipelines"),
@@ -40,11 +37,9 @@ def safety_eval(
 ) -> None:
     """Tube of the pipeline (GPS fallback) against the VBC's, rollouts with both fallbacks, control rates."""
     from airsim.outputs import claim_output
-    from tools.safety_run import FALLBACKS, evaluate_pipeline
+    from tools.safety_run import evaluate_pipeline
 
     claim_output(out, "report", allowed=(*REPORT_FILES, "pipeline_samples", "pipeline_tube", "paths_*"))
-    if fallback not in FALLBACKS:
-        raise UserError(f"--fallback must be one of {', '.join(FALLBACKS)}; got {fallback!r}.")
     res = evaluate_pipeline(
         controller,
         fd,
@@ -57,6 +52,4 @@ def safety_eval(
         seed=seed,
         rate_frames=rate_frames,
     )
-    if fallback == "speed":  # the speed pipeline's paths first
-        res.figures.sort(key=lambda f: "speed" not in f[0])
     show_result(res, out, "safety pipeline", "mitigation")
