@@ -10,10 +10,11 @@ reachability.verify(tube, policy, conditions=["morning-clear"], n=1000)         
 ```
 """
 
-from reachability.deepreach import TrainConfig, hjb_residual, train
+from reachability.deepreach import TrainConfig, train
 from reachability.domain import ConditionTable, Domain
 from reachability.flow import FlowBRT, flow_brt
 from reachability.grid import GridBRT, grid_brt
+from reachability.hjb import hjb_residual, nrt_loss
 from reachability.policy_field import PolicyField
 from reachability.rollout_targets import RolloutTargets
 from reachability.samples import PolicySamples, sample_state_policy
@@ -42,6 +43,7 @@ __all__ = [
     "flow_brt",
     "grid_brt",
     "hjb_residual",
+    "nrt_loss",
     "sample_state_policy",
     "train",
     "verify",

@@ -42,15 +42,25 @@ import numpy as np
 import torch
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from airsim import dynamics
 from airsim.errors import InputError
 from airsim.provenance import code_version
+from reachability.collocation import FocusPool, sample_points
+from reachability.hjb import hjb_residual, nrt_loss
 from reachability.policy_field import PolicyField
 from reachability.rollout_targets import RolloutTargets
 from reachability.samples import PolicySamples
 from reachability.tube import Tube
 from reachability.value_net import FORMS, Architecture, Form, Normalisation, ValueNet
 
+__all__ = [
+    "FocusPool",
+    "TrainConfig",
+    "config_of",
+    "hjb_residual",
+    "residual_metrics",
+    "sample_points",
+    "train",
+]
 CHECKPOINTS = "checkpoints"
 _KEEP = 2  # checkpoint files kept in the output folder
 _RESUMABLE = ("iterations", "checkpoint_every")  # fields a resumed run may change
@@ -161,120 +171,6 @@ def resolve_device(device: str) -> torch.device:
     return torch.device(device)
 
 
-def hjb_residual(
-    model: ValueNet,
-    field: PolicyField,
-    params: torch.Tensor,
-    states: torch.Tensor,
-    t: torch.Tensor,
-    cond: torch.Tensor,
-    create_graph: bool = False,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """``r = min{grad_x V . f(x, u(x, d)) - D_t V, l(x) - V}`` (B,) [m/s, m] and ``V`` (B,) [m].
-
-    ``states`` (B, 3) raw (px m, py m, theta deg), ``t`` (B,) time to go [s], ``cond`` (B,)
-    condition indices into ``params`` (C, k). ``r = 0`` where V solves the HJB-VI.
-    """
-    x = states.detach().requires_grad_(True)  # (B, 3)
-    tt = t.detach().requires_grad_(True)  # (B,)
-    v = model(x, tt, params[cond])  # (B,)
-    dv_dx, dv_dt = torch.autograd.grad(v.sum(), (x, tt), create_graph=create_graph)  # (B, 3), (B,)
-    with torch.no_grad():
-        u = field(x.detach(), cond).to(x.dtype)  # (B,) [rad/s]
-        fx = dynamics.f(x.detach(), u)  # (B, 3) [m/s, m/s, deg/s]
-        margin = dynamics.failure_margin(x.detach(), model.norm.half_width_m)  # (B,) l(x) [m]
-    ham = (dv_dx * fx).sum(dim=-1)  # (B,) grad_x V . f
-    return torch.minimum(ham - dv_dt, margin - v), v
-
-
-def sample_points(
-    field: PolicyField,
-    n: int,
-    t_max: float,
-    gen: torch.Generator,
-    beyond: tuple[float, float, float] = (0.0, 0.0, 0.0),
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Uniform collocation points: states (n, 3) over the domain, times (n,) in [0, t_max], conditions (n,).
-
-    ``beyond`` (px m, py m, theta deg) widens the box: px and theta on both sides, py past
-    ``py_max`` only. ``V`` at a state is carried along its trajectory, which leaves the
-    domain through its edges (the aircraft only moves down the runway, and turns past the
-    theta range). Without collocation points out there the network is free to make up the
-    values that flow back in. The policy field holds its boundary value outside its grid, as
-    the references assume.
-    """
-    lo = torch.from_numpy(field.domain.lower).float()
-    hi = torch.from_numpy(field.domain.upper).float()
-    bx, by, bt = beyond
-    lo = lo - torch.tensor([bx, 0.0, bt])
-    hi = hi + torch.tensor([bx, by, bt])
-    x = lo + (hi - lo) * torch.rand(n, 3, generator=gen)  # (n, 3)
-    t = t_max * torch.rand(n, generator=gen)  # (n,)
-    c = torch.randint(len(field.table), (n,), generator=gen)  # (n,)
-    return x, t, c
-
-
-class FocusPool:
-    """Residual-weighted collocation near the zero level set: a uniform pool scored by ``|r| exp(-|V| / band)``.
-
-    A uniform batch spends most of its points where ``V`` is already right. The tube is the
-    sign of ``V`` at ``T``, and its zero level set evolves by the HJB-VI locally, so the points
-    that decide it are those with small ``|V|`` (at every ``t``) where the residual is large
-    (RAR-D, restricted to a band). Every ``every`` steps the pool is redrawn over
-    ``[0, t_max]`` and rescored with the current network; in between, ``draw`` picks points in
-    proportion to their weight.
-    """
-
-    def __init__(
-        self, size: int, every: int, band_m: float = 1.0, beyond: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    ) -> None:
-        self.size, self.every, self.band_m, self.beyond = size, every, band_m, beyond
-        self.points: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None  # (N, 3), (N,), (N,)
-        self.weights: torch.Tensor | None = None  # (N,) |r| exp(-|V| / band)
-        self.refreshed_at = -1
-
-    def refresh(
-        self,
-        step: int,
-        model: ValueNet,
-        field: PolicyField,
-        params: torch.Tensor,
-        t_max: float,
-        gen: torch.Generator,
-        device: torch.device,
-        chunk: int = 16384,
-    ) -> None:
-        """Redraw and rescore the pool when ``every`` steps have passed since the last refresh."""
-        if self.points is not None and step - self.refreshed_at < self.every:
-            return
-        x, t, c = sample_points(field, self.size, t_max, gen, self.beyond)
-        scores = []
-        for i in range(0, self.size, chunk):
-            xs, ts, cs = (a[i : i + chunk].to(device) for a in (x, t, c))
-            r, v = hjb_residual(model, field, params, xs, ts, cs)
-            scores.append((r.detach().abs() * torch.exp(-v.detach().abs() / self.band_m)).cpu())
-        self.points, self.weights, self.refreshed_at = (x, t, c), torch.cat(scores), step
-
-    def draw(self, n: int, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``n`` points of the pool, with replacement, in proportion to their weights."""
-        assert self.points is not None and self.weights is not None, "refresh() before draw()"
-        w = self.weights.double() + 1e-12  # a pool with r = 0 everywhere falls back to uniform
-        idx = torch.multinomial(w, n, replacement=True, generator=gen)  # (n,)
-        x, t, c = self.points
-        return x[idx], t[idx], c[idx]
-
-    def state(self) -> dict[str, Any]:
-        if self.points is None or self.weights is None:
-            return {}
-        x, t, c = self.points
-        return {"x": x, "t": t, "c": c, "weights": self.weights, "refreshed_at": self.refreshed_at}
-
-    def load(self, state: dict[str, Any]) -> None:
-        if state:
-            self.points = (state["x"], state["t"], state["c"])
-            self.weights, self.refreshed_at = state["weights"], int(state["refreshed_at"])
-
-
 def _data_hash(policy: PolicySamples | PolicyField) -> str:
     if isinstance(policy, PolicySamples):
         return policy.content_hash()
@@ -328,7 +224,6 @@ def train(
     device = resolve_device(cfg.device)
     field = (policy if isinstance(policy, PolicyField) else PolicyField.from_samples(policy)).to(device)
     domain, table = field.domain, field.table
-    T = domain.horizon_s
     torch.manual_seed(cfg.seed)
     model = ValueNet(
         replace(cfg.architecture, n_params=table.params.shape[1]), Normalisation.of(domain, table)
@@ -336,46 +231,23 @@ def train(
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
     params = torch.from_numpy(table.params).to(device)  # (C, k)
-    history: list[list[float]] = []  # rows (step, L_ham, L_init, t_max, L_sup)
+    history: list[list[float]] = []  # rows of HISTORY: (step, L_ham, L_init, t_max, L_sup)
     start, elapsed0 = 0, 0.0
     out_dir = Path(out) if out is not None else None
     data_digest = _field_digest(field)
-    ckpt = _last_checkpoint(out_dir) if resume and out_dir is not None else None
-    state: dict[str, Any] | None = None
-    focus_state: dict[str, Any] = {}
-    if ckpt is not None and out_dir is not None:
-        state = torch.load(ckpt, map_location=device, weights_only=True)
-        saved, mine = dict(state["config"]), asdict(cfg)
-        diff = [k for k in mine if k not in _RESUMABLE and saved.get(k) != mine[k]]
-        if state.get("data_digest") != data_digest:
-            why = f"checkpoint {ckpt} was trained on other policy samples; start afresh (--fresh) or choose another --out."
-        elif diff:  # e.g. a checkpoint of an older version, without a field this one has
-            k = diff[0]
-            why = f"`config.{k}` must equal the checkpoint's to resume ({ckpt.name}: {saved.get(k)!r}); got {mine[k]!r}."
-        else:
-            why = ""
-        if why and stale == "error":
-            raise InputError(why)
-        if why:
-            for old in (out_dir / CHECKPOINTS).glob("checkpoint-*.pt"):
-                old.unlink()
-            state = None
-    if state is not None and ckpt is not None:
+    focus = FocusPool(cfg.focus_pool, cfg.focus_every, cfg.focus_band_m, cfg.beyond)
+    state = _resumable_state(out_dir, cfg, data_digest, stale, device) if resume else None
+    if state is not None:
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         gen.set_state(state["generator"])
-        focus_state = state.get("focus", {})
+        focus.load(state.get("focus", {}))
         history = [list(map(float, r)) for r in state["history"].tolist()]
         start, elapsed0 = int(state["step"]), float(state["elapsed_s"])
     end = cfg.iterations if stop_at is None else min(cfg.iterations, int(stop_at))
-    pre = round(cfg.pretrain_fraction * cfg.iterations)
-    n_init = round(cfg.init_points_fraction * cfg.points) if cfg.form == "vanilla" else 0
-    n_focus = round(cfg.focus_fraction * cfg.points)
-    focus = FocusPool(cfg.focus_pool, cfg.focus_every, cfg.focus_band_m, cfg.beyond)
-    focus.load(focus_state)
-    n_sup = cfg.supervise_points
-    targets = RolloutTargets(field, cfg.supervise_pool, cfg.seed + 2, cfg.beyond) if n_sup else None
-    l_ham = l_init = l_sup = torch.zeros(())
+    targets = (
+        RolloutTargets(field, cfg.supervise_pool, cfg.seed + 2, cfg.beyond) if cfg.supervise_points else None
+    )
     t0 = time.perf_counter()
 
     def checkpoint(step: int) -> None:
@@ -387,7 +259,7 @@ def train(
                 "model": model.state_dict(),
                 "optimizer": opt.state_dict(),
                 "generator": gen.get_state(),
-                "history": torch.tensor(history, dtype=torch.float64).reshape(-1, 5),
+                "history": torch.tensor(history, dtype=torch.float64).reshape(-1, len(HISTORY)),
                 "step": step,
                 "elapsed_s": elapsed0 + time.perf_counter() - t0,
                 "config": asdict(cfg),
@@ -397,6 +269,128 @@ def train(
             step,
         )
 
+    model.train()
+    with _progress_bar(progress) as bar:
+        task = bar.add_task(
+            "train", total=cfg.iterations, completed=start, ham=0.0, init=0.0, sup=0.0, tmax=0.0
+        )
+        for step in range(start, end):
+            for g in opt.param_groups:
+                g["lr"] = cfg.lr_at(step)
+            t_max = cfg.t_max(step, domain.horizon_s)
+            points, supervised = _batch(cfg, step, t_max, model, field, params, focus, targets, gen, device)
+            losses = nrt_loss(
+                model,
+                field,
+                params,
+                points,
+                vanilla=cfg.form == "vanilla",
+                init_weight=cfg.init_weight,
+                supervised=supervised,
+                supervise_weight=cfg.supervise_weight,
+            )
+            opt.zero_grad(set_to_none=True)
+            losses.total.backward()  # type: ignore[no-untyped-call]
+            opt.step()
+            history.append(
+                [
+                    float(step),
+                    float(losses.ham.detach()),
+                    float(losses.init.detach()),
+                    t_max,
+                    float(losses.sup.detach()),
+                ]
+            )
+            if (step + 1) % 10 == 0 or step + 1 == end:
+                h = dict(zip(HISTORY, history[-1], strict=True))
+                bar.update(
+                    task, completed=step + 1, ham=h["l_ham"], init=h["l_init"], sup=h["l_sup"], tmax=t_max
+                )
+            if (step + 1) % cfg.checkpoint_every == 0 and step + 1 < end:
+                checkpoint(step + 1)
+    if end > start:
+        checkpoint(end)
+    model.eval()
+    tube = Tube(model, domain, table)
+    tube.card = {
+        "training": {
+            "config": asdict(cfg),
+            "data_sha256": _data_hash(policy),
+            "policy": policy.config.get("policy") if isinstance(policy, PolicySamples) else None,
+            "steps_done": end,
+            "train_time_s": round(elapsed0 + time.perf_counter() - t0, 3),
+        },
+        "metrics": {**_final_losses(history), **residual_metrics(tube, field, seed=cfg.seed + 1)},
+        "code_version": code_version(),
+    }
+    if out_dir is not None and end == cfg.iterations:
+        tube.save(out_dir)
+    return tube
+
+
+HISTORY = ("step", "l_ham", "l_init", "t_max", "l_sup")  # the columns of the loss history
+
+
+def _resumable_state(
+    out_dir: Path | None, cfg: TrainConfig, data_digest: str, stale: str, device: torch.device
+) -> dict[str, Any] | None:
+    """The last checkpoint in ``out_dir`` if it continues this run; a stale one raises or is removed."""
+    ckpt = _last_checkpoint(out_dir) if out_dir is not None else None
+    if ckpt is None or out_dir is None:
+        return None
+    state: dict[str, Any] = torch.load(ckpt, map_location=device, weights_only=True)
+    saved, mine = dict(state["config"]), asdict(cfg)
+    diff = [k for k in mine if k not in _RESUMABLE and saved.get(k) != mine[k]]
+    if state.get("data_digest") != data_digest:
+        why = f"checkpoint {ckpt} was trained on other policy samples; start afresh (--fresh) or choose another --out."
+    elif diff:  # e.g. a checkpoint of an older version, without a field this one has
+        k = diff[0]
+        why = f"`config.{k}` must equal the checkpoint's to resume ({ckpt.name}: {saved.get(k)!r}); got {mine[k]!r}."
+    else:
+        return state
+    if stale == "error":
+        raise InputError(why)
+    for old in (out_dir / CHECKPOINTS).glob("checkpoint-*.pt"):
+        old.unlink()
+    return None
+
+
+def _batch(
+    cfg: TrainConfig,
+    step: int,
+    t_max: float,
+    model: ValueNet,
+    field: PolicyField,
+    params: torch.Tensor,
+    focus: FocusPool,
+    targets: RolloutTargets | None,
+    gen: torch.Generator,
+    device: torch.device,
+) -> tuple[
+    tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+    tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor] | None,
+]:
+    """One step's collocation points (uniform, plus the focus pool's share after pretraining) and
+    rollout targets, drawn from ``gen`` in a fixed order so that a resumed run draws the same."""
+    pre = round(cfg.pretrain_fraction * cfg.iterations)
+    n_focus = round(cfg.focus_fraction * cfg.points)
+    focusing = n_focus > 0 and step >= pre
+    x, t, c = sample_points(field, cfg.points - focusing * n_focus, t_max, gen, cfg.beyond)
+    if focusing:
+        focus.refresh(step, model, field, params, t_max, gen, device)
+        x, t, c = (torch.cat(ab) for ab in zip((x, t, c), focus.draw(n_focus, gen), strict=True))
+    x, t, c = x.to(device), t.to(device), c.to(device)
+    n_init = round(cfg.init_points_fraction * cfg.points) if cfg.form == "vanilla" else 0
+    if n_init and step >= pre:
+        t[:n_init] = 0.0  # L_init's points
+    supervised: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+    if targets is not None and step >= pre:
+        xs, ts, cs, vs = (a.to(device) for a in targets.draw(cfg.supervise_points, t_max, gen))
+        supervised = (xs, ts, cs, vs)
+    return (x, t, c), supervised
+
+
+def _progress_bar(enabled: bool) -> Progress:
     columns = (
         TextColumn("[bold]NRT[/]"),
         BarColumn(),
@@ -407,77 +401,15 @@ def train(
         ),
         TimeRemainingColumn(),
     )
-    model.train()
-    with Progress(*columns, disable=not progress, transient=True) as bar:
-        task = bar.add_task(
-            "train", total=cfg.iterations, completed=start, ham=0.0, init=0.0, sup=0.0, tmax=0.0
-        )
-        for step in range(start, end):
-            for g in opt.param_groups:
-                g["lr"] = cfg.lr_at(step)
-            t_max = cfg.t_max(step, T)
-            focusing = n_focus > 0 and step >= pre
-            x, t, c = sample_points(field, cfg.points - focusing * n_focus, t_max, gen, cfg.beyond)
-            if focusing:
-                focus.refresh(step, model, field, params, t_max, gen, device)
-                x, t, c = (torch.cat(ab) for ab in zip((x, t, c), focus.draw(n_focus, gen), strict=True))
-            x, t, c = x.to(device), t.to(device), c.to(device)
-            if n_init and step >= pre:
-                t[:n_init] = 0.0
-            r, v = hjb_residual(model, field, params, x, t, c, create_graph=True)  # (P,), (P,)
-            l_ham = r.abs().mean()
-            if cfg.form == "vanilla":
-                at0 = t == 0
-                margin = dynamics.failure_margin(x, domain.half_width_m)  # (P,) l(x)
-                l_init = (v[at0] - margin[at0]).abs().mean() if at0.any() else torch.zeros((), device=device)
-                loss = l_ham + cfg.init_weight * l_init
-            else:
-                loss = l_ham
-            if targets is not None and step >= pre:
-                xs, ts, cs, vs = (a.to(device) for a in targets.draw(n_sup, t_max, gen))
-                l_sup = (model(xs, ts, params[cs]) - vs).abs().mean()
-                loss = loss + cfg.supervise_weight * l_sup
-            opt.zero_grad(set_to_none=True)
-            loss.backward()  # type: ignore[no-untyped-call]
-            opt.step()
-            history.append(
-                [float(step), float(l_ham.detach()), float(l_init.detach()), t_max, float(l_sup.detach())]
-            )
-            if (step + 1) % 10 == 0 or step + 1 == end:
-                h = history[-1]
-                bar.update(task, completed=step + 1, ham=h[1], init=h[2], sup=h[4], tmax=t_max)
-            if (step + 1) % cfg.checkpoint_every == 0 and step + 1 < end:
-                checkpoint(step + 1)
-    if end > start:
-        checkpoint(end)
-    model.eval()
-    elapsed = elapsed0 + time.perf_counter() - t0
-    tube = Tube(model, domain, table)
-    tube.card = {
-        "training": {
-            "config": asdict(cfg),
-            "data_sha256": _data_hash(policy),
-            "policy": policy.config.get("policy") if isinstance(policy, PolicySamples) else None,
-            "steps_done": end,
-            "train_time_s": round(elapsed, 3),
-        },
-        "metrics": {**_final_losses(history), **residual_metrics(tube, field, seed=cfg.seed + 1)},
-        "code_version": code_version(),
-    }
-    if out_dir is not None and end == cfg.iterations:
-        tube.save(out_dir)
-    return tube
+    return Progress(*columns, disable=not enabled, transient=True)
 
 
 def _final_losses(history: list[list[float]], last: int = 50) -> dict[str, float]:
     if not history:
         return {}
-    h = np.asarray(history[-last:])
-    return {
-        "loss_ham": float(h[:, 1].mean()),
-        "loss_init": float(h[:, 2].mean()),
-        "loss_sup": float(h[:, 4].mean()),
-    }
+    h = np.asarray(history[-last:])  # (last, len(HISTORY))
+    col = {name: h[:, i] for i, name in enumerate(HISTORY)}
+    return {f"loss_{k}": float(col[f"l_{k}"].mean()) for k in ("ham", "init", "sup")}
 
 
 def residual_metrics(tube: Tube, field: PolicyField, n: int = 16384, seed: int = 1) -> dict[str, float]:

@@ -22,6 +22,7 @@ import torch
 
 from airsim import dynamics
 from airsim.errors import InputError
+from reachability.collocation import sample_points
 from reachability.flow import closed_loop_margins
 from reachability.policy_field import PolicyField
 
@@ -43,7 +44,6 @@ class RolloutTargets:
             raise InputError(f"`n` must be >= 1 trajectories; got {n}.")
         if not dt > 0 or steps < 1 or not math.isclose(steps * dt, T, abs_tol=1e-9):
             raise InputError(f"`dt` must divide the horizon {T:g} s into whole steps; got {dt}.")
-        from reachability.deepreach import sample_points  # deepreach imports this module
 
         gen = torch.Generator().manual_seed(seed)
         x0, _, c = sample_points(field.to("cpu"), n, 0.0, gen, beyond)

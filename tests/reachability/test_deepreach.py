@@ -10,7 +10,9 @@ import pytest
 import torch
 
 from reachability import GridBRT, PolicySamples, TrainConfig, Tube, grid_brt, train
-from reachability.deepreach import FocusPool, hjb_residual, residual_metrics, sample_points
+from reachability.collocation import FocusPool, sample_points
+from reachability.deepreach import residual_metrics
+from reachability.hjb import hjb_residual
 from reachability.policy_field import PolicyField
 from reachability.value_net import Architecture, Normalisation, ValueNet
 from tests.reachability.conftest import CONDITIONS, GRID_SHAPE, SMALL, Biased
