@@ -150,3 +150,38 @@ class LevelSet(ReachableSet):
 
     def _values(self, states: np.ndarray, row: int) -> np.ndarray:
         return self.base._values(states, row) - self._row_levels[row]
+
+
+def inside_one_outside_other(
+    s: ReachableSet, inside: Condition, outside: Condition, py: float = 110.0
+) -> np.ndarray | None:
+    """A state at ``py`` in the tube of ``inside`` but not of ``outside``, nearest the centre; None if none."""
+    v_in, ext = s.slice(inside, py=py)
+    v_out, _ = s.slice(outside, py=py)
+    mask = (v_in <= 0) & (v_out > 0)
+    if not mask.any():
+        return None
+    th, px = np.nonzero(mask)
+    pxs = np.linspace(ext[0], ext[1], v_in.shape[1])[px]
+    ths = np.linspace(ext[2], ext[3], v_in.shape[0])[th]
+    B = s.domain.half_width_m
+    score = np.abs(pxs) / B + np.abs(ths) / 30.0
+    k = int(np.argmin(np.where(np.abs(pxs) < B, score, np.inf)))
+    return np.array([pxs[k], py, ths[k]])
+
+
+def starts_between(
+    inner: ReachableSet, outer: ReachableSet, condition: Condition, n: int, seed: int, py: float = 110.0
+) -> np.ndarray:
+    """Up to ``n`` safe starts (|px| < B) at ``py`` inside ``outer``'s tube and outside ``inner``'s (N, 3).
+
+    E.g. the starts a mitigation saves: in the VBC's tube, outside the pipeline's. Drawn from
+    4,000 uniform candidates over ``(px, theta)``, seeded.
+    """
+    d = outer.domain
+    rng = np.random.default_rng(seed)
+    B = d.half_width_m
+    t0, t1 = d.theta_range_deg
+    x = np.column_stack([rng.uniform(-B, B, 4000), np.full(4000, py), rng.uniform(t0, t1, 4000)])
+    keep = outer.contains(x, condition) & ~inner.contains(x, condition)
+    return x[keep][:n]

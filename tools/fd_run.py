@@ -15,11 +15,11 @@ from typing import Any
 import numpy as np
 
 from airsim.errors import InputError
+from safety.baselines import score_rows
 from safety.conformal import Threshold, calibrate
 from safety.detector import FailureDetector, FDTrainConfig, train_detector
 from safety.fd_data import FDData, dataset_inputs
 from safety.fd_eval import calibrated_comparison, table_one
-from tools.fd_baselines import score_rows
 from tools.report import StageResult
 
 ALPHA = 0.05  # default target miss rate: recall >= 95% (the paper's Table I used 0.005 on 40K failures)
@@ -145,7 +145,7 @@ def evaluate_fd(
                 ],
             )
         )
-    from tools.fd_figures import gallery_png, qhat_alpha_png, roc_png
+    from tools.figures.detector import gallery_png, qhat_alpha_png, roc_png
 
     fig = qhat_alpha_png(sc.calib_failures, out / "qhat_alpha.png", alpha)
     res.figures.append(("qhat against alpha (paper Fig. 6 left)", str(fig)))
@@ -269,7 +269,7 @@ def _label_maps(
     from airsim import Sensor
     from reachability.tube import Tube
     from safety.prediction_error import steering_error
-    from tools.fd_figures import label_maps_png
+    from tools.figures.detector import label_maps_png
 
     runway, cond = where
     if runway not in d.manifest["tubes"]:

@@ -17,7 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from reachability.sets import starts_between
 from safety.fallback import GPSFallback, fallback
+from tools.figures.trajectories import top_view_png
 from tools.report import StageResult
 
 
@@ -51,17 +53,6 @@ def control_rate(
         torch.set_num_threads(before)
     vbc, pipeline = float(np.median(hz["vbc"])), float(np.median(hz["pipeline"]))
     return {"vbc_hz": vbc, "pipeline_hz": pipeline, "ratio": pipeline / vbc}
-
-
-def _starts_between(inner: Any, outer: Any, cond: str, n: int, seed: int, py: float = 110.0) -> np.ndarray:
-    """Up to ``n`` safe starts at ``py`` inside ``outer``'s tube and outside ``inner``'s (mitigated starts)."""
-    d = outer.domain
-    rng = np.random.default_rng(seed)
-    B = d.half_width_m
-    t0, t1 = d.theta_range_deg
-    x = np.column_stack([rng.uniform(-B, B, 4000), np.full(4000, py), rng.uniform(t0, t1, 4000)])
-    keep = outer.contains(x, cond) & ~inner.contains(x, cond)
-    return x[keep][:n]
 
 
 def evaluate_pipeline(
@@ -205,7 +196,7 @@ def evaluate_pipeline(
     )
     # paths from starts the pipeline saves (inside the VBC tube, outside the pipeline's)
     show = conds[-1]
-    x0 = _starts_between(ptube, base, show, 4, seed)
+    x0 = starts_between(ptube, base, show, 4, seed)
     if len(x0):
         for name, pol, color in (
             ("vbc", ctrl, "outcome"),
@@ -214,7 +205,7 @@ def evaluate_pipeline(
         ):
             traj = rollout.run(pol, runway, show, x0, horizon=base.domain.horizon_s)
             traj.save(out / f"paths_{name}")
-            fig = traj.top_view_png(out / f"paths_{name}.png", color_by=color)
+            fig = top_view_png(traj, out / f"paths_{name}.png", color_by=color)
             res.figures.append(
                 (f"{show}: {name.replace('_', ' ')} from starts in the VBC tube only (Fig. 10g-h)", str(fig))
             )

@@ -14,6 +14,7 @@ import torch
 import airsim
 from airsim import dynamics, rollout
 from airsim.taxinet import TrueStateController, VisionController, build
+from tools.figures.trajectories import top_view_png
 
 B = 10.0  # KMWH half width
 TINY_RES = (90, 50)
@@ -147,7 +148,7 @@ def test_trajectories_round_trip_through_disk_and_draw_from_above(tmp_path: Path
     for name in ("times", "states", "controls", "estimates", "alive", "failure_time", "failed", "speed_mps"):
         np.testing.assert_array_equal(getattr(back, name), getattr(traj, name), err_msg=name)
     assert (back.runway, back.condition, back.dt, back.frames) == ("KMWH", "morning-clear", 0.1, None)
-    png = traj.top_view_png(tmp_path / "top.png")
+    png = top_view_png(traj, tmp_path / "top.png")
     img = cv2.imread(str(png))
     assert img is not None and img.shape == (480, 1200, 3)
     red = (img[..., 2] > 150) & (img[..., 1] < 90) & (img[..., 0] < 90)  # the failed run and its marker

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
+from safety.baselines import fit_baselines
 from safety.detector import FDTrainConfig
 from safety.ensemble import Ensemble
 from safety.fd_data import FDData
 from safety.scod import SCOD
-from tools.fd_baselines import fit_baselines
 from tools.fd_run import calibrate_fd, evaluate_fd, train_fd
 
 

@@ -22,6 +22,7 @@ from safety.conformal import calibrate
 from safety.detector import FailureDetector, FDTrainConfig, fd_inputs, train_detector
 from safety.fallback import GPSFallback, SpeedFallback
 from safety.pipeline import SafetyPipeline, flag_dataset, pipeline_samples
+from tools.figures.trajectories import top_view_png
 
 TINY_RES = (90, 50)
 DAY, NIGHT = "morning-clear", "night-overcast"
@@ -354,7 +355,7 @@ def test_pipeline_trajectories_round_trip_and_old_files_still_load(
     assert legacy.speeds is None and legacy.flags is None and legacy.frames is None
     np.testing.assert_array_equal(legacy.states, traj.states)
     with pytest.raises(ValueError, match="`color_by='speed'` needs per-step `speeds`"):
-        legacy.top_view_png(tmp_path / "no.png", color_by="speed")
+        top_view_png(legacy, tmp_path / "no.png", color_by="speed")
 
 
 def test_the_top_view_colours_a_pipeline_path_by_speed(tiny_sensor: airsim.Sensor, tmp_path: Path) -> None:
@@ -362,7 +363,7 @@ def test_the_top_view_colours_a_pipeline_path_by_speed(tiny_sensor: airsim.Senso
     traj = rollout.run(
         pipe, "KMWH", DAY, [[3.0, 110.0, 0.0], [-3.0, 110.0, 0.0]], horizon=3.0, sensor=tiny_sensor
     )
-    png = traj.top_view_png(tmp_path / "speed.png", color_by="speed")
+    png = top_view_png(traj, tmp_path / "speed.png", color_by="speed")
     img = cv2.imread(str(png))
     assert img is not None and img.shape[:2] == (480, 1200)
     b, g, r = (img[..., i].astype(int) for i in range(3))
@@ -370,4 +371,4 @@ def test_the_top_view_colours_a_pipeline_path_by_speed(tiny_sensor: airsim.Senso
     purple = (r > 50) & (r < 110) & (g < 40) & (b > 70)  # viridis near a stop
     assert yellow.sum() > 50 and purple.sum() > 50
     with pytest.raises(ValueError, match="`color_by` must be 'outcome' or 'speed'"):
-        traj.top_view_png(tmp_path / "x.png", color_by="flags")
+        top_view_png(traj, tmp_path / "x.png", color_by="flags")

@@ -65,10 +65,10 @@ def run(quick: bool = False) -> dict[str, Any]:
     from airsim.taxinet import load
     from reachability import TrainConfig, train
     from reachability.vision_samples import sample_policy
+    from safety.baselines import fit_baselines
     from safety.detector import FailureDetector, FDTrainConfig
     from safety.fd_data import ALL_RUNWAYS, FDDataConfig, SplitSpec, build_fd_data
     from tools.bench.common import RESULTS, report, trained_controller
-    from tools.fd_baselines import fit_baselines
     from tools.fd_run import calibrate_fd, evaluate_fd, train_fd
 
     model = trained_controller()

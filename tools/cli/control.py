@@ -118,7 +118,9 @@ def rollout_cmd(
         seed=seed,
     )
     traj.save(out)  # claimed above: new, empty, or earlier trajectories (replaced)
-    png = traj.top_view_png(Path(out) / "top_view.png")
+    from tools.figures import top_view_png
+
+    png = top_view_png(traj, Path(out) / "top_view.png")
     console.print(
         f"{int(traj.failed.sum())}/{len(traj)} aircraft left the runway; trajectories: {out}; top view: {png}"
     )

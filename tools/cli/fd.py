@@ -136,8 +136,8 @@ def fd_eval(
     """Table I (recall and accuracy without CP, offline CP, online CP), qhat-alpha, ROC, galleries, baselines."""
 
     from airsim.outputs import claim_output
+    from safety.baselines import fit_baselines
     from safety.detector import FailureDetector
-    from tools.fd_baselines import fit_baselines
     from tools.fd_run import ALPHA, evaluate_fd
 
     claim_output(out, "report", allowed=REPORT_FILES)

@@ -49,7 +49,7 @@ def view(
 
     target = Path(target)
     if target.is_dir() and (target / "card.json").exists():  # a tube
-        from tools.tube_recording import tube_recording
+        from tools.rerun_log.tube_folder import tube_recording
 
         console.print(f"recording: {tube_recording(target, out=out)}")
         return

@@ -37,9 +37,9 @@ class DetectorStageConfig(BaseModel):
 
 def run_detector(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
     """Render and label the splits, train and calibrate the detector, evaluate it and the baselines."""
+    from safety.baselines import fit_baselines
     from safety.detector import FDTrainConfig
     from safety.fd_data import build_fd_data
-    from tools.fd_baselines import fit_baselines
     from tools.fd_run import calibrate_fd, evaluate_fd, train_fd
 
     tubes = [str(ctx.artifact("tube", "tube")), *cfg.extra_tubes]

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from tools.figures.trajectories import top_view_png
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
 
@@ -174,7 +175,7 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
                 errs.append(e)
                 row += [int(traj.failed.sum()), round(e[0], 2)]
                 if c == cfg.conditions[-1]:
-                    fig = traj.top_view_png(ctx.stage_dir / f"paths_{rw}_{name}.png")
+                    fig = top_view_png(traj, ctx.stage_dir / f"paths_{rw}_{name}.png")
                     res.figures.append(
                         (f"{rw} {c}: the {name} controller from shared starts (Fig. 11)", _rel(fig, ctx))
                     )

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from tools.figures.trajectories import top_view_png
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
 
@@ -49,7 +50,7 @@ def run_rollouts(cfg: RolloutStageConfig, ctx: Context) -> StageResult:
         )
         out = ctx.stage_dir / cond
         traj.save(out)
-        png = traj.top_view_png(out / "top_view.png")
+        png = top_view_png(traj, out / "top_view.png")
         from tools.rerun_log import recording_of
 
         rrd = recording_of(out)  # `rerun FILE` shows the paths, poses, controls and estimates on a timeline

@@ -51,7 +51,8 @@ def run_tube(cfg: TubeStageConfig, ctx: Context) -> StageResult:
     from airsim import rollout
     from airsim.taxinet import load
     from reachability import PolicySamples, TrainConfig, flow_brt, grid_brt, train, verify
-    from tools.figures import fig4_png, inside_one_outside_other, overlay_png, slices_png
+    from reachability.sets import inside_one_outside_other
+    from tools.figures import fig4_png, overlay_png, slices_png
 
     samples = PolicySamples.load(ctx.artifact("policy", "samples"))
     conds = list(samples.condition_names)

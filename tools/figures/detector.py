@@ -9,7 +9,7 @@ import numpy as np
 
 from safety.conformal import qhat_curve
 from safety.metrics import auroc, roc
-from tools.figures import _plt, _save
+from tools.figures.common import _plt, _save
 
 
 def qhat_alpha_png(failure_scores: np.ndarray, out: str | Path, alpha: float | None = None) -> Path:

@@ -8,14 +8,7 @@ from typing import Any
 
 import numpy as np
 
-
-def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from tools.figures.common import _plt, _save
 
 
 def slices_png(sets: dict[str, Any], conditions: Sequence[str], out: str | Path, py: float = 110.0) -> Path:
@@ -99,66 +92,3 @@ def overlays_png(
         ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     return _save(fig, out)
-
-
-def inside_one_outside_other(s: Any, inside: str, outside: str, py: float = 110.0) -> np.ndarray | None:
-    """A state at ``py`` in the tube of ``inside`` but not of ``outside``, nearest the centre; None if none."""
-    v_in, ext = s.slice(inside, py=py)
-    v_out, _ = s.slice(outside, py=py)
-    mask = (v_in <= 0) & (v_out > 0)
-    if not mask.any():
-        return None
-    th, px = np.nonzero(mask)
-    pxs = np.linspace(ext[0], ext[1], v_in.shape[1])[px]
-    ths = np.linspace(ext[2], ext[3], v_in.shape[0])[th]
-    B = s.domain.half_width_m
-    score = np.abs(pxs) / B + np.abs(ths) / 30.0
-    k = int(np.argmin(np.where(np.abs(pxs) < B, score, np.inf)))
-    return np.array([pxs[k], py, ths[k]])
-
-
-def fig4_png(trajs: dict[str, Any], out: str | Path, n_frames: int = 4) -> Path:
-    """The same start under two conditions: both paths from above, and the frames the camera saw."""
-    plt = _plt()
-    conds = list(trajs)
-    fig = plt.figure(figsize=(10, 2.2 + 1.6 * len(conds)))
-    gs = fig.add_gridspec(1 + len(conds), n_frames, height_ratios=[2.2] + [1.6] * len(conds))
-    ax = fig.add_subplot(gs[0, :])
-    first = trajs[conds[0]]
-    from airsim.runway_specs import runway
-
-    B = runway(first.runway).half_width_m
-    ax.axhspan(-B, B, color="#b5b5b0")
-    for (cond, tr), color in zip(trajs.items(), ("#1f4e9c", "#c0392b", "#2ca02c"), strict=False):
-        st = tr.states[0]
-        ok = np.isfinite(st[:, 0])
-        ax.plot(
-            st[ok, 1],
-            st[ok, 0],
-            color=color,
-            lw=2,
-            label=f"{cond}: {'left the runway' if tr.failed[0] else 'stayed on'}",
-        )
-    ax.axhline(0, color="w", ls="--")
-    ax.set_ylim(-1.3 * B, 1.3 * B)
-    ax.set_xlabel("py [m]")
-    ax.set_ylabel("px [m]")
-    ax.legend(fontsize=8)
-    for r, (cond, tr) in enumerate(trajs.items(), start=1):
-        last = int(tr.last_index[0])
-        for j, k in enumerate(np.linspace(0, max(last - 1, 0), n_frames).astype(int)):
-            a = fig.add_subplot(gs[r, j])
-            a.imshow(tr.frames[0, k])
-            a.set_xticks([])
-            a.set_yticks([])
-            a.set_title(f"{cond} t={tr.times[k]:.1f}s", fontsize=7)
-    fig.tight_layout()
-    return _save(fig, out)
-
-
-def _save(fig: Any, out: str | Path) -> Path:
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    _plt().close(fig)
-    return out
