@@ -10,8 +10,9 @@ from safety.baselines import fit_baselines
 from safety.detector import FDTrainConfig
 from safety.ensemble import Ensemble
 from safety.fd_data import FDData
+from safety.fd_fit import calibrate_fd, train_fd
 from safety.scod import SCOD
-from tools.fd_run import calibrate_fd, evaluate_fd, train_fd
+from tools.stages.detector import evaluate_fd
 
 
 def test_evaluation_compares_the_detector_with_every_baseline_and_draws_the_label_maps(

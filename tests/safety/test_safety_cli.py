@@ -11,9 +11,9 @@ from reachability import TrainConfig, train
 from reachability.vision_samples import sample_policy
 from safety.detector import FDTrainConfig
 from safety.fd_data import FDData
+from safety.fd_fit import calibrate_fd, train_fd
 from tests.cli_run import cli
 from tests.safety.conftest import CONDITIONS
-from tools.fd_run import calibrate_fd, train_fd
 
 
 @pytest.fixture(scope="module")

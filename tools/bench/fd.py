@@ -68,8 +68,9 @@ def run(quick: bool = False) -> dict[str, Any]:
     from safety.baselines import fit_baselines
     from safety.detector import FailureDetector, FDTrainConfig
     from safety.fd_data import ALL_RUNWAYS, FDDataConfig, SplitSpec, build_fd_data
+    from safety.fd_fit import calibrate_fd, train_fd
     from tools.bench.common import RESULTS, report, trained_controller
-    from tools.fd_run import calibrate_fd, evaluate_fd, train_fd
+    from tools.stages.detector import evaluate_fd
 
     model = trained_controller()
     root = RESULTS / "fd"

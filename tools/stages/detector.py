@@ -1,12 +1,24 @@
-"""Stage `detector`: failure-detector data from the tubes, the detector, its conformal threshold, Table I, baselines."""
+"""Stage `detector`: failure-detector data from the tubes, the detector, its conformal threshold, Table I,
+baselines. ``evaluate_fd`` is also `workbench fd eval`: Table I, the qhat-alpha curve, the ROC (all test
+images and the runways never seen in training), galleries of detected failures and of misses near
+the tube boundary, and label maps over (px, theta) of the NRT against the detector and the baselines."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from safety.fd_data import FDDataConfig, SplitSpec
+from airsim.errors import InputError
+from safety.baselines import score_rows
+from safety.conformal import DEFAULT_ALPHA
+from safety.detector import FailureDetector
+from safety.fd_data import FDData, FDDataConfig, SplitSpec
+from safety.fd_eval import calibrated_comparison, table_one
+from safety.fd_fit import Scores, score_data
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
 
@@ -22,7 +34,7 @@ class DetectorStageConfig(BaseModel):
     extra_tubes: tuple[str, ...] = Field(
         (), description="tube folders of other runways (the tube stage gives one runway's)"
     )
-    alpha: float = Field(0.05, gt=0, lt=1)
+    alpha: float = Field(DEFAULT_ALPHA, gt=0, lt=1)
     epochs: int = Field(8, ge=1)
     seed: int = 0
     ensemble: bool = Field(True, description="fit the 5-controller ensemble baseline")
@@ -40,7 +52,7 @@ def run_detector(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
     from safety.baselines import fit_baselines
     from safety.detector import FDTrainConfig
     from safety.fd_data import build_fd_data
-    from tools.fd_run import calibrate_fd, evaluate_fd, train_fd
+    from safety.fd_fit import calibrate_fd, train_fd
 
     tubes = [str(ctx.artifact("tube", "tube")), *cfg.extra_tubes]
     data_cfg = FDDataConfig(train=cfg.train, calib=cfg.calib, test=cfg.test, seed=cfg.seed)
@@ -86,6 +98,251 @@ def run_detector(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
         f"n = {th.n}, k = {th.k}, qhat = {th.qhat:.4f}, alpha = {th.alpha:g})."
     )
     return res
+
+
+def _train_runways(d: FDData) -> set[str]:
+    return set(d.manifest["config"]["train"]["runways"])
+
+
+def evaluate_fd(
+    detector: str | Path,
+    data: str | Path,
+    out: str | Path,
+    alpha: float = DEFAULT_ALPHA,
+    *,
+    controller: str | Path | None = None,
+    baselines: dict[str, Any] | None = None,
+    label_map: tuple[str, str] | None = None,
+    label_map_cells: int = 25,
+    seed: int = 0,
+) -> StageResult:
+    """Table I, figures and (with ``controller``) the baselines of a detector on an FD dataset, into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    det = FailureDetector.load(detector)
+    d = FDData(data)
+    te = d.split("test")
+    t0 = time.perf_counter()
+    sc = score_data(det, d)
+    score_s = time.perf_counter() - t0
+    t1 = table_one(sc.test, te.labels, te.groups(), sc.calib_failures, alpha, seed=seed)
+    res = StageResult()
+    s = t1.summary
+    res.metrics.update(
+        alpha=alpha,
+        calibration_n=s["calibration_n"],
+        calibration_k=s["calibration_k"],
+        qhat=round(s["qhat"], 4),
+        test_images=s["test_images"],
+        test_failures=s["test_failures"],
+        recall_nocp=round(s["recall_nocp"], 4),
+        recall_offline_cp=round(s["recall_offline"], 4),
+        false_alarm_offline_cp=round(s["false_alarm_offline"], 4),
+        auroc=round(s["auroc"], 4),
+        aupr=round(s["aupr"], 4),
+        score_ms_per_image=round(1e3 * score_s / max(len(sc.test) + len(sc.calib_failures), 1), 3),
+    )
+    for k in ("split_recall_mean", "split_recall_q05", "split_recall_q95", "beta_q05", "beta_q95"):
+        if k in s:
+            res.metrics[k] = round(s[k], 4)
+    res.tables.append(
+        (
+            f"Table I: recall and accuracy at the held-out time of day (alpha = {alpha:g}; offline qhat = "
+            f"{s['qhat']:.4f} from n = {s['calibration_n']} calibration failures, k = {s['calibration_k']}; "
+            "online: half of each group's failures recalibrate, the rest are scored)",
+            list(t1.COLUMNS),
+            t1.table(),
+        )
+    )
+    if "split_recall_mean" in s:
+        res.tables.append(
+            (
+                f"recall over {s['split_repeats']} random calibration splits of the in-distribution failures "
+                f"(n_cal = {s['split_n_cal']}) against the Beta(k, n+1-k) reference, widened for the finite held-out set",
+                ["", "mean", "5%", "95%", "share below 1 - alpha"],
+                [
+                    [
+                        "measured",
+                        round(s["split_recall_mean"], 4),
+                        round(s["split_recall_q05"], 4),
+                        round(s["split_recall_q95"], 4),
+                        round(s["split_share_below_target"], 4),
+                    ],
+                    [
+                        "reference",
+                        round(s["beta_mean"], 4),
+                        round(s["beta_q05"], 4),
+                        round(s["beta_q95"], 4),
+                        round(s["reference_share_below_target"], 4),
+                    ],
+                ],
+            )
+        )
+    from tools.figures.detector import gallery_png, qhat_alpha_png, roc_png
+
+    fig = qhat_alpha_png(sc.calib_failures, out / "qhat_alpha.png", alpha)
+    res.figures.append(("qhat against alpha (paper Fig. 6 left)", str(fig)))
+    ds = te.dataset
+    unseen = sorted(set(ds.runways) - _train_runways(d))
+    curves = {"all test images": (sc.test, te.labels)}
+    if unseen:
+        rows = np.flatnonzero(np.isin(np.asarray(ds.runways)[ds.runway_index], unseen))
+        curves[f"unseen runways ({', '.join(unseen)})"] = (sc.test[rows], te.labels[rows])
+    fig = roc_png(curves, out / "roc.png", "ROC at the held-out time of day (paper Fig. 6 right)")
+    res.figures.append(("ROC on the test split (paper Fig. 6 right)", str(fig)))
+    flagged = sc.test >= t1.offline.threshold
+    fails = te.labels == 1
+    rng = np.random.default_rng(seed)
+    hit = rng.permutation(np.flatnonzero(fails & flagged))[:8]
+    miss = np.flatnonzero(fails & ~flagged)
+    miss = miss[np.argsort(-te.values[miss])][:8]  # V closest to 0 from below: at the tube boundary
+    for name, rows, title in (
+        ("detected.png", np.sort(hit), "failures the detector flags (paper Fig. 7)"),
+        ("missed.png", np.sort(miss), "failures it misses, nearest the tube boundary (paper Fig. 8)"),
+    ):
+        if len(rows):
+            b = ds[rows]
+            caps = [
+                f"{ds.runways[ds.runway_index[r]]} {ds.conditions[ds.condition_index[r]]}\n"
+                f"px {st[0]:.1f} th {st[2]:.0f} sigma {sc.test[r]:.2f} V {te.values[r]:.2f}"
+                for r, st in zip(rows, b.state, strict=True)
+            ]
+            fig = gallery_png(b.images, caps, out / name, title)
+            res.figures.append((title, str(fig)))
+    res.metrics["missed_failures"] = int((fails & ~flagged).sum())
+    if controller is not None:
+        _baselines(res, det, d, sc, controller, alpha, out, baselines or {}, label_map, label_map_cells)
+    return res
+
+
+def _baselines(
+    res: StageResult,
+    det: FailureDetector,
+    d: FDData,
+    sc: Scores,
+    controller: str | Path,
+    alpha: float,
+    out: Path,
+    opts: dict[str, Any],
+    label_map: tuple[str, str] | None,
+    cells: int,
+) -> None:
+    """Prediction error, ensemble variance and SCOD on the same data, at equal recall, and label maps."""
+    from airsim.taxinet import load
+    from safety.prediction_error import steering_error
+
+    ctrl = load(controller)
+    ca, te = d.split("calib"), d.split("test")
+    cal_rows = np.flatnonzero(ca.labels == 1)
+
+    te_rows = np.arange(len(te.dataset))
+    est_cal = score_rows(ctrl.estimate, ca.dataset, cal_rows)  # (n, 2) estimates, batch by batch
+    est_te = score_rows(ctrl.estimate, te.dataset, te_rows)
+    named: dict[str, tuple[np.ndarray, np.ndarray]] = {
+        "NRT-trained detector (ours)": (sc.calib_failures, sc.test)
+    }
+    named["prediction error (oracle: needs the true state)"] = (
+        steering_error(est_cal, ca.dataset.state[cal_rows]),
+        steering_error(est_te, te.dataset.state),
+    )
+    ens = opts.get("ensemble")
+    if ens is not None:
+        named["ensemble variance (5 controllers)"] = (
+            score_rows(ens.variance, ca.dataset, cal_rows),
+            score_rows(ens.variance, te.dataset, te_rows),
+        )
+    scod = opts.get("scod")
+    if scod is not None:
+        named["SCOD"] = (
+            score_rows(scod.score_images, ca.dataset, cal_rows),
+            score_rows(scod.score_images, te.dataset, te_rows),
+        )
+    rows = calibrated_comparison(named, te.labels, alpha)
+    res.tables.append(
+        (
+            f"detectors at equal recall: each score conformally calibrated on the same {len(cal_rows)} "
+            f"calibration failures (alpha = {alpha:g}), then scored on the test split",
+            ["detector", "threshold", "recall", "false alarm", "accuracy", "AUROC", "AUPR"],
+            [
+                [
+                    r["detector"],
+                    round(r.get("threshold", float("nan")), 4),
+                    round(r.get("recall", float("nan")), 4),
+                    round(r.get("false_alarm", float("nan")), 4),
+                    round(r.get("accuracy", float("nan")), 4),
+                    round(r.get("auroc", float("nan")), 4),
+                    round(r.get("aupr", float("nan")), 4),
+                ]
+                for r in rows
+            ],
+        )
+    )
+    for r in rows:
+        key = r["detector"].split(" (")[0].replace(" ", "_")
+        if "false_alarm" in r:
+            res.metrics[f"false_alarm_at_equal_recall[{key}]"] = round(r["false_alarm"], 4)
+            res.metrics[f"auroc[{key}]"] = round(r["auroc"], 4)
+    if label_map is not None:
+        thresholds = {r["detector"]: r.get("threshold") for r in rows}
+        fig = _label_maps(det, d, ctrl, label_map, cells, out / "label_maps.png", opts, thresholds)
+        res.figures.append(("label maps over (px, theta) at py = 110 m (paper Fig. 9)", str(fig)))
+
+
+def _label_maps(
+    det: FailureDetector,
+    d: FDData,
+    ctrl: Any,
+    where: tuple[str, str],
+    cells: int,
+    out: Path,
+    opts: dict[str, Any],
+    thresholds: dict[str, Any],
+) -> Path:
+    """Render a (px, theta) grid at py = 110 m and draw every labelling of it."""
+    from airsim import Sensor
+    from reachability.tube import Tube
+    from safety.prediction_error import steering_error
+    from tools.figures.detector import label_maps_png
+
+    runway, cond = where
+    if runway not in d.manifest["tubes"]:
+        raise InputError(
+            f"`label_map` runway must have a tube in the data ({', '.join(d.manifest['tubes'])}); got {runway}."
+        )
+    tube = Tube.load(d.manifest["tubes"][runway]["path"])
+    X = tube.domain.domain_half_width_m
+    t0, t1 = tube.domain.theta_range_deg
+    px, th = np.linspace(-X, X, cells), np.linspace(t0, t1, cells)
+    T, P = np.meshgrid(th, px, indexing="ij")  # (cells_theta, cells_px)
+    states = np.stack([P.ravel(), np.full(P.size, 110.0), T.ravel()], axis=1)
+    res = tuple(d.manifest["config"]["resolution"])
+    sensor = Sensor(runway, resolution=res)  # type: ignore[arg-type]
+    try:
+        images = sensor.render_batch(states, cond)
+    finally:
+        sensor.close()
+    shape = T.shape
+    maps: dict[str, np.ndarray] = {"NRT (tube membership)": tube.contains(states, cond).reshape(shape)}
+    sigma = det.score(images)
+    maps["detector, no CP (sigma >= 0.5)"] = (sigma >= 0.5).reshape(shape)
+    maps[f"detector, offline CP (sigma >= {det.threshold:.2f})"] = (sigma >= det.threshold).reshape(shape)
+    err = steering_error(ctrl.estimate(images), states)
+    for tau in opts.get("error_thresholds", (0.3, 0.45, 0.6)):
+        maps[f"prediction error > {tau:g}"] = (err > tau).reshape(shape)
+    if opts.get("ensemble") is not None:
+        var = opts["ensemble"].variance(images)
+        for tau in opts.get("variance_thresholds", (0.25, 0.32)):
+            maps[f"ensemble variance > {tau:g}"] = (var > tau).reshape(shape)
+    th_scod = thresholds.get("SCOD")
+    if opts.get("scod") is not None and th_scod is not None:
+        maps["SCOD (calibrated)"] = (opts["scod"].score_images(images) >= th_scod).reshape(shape)
+    return label_maps_png(
+        maps,
+        (-X, X, t0, t1),
+        out,
+        f"{runway} {cond}: images labelled as leading to failure, py = 110 m",
+        half_width_m=tube.domain.half_width_m,
+    )
 
 
 STAGE = Stage("detector", DetectorStageConfig, ("tube", "controller"), run_detector)

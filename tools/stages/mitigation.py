@@ -1,11 +1,26 @@
-"""Stage `mitigation`: the safety pipeline (detector + fallback) against the VBC: tubes, rollouts, control rate."""
+"""Stage `mitigation` (also `workbench safety eval`): the safety pipeline (detector + fallback) against the VBC.
+
+* The pipeline's tube (GPS fallback): the VBC's policy samples with ``u`` replaced by the
+  fallback's on the images the detector flags, trained with the same NRT machinery and
+  verified by vision-in-the-loop rollouts of the pipeline (paper Fig. 10e-f).
+* Rollouts of the VBC and of both pipelines from the same starts: failure rates, and paths
+  from above, the speed pipeline's coloured by speed (Fig. 10g-h).
+* The control rate of the VBC alone and of the pipeline, timed side by side (paper: 33 vs 25 Hz).
+"""
 
 from __future__ import annotations
 
+import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from reachability.sets import starts_between
+from safety.fallback import GPSFallback, fallback
+from tools.figures.trajectories import top_view_png
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
 
@@ -26,8 +41,6 @@ class MitigationStageConfig(BaseModel):
 
 def run_mitigation(cfg: MitigationStageConfig, ctx: Context) -> StageResult:
     """The pipeline's tube with the GPS fallback, rollouts with both fallbacks, the control rate."""
-    from tools.safety_run import evaluate_pipeline
-
     res = evaluate_pipeline(
         ctx.artifact("controller", "model"),
         ctx.artifact("detector", "detector"),
@@ -44,6 +57,212 @@ def run_mitigation(cfg: MitigationStageConfig, ctx: Context) -> StageResult:
     )
     res.figures = [(t, str(Path(f).relative_to(ctx.run_dir))) for t, f in res.figures]
     res.artifacts["pipeline_tube"] = str((ctx.stage_dir / "pipeline_tube").relative_to(ctx.run_dir))
+    return res
+
+
+def control_rate(
+    controller: Any, detector: Any, runway: str, condition: str, frames: int = 150, repeats: int = 3
+) -> dict[str, float]:
+    """Closed-loop steps per second of one aircraft (render + decide) for the VBC and the pipeline, interleaved."""
+    import torch
+
+    from airsim import Sensor, rollout
+    from safety.pipeline import SafetyPipeline
+
+    pipe = SafetyPipeline(controller, detector, fallback("gps"))
+    start = np.array([[1.0, 110.0, 2.0]])
+    horizon = frames * 0.1
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    sensor = Sensor(runway)
+    hz: dict[str, list[float]] = {"vbc": [], "pipeline": []}
+    try:
+        rollout.run(controller, runway, condition, start, horizon=0.5, sensor=sensor)  # warm up
+        for r in range(repeats):
+            order = (("vbc", controller), ("pipeline", pipe))
+            for name, pol in order if r % 2 == 0 else order[::-1]:
+                t0 = time.perf_counter()
+                traj = rollout.run(pol, runway, condition, start, horizon=horizon, sensor=sensor)
+                steps = int(traj.alive[0, :-1].sum())
+                hz[name].append(steps / (time.perf_counter() - t0))
+    finally:
+        sensor.close()
+        torch.set_num_threads(before)
+    vbc, pipeline = float(np.median(hz["vbc"])), float(np.median(hz["pipeline"]))
+    return {"vbc_hz": vbc, "pipeline_hz": pipeline, "ratio": pipeline / vbc}
+
+
+def evaluate_pipeline(
+    controller: str | Path,
+    detector: str | Path,
+    vbc_tube: str | Path,
+    samples_dir: str | Path,
+    out: str | Path,
+    *,
+    conditions: Sequence[str] | None = None,
+    iterations: int | None = None,
+    hidden: int | None = None,
+    lr: float | None = None,
+    verify_n: int = 40,
+    rollouts_n: int = 40,
+    seed: int = 0,
+    rate_frames: int = 150,
+) -> StageResult:
+    """Tubes, rollouts, figures and the control rate of the pipeline against the VBC; files go into ``out``.
+
+    ``samples_dir`` is a policy-samples folder of the VBC (``OUT/samples`` beside ``OUT/images``,
+    as ``workbench policy sample`` writes it); ``vbc_tube`` the VBC's tube of those samples. The
+    pipeline's NRT is trained as the VBC's was (its card), but for the ``iterations``, ``hidden``
+    and ``lr`` given, so that the two tubes differ by the policy only.
+    """
+
+    from airsim import rollout
+    from airsim.datasets import Dataset
+    from airsim.taxinet import load
+    from reachability import PolicySamples, Tube, train, verify
+    from reachability.deepreach import config_of
+    from safety.detector import FailureDetector
+    from safety.pipeline import SafetyPipeline, pipeline_samples
+    from tools.figures import slices_png
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    ctrl = load(controller)
+    det = FailureDetector.load(detector)
+    base = Tube.load(vbc_tube)
+    sdir = Path(samples_dir)
+    samples = PolicySamples.load(sdir / "samples" if (sdir / "samples").is_dir() else sdir)
+    images = Dataset(sdir / "images" if (sdir / "images").is_dir() else Path(samples.config["images"]))
+    conds = list(conditions or samples.condition_names)
+    runway = samples.domain.runway
+    res = StageResult()
+
+    # the pipeline's tube (GPS fallback), by the same machinery as the VBC's
+    psamples = pipeline_samples(samples, images, det, GPSFallback(seed=seed))
+    psamples.save(out / "pipeline_samples")
+    t0 = time.perf_counter()
+    cfg = config_of(base, seed=seed, hidden=hidden, iterations=iterations, lr=lr)
+    ptube = train(psamples, cfg, out=out / "pipeline_tube", resume=True, stale="restart")
+    train_s = time.perf_counter() - t0
+    gps = SafetyPipeline(ctrl, det, fallback("gps", seed))
+    ver = verify(ptube, gps, conditions=conds, n=verify_n, seed=seed)
+    flagged = psamples.config.get("n_flagged", 0)
+    res.metrics.update(
+        pipeline_tube_train_seconds=round(train_s, 1),
+        samples_flagged=int(flagged),
+        samples=len(psamples),
+        threshold=round(det.threshold, 4),
+    )
+    rows = []
+    for c in conds:
+        vb, vp = base.volume_safe_start(c), ptube.volume_safe_start(c)
+        chk = ver.checks[c]
+        sel = psamples.condition_index == psamples.condition_names.index(c)
+        rows.append(
+            [
+                c,
+                round(100 * base.volume(c), 2),
+                round(100 * ptube.volume(c), 2),
+                round(100 * vb, 2),
+                round(100 * vp, 2),
+                round(100 * (vp - vb) / vb, 1) if vb > 0 else float("nan"),
+                round(float((psamples.u[sel] != samples.u[sel]).mean()), 3),
+                chk.n,
+                chk.false_safe,
+                round(chk.false_safe_upper, 4),
+            ]
+        )
+        res.metrics[f"vbc_tube_volume_pct[{c}]"] = round(100 * base.volume(c), 2)
+        res.metrics[f"pipeline_tube_volume_pct[{c}]"] = round(100 * ptube.volume(c), 2)
+    res.tables.append(
+        (
+            "tube of the VBC against the tube of the pipeline with the GPS fallback (volumes in % of the "
+            "domain and of the safe starts |px| < B; the pipeline tube verified by rollouts of the pipeline)",
+            [
+                "condition",
+                "VBC volume",
+                "pipeline volume",
+                "VBC (safe starts)",
+                "pipeline (safe starts)",
+                "change %",
+                "grid nodes on fallback",
+                "rollouts",
+                "false-safe",
+                "upper 95%",
+            ],
+            rows,
+        )
+    )
+    fig = slices_png({"VBC": base, "pipeline (GPS fallback)": ptube}, conds, out / "pipeline_slices.png")
+    res.figures.append(
+        ("slices at py = 110 m: the VBC's tube above, the pipeline's below (paper Fig. 10e-f)", str(fig))
+    )
+
+    # rollouts from the same starts: the VBC, the GPS pipeline, the speed pipeline
+    B = base.domain.half_width_m
+    rng = np.random.default_rng(seed + 1)
+    starts = rng.uniform([-B, 100.0, -30.0], [B, 250.0, 30.0], size=(rollouts_n, 3))
+    policies: dict[str, Any] = {
+        "VBC": ctrl,
+        "pipeline, GPS fallback": gps,
+        "pipeline, speed fallback": SafetyPipeline(ctrl, det, fallback("speed")),
+    }
+    roll_rows = []
+    for c in conds:
+        row: list[Any] = [c, rollouts_n]
+        for name, pol in policies.items():
+            traj = rollout.run(pol, runway, c, starts, horizon=base.domain.horizon_s)
+            row.append(int(traj.failed.sum()))
+            res.metrics[f"failures[{name}][{c}]"] = int(traj.failed.sum())
+            if traj.flags is not None and name.endswith("speed fallback"):
+                row.append(round(float(traj.flags[traj.alive].mean()), 3))
+        roll_rows.append(row)
+    res.tables.append(
+        (
+            "closed-loop failures from the same uniform starts (vision in the loop)",
+            [
+                "condition",
+                "starts",
+                "VBC",
+                "pipeline (GPS)",
+                "pipeline (speed)",
+                "frames flagged (speed run)",
+            ],
+            roll_rows,
+        )
+    )
+    # paths from starts the pipeline saves (inside the VBC tube, outside the pipeline's)
+    show = conds[-1]
+    x0 = starts_between(ptube, base, show, 4, seed)
+    if len(x0):
+        for name, pol, color in (
+            ("vbc", ctrl, "outcome"),
+            ("pipeline_gps", gps, "outcome"),
+            ("pipeline_speed", policies["pipeline, speed fallback"], "speed"),
+        ):
+            traj = rollout.run(pol, runway, show, x0, horizon=base.domain.horizon_s)
+            traj.save(out / f"paths_{name}")
+            fig = top_view_png(traj, out / f"paths_{name}.png", color_by=color)
+            res.figures.append(
+                (f"{show}: {name.replace('_', ' ')} from starts in the VBC tube only (Fig. 10g-h)", str(fig))
+            )
+    else:
+        res.notes.append(
+            f"No start at py = 110 m lies in the VBC tube and outside the pipeline tube at {show}."
+        )
+    rate = control_rate(ctrl, det, runway, conds[0], frames=rate_frames)
+    res.metrics.update(
+        vbc_hz=round(rate["vbc_hz"], 1),
+        pipeline_hz=round(rate["pipeline_hz"], 1),
+        rate_ratio=round(rate["ratio"], 3),
+    )
+    res.tables.append(
+        (
+            "control rate, one aircraft, render + decide per step, one torch thread (paper: 33 Hz VBC, 25 Hz pipeline)",
+            ["", "VBC", "pipeline", "ratio"],
+            [["steps/s", round(rate["vbc_hz"], 1), round(rate["pipeline_hz"], 1), round(rate["ratio"], 3)]],
+        )
+    )
     return res
 
 

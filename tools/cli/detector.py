@@ -13,6 +13,7 @@ fd_app = typer.Typer(
     no_args_is_help=True, help="Failure detector: data from tubes, training, conformal calibration."
 )
 app.add_typer(fd_app, name="fd")
+app.add_typer(fd_app, name="detector", help="The same commands as `fd` (the detector stage's noun).")
 
 
 def _split(text: str | None, default: object) -> object:
@@ -90,7 +91,7 @@ def fd_train(
 ) -> None:
     """Train the compact CNN detector on the train split (cross-entropy, Adam)."""
     from safety.detector import FDTrainConfig
-    from tools.fd_run import train_fd
+    from safety.fd_fit import train_fd
 
     path, det = train_fd(data, out, FDTrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed))
     m = det.card["training"]
@@ -106,12 +107,17 @@ def fd_calibrate(
     data: Path = typer.Option(
         ..., "--data", help="folder written by `workbench fd dataset` (its calib split)"
     ),
-    alpha: float = typer.Option(0.05, "--alpha", help="target miss rate: recall >= 1 - alpha"),
+    alpha: float = typer.Option(
+        None,
+        "--alpha",
+        help="target miss rate: recall >= 1 - alpha (default: safety.conformal.DEFAULT_ALPHA)",
+    ),
 ) -> None:
     """Set the conformal threshold from the calibration failures; refuse when they are too few for alpha."""
-    from tools.fd_run import calibrate_fd
+    from safety.conformal import DEFAULT_ALPHA
+    from safety.fd_fit import calibrate_fd
 
-    path, th = calibrate_fd(detector, data, alpha)
+    path, th = calibrate_fd(detector, data, DEFAULT_ALPHA if alpha is None else alpha)
     console.print(
         f"alpha {th.alpha:g}: n = {th.n} failures, k = {th.k}, qhat = {th.qhat:.4f}, "
         f"flag when sigma >= {th.threshold:.4f}: {path.with_suffix('.json')}"
@@ -137,8 +143,9 @@ def fd_eval(
 
     from airsim.outputs import claim_output
     from safety.baselines import fit_baselines
+    from safety.conformal import DEFAULT_ALPHA as ALPHA
     from safety.detector import FailureDetector
-    from tools.fd_run import ALPHA, evaluate_fd
+    from tools.stages.detector import evaluate_fd
 
     claim_output(out, "report", allowed=REPORT_FILES)
     det = FailureDetector.load(detector)

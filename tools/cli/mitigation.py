@@ -12,6 +12,9 @@ safety_app = typer.Typer(
     no_args_is_help=True, help="The safety pipeline: detector + fallback against the VBC."
 )
 app.add_typer(safety_app, name="safety")
+app.add_typer(
+    safety_app, name="mitigation", help="The same commands as `safety` (the mitigation stage's noun)."
+)
 
 
 @safety_app.command("eval")
@@ -37,7 +40,7 @@ def safety_eval(
 ) -> None:
     """Tube of the pipeline (GPS fallback) against the VBC's, rollouts with both fallbacks, control rates."""
     from airsim.outputs import claim_output
-    from tools.safety_run import evaluate_pipeline
+    from tools.stages.mitigation import evaluate_pipeline
 
     claim_output(out, "report", allowed=(*REPORT_FILES, "pipeline_samples", "pipeline_tube", "paths_*"))
     res = evaluate_pipeline(
