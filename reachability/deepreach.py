@@ -139,6 +139,13 @@ class TrainConfig:
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise InputError(f"`device` must be 'cpu' or 'cuda[:i]'; got {self.device!r}.")
 
+    @classmethod
+    def preset(cls, name: str = "cpu", **changes: Any) -> TrainConfig:
+        """The named scale ``name`` (``PRESETS``) with ``changes`` on top (a change of None keeps the preset's)."""
+        if name not in PRESETS:
+            raise InputError(f"`preset` must be one of {', '.join(PRESETS)}; got {name!r}.")
+        return cls(**{**PRESETS[name], **{k: v for k, v in changes.items() if v is not None}})
+
     @property
     def beyond(self) -> tuple[float, float, float]:
         """How far collocation states reach past the domain: (px m, py m, theta deg)."""
@@ -160,6 +167,14 @@ class TrainConfig:
         """Cosine decay from ``lr`` to ``lr_final_fraction * lr`` over the iterations."""
         c = 0.5 * (1 + np.cos(np.pi * min(step / max(self.iterations - 1, 1), 1.0)))
         return float(self.lr * (self.lr_final_fraction + (1 - self.lr_final_fraction) * c))
+
+
+# Named scales of the NRT; every other field keeps TrainConfig's default.
+PRESETS: dict[str, dict[str, Any]] = {
+    "fast": {"hidden": 128, "iterations": 1000, "lr": 1e-3},  # the quickstart's: ~1 min on 2 cores
+    "cpu": {},  # TrainConfig's defaults: 3 x 256, 2,000 steps, lr 3e-4; ~5 min on 2 cores
+    "paper": {"hidden": 512, "iterations": 100_000, "points": 65536, "supervise_points": 65536, "lr": 2e-5},
+}
 
 
 def resolve_device(device: str) -> torch.device:

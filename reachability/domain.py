@@ -19,6 +19,7 @@ from airsim.environment import PARAMETERS, ConditionError
 from airsim.errors import InputError
 
 HORIZON_S = 10.0  # T of the paper
+SLICE_PY_M = 110.0  # down-track position [m] of the paper's (px, theta) slices, and of ours
 PY_RANGE_M = (100.0, 300.0)  # down-track range: starts in [100, 250] travel <= v T = 50 m in T
 THETA_RANGE_DEG = (-30.0, 30.0)
 _MATCH_TOL = 1e-4  # a parameter vector names a table row when it is this close to it

@@ -20,7 +20,7 @@ import numpy as np
 
 import airsim
 from airsim.errors import InputError
-from reachability.domain import ConditionTable, Domain
+from reachability.domain import SLICE_PY_M, ConditionTable, Domain
 
 Condition = str | airsim.Condition | Sequence[float] | np.ndarray  # a name, a point d, or its parameters
 VOLUME_CELLS = (120, 8, 120)  # (px, py, theta) cells of the midpoint sums (0.25 m x 25 m x 0.5 deg on KMWH)
@@ -58,7 +58,7 @@ class ReachableSet(ABC):
         return self.value(states, condition) <= 0.0
 
     def slice(
-        self, condition: Condition, py: float = 110.0, n_px: int = 121, n_theta: int = 121
+        self, condition: Condition, py: float = SLICE_PY_M, n_px: int = 121, n_theta: int = 121
     ) -> tuple[np.ndarray, tuple[float, float, float, float]]:
         """``V`` over the (px, theta) plane at down-track ``py`` [m].
 
@@ -153,7 +153,7 @@ class LevelSet(ReachableSet):
 
 
 def inside_one_outside_other(
-    s: ReachableSet, inside: Condition, outside: Condition, py: float = 110.0
+    s: ReachableSet, inside: Condition, outside: Condition, py: float = SLICE_PY_M
 ) -> np.ndarray | None:
     """A state at ``py`` in the tube of ``inside`` but not of ``outside``, nearest the centre; None if none."""
     v_in, ext = s.slice(inside, py=py)
@@ -171,7 +171,7 @@ def inside_one_outside_other(
 
 
 def starts_between(
-    inner: ReachableSet, outer: ReachableSet, condition: Condition, n: int, seed: int, py: float = 110.0
+    inner: ReachableSet, outer: ReachableSet, condition: Condition, n: int, seed: int, py: float = SLICE_PY_M
 ) -> np.ndarray:
     """Up to ``n`` safe starts (|px| < B) at ``py`` inside ``outer``'s tube and outside ``inner``'s (N, 3).
 

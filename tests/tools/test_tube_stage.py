@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
+
+from airsim.errors import InputError
 from airsim.taxinet import TrueStateController
 from reachability import flow_brt, sample_state_policy
 from tools.stages.tube import TubeStageConfig, _calibrated
@@ -30,16 +33,21 @@ def test_calibration_grows_an_optimistic_tube_until_fresh_rollouts_hold() -> Non
     assert "120 fresh ones verify {V > level}" in title and len(columns) == len(row)
 
 
-def test_stage_and_cli_nrt_defaults_are_the_library_defaults() -> None:
-    import inspect
-
+def test_the_stage_and_the_cli_train_the_librarys_presets_with_what_they_set() -> None:
     from reachability import TrainConfig
-    from tools.cli.reach import reach_train
+    from reachability.deepreach import PRESETS
+    from tools.stages.tube import nrt_config
 
-    lib, stage = TrainConfig(), TubeStageConfig()
-    for name in ("hidden", "layers", "iterations", "points", "supervise_points", "lr", "seed"):
-        assert getattr(stage, name) == getattr(lib, name), name
-        assert inspect.signature(reach_train).parameters[name].default.default == getattr(lib, name), name
+    assert nrt_config(TubeStageConfig()) == TrainConfig()  # the default preset is the library's defaults
+    assert nrt_config(TubeStageConfig(preset="fast")) == TrainConfig(hidden=128, iterations=1000, lr=1e-3)
+    assert nrt_config(TubeStageConfig(preset="fast", lr=5e-4, seed=2)) == TrainConfig(
+        hidden=128, iterations=1000, lr=5e-4, seed=2
+    )
+    for name, fields in PRESETS.items():
+        cfg = TrainConfig.preset(name)
+        assert all(getattr(cfg, k) == v for k, v in fields.items())
+    with pytest.raises(InputError, match="`preset` must be one of fast, cpu, paper; got 'huge'"):
+        TrainConfig.preset("huge")
 
 
 def test_later_tubes_are_trained_as_the_tube_was_but_for_what_is_given() -> None:

@@ -62,16 +62,15 @@ def reach_train(
         ..., "--samples", help="policy samples folder (workbench policy sample .../samples)"
     ),
     out: Path = typer.Option(..., "--out", help="tube folder (model.pt, card.json, checkpoints/)"),
-    hidden: int = typer.Option(
-        256, "--hidden", help="units per layer (paper: 512; GPU; fast: 128 at --lr 1e-3)"
-    ),
-    layers: int = typer.Option(3, "--layers"),
-    iterations: int = typer.Option(2000, "--iterations"),
-    points: int = typer.Option(8192, "--points", help="collocation points per step"),
+    preset: str = typer.Option("cpu", "--preset", help="fast | cpu | paper: a named NRT scale (README)"),
+    hidden: int = typer.Option(None, "--hidden", help="units per layer (default: the preset's)"),
+    layers: int = typer.Option(None, "--layers", help="hidden layers (default: the preset's)"),
+    iterations: int = typer.Option(None, "--iterations", help="Adam steps (default: the preset's)"),
+    points: int = typer.Option(None, "--points", help="collocation points per step (default: the preset's)"),
     supervise_points: int = typer.Option(
-        8192, "--supervise", help="rollout-supervised points per step (0: HJB-VI residual only)"
+        None, "--supervise", help="rollout-supervised points per step (0: HJB-VI residual only)"
     ),
-    lr: float = typer.Option(3e-4, "--lr", help="Adam learning rate (1e-3 diverges at --hidden 256)"),
+    lr: float = typer.Option(None, "--lr", help="Adam learning rate (default: the preset's)"),
     seed: int = typer.Option(0, "--seed"),
     device: str = typer.Option("cpu", "--device", help="cpu | cuda"),
     resume: bool = typer.Option(True, "--resume/--fresh", help="continue from the last checkpoint in --out"),
@@ -81,7 +80,8 @@ def reach_train(
     from reachability import PolicySamples, TrainConfig, train
 
     claim_output(out, "tube", allowed=("checkpoints", "*.tmp"))
-    cfg = TrainConfig(
+    cfg = TrainConfig.preset(
+        preset,
         hidden=hidden,
         layers=layers,
         iterations=iterations,
@@ -102,7 +102,9 @@ def reach_train(
 @reach_app.command("slice")
 def reach_slice(
     tube: Path = typer.Argument(..., help="tube folder"),
-    py: float = typer.Option(110.0, "--py", help="down-track position of the slice [m]"),
+    py: float = typer.Option(
+        None, "--py", help="down-track position of the slice [m] (default: 110, the paper's)"
+    ),
     condition: str = typer.Option(None, "--condition", help="a condition of the tube (default: all)"),
     png: Path = typer.Option(..., "--png"),
 ) -> None:
@@ -112,7 +114,9 @@ def reach_slice(
 
     t = Tube.load(tube)
     conds = [condition] if condition else list(t.table.names)
-    console.print(f"slice: {slices_png({'NRT': t}, conds, png, py=py)}")
+    from reachability.domain import SLICE_PY_M
+
+    console.print(f"slice: {slices_png({'NRT': t}, conds, png, py=SLICE_PY_M if py is None else py)}")
 
 
 @reach_app.command("volume")

@@ -8,10 +8,13 @@ from typing import Any
 
 import numpy as np
 
+from reachability.domain import SLICE_PY_M
 from tools.figures.common import _plt, _save
 
 
-def slices_png(sets: dict[str, Any], conditions: Sequence[str], out: str | Path, py: float = 110.0) -> Path:
+def slices_png(
+    sets: dict[str, Any], conditions: Sequence[str], out: str | Path, py: float = SLICE_PY_M
+) -> Path:
     """V over (px, theta) at ``py`` for each condition (columns) and each set (rows: NRT, grid, ...); red = in the tube."""
     plt = _plt()
     fig, axes = plt.subplots(
@@ -54,13 +57,13 @@ def slices_png(sets: dict[str, Any], conditions: Sequence[str], out: str | Path,
     return _save(fig, out)
 
 
-def overlay_png(s: Any, base: str, over: str, out: str | Path, py: float = 110.0) -> Path:
+def overlay_png(s: Any, base: str, over: str, out: str | Path, py: float = SLICE_PY_M) -> Path:
     """Two conditions' tubes on one slice: ``over`` (e.g. night) drawn over ``base`` (e.g. morning)."""
     return overlays_png({f"{over} over {base}": [(base, s, base), (over, s, over)]}, out, py=py)
 
 
 def overlays_png(
-    panels: dict[str, Sequence[tuple[str, Any, str]]], out: str | Path, py: float = 110.0
+    panels: dict[str, Sequence[tuple[str, Any, str]]], out: str | Path, py: float = SLICE_PY_M
 ) -> Path:
     """Tubes overlaid on slices at ``py``: per panel (title -> [(label, tube, condition), ...]) the first
     layer in blue, the second in red, and so on; shaded inside, outlined at ``V = 0``."""

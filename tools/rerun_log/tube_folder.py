@@ -6,13 +6,15 @@ from pathlib import Path
 
 import numpy as np
 
+from reachability.domain import SLICE_PY_M
+
 TUBE_RRD = "tube.rrd"
 
 
 def tube_recording(
     tube_dir: str | Path,
     out: str | Path | None = None,
-    py: float = 110.0,
+    py: float = SLICE_PY_M,
     cells: tuple[int, int, int] = (61, 9, 61),
 ) -> Path:
     """Write ``<tube>/tube.rrd`` (or ``out``): V slices at ``py`` and the V = 0 surface over (px, py, theta)."""

@@ -13,6 +13,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from airsim.errors import InputError
+from reachability.domain import SLICE_PY_M
 from safety.baselines import score_rows
 from safety.conformal import DEFAULT_ALPHA
 from safety.detector import FailureDetector
@@ -42,7 +43,7 @@ class DetectorStageConfig(BaseModel):
     scod: bool = Field(True, description="fit the SCOD baseline on the controller's training images")
     scod_k: int = Field(20, ge=1)
     label_map: tuple[str, str] | None = Field(
-        None, description="(runway, condition) of the label maps at py = 110 m"
+        None, description="(runway, condition) of the label maps at py = SLICE_PY_M (110 m)"
     )
     workers: int = Field(2, ge=0)
 
@@ -285,7 +286,7 @@ def _baselines(
     if label_map is not None:
         thresholds = {r["detector"]: r.get("threshold") for r in rows}
         fig = _label_maps(det, d, ctrl, label_map, cells, out / "label_maps.png", opts, thresholds)
-        res.figures.append(("label maps over (px, theta) at py = 110 m (paper Fig. 9)", str(fig)))
+        res.figures.append((f"label maps over (px, theta) at py = {SLICE_PY_M:g} m (paper Fig. 9)", str(fig)))
 
 
 def _label_maps(
@@ -298,7 +299,7 @@ def _label_maps(
     opts: dict[str, Any],
     thresholds: dict[str, Any],
 ) -> Path:
-    """Render a (px, theta) grid at py = 110 m and draw every labelling of it."""
+    """Render a (px, theta) grid at py = SLICE_PY_M and draw every labelling of it."""
     from airsim import Sensor
     from reachability.tube import Tube
     from safety.prediction_error import steering_error
@@ -314,7 +315,7 @@ def _label_maps(
     t0, t1 = tube.domain.theta_range_deg
     px, th = np.linspace(-X, X, cells), np.linspace(t0, t1, cells)
     T, P = np.meshgrid(th, px, indexing="ij")  # (cells_theta, cells_px)
-    states = np.stack([P.ravel(), np.full(P.size, 110.0), T.ravel()], axis=1)
+    states = np.stack([P.ravel(), np.full(P.size, SLICE_PY_M), T.ravel()], axis=1)
     res = tuple(d.manifest["config"]["resolution"])
     sensor = Sensor(runway, resolution=res)  # type: ignore[arg-type]
     try:
@@ -340,7 +341,7 @@ def _label_maps(
         maps,
         (-X, X, t0, t1),
         out,
-        f"{runway} {cond}: images labelled as leading to failure, py = 110 m",
+        f"{runway} {cond}: images labelled as leading to failure, py = {SLICE_PY_M:g} m",
         half_width_m=tube.domain.half_width_m,
     )
 

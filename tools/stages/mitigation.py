@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from reachability.domain import SLICE_PY_M
 from reachability.sets import starts_between
 from safety.fallback import GPSFallback, fallback
 from tools.figures.trajectories import top_view_png
@@ -70,7 +71,7 @@ def control_rate(
     from safety.pipeline import SafetyPipeline
 
     pipe = SafetyPipeline(controller, detector, fallback("gps"))
-    start = np.array([[1.0, 110.0, 2.0]])
+    start = np.array([[1.0, SLICE_PY_M, 2.0]])
     horizon = frames * 0.1
     before = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -195,7 +196,10 @@ def evaluate_pipeline(
     )
     fig = slices_png({"VBC": base, "pipeline (GPS fallback)": ptube}, conds, out / "pipeline_slices.png")
     res.figures.append(
-        ("slices at py = 110 m: the VBC's tube above, the pipeline's below (paper Fig. 10e-f)", str(fig))
+        (
+            f"slices at py = {SLICE_PY_M:g} m: the VBC's tube above, the pipeline's below (paper Fig. 10e-f)",
+            str(fig),
+        )
     )
 
     # rollouts from the same starts: the VBC, the GPS pipeline, the speed pipeline
@@ -248,7 +252,7 @@ def evaluate_pipeline(
             )
     else:
         res.notes.append(
-            f"No start at py = 110 m lies in the VBC tube and outside the pipeline tube at {show}."
+            f"No start at py = {SLICE_PY_M:g} m lies in the VBC tube and outside the pipeline tube at {show}."
         )
     rate = control_rate(ctrl, det, runway, conds[0], frames=rate_frames)
     res.metrics.update(

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from reachability.domain import SLICE_PY_M
 from tools.figures.trajectories import top_view_png
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
@@ -157,10 +158,12 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
         ctx.stage_dir / "overlay.png",
     )
     res.figures.append(
-        ("the retrained tube over the original at py = 110 m (paper Fig. 11a, d)", _rel(fig, ctx))
+        (f"the retrained tube over the original at py = {SLICE_PY_M:g} m (paper Fig. 11a, d)", _rel(fig, ctx))
     )
     fig = slices_png({"original": old_tube, "retrained": new_tube}, conds, ctx.stage_dir / "slices.png")
-    res.figures.append(("slices at py = 110 m before (above) and after (below) retraining", _rel(fig, ctx)))
+    res.figures.append(
+        (f"slices at py = {SLICE_PY_M:g} m before (above) and after (below) retraining", _rel(fig, ctx))
+    )
     traj_rows = []
     rng = np.random.default_rng(cfg.seed + 7)
     for rw in (samples.domain.runway, cfg.test_runway):

@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from reachability.domain import SLICE_PY_M
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
 
 if TYPE_CHECKING:
-    from reachability import ReachableSet
+    from reachability import ReachableSet, TrainConfig
 
 
 class TubeStageConfig(BaseModel):
@@ -18,15 +19,18 @@ class TubeStageConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    # the library's defaults (``reachability.TrainConfig``; a test keeps them equal)
-    hidden: int = Field(256, ge=8, description="units per hidden layer (paper: 512)")
-    layers: int = Field(3, ge=1)
-    iterations: int = Field(2000, ge=1)
-    points: int = Field(8192, ge=64)
-    supervise_points: int = Field(
-        8192, ge=0, description="rollout-supervised points per step (0: HJB-VI residual only)"
+    # the NRT: a named scale of ``reachability.TrainConfig``, and any of its fields on top
+    preset: Literal["fast", "cpu", "paper"] = Field("cpu", description="reachability.deepreach.PRESETS")
+    hidden: int | None = Field(None, ge=8, description="units per hidden layer (default: the preset's)")
+    layers: int | None = Field(None, ge=1, description="hidden layers (default: the preset's)")
+    iterations: int | None = Field(None, ge=1, description="Adam steps (default: the preset's)")
+    points: int | None = Field(None, ge=64, description="collocation points per step (default: the preset's)")
+    supervise_points: int | None = Field(
+        None,
+        ge=0,
+        description="rollout-supervised points per step (0: HJB-VI residual only; default: the preset's)",
     )
-    lr: float = Field(3e-4, gt=0)
+    lr: float | None = Field(None, gt=0, description="Adam learning rate (default: the preset's)")
     seed: int = 0
     grid_shape: tuple[int, int, int] = Field(
         (121, 9, 121), description="grid reference nodes (px, py, theta)"
@@ -38,10 +42,18 @@ class TubeStageConfig(BaseModel):
         description="tube-safe rollouts per condition that choose the level delta, and as many fresh "
         "ones that verify {V > delta} (0: no calibration)",
     )
-    slice_py: float = 110.0
+    slice_py: float = Field(SLICE_PY_M, description="down-track position [m] of the slices")
     overlay: tuple[str, str] | None = Field(
         None, description="(base, over) conditions, e.g. morning-clear, night-clear"
     )
+
+
+def nrt_config(cfg: TubeStageConfig) -> TrainConfig:
+    """The stage's NRT: its preset with the fields it sets."""
+    from reachability import TrainConfig
+
+    fields = ("hidden", "layers", "iterations", "points", "supervise_points", "lr", "seed")
+    return TrainConfig.preset(cfg.preset, **{k: getattr(cfg, k) for k in fields})
 
 
 def run_tube(cfg: TubeStageConfig, ctx: Context) -> StageResult:
@@ -50,7 +62,7 @@ def run_tube(cfg: TubeStageConfig, ctx: Context) -> StageResult:
 
     from airsim import rollout
     from airsim.taxinet import load
-    from reachability import PolicySamples, TrainConfig, flow_brt, grid_brt, train, verify
+    from reachability import PolicySamples, flow_brt, grid_brt, train, verify
     from reachability.sets import inside_one_outside_other
     from tools.figures import fig4_png, overlay_png, slices_png
 
@@ -59,15 +71,7 @@ def run_tube(cfg: TubeStageConfig, ctx: Context) -> StageResult:
     t0 = time.perf_counter()
     tube = train(
         samples,
-        TrainConfig(
-            hidden=cfg.hidden,
-            layers=cfg.layers,
-            iterations=cfg.iterations,
-            points=cfg.points,
-            supervise_points=cfg.supervise_points,
-            lr=cfg.lr,
-            seed=cfg.seed,
-        ),
+        nrt_config(cfg),
         out=ctx.stage_dir / "nrt",
         resume=True,
         stale="restart",  # the stage reruns because its inputs changed: old checkpoints are not this tube
