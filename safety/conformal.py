@@ -71,8 +71,14 @@ def failures_needed(alpha: float) -> int:
     return n
 
 
-def calibrate(failure_scores: Sequence[float] | np.ndarray, alpha: float) -> Threshold:
-    """The conformal threshold from detector scores ``sigma`` (n,) of failure-only calibration images."""
+def calibrate(
+    failure_scores: Sequence[float] | np.ndarray, alpha: float, *, probabilities: bool = True
+) -> Threshold:
+    """The conformal threshold from detector scores ``sigma`` (n,) of failure-only calibration images.
+
+    ``probabilities=False`` accepts any real score where larger means more likely to fail (the
+    baselines' prediction error, ensemble variance, SCOD); otherwise scores outside [0, 1] warn.
+    """
     raw = np.asarray(failure_scores, np.float64)
     if raw.ndim > 1:
         log.warning(
@@ -80,7 +86,7 @@ def calibrate(failure_scores: Sequence[float] | np.ndarray, alpha: float) -> Thr
         )
     s = raw.ravel()
     a = _check_alpha(alpha)
-    outside = int(((s < 0) | (s > 1)).sum()) if np.isfinite(s).all() else 0
+    outside = int(((s < 0) | (s > 1)).sum()) if probabilities and np.isfinite(s).all() else 0
     if outside:
         log.warning(
             "%d of %d `failure_scores` lie outside [0, 1]: sigma is a probability; is this a logit?",

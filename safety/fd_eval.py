@@ -170,7 +170,7 @@ def calibrated_comparison(
     rows: list[dict[str, Any]] = []
     for name, (cal, test) in named_scores.items():
         try:
-            th = calibrate(cal, alpha)
+            th = calibrate(cal, alpha, probabilities=False)
         except TooFewFailures as err:
             rows.append({"detector": name, "note": str(err)})
             continue

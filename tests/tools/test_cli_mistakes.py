@@ -250,3 +250,44 @@ def test_a_read_only_output_folder_is_one_line(tmp_path: Path) -> None:
     ro.mkdir()
     ro.chmod(0o500)
     one_line(workbench(*RENDER, "--n", "2", "--out", str(ro / "ds")), "writable")
+
+
+def test_doubtful_input_warns_in_one_line_and_the_run_goes_on(tmp_path: Path) -> None:
+    far = tmp_path / "far.csv"
+    far.write_text("px,py,theta\n1e6,120,0\n0,120,0\n")
+    res = workbench(
+        "render", "--runway", "KMWH", "--runway", "KMWH", "--conditions", "morning-clear", "--states", str(far),
+        "--resolution", "48x27", "--workers", "0", "--out", str(tmp_path / "ds"),
+    )  # fmt: skip
+    assert res.returncode == 0 and "Traceback" not in res.stderr, res.stderr
+    assert "--runway KMWH is given twice" in res.stderr
+    assert "1 of 2 states lie far outside KMWH's domain" in res.stderr
+
+
+def test_calibration_warns_of_scores_that_are_no_probabilities(caplog: pytest.LogCaptureFixture) -> None:
+    import logging
+
+    from safety.conformal import calibrate
+
+    with caplog.at_level(logging.WARNING, logger="safety.conformal"):
+        calibrate(np.linspace(0.2, 0.9, 40).reshape(4, 10), 0.1)
+        calibrate(np.linspace(-3.0, 4.0, 40), 0.1)
+        calibrate(np.linspace(-3.0, 4.0, 40), 0.1, probabilities=False)  # a baseline's raw score: no warning
+    messages = [r.getMessage() for r in caplog.records]
+    assert len(messages) == 2
+    assert "shape (4, 10)" in messages[0] and "outside [0, 1]" in messages[1]
+
+
+def test_a_study_value_of_the_wrong_type_warns_that_it_is_converted(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    import logging
+
+    from tools.study import load_study
+
+    f = tmp_path / "s.toml"
+    f.write_text('name = "s"\n[render]\nruns = 1\n'.replace("runs = 1", 'seed = "3"'))
+    with caplog.at_level(logging.WARNING, logger="tools.study"):
+        study = load_study(f)
+    assert study.configs["render"].seed == 3  # type: ignore[attr-defined]
+    assert any("`seed` = '3' is of the wrong type" in r.getMessage() for r in caplog.records)
