@@ -152,6 +152,55 @@ def _speeds(speed_mps: float | np.ndarray, n: int) -> np.ndarray:
     return v
 
 
+Decider = Callable[[np.ndarray, Any, np.ndarray], Action]  # (states, images, speeds) -> Action
+
+
+def as_decider(policy: Any) -> tuple[Decider, bool]:
+    """The one protocol the loop calls, ``decide(states, images, speed_mps) -> Action``, for any policy;
+    and whether the policy sets speeds itself (so that speeds and flags are recorded).
+
+    A ``decide`` policy is used as it is; an ``act`` policy's (u, estimates) and a plain
+    callable's u become an ``Action`` that keeps the speed.
+    """
+    decide = getattr(policy, "decide", None)
+    if decide is not None:
+        return decide, True
+    act = getattr(policy, "act", None)
+    if act is not None:
+
+        def from_act(states: np.ndarray, images: Any, speed_mps: np.ndarray) -> Action:
+            u, e = act(states, images)
+            return Action(u=u, estimates=e)
+
+        return from_act, False
+
+    def from_call(states: np.ndarray, images: Any, speed_mps: np.ndarray) -> Action:
+        return Action(u=policy(states, images))
+
+    return from_call, False
+
+
+def _yaw_rates(u: Any, n: int) -> np.ndarray:
+    """A policy's yaw rates as (n,) float64; a wrong shape or a non-finite value is an error."""
+    out = np.asarray(u, np.float64).reshape(-1) if np.ndim(u) else np.full(n, float(u))
+    if out.shape != (n,) or not np.isfinite(out).all():
+        raise InputError(
+            f"`policy` must return {n} finite yaw rates; got shape {out.shape}, "
+            f"{int((~np.isfinite(out)).sum())} not finite."
+        )
+    return out
+
+
+def _checked_speeds(speed_mps: Any, n: int) -> np.ndarray:
+    """A policy's speeds as (n,) float64 >= 0; anything else is an error."""
+    v = np.asarray(speed_mps, np.float64)
+    if v.shape != (n,) or not (np.isfinite(v) & (v >= 0)).all():
+        raise InputError(
+            f"`policy` must return {n} finite speeds >= 0 [m/s]; got shape {v.shape}: {v.ravel()[:4].tolist()}..."
+        )
+    return v
+
+
 def run(
     policy: Policy,
     runway: str | RunwaySpec,
@@ -185,8 +234,7 @@ def run(
     v0 = _speeds(getattr(policy, "speed_mps", dynamics.SPEED_MPS) if speed_mps is None else speed_mps, n)
     v = v0.copy()  # (N,) current speed [m/s]
     needs_images = bool(getattr(policy, "needs_images", True))
-    act = getattr(policy, "act", None)
-    decide = getattr(policy, "decide", None)
+    decide, records_speed = as_decider(policy)
     if sensor is not None and sensor.scene.runway.name != spec.name:
         raise InputError(
             f"`sensor` must render runway {spec.name}; got a sensor of {sensor.scene.runway.name}."
@@ -202,8 +250,8 @@ def run(
     est = np.full((n, steps + 1, 2), np.nan)  # (N, T, 2)
     alive = np.zeros((n, steps + 1), bool)  # (N, T)
     t_fail = np.full(n, np.inf)  # (N,)
-    speeds = np.full((n, steps + 1), np.nan) if decide is not None else None  # (N, T)
-    flags = np.zeros((n, steps + 1), bool) if decide is not None else None  # (N, T)
+    speeds = np.full((n, steps + 1), np.nan) if records_speed else None  # (N, T)
+    flags = np.zeros((n, steps + 1), bool) if records_speed else None  # (N, T)
     frames = None
     if keep_frames and needs_images:
         assert sensor is not None
@@ -226,34 +274,16 @@ def run(
                     images = sensor.render_batch(x, c)  # (n, H, W, 3)
                     if frames is not None:
                         frames[idx, k] = images
-                if decide is not None:
-                    assert speeds is not None and flags is not None
-                    a = decide(x.copy(), images, v[idx].copy())
-                    u = a.u
-                    if a.estimates is not None:
-                        est[idx, k] = a.estimates
-                    if a.speed_mps is not None:
-                        vk = np.asarray(a.speed_mps, np.float64)
-                        if vk.shape != (len(idx),) or not (np.isfinite(vk) & (vk >= 0)).all():
-                            raise InputError(
-                                f"`policy` must return {len(idx)} finite speeds >= 0 [m/s]; got shape "
-                                f"{vk.shape}: {vk.ravel()[:4].tolist()}..."
-                            )
-                        v[idx] = vk
-                    if a.flags is not None:
-                        flags[idx, k] = a.flags
+                a = decide(x.copy(), images, v[idx].copy())
+                u = _yaw_rates(a.u, len(idx))
+                if a.estimates is not None:
+                    est[idx, k] = a.estimates
+                if a.speed_mps is not None:
+                    v[idx] = _checked_speeds(a.speed_mps, len(idx))
+                if flags is not None and a.flags is not None:
+                    flags[idx, k] = a.flags
+                if speeds is not None:
                     speeds[idx, k] = v[idx]
-                elif act is not None:
-                    u, e = act(x.copy(), images)
-                    est[idx, k] = e
-                else:
-                    u = policy(x.copy(), images)
-                u = np.asarray(u, np.float64).reshape(-1) if np.ndim(u) else np.full(len(idx), float(u))
-                if u.shape != (len(idx),) or not np.isfinite(u).all():
-                    raise InputError(
-                        f"`policy` must return {len(idx)} finite yaw rates; got shape {u.shape}, "
-                        f"{int((~np.isfinite(u)).sum())} not finite."
-                    )
                 us[idx, k] = u
                 nxt = dynamics.step(x, u, dt, v[idx])  # (n, 3)
                 xs[idx, k + 1] = nxt
