@@ -8,7 +8,7 @@ and degrees.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -106,6 +106,8 @@ class Architecture:
     features: Callable[[np.ndarray], np.ndarray]  # (N, H, W, 3) uint8 -> network input (N, ...)
     feature_shape: tuple[int, ...]  # per-sample input shape
     description: str
+    # training defaults (measured on 3,000 morning renders of KMWH, 2 cores): epochs, batch_size, lr
+    training: dict[str, float | int] = field(default_factory=dict)
 
 
 ARCHITECTURES: dict[str, Architecture] = {
@@ -117,6 +119,7 @@ ARCHITECTURES: dict[str, Architecture] = {
             preprocess.tiny_features,
             (preprocess.TINY_FEATURES,),
             "TinyTaxiNet MLP 128-16-8-8-2 on 8x16 brightest-block features",
+            {"epochs": 400, "batch_size": 256, "lr": 3e-3},  # 3.8 m / 7.9 deg in ~4 s
         ),
         Architecture(
             "cnn",
@@ -124,6 +127,7 @@ ARCHITECTURES: dict[str, Architecture] = {
             preprocess.cnn_features,
             (1, preprocess.CNN_SIZE[1], preprocess.CNN_SIZE[0]),
             "4-layer strided CNN on the 64x128 grayscale crop",
+            {"epochs": 20, "batch_size": 64, "lr": 1e-3},  # 1.5 m / 3.3 deg in ~60 s
         ),
     )
 }

@@ -32,13 +32,7 @@ DEFAULT_DATA = DatasetConfig(
     seed=0,
     unit_size=64,
 )
-# per-architecture defaults, measured on 3,000 morning renders of KMWH (2 cores):
-# cnn 20 epochs -> 1.5 m / 3.3 deg in ~60 s; tiny 400 epochs -> 3.8 m / 7.9 deg in ~4 s
-ARCH_DEFAULTS: dict[str, dict[str, float | int]] = {
-    "cnn": {"epochs": 20, "batch_size": 64, "lr": 1e-3},
-    "tiny": {"epochs": 400, "batch_size": 256, "lr": 3e-3},
-}
-DEFAULT_TRAIN = TrainConfig(arch="cnn", seed=0, **ARCH_DEFAULTS["cnn"])  # type: ignore[arg-type]
+DEFAULT_TRAIN = TrainConfig(arch="cnn", seed=0, **architecture("cnn").training)  # type: ignore[arg-type]
 
 
 def recipe(
@@ -48,9 +42,8 @@ def recipe(
     batch_size: int | None = None,
     lr: float | None = None,
 ) -> TrainConfig:
-    """A training config: the architecture's defaults, with any given field overriding them."""
-    architecture(arch)
-    d = dict(ARCH_DEFAULTS.get(arch, ARCH_DEFAULTS["cnn"]))
+    """A training config: the architecture's defaults (``Architecture.training``), any given field on top."""
+    d = dict(architecture(arch).training)
     for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr)):
         if v is not None:
             d[k] = v

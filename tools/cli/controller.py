@@ -13,15 +13,34 @@ controller_app = typer.Typer(no_args_is_help=True, help="Train and evaluate Taxi
 app.add_typer(controller_app, name="controller")
 
 
+@controller_app.command("archs")
+def controller_archs() -> None:
+    """The registered controller architectures, their inputs and training defaults."""
+    from airsim.taxinet.networks import ARCHITECTURES
+
+    t = Table(title="architectures (airsim/taxinet/networks.py)")
+    for c in ("name", "input", "epochs", "batch", "lr", "description"):
+        t.add_column(c)
+    for a in ARCHITECTURES.values():
+        tr = a.training
+        t.add_row(
+            a.name, "x".join(map(str, a.feature_shape)), str(tr["epochs"]), str(tr["batch_size"]), f"{tr['lr']:g}",
+            a.description,
+        )  # fmt: skip
+    console.print(t)
+
+
 @controller_app.command("train")
 def controller_train(
     data: Path = typer.Option(..., "--data", help="rendered dataset folder (workbench render)"),
     out: Path = typer.Option(..., "--out", help="model path (writes OUT.pt and OUT.json)"),
     arch: str = typer.Option("cnn", "--arch", help="cnn (default) | tiny (TinyTaxiNet)"),
     seed: int = typer.Option(0, "--seed", help="weights, split and batch order"),
-    epochs: int = typer.Option(None, "--epochs", help="default per arch: cnn 20, tiny 400"),
-    batch_size: int = typer.Option(None, "--batch-size", help="default per arch: cnn 64, tiny 256"),
-    lr: float = typer.Option(None, "--lr", help="default per arch: cnn 1e-3, tiny 3e-3"),
+    epochs: int = typer.Option(
+        None, "--epochs", help="default: the architecture's (workbench controller archs)"
+    ),
+    batch_size: int = typer.Option(None, "--batch-size", help="default: the architecture's"),
+    lr: float = typer.Option(None, "--lr", help="default: the architecture's"),
     conditions: str = typer.Option(
         None, "--conditions", help="train only on these conditions of the dataset"
     ),

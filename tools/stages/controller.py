@@ -16,7 +16,7 @@ class ControllerStageConfig(BaseModel):
     arch: str = Field("cnn", description="cnn | tiny (TinyTaxiNet)")
     seed: int = 0
     epochs: int | None = Field(
-        None, ge=1, description="default per arch (airsim.taxinet.recipe.ARCH_DEFAULTS)"
+        None, ge=1, description="default per arch (airsim.taxinet.networks.ARCHITECTURES)"
     )
     batch_size: int | None = Field(None, ge=1)
     lr: float | None = Field(None, gt=0)
