@@ -44,7 +44,7 @@ def fit_baselines(
 ) -> dict[str, Any]:
     """``{"ensemble": Ensemble, "scod": SCOD}`` (those asked for) of ``controller``, fitted or loaded from ``out``."""
     from airsim.taxinet import load
-    from airsim.taxinet.recipe import dataset_features
+    from airsim.taxinet.training_set import dataset_features
     from safety.ensemble import Ensemble, train_ensemble
     from safety.scod import SCOD
 

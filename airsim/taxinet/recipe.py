@@ -23,6 +23,7 @@ from airsim.errors import InputError
 from airsim.taxinet.networks import architecture
 from airsim.taxinet.storage import load, save
 from airsim.taxinet.training import TrainConfig, split_indices, train
+from airsim.taxinet.training_set import dataset_features, group_errors
 
 DEFAULT_DATA = DatasetConfig(
     runways=("KMWH",),
@@ -48,36 +49,6 @@ def recipe(
         if v is not None:
             d[k] = v
     return TrainConfig(arch=arch, seed=seed, **d)  # type: ignore[arg-type]
-
-
-def dataset_features(ds: Dataset, arch: str, rows: np.ndarray | None = None) -> np.ndarray:
-    """Network inputs of a dataset's rows, computed batch by batch (the images never all sit in memory)."""
-    a = architecture(arch)
-    parts = [b.images for b in ds.batches(512, rows=rows, transform=a.features)]
-    return np.concatenate(parts) if parts else np.zeros((0, *a.feature_shape), np.float32)
-
-
-def _group_errors(ds: Dataset, rows: np.ndarray, pred: np.ndarray) -> list[dict[str, Any]]:
-    """RMSE of (CTE, HE) per (runway, condition) of ``rows``."""
-    out = []
-    truth = ds.state[rows][:, [0, 2]]
-    for r, rname in enumerate(ds.runways):
-        for c, cname in enumerate(ds.conditions):
-            sel = (ds.runway_index[rows] == r) & (ds.condition_index[rows] == c)
-            if not sel.any():
-                continue
-            err = pred[sel] - truth[sel]
-            rmse = np.sqrt((err**2).mean(axis=0))
-            out.append(
-                {
-                    "runway": rname,
-                    "condition": cname,
-                    "n": int(sel.sum()),
-                    "cte_rmse_m": float(rmse[0]),
-                    "he_rmse_deg": float(rmse[1]),
-                }
-            )
-    return out
 
 
 def train_from_dataset(
@@ -123,7 +94,7 @@ def train_from_dataset(
         },
         "training_data": {"path": str(Path(data).resolve()), "digest": ds.manifest["digest"]},
         "metrics": {k: v for k, v in metrics.items() if k != "config"},
-        "val_per_condition": _group_errors(ds, rows[np.sort(val)], pred[np.argsort(val)]),
+        "val_per_condition": group_errors(ds, rows[np.sort(val)], pred[np.argsort(val)]),
     }
     path = save(model, out, card=card)
     return path, card
@@ -137,7 +108,7 @@ def evaluate_on_dataset(
     ds = Dataset(data)
     rows = np.arange(len(ds))
     pred = np.concatenate([ctrl.estimate(b.images) for b in ds.batches(512)]) if len(ds) else np.zeros((0, 2))
-    table = _group_errors(ds, rows, pred)
+    table = group_errors(ds, rows, pred)
     result: dict[str, Any] = {"model": str(model_path), "data": str(data), "per_condition": table}
     if figure is not None:
         result["figure"] = str(error_map_png(ds, pred, figure))

@@ -14,9 +14,10 @@ import torch
 
 from airsim.datasets import Dataset
 from airsim.taxinet import load
+from airsim.taxinet.training_set import retraining_rows, training_parts
 from reachability import Tube
 from safety.mining import mine_failure_states
-from safety.retrain import retrain, retraining_rows, training_parts
+from safety.retrain import retrain
 from tests.cli_run import cli
 
 CONDITIONS = ("morning-clear", "night-overcast")  # those of the `tube_dir` fixture

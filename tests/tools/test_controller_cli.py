@@ -120,7 +120,10 @@ def test_true_state_rollouts_on_two_workers_equal_one_process(tmp_path: Path) ->
     [
         (["--controller", "true", "--from", "1,2", "--out", "x"], "`--from` must be px,py,theta"),
         (["--controller", "true", "--from", "0,120,0", "--n", "3", "--out", "x"], "exactly one of"),
-        (["--controller", "nope.pt", "--n", "2", "--out", "x"], "`controller` must be one of true, gps or a saved controller"),
+        (
+            ["--controller", "nope.pt", "--n", "2", "--out", "x"],
+            "`controller` must be one of true, gps or a saved controller",
+        ),
         (["--controller", "true", "--n", "2", "--condition", "dusk", "--out", "x"], "dusk"),
     ],
 )
