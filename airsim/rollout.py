@@ -225,13 +225,14 @@ def run(
     spec = runway if isinstance(runway, RunwaySpec) else runway_specs.runway(runway)
     c = environment.condition(condition)
     x0 = as_states(states)
-    n = len(x0)
     if not (horizon > 0 and math.isfinite(horizon)):
         raise InputError(f"`horizon` must be a finite number of seconds > 0; got {horizon}.")
     if not dt > 0:
         raise InputError(f"`dt` must be > 0 s; got {dt}.")
     steps = math.ceil(horizon / dt - 1e-9)
-    v0 = _speeds(getattr(policy, "speed_mps", dynamics.SPEED_MPS) if speed_mps is None else speed_mps, n)
+    v0 = _speeds(
+        getattr(policy, "speed_mps", dynamics.SPEED_MPS) if speed_mps is None else speed_mps, len(x0)
+    )
     v = v0.copy()  # (N,) current speed [m/s]
     needs_images = bool(getattr(policy, "needs_images", True))
     decide, records_speed = as_decider(policy)
@@ -243,71 +244,82 @@ def run(
     if own:
         sensor = Sensor(spec, resolution=resolution)
     B = spec.half_width_m
-
-    times = np.arange(steps + 1) * dt  # (T,)
-    xs = np.full((n, steps + 1, 3), np.nan)  # (N, T, 3)
-    us = np.full((n, steps + 1), np.nan)  # (N, T)
-    est = np.full((n, steps + 1, 2), np.nan)  # (N, T, 2)
-    alive = np.zeros((n, steps + 1), bool)  # (N, T)
-    t_fail = np.full(n, np.inf)  # (N,)
-    speeds = np.full((n, steps + 1), np.nan) if records_speed else None  # (N, T)
-    flags = np.zeros((n, steps + 1), bool) if records_speed else None  # (N, T)
-    frames = None
-    if keep_frames and needs_images:
-        assert sensor is not None
-        w, h = sensor.resolution
-        frames = np.zeros((n, steps + 1, h, w, 3), np.uint8)  # (N, T, H, W, 3)
-    xs[:, 0] = x0
-    alive[:, 0] = ~np.asarray(dynamics.failed(x0, B))
-    t_fail[~alive[:, 0]] = 0.0
+    frame_size = sensor.resolution if keep_frames and needs_images and sensor is not None else None
+    tr = _empty(x0, v0, steps, dt, frame_size, records_speed, spec.name, environment.name_of(c))
+    tr.meta["policy"] = getattr(policy, "__name__", type(policy).__name__)
+    tr.alive[:, 0] = ~np.asarray(dynamics.failed(x0, B))
+    tr.failure_time[~tr.alive[:, 0]] = 0.0
     try:
         with Progress(disable=not progress, transient=True) as bar:
             task = bar.add_task("rollout", total=steps)
             for k in range(steps):
-                idx = np.flatnonzero(alive[:, k])
+                idx = np.flatnonzero(tr.alive[:, k])
                 if not len(idx):
                     break
-                x = xs[idx, k]  # (n, 3)
+                x = tr.states[idx, k]  # (n, 3)
                 images = None
                 if needs_images:
                     assert sensor is not None
                     images = sensor.render_batch(x, c)  # (n, H, W, 3)
-                    if frames is not None:
-                        frames[idx, k] = images
-                a = decide(x.copy(), images, v[idx].copy())
-                u = _yaw_rates(a.u, len(idx))
-                if a.estimates is not None:
-                    est[idx, k] = a.estimates
-                if a.speed_mps is not None:
-                    v[idx] = _checked_speeds(a.speed_mps, len(idx))
-                if flags is not None and a.flags is not None:
-                    flags[idx, k] = a.flags
-                if speeds is not None:
-                    speeds[idx, k] = v[idx]
-                us[idx, k] = u
-                nxt = dynamics.step(x, u, dt, v[idx])  # (n, 3)
-                xs[idx, k + 1] = nxt
+                    if tr.frames is not None:
+                        tr.frames[idx, k] = images
+                _record(tr, k, idx, decide(x.copy(), images, v[idx].copy()), v)
+                nxt = dynamics.step(x, tr.controls[idx, k], dt, v[idx])  # (n, 3)
+                tr.states[idx, k + 1] = nxt
                 hit = np.asarray(dynamics.failed(nxt, B))
-                alive[idx, k + 1] = ~hit
-                t_fail[idx[hit]] = times[k + 1]
+                tr.alive[idx, k + 1] = ~hit
+                tr.failure_time[idx[hit]] = tr.times[k + 1]
                 bar.advance(task)
     finally:
         if own and sensor is not None:
             sensor.close()
-    return Trajectories(
-        times=times,
-        states=xs,
-        controls=us,
-        estimates=est,
-        alive=alive,
-        failure_time=t_fail,
-        failed=np.isfinite(t_fail),
+    tr.failed = np.isfinite(tr.failure_time)
+    return tr
+
+
+def _empty(
+    x0: np.ndarray,
+    v0: np.ndarray,
+    steps: int,
+    dt: float,
+    frame_size: tuple[int, int] | None,
+    records_speed: bool,
+    runway: str,
+    condition: str,
+) -> Trajectories:
+    """The record of a run before its first step: every sample NaN (or False), the starts in place."""
+    n = len(x0)
+    tr = Trajectories(
+        times=np.arange(steps + 1) * dt,  # (T,)
+        states=np.full((n, steps + 1, 3), np.nan),  # (N, T, 3)
+        controls=np.full((n, steps + 1), np.nan),  # (N, T)
+        estimates=np.full((n, steps + 1, 2), np.nan),  # (N, T, 2)
+        alive=np.zeros((n, steps + 1), bool),  # (N, T)
+        failure_time=np.full(n, np.inf),  # (N,)
+        failed=np.zeros(n, bool),  # (N,), set at the end
         speed_mps=v0,
-        runway=spec.name,
-        condition=environment.name_of(c),
+        runway=runway,
+        condition=condition,
         dt=dt,
-        frames=frames,
-        speeds=speeds,
-        flags=flags,
-        meta={"policy": getattr(policy, "__name__", type(policy).__name__)},
+        frames=None
+        if frame_size is None
+        else np.zeros((n, steps + 1, frame_size[1], frame_size[0], 3), np.uint8),
+        speeds=np.full((n, steps + 1), np.nan) if records_speed else None,  # (N, T)
+        flags=np.zeros((n, steps + 1), bool) if records_speed else None,  # (N, T)
+        meta={},
     )
+    tr.states[:, 0] = x0
+    return tr
+
+
+def _record(tr: Trajectories, k: int, idx: np.ndarray, a: Action, v: np.ndarray) -> None:
+    """Write step ``k``'s action for the live aircraft ``idx`` into ``tr``; a new speed goes into ``v`` (N,)."""
+    tr.controls[idx, k] = _yaw_rates(a.u, len(idx))
+    if a.estimates is not None:
+        tr.estimates[idx, k] = a.estimates
+    if a.speed_mps is not None:
+        v[idx] = _checked_speeds(a.speed_mps, len(idx))
+    if tr.flags is not None and a.flags is not None:
+        tr.flags[idx, k] = a.flags
+    if tr.speeds is not None:
+        tr.speeds[idx, k] = v[idx]

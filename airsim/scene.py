@@ -164,11 +164,8 @@ def _material(
         mat.texuniform = texuniform  # True: texrepeat counts repetitions per metre
 
 
-def build(runway: RunwaySpec, camera: CameraConfig | None = None) -> Scene:
-    """Assemble and compile the scene of ``runway`` seen by ``camera``."""
-    camera = camera or CameraConfig()
-    spec = mujoco.MjSpec()
-    spec.modelname = f"runway_{runway.name}"
+def _configure_visual(spec: mujoco.MjSpec, camera: CameraConfig) -> None:
+    """Set the offscreen buffer, quality and clip planes: cheap software rendering at the camera's size."""
     w, h = camera.resolution
     vis = spec.visual
     vis.global_.offwidth, vis.global_.offheight = w, h
@@ -178,7 +175,9 @@ def build(runway: RunwaySpec, camera: CameraConfig | None = None) -> Scene:
     spec.stat.extent = EXTENT_M
     spec.stat.center = [0.0, 200.0, 0.0]
 
-    # --- ground: the painted airfield, and grass around it (one mesh of four tiled quads, none under it)
+
+def _add_ground(spec: mujoco.MjSpec, runway: RunwaySpec) -> None:
+    """Add the painted airfield plane and the tiled grass around it (one mesh of four quads, none under it)."""
     frame = map_frame(runway)
     _texture_2d(spec, names.AIRFIELD_TEXTURE, paint_runway(runway))
     _texture_2d(spec, names.GRASS_TEXTURE, grass_tile(runway))
@@ -197,38 +196,48 @@ def build(runway: RunwaySpec, camera: CameraConfig | None = None) -> Scene:
     gv, gf, guv = _grass_quads(frame.x0, frame.x1, frame.y0, frame.y1)
     _add_mesh_geom(spec, wb, names.GRASS_GEOM, gv, gf, names.GRASS_TEXTURE, uv=guv)
 
-    # --- sky: a dome that follows the aircraft, textured with a vertical gradient rewritten per condition
+
+def _add_sky(spec: mujoco.MjSpec) -> mujoco.MjsBody:
+    """Add the sky dome on a mocap body that follows the aircraft; returns that body (it carries the shadow too).
+
+    The dome is textured with a vertical gradient rewritten per condition.
+    """
     spec.add_texture(
         name=names.SKY_TEXTURE, type=mujoco.mjtTexture.mjTEXTURE_2D, width=2, height=SKY_ROWS, nchannel=3
     ).data = bytes(2 * SKY_ROWS * 3)
     _material(
         spec, names.SKY_TEXTURE, texture=names.SKY_TEXTURE, specular=0.0, shininess=0.0, emission=1.0
     )  # unlit: the texture is the colour
-    shadow_body = wb.add_body(
+    shadow_body = spec.worldbody.add_body(
         name=names.SHADOW_BODY, mocap=True
     )  # follows the aircraft's position, not its yaw
     sv, sf, suv = _sky_dome()
     _add_mesh_geom(spec, shadow_body, names.SKY_GEOM, sv, sf, names.SKY_TEXTURE, uv=suv)
+    return shadow_body
 
-    # --- runway lights: fixtures by day; at night emissive, with an opaque glowing bulb (one mesh each)
+
+def _add_runway_lights(spec: mujoco.MjSpec, runway: RunwaySpec) -> None:
+    """Add the runway lights: fixtures by day; at night emissive, with an opaque glowing bulb (one mesh each)."""
     edge, centre = light_positions(runway)
     pos = np.concatenate([edge, centre])
-    if len(pos):
-        size = np.concatenate(
-            [np.tile([0.12, 0.12, 0.18], (len(edge), 1)), np.tile([0.18, 0.18, 0.02], (len(centre), 1))]
-        )
-        halo_r = np.concatenate([np.full(len(edge), 0.3), np.full(len(centre), 0.22)])
-        color = runway.lights.edge_color
-        _material(spec, names.RUNWAY_LIGHTS, rgba=(*color, 1.0), specular=0.3)
-        _material(spec, names.LIGHT_HALOS, rgba=(*color, 1.0), specular=0.0, shininess=0.0, emission=1.0)
-        on_ground = np.column_stack([pos[:, :2], size[:, 2]])  # boxes stand on the ground
-        tops = np.column_stack([pos[:, :2], 2 * size[:, 2] + 0.05])
-        _add_mesh_geom(spec, wb, names.RUNWAY_LIGHTS, *_boxes(on_ground, size), names.RUNWAY_LIGHTS)
-        _add_mesh_geom(
-            spec, wb, names.LIGHT_HALOS, *_glows(tops, halo_r), names.LIGHT_HALOS, group=NIGHT_GROUP
-        )
+    if not len(pos):
+        return
+    size = np.concatenate(
+        [np.tile([0.12, 0.12, 0.18], (len(edge), 1)), np.tile([0.18, 0.18, 0.02], (len(centre), 1))]
+    )
+    halo_r = np.concatenate([np.full(len(edge), 0.3), np.full(len(centre), 0.22)])
+    color = runway.lights.edge_color
+    _material(spec, names.RUNWAY_LIGHTS, rgba=(*color, 1.0), specular=0.3)
+    _material(spec, names.LIGHT_HALOS, rgba=(*color, 1.0), specular=0.0, shininess=0.0, emission=1.0)
+    on_ground = np.column_stack([pos[:, :2], size[:, 2]])  # boxes stand on the ground
+    tops = np.column_stack([pos[:, :2], 2 * size[:, 2] + 0.05])
+    wb = spec.worldbody
+    _add_mesh_geom(spec, wb, names.RUNWAY_LIGHTS, *_boxes(on_ground, size), names.RUNWAY_LIGHTS)
+    _add_mesh_geom(spec, wb, names.LIGHT_HALOS, *_glows(tops, halo_r), names.LIGHT_HALOS, group=NIGHT_GROUP)
 
-    # --- the aircraft's shadow: a flat mesh rewritten per render (see airsim.shadow)
+
+def _add_shadow_meshes(spec: mujoco.MjSpec, shadow_body: mujoco.MjsBody) -> None:
+    """Add the aircraft's shadow: flat placeholder meshes on ``shadow_body``, rewritten per render (airsim.shadow)."""
     _material(spec, names.SHADOW_MESH, rgba=(0, 0, 0, 0.5), specular=0.0, shininess=0.0)
     k = np.arange(SHADOW_MAX_TRIANGLES)
     base = np.stack([k % 16, k // 16, np.zeros_like(k)], 1).astype(
@@ -240,12 +249,10 @@ def build(runway: RunwaySpec, camera: CameraConfig | None = None) -> Scene:
     for name, group in zip(names.SHADOW_MESHES, SHADOW_GROUPS, strict=True):
         _add_mesh_geom(spec, shadow_body, name, sverts, sfaces, names.SHADOW_MESH, group=group)
 
-    # --- the sun (directional; shadows are projected, not mapped)
-    sun = wb.add_light(name=names.SUN, pos=[0, 0, 200], dir=[0, 0, -1], castshadow=False)
-    sun.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
 
-    # --- the aircraft, carrying the wing camera
-    body = wb.add_body(name=names.AIRCRAFT_BODY, mocap=True)
+def _add_aircraft(spec: mujoco.MjSpec, camera: CameraConfig) -> None:
+    """Add the aircraft as a mocap body of coloured parts, carrying the wing camera."""
+    body = spec.worldbody.add_body(name=names.AIRCRAFT_BODY, mocap=True)
     for part in aircraft.parts():
         mat = names.AIRCRAFT_PART_PREFIX + part.name
         _material(spec, mat, rgba=part.rgba, specular=0.4, shininess=0.5)
@@ -257,6 +264,24 @@ def build(runway: RunwaySpec, camera: CameraConfig | None = None) -> Scene:
         fovy=camera.fovy_deg,
     )
 
+
+def build(runway: RunwaySpec, camera: CameraConfig | None = None) -> Scene:
+    """Assemble and compile the scene of ``runway`` seen by ``camera``."""
+    camera = camera or CameraConfig()
+    spec = mujoco.MjSpec()
+    spec.modelname = f"runway_{runway.name}"
+    _configure_visual(spec, camera)
+    # the order of the additions fixes the element ids, so it is kept
+    _add_ground(spec, runway)
+    shadow_body = _add_sky(spec)
+    _add_runway_lights(spec, runway)
+    _add_shadow_meshes(spec, shadow_body)
+
+    # --- the sun (directional; shadows are projected, not mapped)
+    sun = spec.worldbody.add_light(name=names.SUN, pos=[0, 0, 200], dir=[0, 0, -1], castshadow=False)
+    sun.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+
+    _add_aircraft(spec, camera)
     model = spec.compile()
     for name in names.SHADOW_MESHES:
         _prepare_shadow(model, name)

@@ -246,19 +246,11 @@ def train(
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
     params = torch.from_numpy(table.params).to(device)  # (C, k)
-    history: list[list[float]] = []  # rows of HISTORY: (step, L_ham, L_init, t_max, L_sup)
-    start, elapsed0 = 0, 0.0
     out_dir = Path(out) if out is not None else None
     data_digest = _field_digest(field)
     focus = FocusPool(cfg.focus_pool, cfg.focus_every, cfg.focus_band_m, cfg.beyond)
     state = _resumable_state(out_dir, cfg, data_digest, stale, device) if resume else None
-    if state is not None:
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        gen.set_state(state["generator"])
-        focus.load(state.get("focus", {}))
-        history = [list(map(float, r)) for r in state["history"].tolist()]
-        start, elapsed0 = int(state["step"]), float(state["elapsed_s"])
+    history, start, elapsed0 = _restore(state, model, opt, gen, focus)  # rows of HISTORY
     end = cfg.iterations if stop_at is None else min(cfg.iterations, int(stop_at))
     targets = (
         RolloutTargets(field, cfg.supervise_pool, cfg.seed + 2, cfg.beyond) if cfg.supervise_points else None
@@ -266,23 +258,21 @@ def train(
     t0 = time.perf_counter()
 
     def checkpoint(step: int) -> None:
-        if out_dir is None:
-            return
-        _save_checkpoint(
-            out_dir,
-            {
-                "model": model.state_dict(),
-                "optimizer": opt.state_dict(),
-                "generator": gen.get_state(),
-                "history": torch.tensor(history, dtype=torch.float64).reshape(-1, len(HISTORY)),
-                "step": step,
-                "elapsed_s": elapsed0 + time.perf_counter() - t0,
-                "config": asdict(cfg),
-                "data_digest": data_digest,
-                "focus": focus.state(),
-            },
-            step,
-        )
+        if out_dir is not None:
+            state = {"model": model.state_dict(), "optimizer": opt.state_dict(), "generator": gen.get_state()}
+            _save_checkpoint(
+                out_dir,
+                {
+                    **state,
+                    "history": torch.tensor(history, dtype=torch.float64).reshape(-1, len(HISTORY)),
+                    "step": step,
+                    "elapsed_s": elapsed0 + time.perf_counter() - t0,
+                    "config": asdict(cfg),
+                    "data_digest": data_digest,
+                    "focus": focus.state(),
+                },
+                step,
+            )
 
     model.train()
     with _progress_bar(progress) as bar:
@@ -290,36 +280,16 @@ def train(
             "train", total=cfg.iterations, completed=start, ham=0.0, init=0.0, sup=0.0, tmax=0.0
         )
         for step in range(start, end):
-            for g in opt.param_groups:
-                g["lr"] = cfg.lr_at(step)
-            t_max = cfg.t_max(step, domain.horizon_s)
-            points, supervised = _batch(cfg, step, t_max, model, field, params, focus, targets, gen, device)
-            losses = nrt_loss(
-                model,
-                field,
-                params,
-                points,
-                vanilla=cfg.form == "vanilla",
-                init_weight=cfg.init_weight,
-                supervised=supervised,
-                supervise_weight=cfg.supervise_weight,
-            )
-            opt.zero_grad(set_to_none=True)
-            losses.total.backward()  # type: ignore[no-untyped-call]
-            opt.step()
-            history.append(
-                [
-                    float(step),
-                    float(losses.ham.detach()),
-                    float(losses.init.detach()),
-                    t_max,
-                    float(losses.sup.detach()),
-                ]
-            )
+            history.append(_step(cfg, step, model, opt, field, params, focus, targets, gen, device))
             if (step + 1) % 10 == 0 or step + 1 == end:
                 h = dict(zip(HISTORY, history[-1], strict=True))
                 bar.update(
-                    task, completed=step + 1, ham=h["l_ham"], init=h["l_init"], sup=h["l_sup"], tmax=t_max
+                    task,
+                    completed=step + 1,
+                    ham=h["l_ham"],
+                    init=h["l_init"],
+                    sup=h["l_sup"],
+                    tmax=h["t_max"],
                 )
             if (step + 1) % cfg.checkpoint_every == 0 and step + 1 < end:
                 checkpoint(step + 1)
@@ -327,23 +297,54 @@ def train(
         checkpoint(end)
     model.eval()
     tube = Tube(model, domain, table)
-    tube.card = {
-        "training": {
-            "config": asdict(cfg),
-            "data_sha256": _data_hash(policy),
-            "policy": policy.config.get("policy") if isinstance(policy, PolicySamples) else None,
-            "steps_done": end,
-            "train_time_s": round(elapsed0 + time.perf_counter() - t0, 3),
-        },
-        "metrics": {**_final_losses(history), **residual_metrics(tube, field, seed=cfg.seed + 1)},
-        "code_version": code_version(),
-    }
+    tube.card = _card(tube, policy, field, cfg, history, end, elapsed0 + time.perf_counter() - t0)
     if out_dir is not None and end == cfg.iterations:
         tube.save(out_dir)
     return tube
 
 
 HISTORY = ("step", "l_ham", "l_init", "t_max", "l_sup")  # the columns of the loss history
+
+
+def _card(
+    tube: Tube,
+    policy: PolicySamples | PolicyField,
+    field: PolicyField,
+    cfg: TrainConfig,
+    history: list[list[float]],
+    steps_done: int,
+    elapsed_s: float,
+) -> dict[str, Any]:
+    """The tube's card: how it was trained (config, data hash, steps, time) and how well (losses, residual)."""
+    return {
+        "training": {
+            "config": asdict(cfg),
+            "data_sha256": _data_hash(policy),
+            "policy": policy.config.get("policy") if isinstance(policy, PolicySamples) else None,
+            "steps_done": steps_done,
+            "train_time_s": round(elapsed_s, 3),
+        },
+        "metrics": {**_final_losses(history), **residual_metrics(tube, field, seed=cfg.seed + 1)},
+        "code_version": code_version(),
+    }
+
+
+def _restore(
+    state: dict[str, Any] | None,
+    model: ValueNet,
+    opt: torch.optim.Optimizer,
+    gen: torch.Generator,
+    focus: FocusPool,
+) -> tuple[list[list[float]], int, float]:
+    """Load a checkpoint's weights, optimiser, generator and focus pool; returns (history, step, elapsed s)."""
+    if state is None:
+        return [], 0, 0.0
+    model.load_state_dict(state["model"])
+    opt.load_state_dict(state["optimizer"])
+    gen.set_state(state["generator"])
+    focus.load(state.get("focus", {}))
+    history = [list(map(float, r)) for r in state["history"].tolist()]
+    return history, int(state["step"]), float(state["elapsed_s"])
 
 
 def _resumable_state(
@@ -368,6 +369,45 @@ def _resumable_state(
     for old in (out_dir / CHECKPOINTS).glob("checkpoint-*.pt"):
         old.unlink()
     return None
+
+
+def _step(
+    cfg: TrainConfig,
+    step: int,
+    model: ValueNet,
+    opt: torch.optim.Optimizer,
+    field: PolicyField,
+    params: torch.Tensor,
+    focus: FocusPool,
+    targets: RolloutTargets | None,
+    gen: torch.Generator,
+    device: torch.device,
+) -> list[float]:
+    """One Adam step on the NRT loss of a fresh batch; returns its row of the loss history (``HISTORY``)."""
+    for g in opt.param_groups:
+        g["lr"] = cfg.lr_at(step)
+    t_max = cfg.t_max(step, field.domain.horizon_s)
+    points, supervised = _batch(cfg, step, t_max, model, field, params, focus, targets, gen, device)
+    losses = nrt_loss(
+        model,
+        field,
+        params,
+        points,
+        vanilla=cfg.form == "vanilla",
+        init_weight=cfg.init_weight,
+        supervised=supervised,
+        supervise_weight=cfg.supervise_weight,
+    )
+    opt.zero_grad(set_to_none=True)
+    losses.total.backward()  # type: ignore[no-untyped-call]
+    opt.step()
+    return [
+        float(step),
+        float(losses.ham.detach()),
+        float(losses.init.detach()),
+        t_max,
+        float(losses.sup.detach()),
+    ]
 
 
 def _batch(

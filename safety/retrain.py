@@ -29,9 +29,10 @@ import torch
 from airsim.datasets import Dataset
 from airsim.errors import InputError
 from airsim.runway_specs import runway as runway_spec
-from airsim.taxinet import load, save
+from airsim.taxinet import TaxiNetwork, load, save
 from airsim.taxinet.training import TrainConfig, split_indices, train
 from airsim.taxinet.training_set import (
+    Part,
     part_errors,
     part_features,
     retraining_rows,
@@ -47,6 +48,7 @@ PAPER_CONDITIONS = ("morning-clear", "night-clear")  # the paper mines KMWH at m
 
 
 def _stem(out: str | Path) -> Path:
+    """``out`` without a ``.pt``/``.json`` suffix: a model's weights and card share this stem."""
     p = Path(out)
     return p.with_suffix("") if p.suffix in (".pt", ".json") else p
 
@@ -62,6 +64,101 @@ def _mining_ranges(states: Mapping[str, Any], dom: Domain) -> tuple[list[float],
         min(states["theta_range_deg"][1], dom.theta_range_deg[1]),
     ]
     return py, th
+
+
+def _check_tube_and_conditions(t: Tube, runways: Sequence[str], conditions: Sequence[str]) -> None:
+    """Fail early unless the tube is on a training runway and ``conditions`` are distinct and minable in it."""
+    trained_on = [runway_spec(r).name for r in runways]
+    if t.domain.runway not in trained_on:
+        raise InputError(
+            f"`tube` must be on a runway the controller was trained on ({', '.join(trained_on)}); "
+            f"got a tube of {t.domain.runway}."
+        )
+    if not conditions or len(set(conditions)) != len(conditions):
+        raise InputError(f"`conditions` must name distinct conditions; got {list(conditions)}.")
+    for c in conditions:
+        check_condition(t, c)
+
+
+def _mined_root(out: str | Path, mined_dir: str | Path | None) -> Path:
+    """Folder of the mined images: ``mined_dir``, by default ``OUT.mined/`` beside the new model."""
+    return Path(mined_dir) if mined_dir is not None else _stem(out).with_name(_stem(out).name + ".mined")
+
+
+def _earlier_rounds(parent: Mapping[str, Any]) -> list[Any]:
+    """The parent's retraining rounds, oldest first, its own last: the history the new card carries on."""
+    if "retraining" not in parent:
+        return []
+    return [
+        *parent["retraining"]["earlier"],
+        {k: v for k, v in parent["retraining"].items() if k != "earlier"},
+    ]
+
+
+def _round_record(
+    *,
+    controller: str | Path,
+    parent: Mapping[str, Any],
+    tube: str | Path,
+    t: Tube,
+    iteration: int,
+    conditions: Sequence[str],
+    n: int,
+    share: float,
+    seed: int,
+    py: list[float],
+    th: list[float],
+    mined: dict[str, Any],
+    n_before: int,
+    m: int,
+) -> dict[str, Any]:
+    """The card's record of this round (parent, tube, mining box, mined datasets, rows): the set is rebuilt from it."""
+    return {
+        "iteration": iteration,
+        "parent": {
+            "path": str(Path(controller).resolve()),
+            "weights_sha256": parent["weights_sha256"],
+            "iteration": iteration - 1,
+        },
+        "tube": {
+            "path": str(Path(tube).resolve()),
+            "digest": tube_digest(tube),
+            "runway": t.domain.runway,
+            "policy": t.card.get("training", {}).get("policy"),
+        },
+        "conditions": list(conditions),
+        "n_per_condition": n,
+        "share": share,
+        "seed": seed,
+        "mining_box": {"px_abs_below_m": t.domain.half_width_m, "py_range_m": py, "theta_range_deg": th},
+        "mined": mined,
+        "rows": {"original": n_before, "mined": m, "total": n_before + m, "mined_share": m / (n_before + m)},
+    }
+
+
+def _train_with_card(
+    parts: list[Part],
+    cfg: TrainConfig,
+    parent: Mapping[str, Any],
+    rnd: dict[str, Any],
+    earlier: list[Any],
+    progress: bool,
+) -> tuple[TaxiNetwork, dict[str, Any]]:
+    """Train from scratch on ``parts`` with ``cfg``; the model and its card (recipe, history, validation errors)."""
+    x, y = part_features(parts, cfg.arch)
+    model, metrics = train(x, y, **asdict(cfg), threads=1 if cfg.arch == "tiny" else None, progress=progress)
+    val, _ = split_indices(len(x), cfg.val_fraction, cfg.seed)
+    with torch.inference_mode():
+        pred = model(torch.from_numpy(x[val])).double().numpy()  # (Nval, 2)
+    card = {
+        "recipe": {**parent["recipe"], "train": asdict(cfg)},
+        "training_data": parent["training_data"],
+        "iteration": rnd["iteration"],
+        "retraining": {**rnd, "earlier": earlier},
+        "metrics": {k: v for k, v in metrics.items() if k != "config"},
+        "val_per_condition": part_errors(parts, val, pred),
+    }
+    return model, card
 
 
 def retrain(
@@ -93,16 +190,7 @@ def retrain(
     retraining_rows(sum(len(p.rows) for p in parts), 1, share)  # a bad share fails before anything runs
     t = Tube.load(tube)
     data_cfg = parent["recipe"]["data"]
-    trained_on = [runway_spec(r).name for r in data_cfg["runways"]]
-    if t.domain.runway not in trained_on:
-        raise InputError(
-            f"`tube` must be on a runway the controller was trained on ({', '.join(trained_on)}); "
-            f"got a tube of {t.domain.runway}."
-        )
-    if not conditions or len(set(conditions)) != len(conditions):
-        raise InputError(f"`conditions` must name distinct conditions; got {list(conditions)}.")
-    for c in conditions:
-        check_condition(t, c)
+    _check_tube_and_conditions(t, data_cfg["runways"], conditions)
     cfg = TrainConfig(**{**parent["recipe"]["train"], **({"epochs": epochs} if epochs is not None else {})})
 
     py, th = _mining_ranges(data_cfg["states"], t.domain)
@@ -110,13 +198,10 @@ def retrain(
     # each iteration mines a fresh stream, even from the same tube
     mined_states = mine_failure_states(t, conditions, n, (seed, iteration), py_range_m=py, theta_range_deg=th)
     w, h = resolution or data_cfg["resolution"]
-    mined_root = (
-        Path(mined_dir) if mined_dir is not None else _stem(out).with_name(_stem(out).name + ".mined")
-    )
     paths = render_mined(
         mined_states,
         t.domain.runway,
-        mined_root,
+        _mined_root(out, mined_dir),
         (int(w), int(h)),
         workers,
         overwrite=overwrite,
@@ -124,52 +209,30 @@ def retrain(
     )
 
     n_before = sum(len(p.rows) for p in parts)
-    earlier = []
-    if "retraining" in parent:
-        earlier = [
-            *parent["retraining"]["earlier"],
-            {k: v for k, v in parent["retraining"].items() if k != "earlier"},
-        ]
+    earlier = _earlier_rounds(parent)
     sets = {c: Dataset(p) for c, p in paths.items()}
     mined = {
         c: {"path": str(p), "digest": sets[c].manifest["digest"], "n": len(sets[c])} for c, p in paths.items()
     }
     m = len(retraining_rows(n_before, sum(len(d) for d in sets.values()), share, seed))
-    rnd: dict[str, Any] = {
-        "iteration": iteration,
-        "parent": {
-            "path": str(Path(controller).resolve()),
-            "weights_sha256": parent["weights_sha256"],
-            "iteration": iteration - 1,
-        },
-        "tube": {
-            "path": str(Path(tube).resolve()),
-            "digest": tube_digest(tube),
-            "runway": t.domain.runway,
-            "policy": t.card.get("training", {}).get("policy"),
-        },
-        "conditions": list(conditions),
-        "n_per_condition": n,
-        "share": share,
-        "seed": seed,
-        "mining_box": {"px_abs_below_m": t.domain.half_width_m, "py_range_m": py, "theta_range_deg": th},
-        "mined": mined,
-        "rows": {"original": n_before, "mined": m, "total": n_before + m, "mined_share": m / (n_before + m)},
-    }
+    rnd = _round_record(
+        controller=controller,
+        parent=parent,
+        tube=tube,
+        t=t,
+        iteration=iteration,
+        conditions=conditions,
+        n=n,
+        share=share,
+        seed=seed,
+        py=py,
+        th=th,
+        mined=mined,
+        n_before=n_before,
+        m=m,
+    )
     parts += round_parts(rnd, n_before)
 
-    x, y = part_features(parts, cfg.arch)
-    model, metrics = train(x, y, **asdict(cfg), threads=1 if cfg.arch == "tiny" else None, progress=progress)
-    val, _ = split_indices(len(x), cfg.val_fraction, cfg.seed)
-    with torch.inference_mode():
-        pred = model(torch.from_numpy(x[val])).double().numpy()  # (Nval, 2)
-    card = {
-        "recipe": {**parent["recipe"], "train": asdict(cfg)},
-        "training_data": parent["training_data"],
-        "iteration": iteration,
-        "retraining": {**rnd, "earlier": earlier},
-        "metrics": {k: v for k, v in metrics.items() if k != "config"},
-        "val_per_condition": part_errors(parts, val, pred),
-    }
+    model, card = _train_with_card(parts, cfg, parent, rnd, earlier, progress)
     path = save(model, out, card=card)
     return path, json.loads(path.with_suffix(".json").read_text())  # as written, with the weights' hash

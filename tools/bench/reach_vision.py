@@ -40,6 +40,8 @@ NRT_DIR = "nrt-31x21x31"  # the densest grid's NRT, kept for reach_vision_calibr
 
 
 def run(quick: bool = False) -> dict[str, Any]:
+    """The benchmark (``quick``: a smoke-size run) as one protocol read top-down, each step used once
+    (long on purpose: the module docstring lists the steps); returns the JSON it writes."""
     import torch
 
     from airsim.taxinet import load

@@ -23,6 +23,8 @@ N_CAL, N_FRESH = 300, 600
 
 
 def run(quick: bool = False) -> dict[str, Any]:
+    """The benchmark (``quick``: a smoke-size run) as one protocol read top-down, each step used once
+    (long on purpose: the module docstring lists the steps); returns the JSON it writes."""
     import torch
 
     from airsim.taxinet import load

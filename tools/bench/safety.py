@@ -60,6 +60,8 @@ def _hz(fn: Any, steps: int) -> float:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
+    """The benchmark (``quick``: a smoke-size run) as one protocol read top-down, each step used once
+    (long on purpose: the module docstring lists the steps); returns the JSON it writes."""
     import torch
 
     import airsim

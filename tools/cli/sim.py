@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.table import Table
 
 from tools.cli.app import UserError, app, console
+
+if TYPE_CHECKING:
+    from airsim.datasets import DatasetConfig, RenderSummary
 
 log = logging.getLogger("workbench")
 
@@ -69,16 +73,43 @@ def render(
 
     size = parse_resolution(resolution)
     if preview is not None:
-        from airsim.runway_specs import runway as get_runway
-        from tools.preview import preview_sheet
-
-        spec = get_runway(preview)
-        folder = Path(out or "runs/preview")
-        if folder.exists() and not folder.is_dir():
-            raise UserError(f"`--out` of --preview must be a folder for {spec.name}.png; {folder} is a file.")
-        path = preview_sheet(preview, folder / f"{spec.name}.png", size)
-        console.print(f"preview sheet: {path}")
+        _render_preview(preview, out, size)
         return
+    config = _dataset_config(runway, conditions, states, n, grid, size, seed, out, workers, unit_size)
+    from airsim.datasets import render_dataset
+
+    summary = render_dataset(
+        config, out, workers=workers, executor=executor, address=address, overwrite=overwrite
+    )
+    _print_summary(out, summary)
+
+
+def _render_preview(preview: str, out: Path | None, size: tuple[int, int]) -> None:
+    """Write the labelled PNG sheet of runway ``preview`` into the folder ``out`` (default runs/preview)."""
+    from airsim.runway_specs import runway as get_runway
+    from tools.preview import preview_sheet
+
+    spec = get_runway(preview)
+    folder = Path(out or "runs/preview")
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"`--out` of --preview must be a folder for {spec.name}.png; {folder} is a file.")
+    path = preview_sheet(preview, folder / f"{spec.name}.png", size)
+    console.print(f"preview sheet: {path}")
+
+
+def _dataset_config(
+    runway: list[str] | None,
+    conditions: str,
+    states: str,
+    n: int,
+    grid: str,
+    size: tuple[int, int],
+    seed: int,
+    out: Path | None,
+    workers: int,
+    unit_size: int,
+) -> DatasetConfig:
+    """Parse and validate the options of `render` into a dataset config, failing with one line on a bad one."""
     if not runway:
         raise UserError("render needs --runway R (repeat for several) or --preview RUNWAY.")
     if len(set(runway)) != len(runway):
@@ -87,7 +118,7 @@ def render(
         runway = list(dict.fromkeys(runway))
     if out is None:
         raise UserError("render needs --out DIR for the dataset.")
-    from airsim.datasets import DatasetConfig, StatesSpec, render_dataset
+    from airsim.datasets import DatasetConfig, StatesSpec
     from airsim.environment import parse_list
 
     if states in ("uniform", "grid"):
@@ -101,7 +132,7 @@ def render(
         raise UserError(f"`--n` must be >= 1; got {n}.")
     if workers < 0:
         raise UserError(f"`--workers` must be >= 0; got {workers}.")
-    config = DatasetConfig(
+    return DatasetConfig(
         runways=tuple(runway),
         conditions=tuple(parse_list(conditions)),
         states=spec_states,
@@ -109,9 +140,10 @@ def render(
         seed=seed,
         unit_size=unit_size,
     )
-    summary = render_dataset(
-        config, out, workers=workers, executor=executor, address=address, overwrite=overwrite
-    )
+
+
+def _print_summary(out: Path, summary: RenderSummary) -> None:
+    """Say what the render did: nothing (the dataset was complete), or how much, how fast and how big."""
     if summary.rendered == 0:
         console.print(
             f"{out}: complete, {summary.rows} images; nothing to do "

@@ -17,8 +17,8 @@ from reachability.domain import SLICE_PY_M
 from safety.baselines import score_rows
 from safety.conformal import DEFAULT_ALPHA
 from safety.detector import FailureDetector
-from safety.fd_data import FDData, FDDataConfig, SplitSpec
-from safety.fd_eval import calibrated_comparison, table_one
+from safety.fd_data import FDData, FDDataConfig, Split, SplitSpec
+from safety.fd_eval import TableOne, calibrated_comparison, table_one
 from safety.fd_fit import Scores, score_data
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
@@ -128,7 +128,17 @@ def evaluate_fd(
     score_s = time.perf_counter() - t0
     t1 = table_one(sc.test, te.labels, te.groups(), sc.calib_failures, alpha, seed=seed)
     res = StageResult()
-    s = t1.summary
+    _summary_metrics(res, t1.summary, alpha, score_s, sc)
+    _table_one_tables(res, t1, alpha)
+    _curve_figures(res, sc, d, te, alpha, out)
+    _galleries(res, sc, te, t1.offline.threshold, seed, out)
+    if controller is not None:
+        _baselines(res, det, d, sc, controller, alpha, out, baselines or {}, label_map, label_map_cells)
+    return res
+
+
+def _summary_metrics(res: StageResult, s: dict[str, Any], alpha: float, score_s: float, sc: Scores) -> None:
+    """Table I's summary numbers, and the scoring time per image [ms], as metrics of ``res``."""
     res.metrics.update(
         alpha=alpha,
         calibration_n=s["calibration_n"],
@@ -146,6 +156,11 @@ def evaluate_fd(
     for k in ("split_recall_mean", "split_recall_q05", "split_recall_q95", "beta_q05", "beta_q95"):
         if k in s:
             res.metrics[k] = round(s[k], 4)
+
+
+def _table_one_tables(res: StageResult, t1: TableOne, alpha: float) -> None:
+    """Table I, and (where measured) recall over random calibration splits against its Beta reference."""
+    s = t1.summary
     res.tables.append(
         (
             f"Table I: recall and accuracy at the held-out time of day (alpha = {alpha:g}; offline qhat = "
@@ -179,7 +194,11 @@ def evaluate_fd(
                 ],
             )
         )
-    from tools.figures.detector import gallery_png, qhat_alpha_png, roc_png
+
+
+def _curve_figures(res: StageResult, sc: Scores, d: FDData, te: Split, alpha: float, out: Path) -> None:
+    """The qhat-alpha curve and the ROC (all test images, and the runways never trained on) into ``res``."""
+    from tools.figures.detector import qhat_alpha_png, roc_png
 
     fig = qhat_alpha_png(sc.calib_failures, out / "qhat_alpha.png", alpha)
     res.figures.append(("qhat against alpha (paper Fig. 6 left)", str(fig)))
@@ -191,12 +210,19 @@ def evaluate_fd(
         curves[f"unseen runways ({', '.join(unseen)})"] = (sc.test[rows], te.labels[rows])
     fig = roc_png(curves, out / "roc.png", "ROC at the held-out time of day (paper Fig. 6 right)")
     res.figures.append(("ROC on the test split (paper Fig. 6 right)", str(fig)))
-    flagged = sc.test >= t1.offline.threshold
+
+
+def _galleries(res: StageResult, sc: Scores, te: Split, threshold: float, seed: int, out: Path) -> None:
+    """Galleries of failures flagged at ``threshold`` and of misses nearest the tube boundary, and the miss count."""
+    from tools.figures.detector import gallery_png
+
+    flagged = sc.test >= threshold
     fails = te.labels == 1
     rng = np.random.default_rng(seed)
     hit = rng.permutation(np.flatnonzero(fails & flagged))[:8]
     miss = np.flatnonzero(fails & ~flagged)
     miss = miss[np.argsort(-te.values[miss])][:8]  # V closest to 0 from below: at the tube boundary
+    ds = te.dataset
     for name, rows, title in (
         ("detected.png", np.sort(hit), "failures the detector flags (paper Fig. 7)"),
         ("missed.png", np.sort(miss), "failures it misses, nearest the tube boundary (paper Fig. 8)"),
@@ -211,9 +237,6 @@ def evaluate_fd(
             fig = gallery_png(b.images, caps, out / name, title)
             res.figures.append((title, str(fig)))
     res.metrics["missed_failures"] = int((fails & ~flagged).sum())
-    if controller is not None:
-        _baselines(res, det, d, sc, controller, alpha, out, baselines or {}, label_map, label_map_cells)
-    return res
 
 
 def _baselines(

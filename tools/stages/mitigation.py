@@ -13,7 +13,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -24,6 +24,11 @@ from safety.fallback import GPSFallback, fallback
 from tools.figures.trajectories import top_view_png
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
+
+if TYPE_CHECKING:
+    from airsim.datasets import Dataset
+    from reachability import PolicySamples, Tube, Verification
+    from safety.detector import FailureDetector
 
 
 class MitigationStageConfig(BaseModel):
@@ -117,14 +122,11 @@ def evaluate_pipeline(
     and ``lr`` given, so that the two tubes differ by the policy only.
     """
 
-    from airsim import rollout
     from airsim.datasets import Dataset
     from airsim.taxinet import load
-    from reachability import PolicySamples, Tube, train, verify
-    from reachability.deepreach import config_of
+    from reachability import PolicySamples, Tube, verify
     from safety.detector import FailureDetector
-    from safety.pipeline import SafetyPipeline, pipeline_samples
-    from tools.figures import slices_png
+    from safety.pipeline import SafetyPipeline
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -139,12 +141,9 @@ def evaluate_pipeline(
     res = StageResult()
 
     # the pipeline's tube (GPS fallback), by the same machinery as the VBC's
-    psamples = pipeline_samples(samples, images, det, GPSFallback(seed=seed))
-    psamples.save(out / "pipeline_samples")
-    t0 = time.perf_counter()
-    cfg = config_of(base, seed=seed, hidden=hidden, iterations=iterations, lr=lr)
-    ptube = train(psamples, cfg, out=out / "pipeline_tube", resume=True, stale="restart")
-    train_s = time.perf_counter() - t0
+    psamples, ptube, train_s = _train_pipeline_tube(
+        samples, images, det, base, out, seed=seed, hidden=hidden, iterations=iterations, lr=lr
+    )
     gps = SafetyPipeline(ctrl, det, fallback("gps", seed))
     ver = verify(ptube, gps, conditions=conds, n=verify_n, seed=seed)
     flagged = psamples.config.get("n_flagged", 0)
@@ -154,6 +153,57 @@ def evaluate_pipeline(
         samples=len(psamples),
         threshold=round(det.threshold, 4),
     )
+    _tube_table(res, base, ptube, ver, samples, psamples, conds)
+    _slices_figure(res, base, ptube, conds, out)
+
+    # rollouts from the same starts: the VBC, the GPS pipeline, the speed pipeline
+    starts = _shared_starts(base, rollouts_n, seed)
+    policies: dict[str, Any] = {
+        "VBC": ctrl,
+        "pipeline, GPS fallback": gps,
+        "pipeline, speed fallback": SafetyPipeline(ctrl, det, fallback("speed")),
+    }
+    _failures_table(res, policies, runway, conds, starts, base.domain.horizon_s)
+    _saved_paths(res, policies, base, ptube, runway, conds[-1], seed, out)
+    _control_rate_table(res, ctrl, det, runway, conds[0], rate_frames)
+    return res
+
+
+def _train_pipeline_tube(
+    samples: PolicySamples,
+    images: Dataset,
+    det: FailureDetector,
+    base: Tube,
+    out: Path,
+    *,
+    seed: int,
+    hidden: int | None,
+    iterations: int | None,
+    lr: float | None,
+) -> tuple[PolicySamples, Tube, float]:
+    """The pipeline's samples (GPS fallback on flagged images) and its NRT, trained as the VBC's; (samples, tube, s)."""
+    from reachability import train
+    from reachability.deepreach import config_of
+    from safety.pipeline import pipeline_samples
+
+    psamples = pipeline_samples(samples, images, det, GPSFallback(seed=seed))
+    psamples.save(out / "pipeline_samples")
+    t0 = time.perf_counter()
+    cfg = config_of(base, seed=seed, hidden=hidden, iterations=iterations, lr=lr)
+    ptube = train(psamples, cfg, out=out / "pipeline_tube", resume=True, stale="restart")
+    return psamples, ptube, time.perf_counter() - t0
+
+
+def _tube_table(
+    res: StageResult,
+    base: Tube,
+    ptube: Tube,
+    ver: Verification,
+    samples: PolicySamples,
+    psamples: PolicySamples,
+    conds: list[str],
+) -> None:
+    """Per condition, the VBC's tube against the pipeline's (volumes, fallback share, rollout check) into ``res``."""
     rows = []
     for c in conds:
         vb, vp = base.volume_safe_start(c), ptube.volume_safe_start(c)
@@ -194,6 +244,12 @@ def evaluate_pipeline(
             rows,
         )
     )
+
+
+def _slices_figure(res: StageResult, base: Tube, ptube: Tube, conds: list[str], out: Path) -> None:
+    """Slices of both tubes at py = SLICE_PY_M, the VBC's above the pipeline's (Fig. 10e-f), into ``res``."""
+    from tools.figures import slices_png
+
     fig = slices_png({"VBC": base, "pipeline (GPS fallback)": ptube}, conds, out / "pipeline_slices.png")
     res.figures.append(
         (
@@ -202,20 +258,30 @@ def evaluate_pipeline(
         )
     )
 
-    # rollouts from the same starts: the VBC, the GPS pipeline, the speed pipeline
+
+def _shared_starts(base: Tube, n: int, seed: int) -> np.ndarray:
+    """``n`` uniform starts (n, 3) [m, m, deg] across the runway, shared by every policy's rollouts."""
     B = base.domain.half_width_m
     rng = np.random.default_rng(seed + 1)
-    starts = rng.uniform([-B, 100.0, -30.0], [B, 250.0, 30.0], size=(rollouts_n, 3))
-    policies: dict[str, Any] = {
-        "VBC": ctrl,
-        "pipeline, GPS fallback": gps,
-        "pipeline, speed fallback": SafetyPipeline(ctrl, det, fallback("speed")),
-    }
+    return rng.uniform([-B, 100.0, -30.0], [B, 250.0, 30.0], size=(n, 3))
+
+
+def _failures_table(
+    res: StageResult,
+    policies: dict[str, Any],
+    runway: str,
+    conds: list[str],
+    starts: np.ndarray,
+    horizon: float,
+) -> None:
+    """Closed-loop failures of every policy from the same ``starts``, per condition, into ``res``."""
+    from airsim import rollout
+
     roll_rows = []
     for c in conds:
-        row: list[Any] = [c, rollouts_n]
+        row: list[Any] = [c, len(starts)]
         for name, pol in policies.items():
-            traj = rollout.run(pol, runway, c, starts, horizon=base.domain.horizon_s)
+            traj = rollout.run(pol, runway, c, starts, horizon=horizon)
             row.append(int(traj.failed.sum()))
             res.metrics[f"failures[{name}][{c}]"] = int(traj.failed.sum())
             if traj.flags is not None and name.endswith("speed fallback"):
@@ -235,13 +301,26 @@ def evaluate_pipeline(
             roll_rows,
         )
     )
-    # paths from starts the pipeline saves (inside the VBC tube, outside the pipeline's)
-    show = conds[-1]
+
+
+def _saved_paths(
+    res: StageResult,
+    policies: dict[str, Any],
+    base: Tube,
+    ptube: Tube,
+    runway: str,
+    show: str,
+    seed: int,
+    out: Path,
+) -> None:
+    """Paths from starts the pipeline saves (inside the VBC tube, outside the pipeline's) at ``show``, or a note."""
+    from airsim import rollout
+
     x0 = starts_between(ptube, base, show, 4, seed)
     if len(x0):
         for name, pol, color in (
-            ("vbc", ctrl, "outcome"),
-            ("pipeline_gps", gps, "outcome"),
+            ("vbc", policies["VBC"], "outcome"),
+            ("pipeline_gps", policies["pipeline, GPS fallback"], "outcome"),
             ("pipeline_speed", policies["pipeline, speed fallback"], "speed"),
         ):
             traj = rollout.run(pol, runway, show, x0, horizon=base.domain.horizon_s)
@@ -254,7 +333,13 @@ def evaluate_pipeline(
         res.notes.append(
             f"No start at py = {SLICE_PY_M:g} m lies in the VBC tube and outside the pipeline tube at {show}."
         )
-    rate = control_rate(ctrl, det, runway, conds[0], frames=rate_frames)
+
+
+def _control_rate_table(
+    res: StageResult, ctrl: Any, det: FailureDetector, runway: str, condition: str, frames: int
+) -> None:
+    """The control rate [steps/s] of the VBC and of the pipeline, timed side by side, into ``res``."""
+    rate = control_rate(ctrl, det, runway, condition, frames=frames)
     res.metrics.update(
         vbc_hz=round(rate["vbc_hz"], 1),
         pipeline_hz=round(rate["pipeline_hz"], 1),
@@ -267,7 +352,6 @@ def evaluate_pipeline(
             [["steps/s", round(rate["vbc_hz"], 1), round(rate["pipeline_hz"], 1), round(rate["ratio"], 3)]],
         )
     )
-    return res
 
 
 STAGE = Stage(

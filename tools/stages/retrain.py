@@ -8,7 +8,7 @@ from the same starts on the training runway and on a test runway.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -17,6 +17,9 @@ from reachability.domain import SLICE_PY_M
 from tools.figures.trajectories import top_view_png
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
+
+if TYPE_CHECKING:
+    from reachability import PolicySamples, Tube, Verification
 
 
 class RetrainStageConfig(BaseModel):
@@ -53,14 +56,9 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
     """Mine failures from the tube, retrain, and compare tubes, trajectories and errors before and after."""
     import time
 
-    from airsim import rollout
-    from airsim.runway_specs import runway as runway_spec
     from airsim.taxinet import load
-    from reachability import PolicySamples, Tube, train, verify
-    from reachability.deepreach import config_of
-    from reachability.vision_samples import samples_of_images
+    from reachability import PolicySamples, Tube, verify
     from safety.retrain import retrain
-    from tools.figures import overlays_png, slices_png
 
     old_path = ctx.artifact("controller", "model")
     old_tube = Tube.load(ctx.artifact("tube", "tube"))
@@ -79,17 +77,7 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
         overwrite=True,
     )
     retrain_s = time.perf_counter() - t0
-    assert samples.grid_shape is not None
-    new_samples = samples_of_images(
-        new_path,
-        ctx.artifact("policy", "samples").parent / "images",
-        samples.grid_shape,
-        samples.domain.py_range_m,
-        samples.domain.theta_range_deg,
-    )
-    new_samples.save(ctx.stage_dir / "samples")
-    tc = config_of(old_tube, seed=cfg.seed, hidden=cfg.hidden, iterations=cfg.iterations, lr=cfg.lr)
-    new_tube = train(new_samples, tc, out=ctx.stage_dir / "nrt", resume=True, stale="restart")
+    new_samples, new_tube = _retrained_tube(cfg, ctx, new_path, samples, old_tube)
     old, new = load(old_path), load(new_path)
     conds = list(samples.condition_names)
     ver = verify(new_tube, new, conditions=conds, n=cfg.verify_n, seed=cfg.seed)
@@ -106,9 +94,47 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
         training_rows=int(rows_info["total"]),
         mined_share=round(float(rows_info["mined_share"]), 3),
     )
+    _tube_table(res, cfg.conditions, old_tube, new_tube, samples, new_samples, ver)
+    _tube_figures(res, ctx, conds, old_tube, new_tube)
+    _trajectory_table(res, cfg, ctx, samples, old, new)
+    return res
+
+
+def _retrained_tube(
+    cfg: RetrainStageConfig, ctx: Context, new_path: Path, samples: PolicySamples, old_tube: Tube
+) -> tuple[PolicySamples, Tube]:
+    """The retrained controller's samples on the policy stage's renders, and its NRT trained as the original's."""
+    from reachability import train
+    from reachability.deepreach import config_of
+    from reachability.vision_samples import samples_of_images
+
+    assert samples.grid_shape is not None
+    new_samples = samples_of_images(
+        new_path,
+        ctx.artifact("policy", "samples").parent / "images",
+        samples.grid_shape,
+        samples.domain.py_range_m,
+        samples.domain.theta_range_deg,
+    )
+    new_samples.save(ctx.stage_dir / "samples")
+    tc = config_of(old_tube, seed=cfg.seed, hidden=cfg.hidden, iterations=cfg.iterations, lr=cfg.lr)
+    new_tube = train(new_samples, tc, out=ctx.stage_dir / "nrt", resume=True, stale="restart")
+    return new_samples, new_tube
+
+
+def _tube_table(
+    res: StageResult,
+    mined: tuple[str, ...],
+    old_tube: Tube,
+    new_tube: Tube,
+    samples: PolicySamples,
+    new_samples: PolicySamples,
+    ver: Verification,
+) -> None:
+    """Per condition, the tube before and after (safe-start volumes, newly unsafe, CTE RMSE, check) into ``res``."""
     rows = []
     x = new_tube.cell_centres(safe_start=True)  # the safe starts both tubes are scored on
-    for i, c in enumerate(conds):
+    for i, c in enumerate(samples.condition_names):
         vb, va = old_tube.volume_safe_start(c), new_tube.volume_safe_start(c)
         worse = float((new_tube.contains(x, c) & ~old_tube.contains(x, c)).mean())
         sel = samples.condition_index == i
@@ -118,7 +144,7 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
         rows.append(
             [
                 c,
-                c in cfg.conditions,
+                c in mined,
                 round(100 * vb, 2),
                 round(100 * va, 2),
                 round(100 * (va - vb) / vb, 1) if vb > 0 else float("nan"),
@@ -153,6 +179,12 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
             rows,
         )
     )
+
+
+def _tube_figures(res: StageResult, ctx: Context, conds: list[str], old_tube: Tube, new_tube: Tube) -> None:
+    """The retrained tube overlaid on the original, and both as slices at py = SLICE_PY_M, into ``res``."""
+    from tools.figures import overlays_png, slices_png
+
     fig = overlays_png(
         {c: [("original", old_tube, c), ("retrained", new_tube, c)] for c in conds},
         ctx.stage_dir / "overlay.png",
@@ -164,27 +196,22 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
     res.figures.append(
         (f"slices at py = {SLICE_PY_M:g} m before (above) and after (below) retraining", _rel(fig, ctx))
     )
+
+
+def _trajectory_table(
+    res: StageResult, cfg: RetrainStageConfig, ctx: Context, samples: PolicySamples, old: Any, new: Any
+) -> None:
+    """Both controllers from the same starts on the training and the test runway: failures, |CTE error|, paths."""
+    from airsim.runway_specs import runway as runway_spec
+
     traj_rows = []
     rng = np.random.default_rng(cfg.seed + 7)
     for rw in (samples.domain.runway, cfg.test_runway):
         B = runway_spec(rw).half_width_m
         starts = rng.uniform([-B, 100.0, -30.0], [B, 250.0, 30.0], size=(cfg.trajectories, 3))
         for c in cfg.conditions:
-            row: list[Any] = [rw, c, cfg.trajectories]
-            errs = []
-            for name, ctrl in (("original", old), ("retrained", new)):
-                traj = rollout.run(ctrl, rw, c, starts, horizon=samples.domain.horizon_s)
-                e = _error(traj)
-                errs.append(e)
-                row += [int(traj.failed.sum()), round(e[0], 2)]
-                if c == cfg.conditions[-1]:
-                    fig = top_view_png(traj, ctx.stage_dir / f"paths_{rw}_{name}.png")
-                    res.figures.append(
-                        (f"{rw} {c}: the {name} controller from shared starts (Fig. 11)", _rel(fig, ctx))
-                    )
-            change = 100 * (errs[1][0] - errs[0][0]) / errs[0][0] if errs[0][0] > 0 else float("nan")
-            row.append(round(change, 1))
-            res.metrics[f"trajectory_cte_error_change_pct[{rw}][{c}]"] = round(change, 1)
+            row = _trajectory_row(res, cfg, ctx, rw, c, starts, samples.domain.horizon_s, old, new)
+            res.metrics[f"trajectory_cte_error_change_pct[{rw}][{c}]"] = row[-1]
             traj_rows.append(row)
     res.tables.append(
         (
@@ -203,7 +230,40 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
             traj_rows,
         )
     )
-    return res
+
+
+def _trajectory_row(
+    res: StageResult,
+    cfg: RetrainStageConfig,
+    ctx: Context,
+    rw: str,
+    c: str,
+    starts: np.ndarray,
+    horizon: float,
+    old: Any,
+    new: Any,
+) -> list[Any]:
+    """One runway x condition: both controllers' failures and |CTE error| [m] from ``starts`` (n, 3), the change %.
+
+    At the last mined condition the paths also go into ``res`` as figures.
+    """
+    from airsim import rollout
+
+    row: list[Any] = [rw, c, cfg.trajectories]
+    errs = []
+    for name, ctrl in (("original", old), ("retrained", new)):
+        traj = rollout.run(ctrl, rw, c, starts, horizon=horizon)
+        e = _error(traj)
+        errs.append(e)
+        row += [int(traj.failed.sum()), round(e[0], 2)]
+        if c == cfg.conditions[-1]:
+            fig = top_view_png(traj, ctx.stage_dir / f"paths_{rw}_{name}.png")
+            res.figures.append(
+                (f"{rw} {c}: the {name} controller from shared starts (Fig. 11)", _rel(fig, ctx))
+            )
+    change = 100 * (errs[1][0] - errs[0][0]) / errs[0][0] if errs[0][0] > 0 else float("nan")
+    row.append(round(change, 1))
+    return row
 
 
 def _rel(path: Path, ctx: Context) -> str:

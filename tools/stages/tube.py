@@ -60,11 +60,8 @@ def run_tube(cfg: TubeStageConfig, ctx: Context) -> StageResult:
     """Train the NRT, solve the exact and grid references, compare, verify by rollouts, draw the slices."""
     import time
 
-    from airsim import rollout
     from airsim.taxinet import load
     from reachability import PolicySamples, flow_brt, grid_brt, train, verify
-    from reachability.sets import inside_one_outside_other
-    from tools.figures import fig4_png, overlay_png, slices_png
 
     samples = PolicySamples.load(ctx.artifact("policy", "samples"))
     conds = list(samples.condition_names)
@@ -85,6 +82,22 @@ def run_tube(cfg: TubeStageConfig, ctx: Context) -> StageResult:
     ver = verify(tube, ctrl, conditions=conds, n=cfg.verify_n, seed=cfg.seed)
     res = StageResult(artifacts={"tube": str((ctx.stage_dir / "nrt").relative_to(ctx.run_dir))})
     res.metrics.update(train_seconds=round(train_s, 1), grid_seconds=round(grid_s, 1))
+    res.tables.append(_comparison_table(tube, ref, exact, ver, conds, res.metrics))
+    if cfg.calibrate_n:
+        res.tables.append(_calibrated(tube, exact, ctrl, conds, cfg, res.metrics))
+    _figures(tube, ref, ctrl, samples.domain, conds, cfg, ctx, res)
+    return res
+
+
+def _comparison_table(
+    tube: ReachableSet,
+    ref: ReachableSet,
+    exact: ReachableSet,
+    ver: Any,
+    conds: list[str],
+    metrics: dict[str, Any],
+) -> tuple[str, list[str], list[list[Any]]]:
+    """Per condition: volumes, IoU and false-safe against the exact and grid references, and the rollouts."""
     rows = []
     for c in conds:
         cmp = tube.compare(ref, c)
@@ -109,35 +122,48 @@ def run_tube(cfg: TubeStageConfig, ctx: Context) -> StageResult:
                 round(chk.false_unsafe_rate, 4),
             ]
         )
-        res.metrics[f"iou_vs_exact[{c}]"] = round(on_exact["iou"], 3)
-        res.metrics[f"iou_vs_grid[{c}]"] = round(cmp["iou"], 3)
-        res.metrics[f"false_safe_upper95[{c}]"] = round(chk.false_safe_upper, 4)
-    res.tables.append(
-        (
-            "tube per condition (volumes in %; IoU and false-safe over safe starts |px| < B against the "
-            "exact reference, the sampled policy's closed loop simulated from each state, and against the "
-            "grid; rollouts with vision in the loop, one-sided 95% Clopper-Pearson upper bound)",
-            [
-                "condition",
-                "NRT volume (domain)",
-                "NRT (safe starts)",
-                "exact (safe starts)",
-                "IoU vs exact",
-                "false-safe vs exact %",
-                "IoU vs grid",
-                "grid IoU vs exact",
-                "rollouts",
-                "false-safe",
-                "false-safe rate",
-                "upper 95%",
-                "false-unsafe",
-                "false-unsafe rate",
-            ],
-            rows,
-        )
+        metrics[f"iou_vs_exact[{c}]"] = round(on_exact["iou"], 3)
+        metrics[f"iou_vs_grid[{c}]"] = round(cmp["iou"], 3)
+        metrics[f"false_safe_upper95[{c}]"] = round(chk.false_safe_upper, 4)
+    return (
+        "tube per condition (volumes in %; IoU and false-safe over safe starts |px| < B against the "
+        "exact reference, the sampled policy's closed loop simulated from each state, and against the "
+        "grid; rollouts with vision in the loop, one-sided 95% Clopper-Pearson upper bound)",
+        [
+            "condition",
+            "NRT volume (domain)",
+            "NRT (safe starts)",
+            "exact (safe starts)",
+            "IoU vs exact",
+            "false-safe vs exact %",
+            "IoU vs grid",
+            "grid IoU vs exact",
+            "rollouts",
+            "false-safe",
+            "false-safe rate",
+            "upper 95%",
+            "false-unsafe",
+            "false-unsafe rate",
+        ],
+        rows,
     )
-    if cfg.calibrate_n:
-        res.tables.append(_calibrated(tube, exact, ctrl, conds, cfg, res.metrics))
+
+
+def _figures(
+    tube: ReachableSet,
+    ref: ReachableSet,
+    ctrl: Any,
+    domain: Any,
+    conds: list[str],
+    cfg: TubeStageConfig,
+    ctx: Context,
+    res: StageResult,
+) -> None:
+    """The slices, and with ``overlay`` one condition's tube over another's and a start that fails in one only."""
+    from airsim import rollout
+    from reachability.sets import inside_one_outside_other
+    from tools.figures import fig4_png, overlay_png, slices_png
+
     fig = slices_png({"NRT": tube, "grid": ref}, conds, ctx.stage_dir / "slices.png", py=cfg.slice_py)
     res.figures.append(
         (
@@ -145,36 +171,29 @@ def run_tube(cfg: TubeStageConfig, ctx: Context) -> StageResult:
             str(fig.relative_to(ctx.run_dir)),
         )
     )
-    if cfg.overlay:
-        base, over = cfg.overlay
-        fig = overlay_png(tube, base, over, ctx.stage_dir / "overlay.png", py=cfg.slice_py)
-        res.figures.append((f"{over} over {base}", str(fig.relative_to(ctx.run_dir))))
-        x0 = inside_one_outside_other(tube, over, base, py=cfg.slice_py)
-        if x0 is not None:
-            trajs = {
-                c: rollout.run(
-                    ctrl,
-                    samples.domain.runway,
-                    c,
-                    x0[None],
-                    horizon=samples.domain.horizon_s,
-                    keep_frames=True,
-                )
-                for c in (base, over)
-            }
-            fig = fig4_png(trajs, ctx.stage_dir / "fig4.png")
-            res.figures.append(
-                (
-                    f"a start inside the {over} tube but outside the {base} tube: both runs and the "
-                    f"frames the camera saw (px={x0[0]:.1f} m, theta={x0[2]:.1f} deg)",
-                    str(fig.relative_to(ctx.run_dir)),
-                )
-            )
-        else:
-            res.notes.append(
-                f"No state at py = {cfg.slice_py:g} m lies in the {over} tube and outside the {base} tube."
-            )
-    return res
+    if not cfg.overlay:
+        return
+    base, over = cfg.overlay
+    fig = overlay_png(tube, base, over, ctx.stage_dir / "overlay.png", py=cfg.slice_py)
+    res.figures.append((f"{over} over {base}", str(fig.relative_to(ctx.run_dir))))
+    x0 = inside_one_outside_other(tube, over, base, py=cfg.slice_py)
+    if x0 is None:
+        res.notes.append(
+            f"No state at py = {cfg.slice_py:g} m lies in the {over} tube and outside the {base} tube."
+        )
+        return
+    trajs = {
+        c: rollout.run(ctrl, domain.runway, c, x0[None], horizon=domain.horizon_s, keep_frames=True)
+        for c in (base, over)
+    }
+    fig = fig4_png(trajs, ctx.stage_dir / "fig4.png")
+    res.figures.append(
+        (
+            f"a start inside the {over} tube but outside the {base} tube: both runs and the "
+            f"frames the camera saw (px={x0[0]:.1f} m, theta={x0[2]:.1f} deg)",
+            str(fig.relative_to(ctx.run_dir)),
+        )
+    )
 
 
 def _calibrated(
