@@ -10,11 +10,12 @@ reachability.verify(tube, policy, conditions=["morning-clear"], n=1000)         
 ```
 """
 
-from reachability.deepreach import TrainConfig, train
+from reachability.deepreach import train
 from reachability.domain import ConditionTable, Domain
 from reachability.flow import FlowBRT, flow_brt
 from reachability.grid import GridBRT, grid_brt
 from reachability.hjb import hjb_residual, nrt_loss
+from reachability.nrt_config import PRESETS, TrainConfig, config_of
 from reachability.policy_field import PolicyField
 from reachability.rollout_targets import RolloutTargets
 from reachability.samples import PolicySamples, sample_state_policy
@@ -24,6 +25,7 @@ from reachability.tube import Tube
 from reachability.verify import ConditionCheck, Verification, calibrated_levels, verify
 
 __all__ = [
+    "PRESETS",
     "ConditionCheck",
     "ConditionTable",
     "Domain",
@@ -40,6 +42,7 @@ __all__ = [
     "calibrated_levels",
     "clopper_pearson",
     "clopper_pearson_upper",
+    "config_of",
     "flow_brt",
     "grid_brt",
     "hjb_residual",

@@ -193,3 +193,42 @@ def calibrated_levels(ver: Verification) -> dict[str, float]:
     them is the calibrated tube; verify it on rollouts of another seed.
     """
     return {c: max(k.delta, 0.0) if k.delta is not None else 0.0 for c, k in ver.checks.items()}
+
+
+@dataclass
+class Calibration:
+    """A calibrated tube and how it was made: the rollouts that chose the levels, and the fresh ones that test it."""
+
+    levels: dict[str, float]  # condition -> level [m]
+    tube: ReachableSet  # {V <= level}
+    chosen_by: Verification  # the tube-safe rollouts that chose the levels
+    verified_by: Verification  # fresh tube-safe rollouts (another seed) of the calibrated tube
+
+
+def calibrate_and_verify(
+    tube: ReachableSet,
+    policy: Any,
+    conditions: Sequence[str],
+    n_calibrate: int,
+    n_verify: int,
+    seed: int,
+    *,
+    progress: bool = False,
+) -> Calibration:
+    """deepreach-verification's protocol, counts fixed before it runs: ``n_calibrate`` tube-safe rollouts per
+    condition (seed ``seed``) choose each level, ``n_verify`` fresh ones (seed ``seed + 1``) test ``{V > level}``."""
+    first = verify(
+        tube, policy, conditions=conditions, n=n_calibrate, seed=seed, progress=progress, sampling="tube-safe"
+    )
+    levels = calibrated_levels(first)
+    grown = tube.at_level(levels)
+    fresh = verify(
+        grown,
+        policy,
+        conditions=conditions,
+        n=n_verify,
+        seed=seed + 1,
+        progress=progress,
+        sampling="tube-safe",
+    )
+    return Calibration(levels, grown, first, fresh)

@@ -9,7 +9,6 @@ then renders exactly the missing units, so the final store equals an uninterrupt
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import shutil
@@ -157,18 +156,6 @@ def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[
         store.marker(out, index).unlink(missing_ok=True)
         del records[index]
     return plan, {k: rec["sha256"] for k, rec in records.items()}
-
-
-def repair(root: str | Path) -> list[int]:
-    """Un-mark every unit that ``check`` finds missing, unreadable or changed; returns their indices.
-
-    The next run of the same render command renders exactly those units again.
-    """
-    root = Path(root)
-    bad = sorted(index for index, _ in _problems(root) if index is not None)
-    for index in bad:
-        store.marker(root, index).unlink(missing_ok=True)
-    return bad
 
 
 # --- the worker side ---------------------------------------------------------------------------
@@ -370,42 +357,3 @@ def info(root: str | Path) -> dict[str, Any]:
         "digest": manifest["digest"],
         "size_mb": round(store.size_on_disk(root) / 1e6, 1),
     }
-
-
-def check(root: str | Path) -> list[str]:
-    """Every unit present and readable with its recorded hash, counts right; returns the problems found."""
-    return [text for _, text in _problems(Path(root))]
-
-
-def _problems(root: Path) -> list[tuple[int | None, str]]:
-    """(unit index or None for the whole dataset, problem) for everything ``check`` reports."""
-    manifest = store.read_manifest(root)
-    if manifest is None:
-        return [(None, f"{root} holds no dataset (no {store.MANIFEST})")]
-    plan = Plan(DatasetConfig.model_validate(manifest["config"]))
-    problems: list[tuple[int | None, str]] = []
-    if plan.digest() != manifest["digest"]:
-        problems.append(
-            (None, "manifest digest does not match its config (edited by hand, or written by other code)")
-        )
-    done = store.done_units(root)
-    group = zarr.open_group(str(root), mode="r")
-    images, state = store.array(group, "images"), store.array(group, "state")
-    if images.shape[0] != plan.n_rows or state.shape[0] != plan.n_rows:
-        problems.append((None, f"row count {images.shape[0]} != {plan.n_rows} planned"))
-    for u in plan.units:
-        where = f"unit {u.index} (rows {u.start}-{u.stop})"
-        if u.index not in done:
-            problems.append((u.index, f"{where} missing"))
-            continue
-        try:
-            got = store.unit_hash(np.asarray(images[u.start : u.stop]), np.asarray(state[u.start : u.stop]))
-        except Exception as err:  # a truncated or corrupted chunk fails to decode
-            problems.append((u.index, f"{where} unreadable: {type(err).__name__}: {err}"))
-            continue
-        if got != done[u.index]:
-            problems.append((u.index, f"{where} hash mismatch: its chunk changed after it was written"))
-    extra = sorted(set(done) - {u.index for u in plan.units})
-    if extra:
-        problems.append((None, f"markers for units that do not exist: {json.dumps(extra)}"))
-    return problems

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from airsim.datasets import Dataset
+from airsim.datasets.integrity import check
 from airsim.datasets.store import chunk_file
-from airsim.datasets.writer import check
 
 ROOT = Path(__file__).resolve().parents[2]
 WORKBENCH = Path(sys.executable).parent / "workbench"

@@ -15,7 +15,8 @@ import pytest
 
 import airsim
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
-from airsim.datasets.writer import DatasetMismatch, check
+from airsim.datasets.integrity import check
+from airsim.datasets.writer import DatasetMismatch
 from airsim.executors import WorkerDied
 from airsim.outputs import OutputRefused
 

@@ -35,7 +35,7 @@ def test_calibration_grows_an_optimistic_tube_until_fresh_rollouts_hold() -> Non
 
 def test_the_stage_and_the_cli_train_the_librarys_presets_with_what_they_set() -> None:
     from reachability import TrainConfig
-    from reachability.deepreach import PRESETS
+    from reachability.nrt_config import PRESETS
     from tools.stages.tube import nrt_config
 
     assert nrt_config(TubeStageConfig()) == TrainConfig()  # the default preset is the library's defaults
@@ -56,7 +56,7 @@ def test_later_tubes_are_trained_as_the_tube_was_but_for_what_is_given() -> None
     import pytest
 
     from reachability import TrainConfig, train
-    from reachability.deepreach import config_of
+    from reachability.nrt_config import config_of
 
     samples = sample_state_policy(TrueStateController(), "KMWH", ["night-overcast"], grid=(5, 2, 5))
     cfg = TrainConfig(hidden=16, layers=2, iterations=5, points=256, lr=2e-3)

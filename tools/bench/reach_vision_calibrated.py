@@ -28,7 +28,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     import torch
 
     from airsim.taxinet import load
-    from reachability import PolicySamples, TrainConfig, Tube, calibrated_levels, flow_brt, train, verify
+    from reachability import PolicySamples, TrainConfig, Tube, flow_brt, train
+    from reachability.verify import calibrate_and_verify
     from reachability.vision_samples import sample_policy
     from tools.bench.common import RESULTS, report, trained_controller
 
@@ -58,10 +59,13 @@ def run(quick: bool = False) -> dict[str, Any]:
     exact = flow_brt(samples)
     ctrl = load(model)
     t = time.perf_counter()
-    cal = verify(nrt, ctrl, conditions=list(CONDITIONS), n=n_cal, seed=1, sampling="tube-safe")
-    level = calibrated_levels(cal)
-    tube = nrt.at_level(level)
-    fresh = verify(tube, ctrl, conditions=list(CONDITIONS), n=n_fresh, seed=2, sampling="tube-safe")
+    calibration = calibrate_and_verify(nrt, ctrl, list(CONDITIONS), n_cal, n_fresh, seed=1)
+    cal, level, tube, fresh = (
+        calibration.chosen_by,
+        calibration.levels,
+        calibration.tube,
+        calibration.verified_by,
+    )
     rollout_s = time.perf_counter() - t
     rows = []
     for c in CONDITIONS:

@@ -133,6 +133,40 @@ def reach_volume(tube: Path = typer.Argument(..., help="tube folder")) -> None:
     console.print(table)
 
 
+@reach_app.command("compare")
+def reach_compare(
+    tube: Path = typer.Argument(..., help="tube folder"),
+    samples: Path = typer.Option(..., "--samples", help="the policy samples the tube was trained on"),
+    grid: str = typer.Option("121,9,121", "--grid", help="grid reference nodes along px,py,theta"),
+) -> None:
+    """The tube against the exact reference (the samples' closed loop simulated) and the grid reference."""
+    from reachability import PolicySamples, Tube, flow_brt, grid_brt
+
+    t, s = Tube.load(tube), PolicySamples.load(samples)
+    refs = {"exact": flow_brt(s), "grid": grid_brt(s, shape=parse_counts(grid))}
+    table = Table(title=f"{tube} against the references of {samples} (safe starts |px| < B)")
+    for col in (
+        "condition",
+        "NRT [%]",
+        "exact [%]",
+        "IoU vs exact",
+        "false-safe vs exact [%]",
+        "IoU vs grid",
+    ):
+        table.add_column(col)
+    for c in t.table.names:
+        on_exact, on_grid = t.compare(refs["exact"], c), t.compare(refs["grid"], c)
+        table.add_row(
+            c,
+            f"{100 * on_exact['volume']:.2f}",
+            f"{100 * on_exact['volume_reference']:.2f}",
+            f"{on_exact['iou']:.3f}",
+            f"{100 * on_exact['false_safe']:.2f}",
+            f"{on_grid['iou']:.3f}",
+        )
+    console.print(table)
+
+
 @reach_app.command("verify")
 def reach_verify(
     tube: Path = typer.Argument(..., help="tube folder"),

@@ -188,8 +188,8 @@ def dataset_check(
     ),
 ) -> None:
     """Every unit present, counts right, hashes matching; exit 1 with a report if not."""
-    from airsim.datasets.writer import check
-    from airsim.datasets.writer import repair as repair_units
+    from airsim.datasets.integrity import check
+    from airsim.datasets.integrity import repair as repair_units
 
     problems = check(path)
     if problems:

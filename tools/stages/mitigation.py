@@ -183,7 +183,7 @@ def _train_pipeline_tube(
 ) -> tuple[PolicySamples, Tube, float]:
     """The pipeline's samples (GPS fallback on flagged images) and its NRT, trained as the VBC's; (samples, tube, s)."""
     from reachability import train
-    from reachability.deepreach import config_of
+    from reachability.nrt_config import config_of
     from safety.pipeline import pipeline_samples
 
     psamples = pipeline_samples(samples, images, det, GPSFallback(seed=seed))

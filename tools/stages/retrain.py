@@ -105,7 +105,7 @@ def _retrained_tube(
 ) -> tuple[PolicySamples, Tube]:
     """The retrained controller's samples on the policy stage's renders, and its NRT trained as the original's."""
     from reachability import train
-    from reachability.deepreach import config_of
+    from reachability.nrt_config import config_of
     from reachability.vision_samples import samples_of_images
 
     assert samples.grid_shape is not None

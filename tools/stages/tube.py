@@ -20,7 +20,7 @@ class TubeStageConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     # the NRT: a named scale of ``reachability.TrainConfig``, and any of its fields on top
-    preset: Literal["fast", "cpu", "paper"] = Field("cpu", description="reachability.deepreach.PRESETS")
+    preset: Literal["fast", "cpu", "paper"] = Field("cpu", description="reachability.nrt_config.PRESETS")
     hidden: int | None = Field(None, ge=8, description="units per hidden layer (default: the preset's)")
     layers: int | None = Field(None, ge=1, description="hidden layers (default: the preset's)")
     iterations: int | None = Field(None, ge=1, description="Adam steps (default: the preset's)")
@@ -205,13 +205,11 @@ def _calibrated(
     metrics: dict[str, Any],
 ) -> tuple[str, list[str], list[list[Any]]]:
     """deepreach-verification: tube-safe rollouts choose each level, fresh ones (another seed) test {V > level}."""
-    from reachability import calibrated_levels, verify
+    from reachability.verify import calibrate_and_verify
 
     n = cfg.calibrate_n
-    first = verify(tube, ctrl, conditions=conds, n=n, seed=cfg.seed + 1, sampling="tube-safe")
-    level = calibrated_levels(first)
-    grown = tube.at_level(level)
-    fresh = verify(grown, ctrl, conditions=conds, n=n, seed=cfg.seed + 2, sampling="tube-safe")
+    cal = calibrate_and_verify(tube, ctrl, conds, n, n, seed=cfg.seed + 1)
+    first, level, grown, fresh = cal.chosen_by, cal.levels, cal.tube, cal.verified_by
     rows = []
     for c in conds:
         k, h = first.checks[c], fresh.checks[c]
