@@ -29,6 +29,7 @@ from rich.progress import Progress
 from airsim import dynamics, environment, runway_specs
 from airsim.environment import Condition
 from airsim.errors import InputError, MissingInput
+from airsim.provenance import read_json
 from airsim.runway_specs import RunwaySpec
 from airsim.sensor import Sensor, as_states
 
@@ -122,7 +123,7 @@ class Trajectories:
         d = Path(directory)
         if not (d / "manifest.json").is_file():
             raise MissingInput(f"`directory` must hold saved trajectories; {d / 'manifest.json'} is missing.")
-        manifest = json.loads((d / "manifest.json").read_text())
+        manifest = read_json(d / "manifest.json", "trajectories manifest")
         if manifest.get("schema") != SCHEMA:
             raise InputError(
                 f"`schema` of {d / 'manifest.json'} must be {SCHEMA!r}; got {manifest.get('schema')!r}."

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from airsim.errors import InputError, MissingInput
-from airsim.provenance import code_version, write_json_atomic
+from airsim.provenance import code_version, read_json, write_json_atomic
 from reachability.domain import PY_RANGE_M, THETA_RANGE_DEG, ConditionTable, Domain
 
 SCHEMA = "policy-samples/1"
@@ -179,7 +179,7 @@ class PolicySamples:
         d = Path(directory)
         if not (d / MANIFEST).is_file():
             raise MissingInput(f"`directory` must hold policy samples; {d / MANIFEST} is missing.")
-        manifest = json.loads((d / MANIFEST).read_text())
+        manifest = read_json(d / MANIFEST, "policy-samples manifest")
         if manifest.get("schema") != SCHEMA:
             raise InputError(
                 f"`schema` of {d / MANIFEST} must be {SCHEMA!r}; got {manifest.get('schema')!r}."

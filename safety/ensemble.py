@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from airsim.errors import InputError, MissingInput
+from airsim.provenance import read_json
 from airsim.taxinet.networks import TaxiNetwork
 from airsim.taxinet.recipe import recipe
 from airsim.taxinet.storage import load, save
@@ -140,7 +141,7 @@ class Ensemble:
         path = Path(directory) / CARD
         if not path.is_file():
             raise MissingInput(f"`directory` must hold a saved ensemble; {path} is missing.")
-        card = json.loads(path.read_text())
+        card = read_json(path, "ensemble card")
         if card.get("schema") != SCHEMA:
             raise InputError(f"`schema` of {path} must be {SCHEMA!r}; got {card.get('schema')!r}.")
         members = [load(Path(directory) / name).model for name in card["members"]]

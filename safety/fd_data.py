@@ -30,7 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
 from airsim.errors import InputError, MissingInput
-from airsim.provenance import code_version, write_json_atomic
+from airsim.provenance import code_version, read_json, write_json_atomic
 from reachability.tube import Tube
 
 SCHEMA = "fd-data/1"
@@ -216,7 +216,7 @@ class FDData:
             raise MissingInput(
                 f"{self.path} holds no failure-detector data (no manifest.json); run `workbench fd dataset`."
             )
-        self.manifest: dict[str, Any] = json.loads(man.read_text())
+        self.manifest: dict[str, Any] = read_json(man, "failure-detector data manifest")
         if self.manifest.get("schema") != SCHEMA:
             raise InputError(f"`schema` of {man} must be {SCHEMA!r}; got {self.manifest.get('schema')!r}.")
         with np.load(self.path / "labels.npz") as z:

@@ -110,3 +110,15 @@ def test_unknown_condition_lists_the_valid_ones(tube: ReachableSet) -> None:
 
 def test_grid_is_a_reachable_set(grid: GridBRT) -> None:
     assert isinstance(grid, ReachableSet) and grid.dt == 0.1 and grid.conditions == CONDITIONS
+
+
+def test_a_condition_is_accepted_as_a_name_a_point_or_its_parameters(tube: ReachableSet) -> None:
+    import airsim
+
+    x = np.array([[2.0, 150.0, 10.0], [-9.0, 120.0, -25.0]])
+    name = CONDITIONS[0]
+    point = airsim.condition(name)
+    by_name = tube.value(x, name)
+    assert np.array_equal(tube.value(x, point), by_name)  # what the annotation promises
+    assert np.array_equal(tube.value(x, point.vector()), by_name)
+    assert np.array_equal(tube.contains(x, point), by_name <= 0)

@@ -291,3 +291,29 @@ def test_a_study_value_of_the_wrong_type_warns_that_it_is_converted(
         study = load_study(f)
     assert study.configs["render"].seed == 3  # type: ignore[attr-defined]
     assert any("`seed` = '3' is of the wrong type" in r.getMessage() for r in caplog.records)
+
+
+def test_a_bug_keeps_its_traceback_while_a_user_mistake_is_one_line(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Only the project's own error types are user mistakes: a plain ValueError (a bug) is not swallowed."""
+    import typer
+
+    from airsim.errors import InputError
+    from tools.cli import app as cli_app
+
+    def raise_bug() -> None:
+        raise ValueError("a numpy-style failure deep inside")
+
+    def raise_mistake() -> None:
+        raise InputError("`--thing` must be positive; got -1.")
+
+    test_app = typer.Typer()
+    test_app.command("bug")(raise_bug)
+    test_app.command("mistake")(raise_mistake)
+    monkeypatch.setattr(cli_app, "app", test_app)
+    monkeypatch.setattr(sys, "argv", ["workbench", "bug"])
+    with pytest.raises(ValueError, match="numpy-style"):
+        cli_app.main()
+    monkeypatch.setattr(sys, "argv", ["workbench", "mistake"])
+    with pytest.raises(SystemExit) as exit_info:
+        cli_app.main()
+    assert exit_info.value.code == 2
