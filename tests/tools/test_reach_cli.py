@@ -5,10 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from tests.cli_run import cli
 
 
-def test_sample_train_slice_volume_verify(tmp_path: Path) -> None:
+def test_sample_train_slice_volume_verify(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("COLUMNS", "200")  # rich tables on one line each
     res = cli(
         "policy",
         "sample",
@@ -51,9 +54,9 @@ def test_sample_train_slice_volume_verify(tmp_path: Path) -> None:
     assert res.returncode == 0 and "morning-clear" in res.stdout, res.stderr
     res = cli("reach", "compare", str(tmp_path / "tube"), "--samples", str(tmp_path / "ps" / "samples"))
     assert res.returncode == 0 and "IoU vs exact" in res.stdout, res.stderr
-    row = next(ln for ln in res.stdout.splitlines() if "morning-clear" in ln)
+    row = next(ln for ln in res.stdout.splitlines() if "morning" in ln)
     iou_exact = float(row.split("│")[4])
-    assert 0.5 < iou_exact <= 1.0  # a 150-step tube of the true-state policy is already close
+    assert 0.5 < iou_exact <= 1.0  # a rough 150-step tube, but the exact tube of its own samples
     res = cli("reach", "slice", str(tmp_path / "tube"), "--py", "110", "--png", str(tmp_path / "s.png"))
     assert res.returncode == 0 and (tmp_path / "s.png").stat().st_size > 5000, res.stderr
     res = cli("reach", "verify", str(tmp_path / "tube"), "--controller", "true", "--n", "100")
