@@ -34,7 +34,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -127,6 +127,7 @@ def train(
     targets = (
         RolloutTargets(field, cfg.supervise_pool, cfg.seed + 2, cfg.beyond) if cfg.supervise_points else None
     )
+    run = _Run(cfg, model, field, params, focus, targets, gen, device)
     t0 = time.perf_counter()
 
     def checkpoint(step: int) -> None:
@@ -152,7 +153,7 @@ def train(
             "train", total=cfg.iterations, completed=start, ham=0.0, init=0.0, sup=0.0, tmax=0.0
         )
         for step in range(start, end):
-            history.append(_step(cfg, step, model, opt, field, params, focus, targets, gen, device))
+            history.append(_step(run, step, opt))
             if (step + 1) % 10 == 0 or step + 1 == end:
                 h = dict(zip(HISTORY, history[-1], strict=True))
                 bar.update(
@@ -243,27 +244,31 @@ def _resumable_state(
     return None
 
 
-def _step(
-    cfg: TrainConfig,
-    step: int,
-    model: ValueNet,
-    opt: torch.optim.Optimizer,
-    field: PolicyField,
-    params: torch.Tensor,
-    focus: FocusPool,
-    targets: RolloutTargets | None,
-    gen: torch.Generator,
-    device: torch.device,
-) -> list[float]:
+@dataclass
+class _Run:
+    """What every step of one training run reads: its config, the network and its inputs, the samplers."""
+
+    cfg: TrainConfig
+    model: ValueNet
+    field: PolicyField
+    params: torch.Tensor  # (C, k) condition parameters
+    focus: FocusPool
+    targets: RolloutTargets | None
+    gen: torch.Generator
+    device: torch.device
+
+
+def _step(run: _Run, step: int, opt: torch.optim.Optimizer) -> list[float]:
     """One Adam step on the NRT loss of a fresh batch; returns its row of the loss history (``HISTORY``)."""
+    cfg = run.cfg
     for g in opt.param_groups:
         g["lr"] = cfg.lr_at(step)
-    t_max = cfg.t_max(step, field.domain.horizon_s)
-    points, supervised = _batch(cfg, step, t_max, model, field, params, focus, targets, gen, device)
+    t_max = cfg.t_max(step, run.field.domain.horizon_s)
+    points, supervised = _batch(run, step, t_max)
     losses = nrt_loss(
-        model,
-        field,
-        params,
+        run.model,
+        run.field,
+        run.params,
         points,
         vanilla=cfg.form == "vanilla",
         init_weight=cfg.init_weight,
@@ -283,36 +288,28 @@ def _step(
 
 
 def _batch(
-    cfg: TrainConfig,
-    step: int,
-    t_max: float,
-    model: ValueNet,
-    field: PolicyField,
-    params: torch.Tensor,
-    focus: FocusPool,
-    targets: RolloutTargets | None,
-    gen: torch.Generator,
-    device: torch.device,
+    run: _Run, step: int, t_max: float
 ) -> tuple[
     tuple[torch.Tensor, torch.Tensor, torch.Tensor],
     tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor] | None,
 ]:
     """One step's collocation points (uniform, plus the focus pool's share after pretraining) and
     rollout targets, drawn from ``gen`` in a fixed order so that a resumed run draws the same."""
+    cfg, field, gen, device = run.cfg, run.field, run.gen, run.device
     pre = round(cfg.pretrain_fraction * cfg.iterations)
     n_focus = round(cfg.focus_fraction * cfg.points)
     focusing = n_focus > 0 and step >= pre
     x, t, c = sample_points(field, cfg.points - focusing * n_focus, t_max, gen, cfg.beyond)
     if focusing:
-        focus.refresh(step, model, field, params, t_max, gen, device)
-        x, t, c = (torch.cat(ab) for ab in zip((x, t, c), focus.draw(n_focus, gen), strict=True))
+        run.focus.refresh(step, run.model, field, run.params, t_max, gen, device)
+        x, t, c = (torch.cat(ab) for ab in zip((x, t, c), run.focus.draw(n_focus, gen), strict=True))
     x, t, c = x.to(device), t.to(device), c.to(device)
     n_init = round(cfg.init_points_fraction * cfg.points) if cfg.form == "vanilla" else 0
     if n_init and step >= pre:
         t[:n_init] = 0.0  # L_init's points
     supervised: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor] | None = None
-    if targets is not None and step >= pre:
-        xs, ts, cs, vs = (a.to(device) for a in targets.draw(cfg.supervise_points, t_max, gen))
+    if run.targets is not None and step >= pre:
+        xs, ts, cs, vs = (a.to(device) for a in run.targets.draw(cfg.supervise_points, t_max, gen))
         supervised = (xs, ts, cs, vs)
     return (x, t, c), supervised
 
