@@ -1,4 +1,4 @@
-"""Policy samples: the documented input of every reachability solver (DESIGN §3).
+"""Policy samples: the documented input of every reachability solver (README, "Reachable tubes").
 
 A sample is one evaluation of a closed-loop policy ``u = pi(x, d)`` at a state
 ``x = (px [m], py [m], theta [deg])`` under a condition ``d``: the state, the condition's

@@ -6,7 +6,7 @@ smallest ``s_i``, the detector flags ``sigma(I) >= 1 - qhat``; a fresh failure f
 distribution is then flagged with probability at least ``1 - alpha`` (the calibration points
 and the new one are exchangeable). Conditional on the calibration set, that recall is
 distributed as ``Beta(k, n + 1 - k)``: the reference the repeated-split test compares with.
-When ``k > n`` no threshold can promise the recall and we refuse (DESIGN §5).
+When ``k > n`` no threshold can promise the recall and we refuse: never a threshold returned silently.
 """
 
 from __future__ import annotations

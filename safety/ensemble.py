@@ -1,4 +1,4 @@
-"""Ensemble variance (a baseline of DESIGN §5): disagreement among independently trained controllers.
+"""Ensemble variance (one of the paper's baselines): disagreement among independently trained controllers.
 
 ``n`` controllers of one architecture are trained on the same data with different seeds (the
 seed sets the initial weights, the validation split and the batch order). The score of an

@@ -1,4 +1,4 @@
-"""The fallbacks a safety pipeline switches to on flagged frames (DESIGN §1): GPS steering, or slowing down.
+"""The fallbacks a safety pipeline switches to on flagged frames (the paper's two): GPS steering, or slowing down.
 
 Each fallback answers ``respond(states, u, estimates, flags, speed_mps) -> (u, estimates,
 speed_mps)``: given the VBC's yaw rates ``u`` (n,) [rad/s] and estimates (n, 2) for the n

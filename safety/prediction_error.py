@@ -1,4 +1,4 @@
-"""Prediction-error labels (a baseline of DESIGN §5): an image is a failure when its estimate steers badly.
+"""Prediction-error labels (one of the paper's baselines): an image is a failure when its estimate steers badly.
 
 A label generator, not a detector: it needs the true state, so it labels training or test data
 and never runs in the loop. The error is measured where the closed loop feels it, in the

@@ -1,6 +1,6 @@
 """The TaxiNet P-controller and the policies built on it: vision, true state and noisy state (GPS).
 
-Control law (DESIGN §1), from estimated cross-track error ``px_hat`` [m] and heading error
+Control law (the paper's TaxiNet P-controller), from estimated cross-track error ``px_hat`` [m] and heading error
 ``theta_hat`` [deg]::
 
     phi = clip(-0.74 px_hat - 0.44 theta_hat, -MAX_STEER_DEG, MAX_STEER_DEG)   [deg]
@@ -75,7 +75,7 @@ class TrueStateController(StateController):
 
 
 class NoisyStateController(StateController):
-    """GPS fallback: the P-controller on ``(px, theta) + N(0, diag(std^2))`` (DESIGN: ``std = (1 m, 1 deg)``).
+    """GPS fallback: the P-controller on ``(px, theta) + N(0, diag(std^2))`` (the paper: ``std = (1 m, 1 deg)``).
 
     The noise comes from one seeded generator, drawn per call in batch order, so the same
     seed and the same sequence of calls give the same controls.

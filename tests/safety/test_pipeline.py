@@ -70,7 +70,7 @@ class Schedule:
 
 
 def _p_control(px: np.ndarray, th: np.ndarray) -> np.ndarray:
-    """DESIGN §1 written out: u = tan(clip(-0.74 px - 0.44 theta, +-25 deg))."""
+    """The control law written out: u = tan(clip(-0.74 px - 0.44 theta, +-25 deg))."""
     return np.tan(np.deg2rad(np.clip(-0.74 * px - 0.44 * th, -25.0, 25.0)))
 
 

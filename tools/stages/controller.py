@@ -9,7 +9,7 @@ from tools.stages.base import Context, Stage
 
 
 class ControllerStageConfig(BaseModel):
-    """The training recipe (DESIGN: TinyTaxiNet, MSE + Adam) and the conditions it sees."""
+    """The training recipe (the paper: TinyTaxiNet, MSE + Adam; our default is the CNN) and the conditions it sees."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
