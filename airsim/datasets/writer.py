@@ -119,8 +119,9 @@ def _replace(out: Path) -> None:
             shutil.rmtree(p)
         elif p.exists():
             p.unlink()
-    for p in out.glob(".fault-*"):
-        p.unlink()
+    for pattern in (".fault-*", "*.partial", ".*.tmp"):  # test faults, writes a kill left behind
+        for p in out.glob(pattern):
+            p.unlink()
 
 
 def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[Plan, dict[int, str]]:
@@ -132,7 +133,8 @@ def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[
     """
     plan = Plan(config)
     plan.warn_outside_domain()
-    out = claim_output(out, "image-dataset", allowed=store.ENTRIES)  # a half-created store is resumed
+    # a store killed while it was created (zarr's own .partial files, our .tmp ones) is created again
+    out = claim_output(out, "image-dataset", allowed=(*store.ENTRIES, "*.partial", ".*.tmp"))
     manifest = store.read_manifest(out)
     if manifest is not None and manifest.get("digest") != plan.digest():
         if not overwrite:

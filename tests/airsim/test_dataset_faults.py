@@ -224,3 +224,14 @@ def test_an_interrupt_says_how_to_resume_and_the_rerun_completes(tmp_path: Path,
     res = run(*LONG, "--out", str(out))
     assert res.returncode == 0 and "resumed after" in res.stdout, res.stdout + res.stderr
     assert check(out) == []
+
+
+def test_a_store_killed_while_it_was_created_is_created_again(small: Path, tmp_path: Path) -> None:
+    ds = tmp_path / "ds"
+    shutil.copytree(small, ds)
+    (ds / "manifest.json").unlink()  # killed before the manifest: no dataset yet, only zarr's own files
+    (ds / "zarr.6ebe7ebcdff64bf585b494469ddcffbf.partial").write_bytes(b"{")
+    res = run(*SMALL, "--out", str(ds))
+    assert res.returncode == 0 and "rendered 48 of 48" in res.stdout, res.stdout + res.stderr
+    assert check(ds) == [] and np.array_equal(images(ds), images(small))
+    assert not list(ds.glob("*.partial"))
