@@ -23,6 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from airsim.environment import PARAMETERS, condition
 from airsim.errors import InputError, MissingInput
+from airsim.provenance import sha256_file
 from airsim.runway_specs import RunwaySpec, runway
 
 log = logging.getLogger(__name__)
@@ -99,14 +100,6 @@ class DatasetConfig(BaseModel):
         return v
 
 
-def _sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def load_states_file(path: str | Path) -> np.ndarray:
     """States (N, 3) float64 from a .npy or a .csv (columns px, py, theta; a header line is allowed)."""
     p = Path(path)
@@ -179,7 +172,7 @@ class Plan:
     def __init__(self, config: DatasetConfig) -> None:
         st = config.states
         if st.mode == "file" and st.file_sha256 is None:
-            st = st.model_copy(update={"file_sha256": _sha256_file(Path(str(st.file)))})
+            st = st.model_copy(update={"file_sha256": sha256_file(Path(str(st.file)))})
             config = config.model_copy(update={"states": st})
         self.config = config
         self.specs: list[RunwaySpec] = [runway(r) for r in config.runways]

@@ -18,9 +18,7 @@ from typing import Any
 import numpy as np
 
 from airsim.errors import InputError
-from airsim.provenance import code_version, read_json, write_json_atomic
-
-__all__ = ["code_version", "write_json_atomic"]  # re-exported from airsim.provenance for the writer
+from airsim.provenance import read_json
 
 MANIFEST = "manifest.json"
 DONE = "done"

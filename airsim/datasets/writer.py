@@ -26,6 +26,7 @@ from airsim.datasets.config import SCHEMA_VERSION, DatasetConfig, Plan
 from airsim.environment import PARAMETERS
 from airsim.errors import InputError, MissingInput
 from airsim.outputs import claim_output
+from airsim.provenance import code_version, write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -103,12 +104,12 @@ def _create(root: Path, plan: Plan) -> None:
         "identity": plan.identity(),
         "config": plan.config.model_dump(mode="json"),
         "seeds": {"states": cfg.seed},
-        "code_version": store.code_version(),
+        "code_version": code_version(),
         "rows": n,
         "units": len(plan.units),
     }
     (root / store.DONE).mkdir(parents=True, exist_ok=True)
-    store.write_json_atomic(root / store.MANIFEST, manifest)
+    write_json_atomic(root / store.MANIFEST, manifest)
 
 
 def _replace(out: Path) -> None:
@@ -142,11 +143,10 @@ def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[
                 f"{out} holds a different dataset ({_differences(manifest.get('identity', {}), plan.identity())}); "
                 "use --overwrite to replace it."
             )
-        _replace(out)
-        manifest = None
+        manifest = None  # replaced below
     if manifest is None:
         out.mkdir(parents=True, exist_ok=True)
-        _replace(out)  # what a killed creation left (only dataset entries: claim_output checked)
+        _replace(out)  # an old dataset, or what a killed creation left (claim_output: only dataset entries)
         _create(out, plan)
         return plan, {}
     swept = store.sweep_partials(out)
@@ -226,7 +226,7 @@ def _write_unit(
     images[unit.start : unit.stop] = pixels
     digest = store.unit_hash(pixels, states)
     size = store.chunk_file(Path(root), index).stat().st_size
-    store.write_json_atomic(
+    write_json_atomic(
         store.marker(Path(root), index),
         {"sha256": digest, "rows": [unit.start, unit.stop], "chunk_bytes": size},
     )
@@ -331,7 +331,7 @@ def render_dataset(
     rendered = sum(u.stop - u.start for u in plan.units if u.index in now and u.index not in done)
     summary = RenderSummary(root, plan.n_rows, rendered, len(done), seconds, store.size_on_disk(root))
     if todo:  # a run with nothing to do writes nothing (a complete dataset may be read-only)
-        store.write_json_atomic(
+        write_json_atomic(
             root / "run.json",
             {"rendered": rendered, "seconds": seconds, "workers": workers, "executor": executor},
         )
