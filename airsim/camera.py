@@ -3,6 +3,8 @@
 Defaults (the paper is silent on them): under the right wing, 3.4 m right of the fuselage
 axis, 0.9 m ahead of the main gear, 2.85 m above the ground, looking straight ahead and
 12 deg down, 45 deg vertical field of view, 360x200 pixels (the paper's capture size).
+The config also holds what the camera does with the light (``imaging``: auto exposure, a
+tone curve, noise) and the aircraft's lamps that light the ground it sees (``lights``).
 Because the camera sits right of the axis, the centreline appears left of the image
 centre when px = 0.
 """
@@ -14,7 +16,9 @@ import math
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from airsim.aircraft_lights import AircraftLights
 from airsim.errors import InputError
+from airsim.imaging import Imaging
 
 MAX_SIDE_PX = 4096  # the offscreen framebuffer is allocated at the image size, up to this
 
@@ -33,6 +37,10 @@ class CameraConfig(BaseModel):
     )
     fovy_deg: float = Field(45.0, gt=5, lt=150, description="vertical field of view [deg]")
     resolution: tuple[int, int] = Field((360, 200), description="image (width, height) [px]")
+    imaging: Imaging = Field(Imaging(), description="exposure, tone curve and noise (airsim.imaging)")
+    lights: AircraftLights = Field(
+        AircraftLights(), description="the aircraft's lamps (airsim.aircraft_lights)"
+    )
 
     @field_validator("resolution")
     @classmethod

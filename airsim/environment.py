@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -30,9 +31,16 @@ class Condition(BaseModel):
 
     sun_hour: float = Field(..., ge=0, lt=24, description="local solar time [h]; night outside 6-19 h")
     cloud_cover: float = Field(..., ge=0, le=1, description="0 = clear sky, 1 = full overcast")
+    taxi: Literal["auto", "on", "off"] | None = Field(
+        None, description="force the taxi light; None = the camera's setting"
+    )
+    landing: Literal["auto", "on", "off"] | None = Field(None, description="force the landing light")
 
     def vector(self) -> np.ndarray:
-        """The condition as the parameter vector stored in datasets and fed to tubes: (sun_hour, cloud_cover)."""
+        """The condition as the parameter vector stored in datasets and fed to tubes: (sun_hour, cloud_cover).
+
+        Lamp switches are not parameters: a tube over conditions assumes the lamps' default rule.
+        """
         return np.array([self.sun_hour, self.cloud_cover], np.float32)
 
 
@@ -53,32 +61,51 @@ def conditions() -> list[str]:
     return list(PRESETS)
 
 
+LAMPS = ("taxi", "landing")
+
+
 def condition(name_or_value: str | Condition) -> Condition:
-    """A preset by name, or a condition written ``hour=17.5,cloud=0.3``."""
+    """A preset by name, or ``hour=17.5,cloud=0.3``; either may add lamp switches: ``night-clear,taxi=off``."""
     if isinstance(name_or_value, Condition):
         return name_or_value
     key = name_or_value.strip()
-    if key in PRESETS:
-        return PRESETS[key]
-    if "=" in key:
+    head, *rest = [t.strip() for t in key.split(",")]
+    if head in PRESETS or (head.startswith("hour=") and "=" in head):
         try:
-            kv = dict(item.split("=", 1) for item in key.split(","))
-            return Condition(sun_hour=float(kv.pop("hour")), cloud_cover=float(kv.pop("cloud", 0.0)), **kv)
+            kv = dict(item.split("=", 1) for item in ([head] if "=" in head else []) + rest)
+            base = (
+                PRESETS[head].model_dump()
+                if head in PRESETS
+                else {"sun_hour": float(kv.pop("hour")), "cloud_cover": float(kv.pop("cloud", 0.0))}
+            )
+            unknown = set(kv) - set(LAMPS)
+            if unknown:
+                raise ValueError(f"unknown key {sorted(unknown)[0]!r}")
+            return Condition(**{**base, **kv})
         except Exception as err:
             raise ConditionError(
-                f"condition {key!r} must be 'hour=H,cloud=C' with 0<=H<24, 0<=C<=1 ({err})."
+                f"condition {key!r} must be a preset or 'hour=H,cloud=C' with 0<=H<24, 0<=C<=1, optionally "
+                f"with taxi=/landing= auto, on or off ({_first_line(err)})."
             ) from None
     raise ConditionError(
-        f"unknown condition {key!r}; valid conditions: {', '.join(conditions())} (or 'hour=H,cloud=C')."
+        f"unknown condition {key!r}; valid conditions: {', '.join(conditions())} (or 'hour=H,cloud=C'; "
+        "either may add ',taxi=on|off|auto' or ',landing=on|off|auto')."
     )
 
 
+def _first_line(err: Exception) -> str:
+    text = str(err).strip().splitlines()
+    return " ".join(t.strip() for t in text[:3]) if text else type(err).__name__
+
+
 def name_of(c: Condition) -> str:
-    """The preset name of ``c``, or its ``hour=..,cloud=..`` form."""
+    """The preset name of ``c`` (with its lamp switches), or its ``hour=..,cloud=..`` form."""
+    switches = "".join(f",{k}={getattr(c, k)}" for k in LAMPS if getattr(c, k) is not None)
+    plain = c.model_copy(update={k: None for k in LAMPS})
     for name, p in PRESETS.items():
-        if p == c:
-            return name
-    return f"hour={c.sun_hour:g},cloud={c.cloud_cover:g}"
+        if p == plain:
+            return name + switches
+    return f"hour={c.sun_hour:g},cloud={c.cloud_cover:g}" + switches
 
 
 def parse_list(spec: str) -> list[str]:
@@ -86,7 +113,7 @@ def parse_list(spec: str) -> list[str]:
 
     Conditions are separated by commas or semicolons; a custom one keeps its parameters
     together, so ``morning-clear,hour=17.2,cloud=0.4`` is two conditions (``cloud=`` belongs
-    to the ``hour=`` before it).
+    to the ``hour=`` before it), and ``night-clear,taxi=off`` is one.
     """
     if spec.strip() == "all":
         return conditions()
@@ -94,8 +121,8 @@ def parse_list(spec: str) -> list[str]:
     for tok in (t.strip() for t in spec.replace(";", ",").split(",")):
         if not tok:
             continue
-        if "=" in tok and not tok.startswith("hour=") and names and names[-1].startswith("hour="):
-            names[-1] += "," + tok  # a parameter of the custom condition before it
+        if "=" in tok and not tok.startswith("hour=") and names:
+            names[-1] += "," + tok  # a parameter (cloud=, taxi=, landing=) of the condition before it
         else:
             names.append(tok)
     if not names:

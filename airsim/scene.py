@@ -15,6 +15,7 @@ import trimesh
 
 from airsim import aircraft, names
 from airsim.camera import CameraConfig
+from airsim.imaging import Imaging, encode_texture
 from airsim.painter import LATERAL_HALF_M, grass_tile, map_frame, paint_runway
 from airsim.runway_specs import RunwaySpec
 
@@ -176,11 +177,17 @@ def _configure_visual(spec: mujoco.MjSpec, camera: CameraConfig) -> None:
     spec.stat.center = [0.0, 200.0, 0.0]
 
 
-def _add_ground(spec: mujoco.MjSpec, runway: RunwaySpec) -> None:
+def _encode_rgba(imaging: Imaging, rgba: tuple[float, ...]) -> tuple[float, ...]:
+    """A material colour re-encoded for the camera's tone curve (the alpha stays)."""
+    g = imaging.tone_gamma
+    return (*(float(c) ** (1 / g) for c in rgba[:3]), *rgba[3:])
+
+
+def _add_ground(spec: mujoco.MjSpec, runway: RunwaySpec, imaging: Imaging) -> None:
     """Add the painted airfield plane and the tiled grass around it (one mesh of four quads, none under it)."""
     frame = map_frame(runway)
-    _texture_2d(spec, names.AIRFIELD_TEXTURE, paint_runway(runway))
-    _texture_2d(spec, names.GRASS_TEXTURE, grass_tile(runway))
+    _texture_2d(spec, names.AIRFIELD_TEXTURE, encode_texture(imaging, paint_runway(runway)))
+    _texture_2d(spec, names.GRASS_TEXTURE, encode_texture(imaging, grass_tile(runway)))
     _material(spec, names.AIRFIELD_TEXTURE, texture=names.AIRFIELD_TEXTURE, specular=0.15, shininess=0.05)
     _material(spec, names.GRASS_TEXTURE, texture=names.GRASS_TEXTURE, specular=0.02)
     wb = spec.worldbody
@@ -216,7 +223,7 @@ def _add_sky(spec: mujoco.MjSpec) -> mujoco.MjsBody:
     return shadow_body
 
 
-def _add_runway_lights(spec: mujoco.MjSpec, runway: RunwaySpec) -> None:
+def _add_runway_lights(spec: mujoco.MjSpec, runway: RunwaySpec, imaging: Imaging) -> None:
     """Add the runway lights: fixtures by day; at night emissive, with an opaque glowing bulb (one mesh each)."""
     edge, centre = light_positions(runway)
     pos = np.concatenate([edge, centre])
@@ -226,9 +233,9 @@ def _add_runway_lights(spec: mujoco.MjSpec, runway: RunwaySpec) -> None:
         [np.tile([0.12, 0.12, 0.18], (len(edge), 1)), np.tile([0.18, 0.18, 0.02], (len(centre), 1))]
     )
     halo_r = np.concatenate([np.full(len(edge), 0.3), np.full(len(centre), 0.22)])
-    color = runway.lights.edge_color
-    _material(spec, names.RUNWAY_LIGHTS, rgba=(*color, 1.0), specular=0.3)
-    _material(spec, names.LIGHT_HALOS, rgba=(*color, 1.0), specular=0.0, shininess=0.0, emission=1.0)
+    color = _encode_rgba(imaging, (*runway.lights.edge_color, 1.0))
+    _material(spec, names.RUNWAY_LIGHTS, rgba=color, specular=0.3)
+    _material(spec, names.LIGHT_HALOS, rgba=color, specular=0.0, shininess=0.0, emission=1.0)
     on_ground = np.column_stack([pos[:, :2], size[:, 2]])  # boxes stand on the ground
     tops = np.column_stack([pos[:, :2], 2 * size[:, 2] + 0.05])
     wb = spec.worldbody
@@ -255,7 +262,7 @@ def _add_aircraft(spec: mujoco.MjSpec, camera: CameraConfig) -> None:
     body = spec.worldbody.add_body(name=names.AIRCRAFT_BODY, mocap=True)
     for part in aircraft.parts():
         mat = names.AIRCRAFT_PART_PREFIX + part.name
-        _material(spec, mat, rgba=part.rgba, specular=0.4, shininess=0.5)
+        _material(spec, mat, rgba=_encode_rgba(camera.imaging, part.rgba), specular=0.4, shininess=0.5)
         _add_mesh_geom(spec, body, mat, part.vertices, part.faces, mat)
     body.add_camera(
         name=names.WING_CAMERA,
@@ -272,9 +279,9 @@ def build(runway: RunwaySpec, camera: CameraConfig | None = None) -> Scene:
     spec.modelname = f"runway_{runway.name}"
     _configure_visual(spec, camera)
     # the order of the additions fixes the element ids, so it is kept
-    _add_ground(spec, runway)
+    _add_ground(spec, runway, camera.imaging)
     shadow_body = _add_sky(spec)
-    _add_runway_lights(spec, runway)
+    _add_runway_lights(spec, runway, camera.imaging)
     _add_shadow_meshes(spec, shadow_body)
 
     # --- the sun (directional; shadows are projected, not mapped)

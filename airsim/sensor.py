@@ -3,6 +3,13 @@
 One ``Sensor`` holds one compiled scene and one reused ``mujoco.Renderer``. A condition
 is applied by writing model fields (light, fog, material emission) and re-uploading the
 small sky texture, never by recompiling; the aircraft and its shadow are mocap bodies.
+
+What the camera adds (airsim.imaging, airsim.aircraft_lights): the exposure gain and the
+tone curve are folded into the lights and textures; the aircraft's lamps light the flat
+ground in image space (the camera and the lamps are rigid on the aircraft, so the pool's
+irradiance at each pixel is one map per camera: the scene is drawn lit as at the pool's
+brightest and each pixel darkened to its own irradiance, which keeps 8-bit precision
+where the pool is); then haze and seeded noise.
 """
 
 from __future__ import annotations
@@ -11,10 +18,11 @@ import logging
 import math
 from collections.abc import Iterable
 
+import cv2
 import mujoco
 import numpy as np
 
-from airsim import gl, names, shadow
+from airsim import aircraft_lights, gl, imaging, names, shadow
 from airsim.camera import CameraConfig
 from airsim.environment import Condition, Lighting, condition, lighting
 from airsim.errors import InputError
@@ -26,6 +34,10 @@ log = logging.getLogger(__name__)
 
 SHADOW_HEADING_STEP_CENTIDEG = (
     25  # the shadow's heading is rounded to 0.25 deg (6 cm at the tip of a 15 m shadow)
+)
+BULB_LEVEL = 245  # while lamps light the ground, only emissive bulbs reach this level in the drawn image
+LIT_CAP = (
+    0.96  # ... because the ground is drawn at most this bright then (white paint stays under BULB_LEVEL)
 )
 
 
@@ -56,6 +68,7 @@ class Sensor:
         runway_name: str | RunwaySpec = "KMWH",
         resolution: tuple[int, int] | None = None,
         camera: CameraConfig | None = None,
+        seed: int = 0,
     ) -> None:
         spec = runway_name if isinstance(runway_name, RunwaySpec) else runway(runway_name)
         camera = camera or CameraConfig()
@@ -87,6 +100,7 @@ class Sensor:
         self._shadow_mocap = m.body_mocapid[ids(mujoco.mjtObj.mjOBJ_BODY, names.SHADOW_BODY)]
         self._shadow_meshes = [ids(mujoco.mjtObj.mjOBJ_MESH, n) for n in names.SHADOW_MESHES]
         self._shadow_front = 0  # which of the two shadow meshes is drawn
+        self._shadow_used = [SHADOW_MAX_TRIANGLES, SHADOW_MAX_TRIANGLES]  # triangles written in each
         self._shadow_mat = ids(mujoco.mjtObj.mjOBJ_MATERIAL, names.SHADOW_MESH)
         self._sky = ids(mujoco.mjtObj.mjOBJ_TEXTURE, names.SKY_TEXTURE)
         self._lamp = ids(mujoco.mjtObj.mjOBJ_MATERIAL, names.RUNWAY_LIGHTS)
@@ -102,30 +116,124 @@ class Sensor:
         self._haze_key: tuple[float, float] | None = None
         self._haze_rows = slice(0, 0)
         self._haze_weight = np.zeros((0, 1, 1), np.float32)
+        cam = self.scene.camera
+        self._ground_xy, self._sees_ground = aircraft_lights.ground_points(cam)
+        self._lamp_maps = {
+            "taxi": self._lamp_map(cam.lights.taxi_lamp),
+            "landing": self._lamp_map(cam.lights.landing_lamp),
+        }
+        rows = np.nonzero(self._sees_ground.any(axis=1))[0]
+        self._ground_rows = slice(int(rows.min()), h) if len(rows) else slice(h, h)
+        self._pool: np.ndarray | None = None  # (R, W, 3) uint8 darkening of the ground rows, 255 = none
+        self._bulbs = False
+        self._meter: tuple[np.ndarray, np.ndarray] | None = (
+            None  # (pixel index, albedo) of the metered ground
+        )
+        self.gain = 1.0  # the exposure gain of the current condition
+        self.lamp_levels: dict[str, float] = {"taxi": 0.0, "landing": 0.0}
+        self.seed = imaging.check_seed(seed)
+        self._noise = imaging.NoiseBank(cam.resolution, self.seed)
+        self._cond_vector = np.zeros(2, np.float32)
+
+    def _lamp_map(self, lamp: aircraft_lights.Lamp) -> np.ndarray:
+        """The lamp's irradiance at full brightness on the ground each pixel sees (H, W); 0 off the ground."""
+        e = aircraft_lights.ground_irradiance(lamp, self._ground_xy)
+        return np.where(self._sees_ground, e, 0.0).astype(np.float32)
 
     # -- conditions -------------------------------------------------------------------------
     def set_condition(self, cond: str | Condition) -> None:
-        """Apply a condition's light, sky, haze and runway lights (no recompilation)."""
+        """Apply a condition's light, sky, haze, runway lights, lamps and exposure (no recompilation)."""
         c = condition(cond)
         if c == self._condition:
             return
         L = lighting(c)
+        cam = self.scene.camera
+        im = cam.imaging
         m = self.model
+        levels = {
+            name: cam.lights.level(getattr(c, name) or getattr(cam.lights, name), L.sun_elevation_deg)
+            for name in ("taxi", "landing")
+        }
+        lamps = sum(v * self._lamp_maps[k] for k, v in levels.items() if v > 0)
+        lamps = lamps if isinstance(lamps, np.ndarray) else None
+        sin_e = max(0.0, -L.sun_dir[2])
+        amb, beam = np.asarray(L.ambient), np.asarray(L.sun_diffuse) * sin_e  # linear, on the flat ground
+        lit = float(np.mean(amb + beam))
+        self.gain = self._metered_gain(L, lit, lamps)
+        peak = float(lamps.max()) if lamps is not None else 0.0
+        g, gamma = self.gain, im.tone_gamma
+        full = imaging.tone(im, amb + beam + peak, g) if im.exposure == "auto" else g * (amb + beam + peak)
+        shade = imaging.tone(im, amb + peak, g) if im.exposure == "auto" else g * (amb + peak)
+        if lamps is not None:  # drawn at most LIT_CAP bright, so that bulbs stand out (BULB_LEVEL)
+            top = max(float(full.max()), 1e-6)
+            full, shade = full * min(1.0, LIT_CAP / top), shade * min(1.0, LIT_CAP / top)
         m.light_dir[self._sun] = L.sun_dir
-        m.light_diffuse[self._sun] = L.sun_diffuse
-        m.light_ambient[self._sun] = L.ambient
+        if im.exposure == "fixed" and lamps is None:  # today's look, to the bit
+            m.light_diffuse[self._sun], m.light_ambient[self._sun] = L.sun_diffuse, L.ambient
+        else:
+            m.light_diffuse[self._sun] = (full - shade) / sin_e if sin_e > 0 else 0.0
+            m.light_ambient[self._sun] = shade
         m.light_specular[self._sun] = (L.specular,) * 3
         self._write_sky(L)
         self._make_current()
         mujoco.mjr_uploadTexture(m, self.renderer._mjr_context, self._sky)  # noqa: SLF001 (the Renderer owns it)
         if self._lamp >= 0:
             m.mat_emission[self._lamp] = 0.15 + 0.85 * L.night
-        m.mat_rgba[self._shadow_mat, 3] = L.shadow_alpha
+        ratio = (lit * (1 - L.shadow_alpha) + peak) / (lit + peak)  # shadowed / lit ground, linear
+        fixed_look = im.exposure == "fixed" and lamps is None
+        m.mat_rgba[self._shadow_mat, 3] = L.shadow_alpha if fixed_look else 1 - ratio ** (1 / gamma)
         self._option.geomgroup[NIGHT_GROUP] = L.night > 0.01
         self._shadows_on = L.shadow_alpha > 0.005
-        for i, g in enumerate(SHADOW_GROUPS):
-            self._option.geomgroup[g] = self._shadows_on and i == self._shadow_front
+        for i, grp in enumerate(SHADOW_GROUPS):
+            self._option.geomgroup[grp] = self._shadows_on and i == self._shadow_front
+        self._pool = None
+        if lamps is not None:  # each ground pixel darkened from the drawn level to its own irradiance
+            drawn = float(np.mean(full))
+            own = imaging.tone(im, lit + lamps, g) if im.exposure == "auto" else g * (lit + lamps)
+            dark = np.where(self._sees_ground, np.minimum(1.0, own / drawn), 1.0)[self._ground_rows]
+            self._pool = np.repeat(np.rint(dark * 255)[..., None], 3, axis=2).astype(np.uint8)
+        self._bulbs = self._pool is not None and L.night > 0.01
+        self._noise.scale(im.noise_levels(g))
+        self.lamp_levels = levels
+        self._cond_vector = c.vector()
         self._condition, self._lighting = c, L
+
+    def _metered_gain(self, L: Lighting, lit: float, lamps: np.ndarray | None) -> float:
+        """The exposure gain for a condition: airsim.imaging.metered_gain over the metered ground."""
+        im = self.scene.camera.imaging
+        if im.exposure == "fixed":
+            return 1.0
+        if self._meter is None:
+            self._meter = self._meter_albedo()
+        pix, albedo = self._meter
+        irr = lit + (lamps.ravel()[pix] if lamps is not None else 0.0)
+        return imaging.metered_gain(im, albedo, irr)
+
+    def _meter_albedo(self) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels and albedos of the metered ground at the reference view: one render under unit ambient light."""
+        m, cam = self.model, self.scene.camera
+        dist = np.hypot(*(self._ground_xy - np.array([cam.right_m, cam.forward_m])).transpose(2, 0, 1))
+        lo, hi = imaging.METER_RANGE_M
+        mask = self._sees_ground & (dist >= lo) & (dist <= hi)
+        mask[1::2] = False  # every other row and column is enough
+        mask[:, 1::2] = False
+        saved = (m.light_ambient[self._sun].copy(), m.light_diffuse[self._sun].copy())
+        m.light_ambient[self._sun], m.light_diffuse[self._sun] = 1.0, 0.0
+        option = mujoco.MjvOption()
+        for grp in (NIGHT_GROUP, *SHADOW_GROUPS):
+            option.geomgroup[grp] = False
+        px, py, th = imaging.METER_STATE
+        half = math.radians(th) / 2
+        self.data.mocap_pos[self._aircraft_mocap] = self.data.mocap_pos[self._shadow_mocap] = (-px, py, 0.0)
+        self.data.mocap_quat[self._aircraft_mocap] = (math.cos(half), 0.0, 0.0, math.sin(half))
+        mujoco.mj_kinematics(m, self.data)
+        mujoco.mj_camlight(m, self.data)
+        self.renderer.update_scene(self.data, camera=self._cam, scene_option=option)
+        img = self.renderer.render().astype(np.float64) / 255.0
+        m.light_ambient[self._sun], m.light_diffuse[self._sun] = saved
+        albedo = img.mean(axis=2) ** self.scene.camera.imaging.tone_gamma  # textures hold a^(1/gamma)
+        pix = np.flatnonzero(mask)
+        return pix, albedo.ravel()[pix]
 
     def _write_sky(self, L: Lighting) -> None:
         """Fill the sky texture: the horizon (haze) colour up to the horizon, then toward the zenith colour."""
@@ -134,6 +242,9 @@ class Sensor:
         t = np.clip(elev / 60.0, 0.0, 1.0) ** 0.6
         top, hor = np.asarray(L.sky_top, np.float32), np.asarray(L.sky_horizon, np.float32)
         col = hor + t[:, None] * (top - hor)  # (rows, 3)
+        im = self.scene.camera.imaging
+        if im.exposure == "auto":
+            col = imaging.tone(im, col, self.gain).astype(np.float32)
         img = np.repeat(col[:, None, :], 2, axis=1)  # texture row r holds v = (r + 0.5) / rows
         self.model.tex_data[self._sky_slice] = np.clip(img * 255 + 0.5, 0, 255).astype(np.uint8).ravel()
 
@@ -165,12 +276,10 @@ class Sensor:
         n = min(len(tris), SHADOW_MAX_TRIANGLES)
         if len(tris) > SHADOW_MAX_TRIANGLES:
             log.warning("shadow has %d triangles; drawing the first %d", len(tris), SHADOW_MAX_TRIANGLES)
-        va, vn = m.mesh_vertadr[mid], m.mesh_vertnum[mid]
-        verts = np.zeros((vn, 3), np.float32)
-        verts[: 3 * n] = tris[:n].reshape(-1, 3)
-        m.mesh_vert[va : va + vn] = verts
-        fa = m.mesh_faceadr[mid]
-        m.mesh_face[fa : fa + SHADOW_MAX_TRIANGLES] = np.arange(3 * SHADOW_MAX_TRIANGLES).reshape(-1, 3)
+        va = m.mesh_vertadr[mid]
+        m.mesh_vert[va : va + 3 * n] = tris[:n].reshape(-1, 3)
+        m.mesh_vert[va + 3 * n : va + 3 * self._shadow_used[back]] = 0.0  # the rest of the last shape
+        self._shadow_used[back] = n
         self._make_current()
         mujoco.mjr_uploadMesh(m, self.renderer._mjr_context, mid)  # noqa: SLF001
         self._option.geomgroup[SHADOW_GROUPS[back]] = self._shadows_on
@@ -193,11 +302,25 @@ class Sensor:
         return self._render_one(px, py, th, out)
 
     def _render_one(self, px: float, py: float, theta_deg: float, out: np.ndarray | None) -> np.ndarray:
-        """Pose, draw, read back and haze one image (the condition is already set)."""
+        """Pose, draw, read back, light by the lamps, haze and noise one image (the condition is already set)."""
         self._place(px, py, theta_deg)
         self.renderer.update_scene(self.data, camera=self._cam, scene_option=self._option)
         img = self.renderer.render(out=out)
-        return self._haze(img)
+        if self._pool is not None:
+            self._light_pool(img)
+        self._haze(img)
+        return self._noise.apply(img, self._noise.pick((px, py, theta_deg), self._cond_vector))
+
+    def _light_pool(self, img: np.ndarray) -> None:
+        """Darken each ground pixel from the drawn brightness to its own lamp-lit one; bulbs keep their glow."""
+        assert self._pool is not None
+        band = img[self._ground_rows]
+        if self._bulbs:
+            flat = band.reshape(band.shape[0], -1)  # one channel: a scalar compares every value
+            glow = cv2.compare(flat, BULB_LEVEL, cv2.CMP_GE).reshape(band.shape)  # 255 on a bulb's channels
+        cv2.multiply(band, self._pool, band, scale=1 / 255)
+        if self._bulbs:
+            cv2.max(band, glow, band)
 
     def _haze(self, img: np.ndarray) -> np.ndarray:
         """Aerial perspective on the flat ground: blend each row toward the haze colour by its ground distance.
@@ -218,7 +341,9 @@ class Sensor:
             self._haze_key = key
         band = img[self._haze_rows]
         if band.size:
-            color = np.asarray(L.fog_rgb, np.float32) * 255.0
+            im = self.scene.camera.imaging
+            fog = imaging.tone(im, L.fog_rgb, self.gain) if im.exposure == "auto" else np.asarray(L.fog_rgb)
+            color = np.asarray(fog, np.float32) * 255.0
             band[:] = (band + self._haze_weight * (color - band) + 0.5).astype(np.uint8)
         return img
 

@@ -25,10 +25,16 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
     return np.concatenate([bar, img], axis=0)
 
 
-def preview_sheet(runway: str, out: Path, resolution: tuple[int, int] = (360, 200)) -> Path:
+def preview_sheet(
+    runway: str,
+    out: Path,
+    resolution: tuple[int, int] = (360, 200),
+    camera: airsim.CameraConfig | None = None,
+) -> Path:
     """Render ``runway`` under the six conditions at the preview states and write one labelled PNG."""
     out = Path(out)
-    with airsim.Sensor(runway, resolution=resolution) as sensor:
+    camera = (camera or airsim.CameraConfig()).model_copy(update={"resolution": tuple(resolution)})
+    with airsim.Sensor(runway, camera=camera) as sensor:
         rows = []
         for cond in conditions():
             tiles = [

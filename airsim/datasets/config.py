@@ -21,8 +21,10 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from airsim.aircraft_lights import AircraftLights
 from airsim.environment import PARAMETERS, condition
 from airsim.errors import InputError, MissingInput
+from airsim.imaging import SENSOR_VERSION, Imaging
 from airsim.provenance import sha256_file
 from airsim.runway_specs import RunwaySpec, runway
 
@@ -72,7 +74,9 @@ class DatasetConfig(BaseModel):
     conditions: tuple[str, ...] = Field(("morning-clear",), min_length=1, description="condition names")
     states: StatesSpec = StatesSpec()
     resolution: tuple[int, int] = Field((360, 200), description="image (width, height)")
-    seed: int = Field(0, ge=0, description="seed of the state sampling")
+    seed: int = Field(0, ge=0, description="seed of the state sampling and of the sensor's noise")
+    imaging: Imaging = Field(Imaging(), description="the camera's exposure, tone curve and noise")
+    lights: AircraftLights = Field(AircraftLights(), description="the aircraft's lamps")
     unit_size: int = Field(64, ge=1, le=4096, description="rows per unit (and per zarr chunk)")
 
     @field_validator("conditions")
@@ -98,6 +102,12 @@ class DatasetConfig(BaseModel):
 
         CameraConfig(resolution=v)
         return v
+
+    def camera(self) -> object:
+        """The wing camera these images are taken with (airsim.camera.CameraConfig)."""
+        from airsim.camera import CameraConfig
+
+        return CameraConfig(resolution=self.resolution, imaging=self.imaging, lights=self.lights)
 
 
 def load_states_file(path: str | Path) -> np.ndarray:
@@ -245,6 +255,7 @@ class Plan:
         from airsim.painter import PAINTER_VERSION
 
         return {
+            "sensor_version": SENSOR_VERSION,
             "schema_version": SCHEMA_VERSION,
             "config": self.config.model_dump(mode="json"),
             "runway_digests": {s.name: s.digest() for s in self.specs},

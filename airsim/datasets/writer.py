@@ -178,12 +178,13 @@ def _worker_plan(root: str) -> tuple[Plan, Any]:
     return _WORKER["plan"], _WORKER["images"]
 
 
-def _sensor(spec: Any, resolution: tuple[int, int]) -> Any:
+def _sensor(spec: Any, config: DatasetConfig) -> Any:
     from airsim.sensor import Sensor
 
-    key = ("sensor", spec.name, spec.digest(), tuple(resolution))
+    camera = config.camera()
+    key = ("sensor", spec.name, spec.digest(), camera, config.seed)
     if key not in _WORKER:
-        _WORKER[key] = Sensor(spec, resolution=resolution)
+        _WORKER[key] = Sensor(spec, camera=camera, seed=config.seed)  # type: ignore[arg-type]
     return _WORKER[key]
 
 
@@ -211,7 +212,7 @@ def _render_rows(plan: Plan, index: int) -> tuple[np.ndarray, np.ndarray]:
     out = np.empty((unit.stop - unit.start, h, w, 3), np.uint8)
     states = np.stack(plan.states)[rw, st]  # (rows, 3)
     for r in np.unique(rw):
-        sensor = _sensor(plan.specs[r], cfg.resolution)
+        sensor = _sensor(plan.specs[r], cfg)
         for c in np.unique(cond[rw == r]):
             sel = np.nonzero((rw == r) & (cond == c))[0]
             out[sel] = sensor.render_batch(states[sel], cfg.conditions[c])

@@ -1,8 +1,10 @@
 """Sensor benchmark: images/s of S(x, d) per condition and size, beside a bare Renderer loop, a plain
 textured plane, and two worker processes.
 
-Targets (2 cores): sensor >= 0.9x the bare loop over its own model; the full scene >= 0.5x a plain
-textured plane rendered the same way; two workers >= 1.7x one.
+Targets (2 cores): sensor >= 0.9x the bare loop over its own model; the full scene (the sensor, with
+its lamps, exposure, haze and noise) >= 0.5x a plain textured plane rendered the same way; two
+workers >= 1.7x one. The three loops run in alternating rounds and each ratio is the median of
+the rounds' ratios, so a slow spell of the machine hits all three alike.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ def _bare_loop(sensor: Any, states: np.ndarray) -> int:
     return len(states)
 
 
-def _plain_plane_rate(resolution: tuple[int, int], states: np.ndarray) -> float:
+def _plain_plane(resolution: tuple[int, int], states: np.ndarray) -> tuple[Any, Any]:
     """A plain plane with the same airfield texture, one light, the same camera: the floor of any scene's cost."""
     import mujoco
 
@@ -87,12 +89,8 @@ def _plain_plane_rate(resolution: tuple[int, int], states: np.ndarray) -> float:
             r.render()
         return len(states)
 
-    from tools.bench.common import rate
-
     go()
-    out = rate(go)
-    r.close()
-    return out
+    return go, r
 
 
 def _worker(args: tuple[str, tuple[int, int], str, int]) -> float:
@@ -113,20 +111,35 @@ def run(quick: bool = False) -> dict[str, Any]:
     from tools.bench.common import rate, report
 
     n = 60 if quick else 200
+    rounds = 3 if quick else 7
     states = _states(n)
     rows: list[list[Any]] = []
     summary: dict[str, Any] = {}
     for resolution in ((360, 200), (128, 64)):
         sensor = airsim.Sensor("KMWH", resolution=resolution)
-        plain = _plain_plane_rate(resolution, states)
+        plain_go, plain_renderer = _plain_plane(resolution, states)
         for cond in airsim.conditions():
             sensor.set_condition(cond)
             sensor.render_batch(states, cond)  # warm: shadow shapes are cached per heading after first use
-            ours = rate(lambda: len(sensor.render_batch(states, cond)))  # noqa: B023
-            bare = rate(lambda: _bare_loop(sensor, states))  # noqa: B023
+            per: list[tuple[float, float, float]] = []
+            for _ in range(rounds):
+                ours = rate(lambda: len(sensor.render_batch(states, cond)), 0.3)  # noqa: B023
+                bare = rate(lambda: _bare_loop(sensor, states), 0.3)  # noqa: B023
+                plain = rate(plain_go, 0.3)
+                per.append((ours, bare, plain))
+            ours, bare, plain = (float(np.median(col)) for col in zip(*per, strict=True))
             rows.append(
-                [f"{resolution[0]}x{resolution[1]}", cond, ours, bare, ours / bare, plain, bare / plain]
+                [
+                    f"{resolution[0]}x{resolution[1]}",
+                    cond,
+                    ours,
+                    bare,
+                    float(np.median([o / b for o, b, _ in per])),
+                    plain,
+                    float(np.median([o / p for o, _, p in per])),
+                ]
             )
+        plain_renderer.close()
         sensor.close()
     # two worker processes (spawn) against one, same work per process
     ctx = mp.get_context("spawn")
@@ -144,7 +157,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         "two_workers_ips": two,
         "two_over_one": two / one,
         "min_sensor_over_bare": min(r[4] for r in rows),
-        "min_bare_over_plain": min(r[6] for r in rows),
+        "min_sensor_over_plain": min(r[6] for r in rows),
     }
     report(
         "sensor",

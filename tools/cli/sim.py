@@ -67,15 +67,26 @@ def render(
     unit_size: int = typer.Option(64, "--unit-size", help="images per work unit (= per zarr chunk)"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace a different dataset in --out"),
     preview: str = typer.Option(None, "--preview", help="instead: one labelled PNG sheet of this runway"),
+    exposure: str = typer.Option(
+        "auto", "--exposure", help="auto (metered, tone curve) | fixed (gain 1, linear)"
+    ),
+    noise: float = typer.Option(1.0, "--noise", help="sensor noise in units of the default level (0 = none)"),
+    taxi_light: str = typer.Option("auto", "--taxi-light", help="auto (on below 6 deg of sun) | on | off"),
+    landing_light: str = typer.Option("off", "--landing-light", help="auto | on | off"),
 ) -> None:
     """Render an image dataset (resumable), or with `--preview RUNWAY` a sheet of the six conditions."""
+    from airsim.aircraft_lights import AircraftLights
     from airsim.camera import parse_resolution
+    from airsim.imaging import Imaging
 
     size = parse_resolution(resolution)
+    imaging = Imaging(exposure=exposure, noise=noise)  # type: ignore[arg-type]
+    lights = AircraftLights(taxi=taxi_light, landing=landing_light)  # type: ignore[arg-type]
     if preview is not None:
-        _render_preview(preview, out, size)
+        _render_preview(preview, out, size, imaging, lights)
         return
     config = _dataset_config(runway, conditions, states, n, grid, size, seed, out, workers, unit_size)
+    config = config.model_copy(update={"imaging": imaging, "lights": lights})
     from airsim.datasets import render_dataset
 
     summary = render_dataset(
@@ -84,7 +95,9 @@ def render(
     _print_summary(out, summary)
 
 
-def _render_preview(preview: str, out: Path | None, size: tuple[int, int]) -> None:
+def _render_preview(
+    preview: str, out: Path | None, size: tuple[int, int], imaging: object = None, lights: object = None
+) -> None:
     """Write the labelled PNG sheet of runway ``preview`` into the folder ``out`` (default runs/preview)."""
     from airsim.runway_specs import runway as get_runway
     from tools.preview import preview_sheet
@@ -93,7 +106,12 @@ def _render_preview(preview: str, out: Path | None, size: tuple[int, int]) -> No
     folder = Path(out or "runs/preview")
     if folder.exists() and not folder.is_dir():
         raise UserError(f"`--out` of --preview must be a folder for {spec.name}.png; {folder} is a file.")
-    path = preview_sheet(preview, folder / f"{spec.name}.png", size)
+    from airsim.camera import CameraConfig
+
+    camera = CameraConfig(
+        resolution=size, **{k: v for k, v in (("imaging", imaging), ("lights", lights)) if v}
+    )
+    path = preview_sheet(preview, folder / f"{spec.name}.png", size, camera=camera)
     console.print(f"preview sheet: {path}")
 
 
