@@ -4,11 +4,13 @@ Each lamp is an elliptical Gaussian beam aimed along the heading and a little do
 irradiance on the flat ground falls off with the beam angle, the incidence and 1/d^2, so it
 lights a pool ahead of the aircraft that moves and turns with it. A lamp's ``range_m`` is the
 distance straight ahead at which its irradiance on the ground falls to the night's ambient
-light (``NIGHT_AMBIENT``): beyond it the pool fades into the dark.
+light under auto exposure (``NIGHT_AMBIENT``, 0.3% of a high sun's): beyond it the pool fades
+into the dark. The lamps are weak beside daylight (the taxi light's pool is a few percent of
+the ground's light when the sun is at 8 deg), so they matter only as the sun goes.
 
 Switch-on rule (``auto``): a lamp is off while the sun is above ``on_below_elevation_deg``
-(6 deg) and fades in linearly to full as the sun sinks ``fade_deg`` (6 deg) further, so a
-dusk sweep never jumps. ``on`` and ``off`` force it; a condition string can too
+(8 deg, about 40 minutes before sunset) and fades in linearly to full as the sun sinks
+``fade_deg`` (10 deg) further, to 2 deg below the horizon, so a dusk sweep never jumps. ``on`` and ``off`` force it; a condition string can too
 (``night-clear,taxi=off``).
 """
 
@@ -20,7 +22,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-NIGHT_AMBIENT = 0.06  # irradiance of the night's ambient light (airsim.environment), the range's reference
+NIGHT_AMBIENT = 0.003  # the night's ambient light under auto exposure (airsim.imaging), the range's reference
 LampMode = Literal["auto", "on", "off"]
 
 
@@ -53,8 +55,8 @@ class AircraftLights(BaseModel):
     landing: LampMode = "off"
     taxi_lamp: Lamp = TAXI
     landing_lamp: Lamp = LANDING
-    on_below_elevation_deg: float = Field(6.0, ge=-20, le=60, description="auto lamps start here [deg]")
-    fade_deg: float = Field(6.0, gt=0, le=30, description="auto lamps reach full this far lower [deg]")
+    on_below_elevation_deg: float = Field(8.0, ge=-20, le=60, description="auto lamps start here [deg]")
+    fade_deg: float = Field(10.0, gt=0, le=30, description="auto lamps reach full this far lower [deg]")
 
     def level(self, mode: LampMode, sun_elevation_deg: float) -> float:
         """Brightness in [0, 1] of a lamp in ``mode`` for a sun at ``sun_elevation_deg``."""

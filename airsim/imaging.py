@@ -4,7 +4,7 @@
 1. Metering. At the reference view (``METER_STATE``: on the centreline, 150 m down, heading
    straight) the camera finds the gain ``g`` that brings the mean of the tone-mapped ground
    seen ``METER_RANGE_M`` (6 to 60 m) ahead to ``target`` (0.45 of full scale), within
-   ``gain_range`` (0.25 to 8). The gain is then kept for every state of that condition, so
+   ``gain_range`` (0.25 to 32). The gain is then kept for every state of that condition, so
    an image depends only on its state and condition, never on what was rendered before.
 2. Tone curve and clipping: a pixel is ``min(1, g * x) ** (1 / gamma)`` of the linear
    radiance ``x``, ``gamma = 2.2`` (the sRGB-like curve of a real camera); what exceeds full
@@ -18,8 +18,14 @@
    seed: it picks one of ``NOISE_FRAMES`` fields made from the seed and an offset into it,
    so every render stays reproducible pixel for pixel.
 
+The night: the fixed look's night ambient (6% of a high sun's, so that a linear camera sees
+something) is 20x what a night is beside the aircraft's lamps. Under auto exposure the night's
+ambient light, sky and haze are scaled by ``1 - night * (1 - NIGHT_DARKNESS)`` (0.05 at full
+night), and the exposure finds the lamps' pool.
+
 ``fixed`` exposure is today's look: gain 1, linear (gamma 1); with ``noise = 0`` and the
-aircraft's lights off it renders exactly what the camera rendered before this model.
+aircraft's lights off it renders exactly what the camera rendered before this model (the
+lamps barely show there: they are made for the darker night of auto exposure).
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ from airsim.errors import InputError
 SENSOR_VERSION = 2  # bump when a state and condition render differently (2: lamps, exposure, noise)
 METER_STATE = (0.0, 150.0, 0.0)
 METER_RANGE_M = (6.0, 60.0)
+NIGHT_DARKNESS = 0.05  # auto exposure: the night's ambient, sky and haze are this share of the fixed look's
 NOISE_FRAMES = 8
 NOISE_BYTES = 64 << 20  # at most this much float noise per sensor (8 fields at 360x200 take 9 MB)
 NOISE_MARGIN_PX = 32  # fields are this much larger than the image: the room for the offsets
@@ -51,7 +58,7 @@ class Imaging(BaseModel):
         "auto", description="auto: metered per condition; fixed: gain 1, linear"
     )
     target: float = Field(0.45, gt=0, lt=1, description="auto: tone-mapped mean of the metered ground")
-    gain_range: tuple[float, float] = Field((0.25, 8.0), description="auto: the lowest and highest gain")
+    gain_range: tuple[float, float] = Field((0.25, 32.0), description="auto: the lowest and highest gain")
     gamma: float = Field(
         2.2, ge=1, le=3, description="auto: the tone curve's exponent, pixel = (g x)^(1/gamma)"
     )
@@ -73,6 +80,10 @@ class Imaging(BaseModel):
     def tone_gamma(self) -> float:
         """The tone curve's exponent actually applied: 1 for fixed exposure."""
         return self.gamma if self.exposure == "auto" else 1.0
+
+    def night_scale(self, night: float) -> float:
+        """The factor on the night's ambient light, sky and haze (1 for fixed exposure)."""
+        return 1.0 if self.exposure == "fixed" else 1.0 - night * (1.0 - NIGHT_DARKNESS)
 
     def noise_levels(self, gain: float) -> float:
         """The noise's spread [8-bit levels] at ``gain``."""

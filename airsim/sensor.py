@@ -130,6 +130,7 @@ class Sensor:
             None  # (pixel index, albedo) of the metered ground
         )
         self.gain = 1.0  # the exposure gain of the current condition
+        self.lit_pool_fraction = 0.0  # of the ground pixels, those lit mostly by the lamps
         self.lamp_levels: dict[str, float] = {"taxi": 0.0, "landing": 0.0}
         self.seed = imaging.check_seed(seed)
         self._noise = imaging.NoiseBank(cam.resolution, self.seed)
@@ -157,7 +158,8 @@ class Sensor:
         lamps = sum(v * self._lamp_maps[k] for k, v in levels.items() if v > 0)
         lamps = lamps if isinstance(lamps, np.ndarray) else None
         sin_e = max(0.0, -L.sun_dir[2])
-        amb, beam = np.asarray(L.ambient), np.asarray(L.sun_diffuse) * sin_e  # linear, on the flat ground
+        night_k = im.night_scale(L.night)
+        amb, beam = np.asarray(L.ambient) * night_k, np.asarray(L.sun_diffuse) * sin_e  # linear, flat ground
         lit = float(np.mean(amb + beam))
         self.gain = self._metered_gain(L, lit, lamps)
         peak = float(lamps.max()) if lamps is not None else 0.0
@@ -193,6 +195,8 @@ class Sensor:
             dark = np.where(self._sees_ground, np.minimum(1.0, own / drawn), 1.0)[self._ground_rows]
             self._pool = np.repeat(np.rint(dark * 255)[..., None], 3, axis=2).astype(np.uint8)
         self._bulbs = self._pool is not None and L.night > 0.01
+        share = (lamps / (lit + lamps))[self._sees_ground] if lamps is not None else np.zeros(1)
+        self.lit_pool_fraction = float(np.mean(share >= 0.5))  # ground pixels lit mostly by the lamps
         self._noise.scale(im.noise_levels(g))
         self.lamp_levels = levels
         self._cond_vector = c.vector()
@@ -244,7 +248,7 @@ class Sensor:
         col = hor + t[:, None] * (top - hor)  # (rows, 3)
         im = self.scene.camera.imaging
         if im.exposure == "auto":
-            col = imaging.tone(im, col, self.gain).astype(np.float32)
+            col = imaging.tone(im, col * im.night_scale(L.night), self.gain).astype(np.float32)
         img = np.repeat(col[:, None, :], 2, axis=1)  # texture row r holds v = (r + 0.5) / rows
         self.model.tex_data[self._sky_slice] = np.clip(img * 255 + 0.5, 0, 255).astype(np.uint8).ravel()
 
@@ -342,7 +346,11 @@ class Sensor:
         band = img[self._haze_rows]
         if band.size:
             im = self.scene.camera.imaging
-            fog = imaging.tone(im, L.fog_rgb, self.gain) if im.exposure == "auto" else np.asarray(L.fog_rgb)
+            fog = (
+                imaging.tone(im, np.asarray(L.fog_rgb) * im.night_scale(L.night), self.gain)
+                if im.exposure == "auto"
+                else np.asarray(L.fog_rgb)
+            )
             color = np.asarray(fog, np.float32) * 255.0
             band[:] = (band + self._haze_weight * (color - band) + 0.5).astype(np.uint8)
         return img

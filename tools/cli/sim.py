@@ -71,7 +71,9 @@ def render(
         "auto", "--exposure", help="auto (metered, tone curve) | fixed (gain 1, linear)"
     ),
     noise: float = typer.Option(1.0, "--noise", help="sensor noise in units of the default level (0 = none)"),
-    taxi_light: str = typer.Option("auto", "--taxi-light", help="auto (on below 6 deg of sun) | on | off"),
+    taxi_light: str = typer.Option(
+        "auto", "--taxi-light", help="auto (fades in as the sun sinks from 8 to -2 deg) | on | off"
+    ),
     landing_light: str = typer.Option("off", "--landing-light", help="auto | on | off"),
 ) -> None:
     """Render an image dataset (resumable), or with `--preview RUNWAY` a sheet of the six conditions."""

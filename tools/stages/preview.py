@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from pydantic import BaseModel, ConfigDict, Field
 
 from tools.report import StageResult
@@ -15,6 +17,10 @@ class PreviewConfig(BaseModel):
 
     runways: tuple[str, ...] = Field(("KMWH", "KATL", "PAEI", "KEWR", "KSFO"), min_length=1)
     resolution: tuple[int, int] = (360, 200)
+    dusk_sweep: bool = Field(True, description="the first runway from 17 to 21 h, clear and overcast")
+    statistics_n: int = Field(
+        24, ge=0, description="states per condition for the image statistics (0 = none)"
+    )
 
 
 def run_preview(cfg: PreviewConfig, ctx: Context) -> StageResult:
@@ -26,6 +32,44 @@ def run_preview(cfg: PreviewConfig, ctx: Context) -> StageResult:
         path = preview_sheet(name, ctx.stage_dir / f"{name}.png", cfg.resolution)
         res.figures.append((f"{name}: six conditions at four states", str(path.relative_to(ctx.run_dir))))
     res.metrics["runways"] = len(cfg.runways)
+    if cfg.dusk_sweep:
+        from airsim.camera import CameraConfig
+        from tools.figures.camera import dusk_sweep_png
+
+        camera = CameraConfig(resolution=cfg.resolution)
+        sweep = dusk_sweep_png(ctx.stage_dir / "dusk_sweep.png", cfg.runways[0], camera)
+        res.figures.append(
+            (
+                f"{cfg.runways[0]} at dusk (17-21 h): brightness, lamps, lit pool",
+                str(Path(sweep["png"]).relative_to(ctx.run_dir)),
+            )
+        )
+        res.metrics["dusk_largest_step_brightness"] = round(sweep["largest_step_brightness"], 3)
+        res.metrics["dusk_largest_step_pool"] = round(sweep["largest_step_pool"], 3)
+    if cfg.statistics_n:
+        from airsim.camera import CameraConfig
+        from airsim.environment import conditions
+        from tools.figures.camera import image_statistics
+
+        stats = image_statistics(
+            cfg.runways[0], conditions(), CameraConfig(resolution=cfg.resolution), cfg.statistics_n
+        )
+        res.tables.append(
+            (
+                f"{cfg.runways[0]}: image statistics per condition ({cfg.statistics_n} random states)",
+                ["condition", "mean brightness", "centreline contrast (4-30 m)", "gain", "taxi light"],
+                [
+                    [
+                        c,
+                        f"{v['mean_brightness']:.0f}",
+                        f"{v['centreline_contrast']:.2f}",
+                        f"{v['gain']:.2f}",
+                        f"{v['taxi_light']:.0%}",
+                    ]
+                    for c, v in stats.items()
+                ],
+            )
+        )
     return res
 
 
