@@ -148,33 +148,24 @@ class Sensor:
         if c == self._condition:
             return
         L = lighting(c)
-        cam = self.scene.camera
-        im = cam.imaging
+        im = self.scene.camera.imaging
         m = self.model
-        levels = {
-            name: cam.lights.level(getattr(c, name) or getattr(cam.lights, name), L.sun_elevation_deg)
-            for name in ("taxi", "landing")
-        }
-        lamps = sum(v * self._lamp_maps[k] for k, v in levels.items() if v > 0)
-        lamps = lamps if isinstance(lamps, np.ndarray) else None
+        self.lamp_levels = self._lamp_levels(c, L)
+        lamps = self._lamp_irradiance(self.lamp_levels)
         sin_e = max(0.0, -L.sun_dir[2])
-        night_k = im.night_scale(L.night)
-        amb, beam = np.asarray(L.ambient) * night_k, np.asarray(L.sun_diffuse) * sin_e  # linear, flat ground
+        amb = np.asarray(L.ambient) * im.night_scale(L.night)  # linear light on the flat ground
+        beam = np.asarray(L.sun_diffuse) * sin_e
         lit = float(np.mean(amb + beam))
-        self.gain = self._metered_gain(L, lit, lamps)
+        self.gain = self._metered_gain(lit, lamps)
         peak = float(lamps.max()) if lamps is not None else 0.0
-        g, gamma = self.gain, im.tone_gamma
-        full = imaging.tone(im, amb + beam + peak, g) if im.exposure == "auto" else g * (amb + beam + peak)
-        shade = imaging.tone(im, amb + peak, g) if im.exposure == "auto" else g * (amb + peak)
+        full, shade = self._camera_value(amb + beam + peak), self._camera_value(amb + peak)
         if lamps is not None:  # drawn at most LIT_CAP bright, so that bulbs stand out (BULB_LEVEL)
-            top = max(float(full.max()), 1e-6)
-            full, shade = full * min(1.0, LIT_CAP / top), shade * min(1.0, LIT_CAP / top)
+            cap = min(1.0, LIT_CAP / max(float(full.max()), 1e-6))
+            full, shade = full * cap, shade * cap
+        fixed_look = im.exposure == "fixed" and lamps is None  # today's look, to the bit
         m.light_dir[self._sun] = L.sun_dir
-        if im.exposure == "fixed" and lamps is None:  # today's look, to the bit
-            m.light_diffuse[self._sun], m.light_ambient[self._sun] = L.sun_diffuse, L.ambient
-        else:
-            m.light_diffuse[self._sun] = (full - shade) / sin_e if sin_e > 0 else 0.0
-            m.light_ambient[self._sun] = shade
+        m.light_diffuse[self._sun] = L.sun_diffuse if fixed_look else (full - shade) / max(sin_e, 1e-9)
+        m.light_ambient[self._sun] = L.ambient if fixed_look else shade
         m.light_specular[self._sun] = (L.specular,) * 3
         self._write_sky(L)
         self._make_current()
@@ -182,27 +173,49 @@ class Sensor:
         if self._lamp >= 0:
             m.mat_emission[self._lamp] = 0.15 + 0.85 * L.night
         ratio = (lit * (1 - L.shadow_alpha) + peak) / (lit + peak)  # shadowed / lit ground, linear
-        fixed_look = im.exposure == "fixed" and lamps is None
-        m.mat_rgba[self._shadow_mat, 3] = L.shadow_alpha if fixed_look else 1 - ratio ** (1 / gamma)
+        m.mat_rgba[self._shadow_mat, 3] = L.shadow_alpha if fixed_look else 1 - ratio ** (1 / im.tone_gamma)
         self._option.geomgroup[NIGHT_GROUP] = L.night > 0.01
         self._shadows_on = L.shadow_alpha > 0.005
         for i, grp in enumerate(SHADOW_GROUPS):
             self._option.geomgroup[grp] = self._shadows_on and i == self._shadow_front
-        self._pool = None
-        if lamps is not None:  # each ground pixel darkened from the drawn level to its own irradiance
-            drawn = float(np.mean(full))
-            own = imaging.tone(im, lit + lamps, g) if im.exposure == "auto" else g * (lit + lamps)
-            dark = np.where(self._sees_ground, np.minimum(1.0, own / drawn), 1.0)[self._ground_rows]
-            self._pool = np.repeat(np.rint(dark * 255)[..., None], 3, axis=2).astype(np.uint8)
+        self._set_pool(lit, lamps, float(np.mean(full)))
         self._bulbs = self._pool is not None and L.night > 0.01
-        share = (lamps / (lit + lamps))[self._sees_ground] if lamps is not None else np.zeros(1)
-        self.lit_pool_fraction = float(np.mean(share >= 0.5))  # ground pixels lit mostly by the lamps
-        self._noise.scale(im.noise_levels(g))
-        self.lamp_levels = levels
+        self._noise.scale(im.noise_levels(self.gain))
         self._cond_vector = c.vector()
         self._condition, self._lighting = c, L
 
-    def _metered_gain(self, L: Lighting, lit: float, lamps: np.ndarray | None) -> float:
+    def _lamp_levels(self, c: Condition, L: Lighting) -> dict[str, float]:
+        """Brightness of each lamp: the condition's switch, else the camera's, by the sun's elevation."""
+        lights = self.scene.camera.lights
+        return {
+            name: lights.level(getattr(c, name) or getattr(lights, name), L.sun_elevation_deg)
+            for name in ("taxi", "landing")
+        }
+
+    def _lamp_irradiance(self, levels: dict[str, float]) -> np.ndarray | None:
+        """The lamps' irradiance on the ground each pixel sees (H, W), or None when all are off."""
+        on = [level * self._lamp_maps[name] for name, level in levels.items() if level > 0]
+        return np.sum(on, axis=0) if on else None
+
+    def _camera_value(self, linear: np.ndarray) -> np.ndarray:
+        """What the camera makes of linear light at the current gain: tone-mapped (auto) or scaled (fixed)."""
+        im = self.scene.camera.imaging
+        if im.exposure == "auto":
+            return imaging.tone(im, linear, self.gain)
+        return self.gain * np.asarray(linear, np.float64)
+
+    def _set_pool(self, lit: float, lamps: np.ndarray | None, drawn: float) -> None:
+        """The per-pixel darkening from the drawn ground level to each pixel's own lamp-lit level, and the pool's size."""
+        self._pool, self.lit_pool_fraction = None, 0.0
+        if lamps is None:
+            return
+        own = self._camera_value(lit + lamps)
+        dark = np.where(self._sees_ground, np.minimum(1.0, own / drawn), 1.0)[self._ground_rows]
+        self._pool = np.repeat(np.rint(dark * 255)[..., None], 3, axis=2).astype(np.uint8)
+        share = (lamps / (lit + lamps))[self._sees_ground]
+        self.lit_pool_fraction = float(np.mean(share >= 0.5))  # ground pixels lit mostly by the lamps
+
+    def _metered_gain(self, lit: float, lamps: np.ndarray | None) -> float:
         """The exposure gain for a condition: airsim.imaging.metered_gain over the metered ground."""
         im = self.scene.camera.imaging
         if im.exposure == "fixed":
@@ -210,7 +223,7 @@ class Sensor:
         if self._meter is None:
             self._meter = self._meter_albedo()
         pix, albedo = self._meter
-        irr = lit + (lamps.ravel()[pix] if lamps is not None else 0.0)
+        irr = lit + (lamps.ravel()[pix] if lamps is not None else np.zeros(len(pix)))
         return imaging.metered_gain(im, albedo, irr)
 
     def _meter_albedo(self) -> tuple[np.ndarray, np.ndarray]:
@@ -321,7 +334,7 @@ class Sensor:
         band = img[self._ground_rows]
         if self._bulbs:
             flat = band.reshape(band.shape[0], -1)  # one channel: a scalar compares every value
-            glow = cv2.compare(flat, BULB_LEVEL, cv2.CMP_GE).reshape(band.shape)  # 255 on a bulb's channels
+            glow = cv2.compare(flat, BULB_LEVEL, cv2.CMP_GE).reshape(band.shape)  # type: ignore[call-overload]
         cv2.multiply(band, self._pool, band, scale=1 / 255)
         if self._bulbs:
             cv2.max(band, glow, band)

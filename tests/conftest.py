@@ -30,3 +30,23 @@ def sensors() -> Iterator[dict[str, airsim.Sensor]]:
     yield _Lazy()
     for s in pool.values():
         s.close()
+
+
+@pytest.fixture(scope="session")
+def linear_sensors() -> Iterator[dict[str, airsim.Sensor]]:
+    """Like ``sensors``, but with fixed exposure and no noise: the scene's own light, as a linear camera sees it."""
+    from airsim.camera import CameraConfig
+    from airsim.imaging import Imaging
+
+    camera = CameraConfig(resolution=SMALL, imaging=Imaging(exposure="fixed", noise=0))
+    pool: dict[str, airsim.Sensor] = {}
+
+    class _Lazy(dict):  # type: ignore[type-arg]
+        def __missing__(self, name: str) -> airsim.Sensor:
+            pool[name] = airsim.Sensor(name, camera=camera)
+            self[name] = pool[name]
+            return pool[name]
+
+    yield _Lazy()
+    for s in pool.values():
+        s.close()

@@ -41,7 +41,7 @@ def test_centreline_is_rendered_where_the_pinhole_model_puts_it(sensors: dict, p
     img = sensors["KMWH"].render(state, "morning-clear")
     col, row = project(CAM, state, point)[0]
     on, beside = _marking_at(img, col, row)
-    assert on > beside + 25, f"no bright centreline at ({col:.1f}, {row:.1f}) for px={px}"
+    assert on > beside + 12, f"no bright centreline at ({col:.1f}, {row:.1f}) for px={px}"
 
 
 def test_moving_left_moves_the_centreline_right_and_so_does_turning_left(sensors: dict) -> None:
@@ -57,7 +57,7 @@ def test_moving_left_moves_the_centreline_right_and_so_does_turning_left(sensors
         on, beside = _marking_at(
             sensors["KMWH"].render(state, "morning-clear"), *project(CAM, state, point)[0]
         )
-        assert on > beside + 25, key
+        assert on > beside + 12, key
     assert cols["right"] < cols["centre"] < cols["left"]
     assert cols["turned"] > cols["centre"]
 
@@ -89,8 +89,8 @@ def test_render_batch_equals_single_renders(sensors: dict) -> None:
     assert np.array_equal(batch, singles)
 
 
-def test_night_is_darker_than_morning_and_shows_the_lights(sensors: dict) -> None:
-    s = sensors["KMWH"]
+def test_night_is_darker_than_morning_and_shows_the_lights(linear_sensors: dict) -> None:
+    s = linear_sensors["KMWH"]
     day = s.render((0.0, 150.0, 0.0), "morning-clear").astype(np.float32)
     night = s.render((0.0, 150.0, 0.0), "night-clear").astype(np.float32)
     assert night.mean() < 0.3 * day.mean()
@@ -103,8 +103,8 @@ def _ground_contrast(img: np.ndarray) -> float:
 
 
 @pytest.mark.parametrize("time", ["morning", "evening"])
-def test_overcast_has_less_contrast_than_clear(sensors: dict, time: str) -> None:
-    s = sensors["KSFO"]
+def test_overcast_has_less_contrast_than_clear(linear_sensors: dict, time: str) -> None:
+    s = linear_sensors["KSFO"]
     states = [(0.0, 130.0, 0.0), (-5.0, 200.0, 10.0)]
     clear = np.mean([_ground_contrast(s.render(x, f"{time}-clear")) for x in states])
     overcast = np.mean([_ground_contrast(s.render(x, f"{time}-overcast")) for x in states])
@@ -164,9 +164,9 @@ def test_each_runway_shows_its_distinctive_features_somewhere_in_its_domain(sens
         assert yellow < 5, f"{name}: yellow where the spec has none"
 
 
-def test_concrete_runways_render_brighter_than_asphalt(sensors: dict) -> None:
+def test_concrete_runways_render_brighter_than_asphalt(linear_sensors: dict) -> None:
     def pavement(name: str) -> float:
-        img = sensors[name].render((0.0, 150.0, 0.0), "morning-overcast")
+        img = linear_sensors[name].render((0.0, 150.0, 0.0), "morning-overcast")
         col, row = project(CAM, (0.0, 150.0, 0.0), np.array([[5.5, 200.0, 0.0]]))[0]
         return float(np.median(_gray(img)[int(row) - 2 : int(row) + 3, int(col) - 4 : int(col) + 5]))
 

@@ -143,15 +143,15 @@ def run(quick: bool = False) -> dict[str, Any]:
         sensor.close()
     # two worker processes (spawn) against one, same work per process
     ctx = mp.get_context("spawn")
-    per = n * 2
+    work = n * 2
     with ctx.Pool(1) as pool:
-        t1 = pool.map(_worker, [("KMWH", (360, 200), "morning-clear", per)])
-    one = per / t1[0]
+        t1 = pool.map(_worker, [("KMWH", (360, 200), "morning-clear", work)])
+    one = work / t1[0]
     with ctx.Pool(2) as pool:
         t0 = time.perf_counter()
-        t2 = pool.map(_worker, [("KMWH", (360, 200), "morning-clear", per)] * 2)
+        t2 = pool.map(_worker, [("KMWH", (360, 200), "morning-clear", work)] * 2)
         del t0
-    two = 2 * per / max(t2)
+    two = 2 * work / max(t2)
     summary = {
         "one_worker_ips": one,
         "two_workers_ips": two,

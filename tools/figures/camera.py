@@ -35,8 +35,8 @@ def centreline_contrast(
 ) -> float:
     """Michelson contrast of centreline paint against the pavement 2 m beside it, 4-30 m ahead; NaN if none is seen."""
     _, py, _ = state
-    ys = [y for a, b in centreline_stripes(spec) for y in np.arange(a + 0.5, b - 0.5, 1.0)]
-    ys = np.array([y for y in ys if CONTRAST_AHEAD_M[0] <= y - py <= CONTRAST_AHEAD_M[1]])
+    marks = [y for a, b in centreline_stripes(spec) for y in np.arange(a + 0.5, b - 0.5, 1.0)]
+    ys = np.array([y for y in marks if CONTRAST_AHEAD_M[0] <= y - py <= CONTRAST_AHEAD_M[1]])
     if not len(ys):
         return float("nan")
     lum = _luma(img)
