@@ -69,3 +69,28 @@ def test_overcast_softens_light_and_shadows() -> None:
     assert sum(overcast.ambient) > sum(clear.ambient)
     assert overcast.shadow_alpha < clear.shadow_alpha
     assert overcast.fog_end_m < clear.fog_end_m
+
+
+def test_condition_strings_carry_lamp_switches_and_round_trip() -> None:
+    from airsim.environment import condition, name_of, parse_list
+
+    c = condition("night-clear,taxi=off")
+    assert (c.sun_hour, c.cloud_cover, c.taxi, c.landing) == (22.5, 0.0, "off", None)
+    assert condition(name_of(c)) == c
+    custom = condition("hour=20,cloud=0.5,landing=on")
+    assert custom.landing == "on" and condition(name_of(custom)) == custom
+    assert custom.vector().tolist() == [20.0, 0.5]  # switches are not tube parameters
+    assert parse_list("morning-clear,night-clear,taxi=off,hour=17,cloud=0.2") == [
+        "morning-clear",
+        "night-clear,taxi=off",
+        "hour=17,cloud=0.2",
+    ]
+
+
+@pytest.mark.parametrize("text, word", [("night-clear,taxi=dim", "taxi"), ("night-clear,fog=1", "fog")])
+def test_bad_lamp_switches_are_one_line_errors(text: str, word: str) -> None:
+    from airsim.environment import ConditionError, condition
+
+    with pytest.raises(ConditionError, match=word) as err:
+        condition(text)
+    assert "\n" not in str(err.value)
