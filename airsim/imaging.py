@@ -31,6 +31,7 @@ lamps barely show there: they are made for the darker night of auto exposure).
 from __future__ import annotations
 
 import hashlib
+import struct
 from typing import Literal
 
 import cv2
@@ -145,7 +146,9 @@ class NoiseBank:
         self.frames = frames
         self._unit = rng.standard_normal((frames, h + m, w + m, 3), dtype=np.float32)
         self._size = (h, w)
-        self._seed = seed
+        self._key = seed.to_bytes(8, "little")
+        self._cond: np.ndarray | None = None
+        self._cond_bytes = b""
         self.levels = -1.0
         self._pos = self._neg = np.zeros((0,), np.uint8)
 
@@ -160,8 +163,10 @@ class NoiseBank:
 
     def pick(self, state: tuple[float, float, float], cond_vector: np.ndarray) -> tuple[int, int, int]:
         """(field, row offset, column offset) of the image at ``state`` under a condition: a hash of both and the seed."""
-        key = np.concatenate([np.asarray(state, np.float32), np.asarray(cond_vector, np.float32)]).tobytes()
-        digest = hashlib.blake2b(key, digest_size=8, key=self._seed.to_bytes(8, "little")).digest()
+        if cond_vector is not self._cond:
+            self._cond, self._cond_bytes = cond_vector, struct.pack("<2f", *cond_vector.tolist())
+        key = struct.pack("<3f", *state) + self._cond_bytes  # float32: a dataset's stored state hashes the same
+        digest = hashlib.blake2b(key, digest_size=8, key=self._key).digest()
         v = int.from_bytes(digest, "little")
         m = NOISE_MARGIN_PX
         return v % self.frames, (v >> 8) % m, (v >> 16) % m

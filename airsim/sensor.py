@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Iterable
+from dataclasses import dataclass
 
 import cv2
 import mujoco
@@ -39,6 +40,18 @@ BULB_LEVEL = 245  # while lamps light the ground, only emissive bulbs reach this
 LIT_CAP = (
     0.96  # ... because the ground is drawn at most this bright then (white paint stays under BULB_LEVEL)
 )
+
+
+@dataclass(frozen=True)
+class _Fused:
+    """The image-space finish of a condition under auto exposure: rows, per-pixel maps (uint8)."""
+
+    rows: slice  # the band that is multiplied (ground rows with lamps, else the haze rows)
+    haze_rows: slice
+    haze_in_band: slice  # the haze rows within the band
+    mult: np.ndarray  # (R, W, 3): 255 * lamp darkening * (1 - haze weight)
+    add: np.ndarray  # (Rh, W, 3): 255 * haze weight * haze colour
+    cap: np.ndarray | None  # (Rh, W, 3): a glowing bulb seen through the haze; None without bulbs
 
 
 def _shadow_heading_key(theta_deg: float | np.ndarray) -> np.ndarray:
@@ -116,6 +129,8 @@ class Sensor:
         self._haze_key: tuple[float, float] | None = None
         self._haze_rows = slice(0, 0)
         self._haze_weight = np.zeros((0, 1, 1), np.float32)
+        self._fog_color = np.zeros(3, np.float32)
+        self._fused: _Fused | None = None
         cam = self.scene.camera
         self._ground_xy, self._sees_ground = aircraft_lights.ground_points(cam)
         self._lamp_maps = {
@@ -180,6 +195,8 @@ class Sensor:
             self._option.geomgroup[grp] = self._shadows_on and i == self._shadow_front
         self._set_pool(lit, lamps, float(np.mean(full)))
         self._bulbs = self._pool is not None and L.night > 0.01
+        self._set_haze(L)
+        self._set_fused()
         self._noise.scale(im.noise_levels(self.gain))
         self._cond_vector = c.vector()
         self._condition, self._lighting = c, L
@@ -319,14 +336,31 @@ class Sensor:
         return self._render_one(px, py, th, out)
 
     def _render_one(self, px: float, py: float, theta_deg: float, out: np.ndarray | None) -> np.ndarray:
-        """Pose, draw, read back, light by the lamps, haze and noise one image (the condition is already set)."""
+        """Pose, draw, read back, finish (lamps, haze) and noise one image (the condition is already set)."""
         self._place(px, py, theta_deg)
         self.renderer.update_scene(self.data, camera=self._cam, scene_option=self._option)
         img = self.renderer.render(out=out)
-        if self._pool is not None:
-            self._light_pool(img)
-        self._haze(img)
+        self._finish(img)
         return self._noise.apply(img, self._noise.pick((px, py, theta_deg), self._cond_vector))
+
+    def _finish(self, img: np.ndarray) -> None:
+        """The image-space part of the camera, in place: the lamps' pool, the bulbs' glow and the haze."""
+        f = self._fused
+        if f is None:  # fixed exposure: the pool, then the haze exactly as before the camera model
+            if self._pool is not None:
+                self._light_pool(img)
+            self._haze(img)
+            return
+        band, hazed = img[f.rows], img[f.haze_rows]
+        if f.cap is not None:
+            flat = band.reshape(band.shape[0], -1)  # one channel: a scalar compares every value
+            glow = cv2.compare(flat, BULB_LEVEL, cv2.CMP_GE).reshape(band.shape)  # type: ignore[call-overload]
+        cv2.multiply(band, f.mult, band, scale=1 / 255)  # pool and haze darkening, one multiply
+        cv2.add(hazed, f.add, hazed)  # the haze's own light
+        if f.cap is not None:
+            far = glow[f.haze_in_band]
+            cv2.min(far, f.cap, far)  # bulbs in the haze are hazed too
+            cv2.max(band, glow, band)
 
     def _light_pool(self, img: np.ndarray) -> None:
         """Darken each ground pixel from the drawn brightness to its own lamp-lit one; bulbs keep their glow."""
@@ -345,8 +379,14 @@ class Sensor:
         Exact for a camera at fixed height and pitch over flat ground, which is what this sensor is;
         MuJoCo's own fog is not used because it blackens the skybox.
         """
-        assert self._lighting is not None
-        L = self._lighting
+        band = img[self._haze_rows]
+        if band.size:
+            color = self._fog_color * 255.0
+            band[:] = (band + self._haze_weight * (color - band) + 0.5).astype(np.uint8)
+        return img
+
+    def _set_haze(self, L: Lighting) -> None:
+        """The haze's rows, weights (by ground distance) and colour (as the camera sees it) for a condition."""
         key = (L.fog_start_m, L.fog_end_m)
         if key != self._haze_key:
             dist = self._row_ground_distance()
@@ -356,17 +396,40 @@ class Sensor:
             self._haze_rows = slice(int(rows.min()), int(rows.max()) + 1) if len(rows) else slice(0, 0)
             self._haze_weight = f[self._haze_rows, None, None].astype(np.float32)  # (R, 1, 1)
             self._haze_key = key
-        band = img[self._haze_rows]
-        if band.size:
-            im = self.scene.camera.imaging
-            fog = (
-                imaging.tone(im, np.asarray(L.fog_rgb) * im.night_scale(L.night), self.gain)
-                if im.exposure == "auto"
-                else np.asarray(L.fog_rgb)
-            )
-            color = np.asarray(fog, np.float32) * 255.0
-            band[:] = (band + self._haze_weight * (color - band) + 0.5).astype(np.uint8)
-        return img
+        im = self.scene.camera.imaging
+        fog = np.asarray(L.fog_rgb, np.float64)
+        if im.exposure == "auto":
+            fog = imaging.tone(im, fog * im.night_scale(L.night), self.gain)
+        self._fog_color = fog.astype(np.float32)
+
+    def _set_fused(self) -> None:
+        """Auto exposure: pool and haze as one multiply and one add of per-pixel uint8 maps (cheaper than floats)."""
+        self._fused = None
+        if self.scene.camera.imaging.exposure != "auto":
+            return
+        w = self.resolution[0]
+        h0, h1 = self._haze_rows.start, self._haze_rows.stop
+        rows = self._ground_rows if self._pool is not None else self._haze_rows
+        if rows.start > h0 and h1 > h0:
+            rows = slice(h0, rows.stop)
+        n = rows.stop - rows.start
+        keep = np.ones((n, w, 3), np.float32)
+        if self._pool is not None:
+            p0 = self._ground_rows.start - rows.start
+            keep[p0 : p0 + self._pool.shape[0]] = self._pool / 255.0
+        hz = slice(h0 - rows.start, h1 - rows.start)
+        weight = self._haze_weight  # (R, 1, 1)
+        keep[hz] *= 1 - weight
+        add = np.broadcast_to(weight * self._fog_color * 255.0, (h1 - h0, w, 3))
+        cap = (1 - weight) * 255.0 + add  # a full-glow bulb, hazed
+        self._fused = _Fused(
+            rows=rows,
+            haze_rows=self._haze_rows,
+            haze_in_band=hz,
+            mult=np.rint(keep * 255).astype(np.uint8),
+            add=np.ascontiguousarray(np.rint(add).astype(np.uint8)),
+            cap=np.ascontiguousarray(np.rint(cap).astype(np.uint8)) if self._bulbs else None,
+        )
 
     def _row_ground_distance(self) -> np.ndarray:
         """Distance [m] from the camera to the ground seen at each image row (inf at and above the horizon)."""

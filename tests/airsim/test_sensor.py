@@ -117,7 +117,9 @@ def _shadow_darkening(s: airsim.Sensor, cond: str, state: tuple[float, float, fl
     for g in airsim.scene.SHADOW_GROUPS:
         s._option.geomgroup[g] = False  # noqa: SLF001 (test-only: hide the shadow)
     s.renderer.update_scene(s.data, camera=s._cam, scene_option=s._option)  # noqa: SLF001
-    without = s._haze(s.renderer.render()).astype(np.float32)  # noqa: SLF001
+    without = s.renderer.render()
+    s._finish(without)  # noqa: SLF001
+    without = without.astype(np.float32)
     s._condition = None  # noqa: SLF001 (re-apply the condition, shadow group included, next time)
     h = with_shadow.shape[0]
     return float((without - with_shadow)[h // 2 :].mean())

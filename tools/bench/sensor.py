@@ -24,15 +24,34 @@ def _states(n: int) -> np.ndarray:
     return np.column_stack([rng.uniform(-15, 15, n), rng.uniform(100, 250, n), rng.uniform(-30, 30, n)])
 
 
-def _bare_loop(sensor: Any, states: np.ndarray) -> int:
-    """The same model and poses through a bare mujoco.Renderer: mocap, kinematics, update_scene, render."""
+def _bare_loop(sensor: Any, states: np.ndarray, shadows: bool = True) -> int:
+    """The same model and poses through bare mujoco calls: mocap, kinematics, update_scene, render.
+
+    With ``shadows`` it also writes and uploads the shadow mesh when the heading's shadow changes,
+    as drawing the same scene needs (the sensor's triangles, cached per heading); without, the
+    shadow stays frozen at the last shape, the loop the README's tables quoted before 2026-12-17.
+    """
     import mujoco
+
+    from airsim import shadow
+    from airsim.sensor import SHADOW_HEADING_STEP_CENTIDEG as STEP
 
     m, d, r = sensor.model, sensor.data, sensor.renderer
     body, sky = sensor._aircraft_mocap, sensor._shadow_mocap  # noqa: SLF001
+    mesh = sensor._shadow_meshes[sensor._shadow_front]  # noqa: SLF001
+    va = m.mesh_vertadr[mesh]
+    sun = sensor._lighting.sun_dir  # noqa: SLF001
+    draw_shadow = shadows and sensor._shadows_on  # noqa: SLF001
+    last = None
     for px, py, th in states:
         d.mocap_pos[body] = d.mocap_pos[sky] = (-px, py, 0.0)
         d.mocap_quat[body] = (math.cos(math.radians(th) / 2), 0, 0, math.sin(math.radians(th) / 2))
+        key = round(th * 100 / STEP) * STEP
+        if draw_shadow and key != last:
+            tris = shadow.triangles(key, sun)
+            m.mesh_vert[va : va + 3 * len(tris)] = tris.reshape(-1, 3)
+            mujoco.mjr_uploadMesh(m, r._mjr_context, mesh)  # noqa: SLF001
+            last = key
         mujoco.mj_kinematics(m, d)
         mujoco.mj_camlight(m, d)
         r.update_scene(d, camera=sensor._cam, scene_option=sensor._option)  # noqa: SLF001
@@ -93,6 +112,13 @@ def _plain_plane(resolution: tuple[int, int], states: np.ndarray) -> tuple[Any, 
     return go, r
 
 
+def _timed(fn: Any) -> float:
+    """Items per second of one call of ``fn`` (which returns how many items it did)."""
+    t = time.perf_counter()
+    n = fn()
+    return n / (time.perf_counter() - t)
+
+
 def _worker(args: tuple[str, tuple[int, int], str, int]) -> float:
     """Render n images in a fresh (spawned) process; returns the render seconds."""
     runway_name, resolution, cond, n = args
@@ -108,10 +134,10 @@ def _worker(args: tuple[str, tuple[int, int], str, int]) -> float:
 
 def run(quick: bool = False) -> dict[str, Any]:
     import airsim
-    from tools.bench.common import rate, report
+    from tools.bench.common import report
 
     n = 60 if quick else 200
-    rounds = 3 if quick else 7
+    rounds = 5 if quick else 15
     states = _states(n)
     rows: list[list[Any]] = []
     summary: dict[str, Any] = {}
@@ -121,22 +147,24 @@ def run(quick: bool = False) -> dict[str, Any]:
         for cond in airsim.conditions():
             sensor.set_condition(cond)
             sensor.render_batch(states, cond)  # warm: shadow shapes are cached per heading after first use
-            per: list[tuple[float, float, float]] = []
-            for _ in range(rounds):
-                ours = rate(lambda: len(sensor.render_batch(states, cond)), 0.3)  # noqa: B023
-                bare = rate(lambda: _bare_loop(sensor, states), 0.3)  # noqa: B023
-                plain = rate(plain_go, 0.3)
-                per.append((ours, bare, plain))
-            ours, bare, plain = (float(np.median(col)) for col in zip(*per, strict=True))
+            per: list[tuple[float, float, float, float]] = []
+            for _ in range(rounds):  # one batch each, back to back: a slow spell hits all three
+                ours = _timed(lambda: len(sensor.render_batch(states, cond)))  # noqa: B023
+                bare = _timed(lambda: _bare_loop(sensor, states))  # noqa: B023
+                frozen = _timed(lambda: _bare_loop(sensor, states, shadows=False))  # noqa: B023
+                plain = _timed(plain_go)
+                per.append((ours, bare, plain, frozen))
+            ours, bare, plain, _ = (float(np.median(col)) for col in zip(*per, strict=True))
             rows.append(
                 [
                     f"{resolution[0]}x{resolution[1]}",
                     cond,
                     ours,
                     bare,
-                    float(np.median([o / b for o, b, _ in per])),
+                    float(np.median([o / b for o, b, _, _ in per])),
                     plain,
-                    float(np.median([o / p for o, _, p in per])),
+                    float(np.median([o / p for o, _, p, _ in per])),
+                    float(np.median([o / f for o, _, _, f in per])),
                 ]
             )
         plain_renderer.close()
@@ -169,6 +197,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             "sensor/bare",
             "plain plane img/s",
             "scene/plain",
+            "sensor/frozen-shadow loop",
         ],
         rows,
         extra={"summary": summary},
