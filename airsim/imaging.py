@@ -14,9 +14,10 @@
 3. Noise: Gaussian, drawn in the tone-mapped image, where a constant spread is the
    sqrt(signal) spread of shot noise; its spread in 8-bit levels is
    ``noise * sqrt((1.5^2) * g + (0.8 * g)^2)`` (shot and read terms, both growing with the
-   gain). The realisation is seeded by the image's state, its condition and the dataset's
-   seed: it picks one of ``NOISE_FRAMES`` fields made from the seed and an offset into it,
-   so every render stays reproducible pixel for pixel.
+   gain). The realisation is seeded by the image's state (to 1 mm and 0.001 deg, so that a
+   float32 copy of a state or a batched rollout's last-bit rounding draws the same), its
+   condition and the dataset's seed: it picks one of ``NOISE_FRAMES`` fields made from the
+   seed and an offset into it, so every render stays reproducible pixel for pixel.
 
 The night: the fixed look's night ambient (6% of a high sun's, so that a linear camera sees
 something) is 20x what a night is beside the aircraft's lamps. Under auto exposure the night's
@@ -165,7 +166,8 @@ class NoiseBank:
         """(field, row offset, column offset) of the image at ``state`` under a condition: a hash of both and the seed."""
         if cond_vector is not self._cond:
             self._cond, self._cond_bytes = cond_vector, struct.pack("<2f", *cond_vector.tolist())
-        key = struct.pack("<3f", *state) + self._cond_bytes  # float32: a dataset's stored state hashes the same
+        px, py, th = (round(v * 1000) for v in state)  # mm and millidegrees: float rounding picks the same
+        key = struct.pack("<3q", px, py, th) + self._cond_bytes
         digest = hashlib.blake2b(key, digest_size=8, key=self._key).digest()
         v = int.from_bytes(digest, "little")
         m = NOISE_MARGIN_PX

@@ -46,12 +46,23 @@ from airsim.taxinet.networks import TaxiNetwork, architecture
 SCHEMA = "safety-scod/1"
 
 
+class _Normalised(nn.Module):
+    """A TaxiNetwork as the map to its normalised output ``z`` (input standardisation included)."""
+
+    def __init__(self, net: TaxiNetwork) -> None:
+        super().__init__()
+        self.inner = net
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.inner.normalised(x)
+
+
 def _body(model: nn.Module | VisionController) -> nn.Module:
-    """The module whose output is the normalised ``z``: a TaxiNetwork's ``body``, or ``model`` itself."""
+    """The module whose output is the normalised ``z``: a TaxiNetwork's ``normalised``, or ``model`` itself."""
     net = model.model if isinstance(model, VisionController) else model
     if not isinstance(net, nn.Module):
         raise TypeError(f"`model` must be a torch module or VisionController; got {type(model).__name__}.")
-    return net.body if isinstance(net, TaxiNetwork) else net
+    return _Normalised(net) if isinstance(net, TaxiNetwork) else net
 
 
 class SCOD:

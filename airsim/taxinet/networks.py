@@ -1,8 +1,11 @@
 """Controller networks: image features -> (CTE [m], HE [deg]); one registry record per architecture.
 
-Each network predicts normalised outputs ``z`` and returns ``y = z * out_std + out_mean``; the
-two constants are buffers, so a ``state_dict`` alone restores a network that answers in metres
-and degrees.
+Each network standardises its input, ``(x - in_mean) / in_std`` (two scalars, fitted on the
+training features: a low-contrast camera gives features of small spread, which otherwise
+leave the small networks stuck at the mean), predicts normalised outputs ``z`` and returns
+``y = z * out_std + out_mean``. The four constants are buffers, so a ``state_dict`` alone
+restores a network that answers in metres and degrees; a network saved before the input
+scalars existed loads with (0, 1).
 """
 
 from __future__ import annotations
@@ -27,13 +30,27 @@ class TaxiNetwork(nn.Module):
     body: nn.Module
     out_mean: torch.Tensor  # (2,) buffer [m, deg]
     out_std: torch.Tensor  # (2,) buffer [m, deg]
+    in_mean: torch.Tensor  # (1,) buffer, of the input features
+    in_std: torch.Tensor  # (1,) buffer
     arch_kwargs: dict[str, object]
 
     def __init__(self, out_mean: Sequence[float] = (0.0, 0.0), out_std: Sequence[float] = (1.0, 1.0)) -> None:
         super().__init__()
         self.register_buffer("out_mean", torch.as_tensor(out_mean, dtype=torch.float32).reshape(2))
         self.register_buffer("out_std", torch.as_tensor(out_std, dtype=torch.float32).reshape(2))
+        self.register_buffer("in_mean", torch.zeros(1))
+        self.register_buffer("in_std", torch.ones(1))
         self.arch_kwargs = {}
+
+    def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: object, **kwargs: object) -> None:  # type: ignore[override]
+        for name, default in (("in_mean", 0.0), ("in_std", 1.0)):  # saved before input standardisation
+            state_dict.setdefault(prefix + name, torch.full((1,), default))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)  # type: ignore[arg-type]
+
+    def set_input_normalisation(self, mean: float, std: float) -> None:
+        """Set the input standardisation: the body sees ``(x - mean) / std``."""
+        self.in_mean.fill_(float(mean))
+        self.in_std.fill_(float(std))
 
     def set_output_normalisation(self, mean: Sequence[float], std: Sequence[float]) -> None:
         """Set the output scale: ``y = z * std + mean`` (units of CTE [m] and HE [deg])."""
@@ -42,10 +59,10 @@ class TaxiNetwork(nn.Module):
 
     def normalised(self, x: torch.Tensor) -> torch.Tensor:
         """The raw output ``z`` (N, 2) before de-normalisation (what training fits)."""
-        return self.body(x)  # type: ignore[no-any-return]
+        return self.body((x - self.in_mean) / self.in_std)  # type: ignore[no-any-return]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.body(x) * self.out_std + self.out_mean  # (N, 2)
+        return self.normalised(x) * self.out_std + self.out_mean  # (N, 2)
 
 
 class TinyTaxiNet(TaxiNetwork):

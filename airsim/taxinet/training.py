@@ -126,6 +126,7 @@ def _fit(
     torch.manual_seed(seed)
     model = build(arch)
     model.set_output_normalisation(mean.tolist(), std.tolist())
+    model.set_input_normalisation(float(x_all[tr].mean()), max(float(x_all[tr].std()), 1e-6))
     x_tr = torch.from_numpy(np.ascontiguousarray(x_all[tr]))  # (Ntr, *feature_shape)
     z_tr = torch.from_numpy(((y_all[tr] - mean) / std).astype(np.float32))  # (Ntr, 2)
     x_val = torch.from_numpy(np.ascontiguousarray(x_all[val]))  # (Nval, *feature_shape)

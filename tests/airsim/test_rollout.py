@@ -67,8 +67,8 @@ def test_a_batch_of_vision_rollouts_equals_the_same_rollouts_one_by_one(tiny_sen
     kw = {"horizon": 1.0, "sensor": tiny_sensor}
     batch = rollout.run(ctrl, "KMWH", "evening-overcast", states, keep_frames=True, **kw)
     singles = [rollout.run(ctrl, "KMWH", "evening-overcast", s[None], **kw) for s in states]
-    # a float32 matmul sums in another order for another batch size: equal to ~1e-8, not bitwise
-    _assert_same(batch, singles, atol=1e-6)
+    # a float32 matmul sums in another order for another batch size: equal to ~1e-8, not bitwise,
+    _assert_same(batch, singles, atol=1e-4)  # and a last-bit pose difference can move a pixel by one level
     alive = batch.alive[:, :-1]
     assert (
         np.isfinite(batch.estimates[:, :-1][alive]).all() and np.isfinite(batch.controls[:, :-1][alive]).all()
