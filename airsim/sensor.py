@@ -74,7 +74,11 @@ def as_states(states: Iterable[float] | Iterable[Iterable[float]] | np.ndarray) 
 
 
 class Sensor:
-    """Renders the wing camera of an aircraft on ``runway``: ``render(state, condition) -> (H, W, 3) uint8``."""
+    """Renders the wing camera of an aircraft on ``runway``: ``render(state, condition) -> (H, W, 3) uint8``.
+
+    ``camera`` holds the pose, the image size, the exposure and noise, and the aircraft's lamps;
+    ``seed`` seeds the noise (a dataset renders with its own seed, rollouts with 0).
+    """
 
     def __init__(
         self,
@@ -141,9 +145,8 @@ class Sensor:
         self._ground_rows = slice(int(rows.min()), h) if len(rows) else slice(h, h)
         self._pool: np.ndarray | None = None  # (R, W, 3) uint8 darkening of the ground rows, 255 = none
         self._bulbs = False
-        self._meter: tuple[np.ndarray, np.ndarray] | None = (
-            None  # (pixel index, albedo) of the metered ground
-        )
+        # (pixel index, albedo) of the metered ground, measured at the first auto-exposed condition
+        self._meter: tuple[np.ndarray, np.ndarray] | None = None
         self.gain = 1.0  # the exposure gain of the current condition
         self.lit_pool_fraction = 0.0  # of the ground pixels, those lit mostly by the lamps
         self.lamp_levels: dict[str, float] = {"taxi": 0.0, "landing": 0.0}

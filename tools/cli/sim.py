@@ -37,7 +37,7 @@ def scenes() -> None:
             r.description,
         )
     console.print(t)
-    c = Table(title="conditions (<time>-<cloud>, or hour=H,cloud=C)")
+    c = Table(title="conditions (<time>-<cloud>, or hour=H,cloud=C; add ,taxi=on|off|auto or ,landing=...)")
     for col in ("name", "sun hour", "cloud cover"):
         c.add_column(col)
     for name, p in PRESETS.items():
