@@ -16,29 +16,8 @@ import airsim  # noqa: E402
 SMALL = (180, 100)
 
 
-@pytest.fixture(scope="session")
-def sensors() -> Iterator[dict[str, airsim.Sensor]]:
-    """One small sensor per runway, built lazily and closed at the end of the session."""
-    pool: dict[str, airsim.Sensor] = {}
-
-    class _Lazy(dict):  # type: ignore[type-arg]
-        def __missing__(self, name: str) -> airsim.Sensor:
-            pool[name] = airsim.Sensor(name, resolution=SMALL)
-            self[name] = pool[name]
-            return pool[name]
-
-    yield _Lazy()
-    for s in pool.values():
-        s.close()
-
-
-@pytest.fixture(scope="session")
-def linear_sensors() -> Iterator[dict[str, airsim.Sensor]]:
-    """Like ``sensors``, but with fixed exposure and no noise: the scene's own light, as a linear camera sees it."""
-    from airsim.camera import CameraConfig
-    from airsim.imaging import Imaging
-
-    camera = CameraConfig(resolution=SMALL, imaging=Imaging(exposure="fixed", noise=0))
+def _sensor_pool(camera: airsim.CameraConfig) -> Iterator[dict[str, airsim.Sensor]]:
+    """Sensors with ``camera``, one per runway, built on first use and closed at the end."""
     pool: dict[str, airsim.Sensor] = {}
 
     class _Lazy(dict):  # type: ignore[type-arg]
@@ -50,3 +29,17 @@ def linear_sensors() -> Iterator[dict[str, airsim.Sensor]]:
     yield _Lazy()
     for s in pool.values():
         s.close()
+
+
+@pytest.fixture(scope="session")
+def sensors() -> Iterator[dict[str, airsim.Sensor]]:
+    """One small sensor per runway with the default camera."""
+    yield from _sensor_pool(airsim.CameraConfig(resolution=SMALL))
+
+
+@pytest.fixture(scope="session")
+def linear_sensors() -> Iterator[dict[str, airsim.Sensor]]:
+    """Like ``sensors``, but with fixed exposure and no noise: the scene's own light, as a linear camera sees it."""
+    from airsim.imaging import Imaging
+
+    yield from _sensor_pool(airsim.CameraConfig(resolution=SMALL, imaging=Imaging(exposure="fixed", noise=0)))
