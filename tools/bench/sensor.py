@@ -112,6 +112,16 @@ def _plain_plane(resolution: tuple[int, int], states: np.ndarray) -> tuple[Any, 
     return go, r
 
 
+def _camera_ms(sensor: Any, states: np.ndarray, cond: str) -> float:
+    """Milliseconds a frame of the sensor's own image-space work (lamps, bulbs, haze, noise), on its renders."""
+    imgs = sensor.render_batch(states[:20], cond)
+    t = time.perf_counter()
+    for img, (px, py, th) in zip(imgs, states[:20].tolist(), strict=True):
+        sensor._finish(img)  # noqa: SLF001
+        sensor._noise.apply(img, sensor._noise.pick((px, py, th), sensor._cond_vector))  # noqa: SLF001
+    return (time.perf_counter() - t) / len(imgs) * 1e3
+
+
 def _timed(fn: Any) -> float:
     """Items per second of one call of ``fn`` (which returns how many items it did)."""
     t = time.perf_counter()
@@ -165,6 +175,7 @@ def run(quick: bool = False) -> dict[str, Any]:
                     plain,
                     float(np.median([o / p for o, _, p, _ in per])),
                     float(np.median([o / f for o, _, _, f in per])),
+                    _camera_ms(sensor, states, cond),
                 ]
             )
         plain_renderer.close()
@@ -198,6 +209,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             "plain plane img/s",
             "scene/plain",
             "sensor/frozen-shadow loop",
+            "camera ms/frame",
         ],
         rows,
         extra={"summary": summary},
