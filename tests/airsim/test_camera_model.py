@@ -163,3 +163,24 @@ def test_bad_camera_options_are_one_line_errors(tmp_path: Path, args: list[str],
     lines = [x for x in r.stderr.strip().splitlines() if x.strip()]
     assert len(lines) == 1 and word in lines[0], r.stderr
     assert not (tmp_path / "p").exists()
+
+
+@pytest.mark.parametrize(
+    "table, word",
+    [
+        ("[render.imaging]\ngain_range = [-1.0, 2.0]\n", "gain_range"),
+        ("[render.imaging]\nexposure = 'bright'\n", "exposure"),
+        (
+            "[render.lights.taxi_lamp]\nposition_m = [0.0, 3.8, 1.0]\ndown_deg = 4.0\n"
+            "half_width_deg = 22.0\nhalf_height_deg = 6.0\nrange_m = 0.0\n",
+            "range_m",
+        ),
+    ],
+)
+def test_bad_camera_settings_in_a_study_are_one_line_errors(tmp_path: Path, table: str, word: str) -> None:
+    study = tmp_path / "s.toml"
+    study.write_text(f'name = "s"\n[render]\nruns = 1\n{table}'.replace("runs = 1", 'runways = ["KMWH"]'))
+    r = cli("study", str(study), "--runs", str(tmp_path / "runs"))
+    assert r.returncode == 2, r.stderr
+    lines = [x for x in r.stderr.strip().splitlines() if x.strip()]
+    assert len(lines) == 1 and word in lines[0], r.stderr
