@@ -32,10 +32,15 @@ def run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
     return subprocess.run([str(WORKBENCH), *args], cwd=cwd, capture_output=True, text=True, timeout=300)
 
 
+def _interruptible() -> None:
+    """In the child: Ctrl-C at its default, even where pytest runs as a background job (which ignores it)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(*args: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [str(WORKBENCH), *args], cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        start_new_session=True,
+        start_new_session=True, preexec_fn=_interruptible,
     )  # fmt: skip
 
 
