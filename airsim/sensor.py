@@ -355,14 +355,18 @@ class Sensor:
             self._haze(img)
             return
         band, hazed = img[f.rows], img[f.haze_rows]
+        if not band.size:  # a tiny image may see no ground far enough for haze, and no lamps
+            return
         if f.cap is not None:
             flat = band.reshape(band.shape[0], -1)  # one channel: a scalar compares every value
             glow = cv2.compare(flat, BULB_LEVEL, cv2.CMP_GE).reshape(band.shape)  # type: ignore[call-overload]
         cv2.multiply(band, f.mult, band, scale=1 / 255)  # pool and haze darkening, one multiply
-        cv2.add(hazed, f.add, hazed)  # the haze's own light
+        if hazed.size:
+            cv2.add(hazed, f.add, hazed)  # the haze's own light
         if f.cap is not None:
-            far = glow[f.haze_in_band]
-            cv2.min(far, f.cap, far)  # bulbs in the haze are hazed too
+            if hazed.size:
+                far = glow[f.haze_in_band]
+                cv2.min(far, f.cap, far)  # bulbs in the haze are hazed too
             cv2.max(band, glow, band)
 
     def _light_pool(self, img: np.ndarray) -> None:
