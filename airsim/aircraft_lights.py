@@ -17,10 +17,13 @@ Switch-on rule (``auto``): a lamp is off while the sun is above ``on_below_eleva
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
+
+if TYPE_CHECKING:  # the camera's config holds the lights: no import at run time
+    from airsim.camera import CameraConfig
 
 NIGHT_AMBIENT = 0.003  # the night's ambient light under auto exposure (airsim.imaging), the range's reference
 LampMode = Literal["auto", "on", "off"]
@@ -98,14 +101,11 @@ def ground_irradiance(lamp: Lamp, ground_xy: np.ndarray) -> np.ndarray:
     return intensity(lamp) * _unit_irradiance(lamp, ground_xy)
 
 
-def ground_points(camera: object) -> tuple[np.ndarray, np.ndarray]:
+def ground_points(camera: CameraConfig) -> tuple[np.ndarray, np.ndarray]:
     """For every pixel, the ground point it sees in the aircraft frame (H, W, 2) and a mask of pixels that see ground.
 
     The camera is rigid on the aircraft and the ground is flat, so this does not depend on the state.
     """
-    from airsim.camera import CameraConfig
-
-    assert isinstance(camera, CameraConfig)
     w, h = camera.resolution
     f = (h / 2) / math.tan(math.radians(camera.fovy_deg) / 2)
     cols, rows = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)

@@ -54,6 +54,12 @@ class _Fused:
     cap: np.ndarray | None  # (Rh, W, 3): a glowing bulb seen through the haze; None without bulbs
 
 
+def _glow(band: np.ndarray) -> np.ndarray:
+    """255 on the channels of ``band`` (R, W, 3) that reach BULB_LEVEL (the bulbs), 0 elsewhere."""
+    flat = band.reshape(band.shape[0], -1)  # one channel: a scalar compares every value
+    return cv2.compare(flat, BULB_LEVEL, cv2.CMP_GE).reshape(band.shape)  # type: ignore[call-overload,no-any-return]
+
+
 def _shadow_heading_key(theta_deg: float | np.ndarray) -> np.ndarray:
     """Heading rounded to the shadow's step, in 0.01 deg."""
     step = SHADOW_HEADING_STEP_CENTIDEG
@@ -357,13 +363,11 @@ class Sensor:
         band, hazed = img[f.rows], img[f.haze_rows]
         if not band.size:  # a tiny image may see no ground far enough for haze, and no lamps
             return
-        if f.cap is not None:
-            flat = band.reshape(band.shape[0], -1)  # one channel: a scalar compares every value
-            glow = cv2.compare(flat, BULB_LEVEL, cv2.CMP_GE).reshape(band.shape)  # type: ignore[call-overload]
+        glow = _glow(band) if f.cap is not None else None
         cv2.multiply(band, f.mult, band, scale=1 / 255)  # pool and haze darkening, one multiply
         if hazed.size:
             cv2.add(hazed, f.add, hazed)  # the haze's own light
-        if f.cap is not None:
+        if glow is not None and f.cap is not None:
             if hazed.size:
                 far = glow[f.haze_in_band]
                 cv2.min(far, f.cap, far)  # bulbs in the haze are hazed too
@@ -373,11 +377,9 @@ class Sensor:
         """Darken each ground pixel from the drawn brightness to its own lamp-lit one; bulbs keep their glow."""
         assert self._pool is not None
         band = img[self._ground_rows]
-        if self._bulbs:
-            flat = band.reshape(band.shape[0], -1)  # one channel: a scalar compares every value
-            glow = cv2.compare(flat, BULB_LEVEL, cv2.CMP_GE).reshape(band.shape)  # type: ignore[call-overload]
+        glow = _glow(band) if self._bulbs else None
         cv2.multiply(band, self._pool, band, scale=1 / 255)
-        if self._bulbs:
+        if glow is not None:
             cv2.max(band, glow, band)
 
     def _haze(self, img: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from airsim.aircraft_lights import AircraftLights
+from airsim.camera import CameraConfig
 from airsim.environment import PARAMETERS, condition
 from airsim.errors import InputError, MissingInput
 from airsim.imaging import SENSOR_VERSION, Imaging
@@ -98,15 +99,11 @@ class DatasetConfig(BaseModel):
     @field_validator("resolution")
     @classmethod
     def _resolution(cls, v: tuple[int, int]) -> tuple[int, int]:
-        from airsim.camera import CameraConfig
-
         CameraConfig(resolution=v)
         return v
 
-    def camera(self) -> object:
-        """The wing camera these images are taken with (airsim.camera.CameraConfig)."""
-        from airsim.camera import CameraConfig
-
+    def camera(self) -> CameraConfig:
+        """The wing camera these images are taken with."""
         return CameraConfig(resolution=self.resolution, imaging=self.imaging, lights=self.lights)
 
 

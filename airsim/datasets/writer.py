@@ -184,7 +184,7 @@ def _sensor(spec: Any, config: DatasetConfig) -> Any:
     camera = config.camera()
     key = ("sensor", spec.name, spec.digest(), camera, config.seed)
     if key not in _WORKER:
-        _WORKER[key] = Sensor(spec, camera=camera, seed=config.seed)  # type: ignore[arg-type]
+        _WORKER[key] = Sensor(spec, camera=camera, seed=config.seed)
     return _WORKER[key]
 
 

@@ -78,7 +78,7 @@ def test_reader_returns_what_the_sensor_renders(reference: Path) -> None:
     rows = np.array([45, 3, 77, 3])
     batch = d[rows]
     cfg = DatasetConfig.model_validate(d.manifest["config"])  # the camera and the noise seed it was made with
-    with airsim.Sensor("KSFO", camera=cfg.camera(), seed=cfg.seed) as s:  # type: ignore[arg-type]
+    with airsim.Sensor("KSFO", camera=cfg.camera(), seed=cfg.seed) as s:
         want = s.render(batch.state[0], d.conditions[batch.condition_index[0]])
     assert np.array_equal(batch.images[0], want)
     assert np.array_equal(batch.images[1], batch.images[3]) and np.array_equal(batch.index, rows)

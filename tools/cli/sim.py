@@ -12,6 +12,7 @@ from rich.table import Table
 from tools.cli.app import UserError, app, console
 
 if TYPE_CHECKING:
+    from airsim.camera import CameraConfig
     from airsim.datasets import DatasetConfig, RenderSummary
 
 log = logging.getLogger("workbench")
@@ -78,14 +79,14 @@ def render(
 ) -> None:
     """Render an image dataset (resumable), or with `--preview RUNWAY` a sheet of the six conditions."""
     from airsim.aircraft_lights import AircraftLights
-    from airsim.camera import parse_resolution
+    from airsim.camera import CameraConfig, parse_resolution
     from airsim.imaging import Imaging
 
     size = parse_resolution(resolution)
     imaging = Imaging(exposure=exposure, noise=noise)  # type: ignore[arg-type]
     lights = AircraftLights(taxi=taxi_light, landing=landing_light)  # type: ignore[arg-type]
     if preview is not None:
-        _render_preview(preview, out, size, imaging, lights)
+        _render_preview(preview, out, CameraConfig(resolution=size, imaging=imaging, lights=lights))
         return
     config = _dataset_config(runway, conditions, states, n, grid, size, seed, out, workers, unit_size)
     config = config.model_copy(update={"imaging": imaging, "lights": lights})
@@ -97,9 +98,7 @@ def render(
     _print_summary(out, summary)
 
 
-def _render_preview(
-    preview: str, out: Path | None, size: tuple[int, int], imaging: object = None, lights: object = None
-) -> None:
+def _render_preview(preview: str, out: Path | None, camera: CameraConfig) -> None:
     """Write the labelled PNG sheet of runway ``preview`` into the folder ``out`` (default runs/preview)."""
     from airsim.runway_specs import runway as get_runway
     from tools.preview import preview_sheet
@@ -108,12 +107,7 @@ def _render_preview(
     folder = Path(out or "runs/preview")
     if folder.exists() and not folder.is_dir():
         raise UserError(f"`--out` of --preview must be a folder for {spec.name}.png; {folder} is a file.")
-    from airsim.camera import CameraConfig
-
-    camera = CameraConfig(
-        resolution=size, **{k: v for k, v in (("imaging", imaging), ("lights", lights)) if v}
-    )
-    path = preview_sheet(preview, folder / f"{spec.name}.png", size, camera=camera)
+    path = preview_sheet(preview, folder / f"{spec.name}.png", camera.resolution, camera=camera)
     console.print(f"preview sheet: {path}")
 
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from airsim.camera import CameraConfig
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
 
@@ -32,11 +33,10 @@ def run_preview(cfg: PreviewConfig, ctx: Context) -> StageResult:
         path = preview_sheet(name, ctx.stage_dir / f"{name}.png", cfg.resolution)
         res.figures.append((f"{name}: six conditions at four states", str(path.relative_to(ctx.run_dir))))
     res.metrics["runways"] = len(cfg.runways)
+    camera = CameraConfig(resolution=cfg.resolution)
     if cfg.dusk_sweep:
-        from airsim.camera import CameraConfig
         from tools.figures.camera import dusk_sweep_png
 
-        camera = CameraConfig(resolution=cfg.resolution)
         sweep = dusk_sweep_png(ctx.stage_dir / "dusk_sweep.png", cfg.runways[0], camera)
         res.figures.append(
             (
@@ -47,13 +47,10 @@ def run_preview(cfg: PreviewConfig, ctx: Context) -> StageResult:
         res.metrics["dusk_largest_step_brightness"] = round(sweep["largest_step_brightness"], 3)
         res.metrics["dusk_largest_step_pool"] = round(sweep["largest_step_pool"], 3)
     if cfg.statistics_n:
-        from airsim.camera import CameraConfig
         from airsim.environment import conditions
         from tools.figures.camera import image_statistics
 
-        stats = image_statistics(
-            cfg.runways[0], conditions(), CameraConfig(resolution=cfg.resolution), cfg.statistics_n
-        )
+        stats = image_statistics(cfg.runways[0], conditions(), camera, cfg.statistics_n)
         res.tables.append(
             (
                 f"{cfg.runways[0]}: image statistics per condition ({cfg.statistics_n} random states)",
