@@ -1,7 +1,8 @@
 """The analysis domain of a tube and its condition table: what every tube, grid and sample set shares.
 
 The domain is the box ``px in [-X, X]``, ``py in [py_min, py_max]``, ``theta in [th_min, th_max]``
-[m, m, deg] on a runway with failure set ``|px| >= B``, analysed over a horizon ``T`` [s]. The
+[m, m, deg] on a runway with failure set ``|px| >= B``, analysed over a horizon ``T`` [s]. Volumes,
+IoUs and false-safe rates count the starts of the paper, ``py in [100, 250]`` (``scored_py_range_m``). The
 condition table names the environment conditions ``d`` a tube was computed for, each with its
 parameter vector ``(sun_hour, cloud_cover)`` (``airsim.condition(name).vector()``).
 """
@@ -21,6 +22,7 @@ from airsim.errors import InputError
 HORIZON_S = 10.0  # T of the paper
 SLICE_PY_M = 110.0  # down-track position [m] of the paper's (px, theta) slices, and of ours
 PY_RANGE_M = (100.0, 300.0)  # down-track range: starts in [100, 250] travel <= v T = 50 m in T
+SCORED_PY_RANGE_M = (100.0, 250.0)  # the paper's starts: volumes, IoU and false-safe rates count these
 THETA_RANGE_DEG = (-30.0, 30.0)
 _MATCH_TOL = 1e-4  # a parameter vector names a table row when it is this close to it
 
@@ -75,6 +77,17 @@ class Domain:
     def upper(self) -> np.ndarray:
         """Upper corner (3,) of the box [m, m, deg]."""
         return np.array([self.domain_half_width_m, self.py_range_m[1], self.theta_range_deg[1]])
+
+    @property
+    def scored_py_range_m(self) -> tuple[float, float]:
+        """The down-track range volumes and comparisons count: the paper's starts ``SCORED_PY_RANGE_M``
+        within the domain (the domain's own range where the two do not overlap, e.g. a test's small box).
+
+        The domain reaches 50 m further (``PY_RANGE_M``) because a start at 250 m travels there in T.
+        """
+        lo = max(self.py_range_m[0], SCORED_PY_RANGE_M[0])
+        hi = min(self.py_range_m[1], SCORED_PY_RANGE_M[1])
+        return (lo, hi) if lo < hi else self.py_range_m
 
     def describe(self) -> str:
         X, (y0, y1), (t0, t1) = self.domain_half_width_m, self.py_range_m, self.theta_range_deg

@@ -6,8 +6,10 @@ conditions ``d`` of its table; the tube (the states that leave the runway within
     NRT(d) = {x : V(x, d) <= 0}
 
 Volumes and comparisons are midpoint sums over a regular grid of cells: the fraction of cell
-centres inside the tube. Comparisons count only initially safe states ``|px| < B``: the
-failure set itself lies in every tube and would inflate agreement.
+centres inside the tube. They count the paper's starts ``py in [100, 250]``
+(``Domain.scored_py_range_m``; the domain reaches 50 m further, where those starts go), and
+comparisons only initially safe states ``|px| < B``: the failure set itself lies in every
+tube and would inflate agreement.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from airsim.errors import InputError
 from reachability.domain import SLICE_PY_M, ConditionTable, Domain
 
 Condition = str | airsim.Condition | Sequence[float] | np.ndarray  # a name, a point d, or its parameters
-VOLUME_CELLS = (120, 8, 120)  # (px, py, theta) cells of the midpoint sums (0.25 m x 25 m x 0.5 deg on KMWH)
+VOLUME_CELLS = (120, 6, 120)  # (px, py, theta) cells of the midpoint sums (0.25 m x 25 m x 0.5 deg on KMWH)
 
 
 def midpoints(lo: float, hi: float, n: int) -> np.ndarray:
@@ -76,23 +78,24 @@ class ReachableSet(ABC):
         return self.value(states, condition).reshape(n_theta, n_px), (-X, X, t0, t1)
 
     def cell_centres(self, cells: Sequence[int] = VOLUME_CELLS, safe_start: bool = False) -> np.ndarray:
-        """Centres (M, 3) of the (px, py, theta) cells of the domain, or of its part ``|px| < B``."""
+        """Centres (M, 3) of the (px, py, theta) cells of the scored box (py in ``scored_py_range_m``),
+        or of its part ``|px| < B``."""
         nx, ny, nt = (int(n) for n in cells)
         half = self.domain.half_width_m if safe_start else self.domain.domain_half_width_m
         axes = (
             midpoints(-half, half, nx),
-            midpoints(*self.domain.py_range_m, ny),
+            midpoints(*self.domain.scored_py_range_m, ny),
             midpoints(*self.domain.theta_range_deg, nt),
         )
         mesh = np.meshgrid(*axes, indexing="ij")
         return np.stack([m.ravel() for m in mesh], axis=1)
 
     def volume(self, condition: Condition, n: Sequence[int] = VOLUME_CELLS) -> float:
-        """Fraction of the domain in the tube: ``mean over cell centres of [V <= 0]`` on ``n`` cells."""
+        """Fraction of the scored box in the tube: ``mean over cell centres of [V <= 0]`` on ``n`` cells."""
         return float(self.contains(self.cell_centres(n), condition).mean())
 
     def volume_safe_start(self, condition: Condition, n: Sequence[int] = VOLUME_CELLS) -> float:
-        """Fraction of the initially safe states ``|px| < B`` that leave the runway within T."""
+        """Fraction of the initially safe starts ``|px| < B`` (py in the scored range) that leave the runway within T."""
         return float(self.contains(self.cell_centres(n, safe_start=True), condition).mean())
 
     def at_level(self, levels: Mapping[str, float] | float) -> LevelSet:

@@ -1,47 +1,60 @@
-"""Verification of a tube by closed-loop rollouts: how often it calls safe a state that fails.
+"""Verification of a tube by closed-loop rollouts: does a start the tube calls safe stay on the runway?
 
-Per condition ``d``, ``n`` states are drawn uniformly over the tube's domain (or over its safe
-set ``{V > 0}``, ``sampling="tube-safe"``) and the real closed loop is run from each for ``T``
-(``airsim.rollout.run``: a vision policy renders every control step). With ``A = {V <= 0}``
-the tube and ``F`` the states whose rollout left the runway::
+Per condition ``d``, ``n`` states are drawn and the real closed loop is run from each for ``T``
+(``airsim.rollout.run``: a vision policy renders every control step). By default
+(``sampling="safe-start"``) the starts are uniform over the initially safe part of the
+paper's domain, ``|px| < B``, ``py`` in ``Domain.scored_py_range_m`` ([100, 250] m), ``theta`` in
+its range: the truth a tube is judged by. ``"domain"`` draws over the whole box, and
+``"tube-safe"`` from the tube's safe set ``{V > 0}``. With ``A = {V <= 0}`` the tube and ``F``
+the states whose rollout left the runway, over the initially safe starts::
 
-    false-safe rate   = |F \\ A| / |not A|               (of the states the tube calls safe)
+    IoU               = |A & F| / |A | F|               (the tube against the failed starts)
+    false-safe rate   = |F \\ A| / |not A|              (of the states the tube calls safe)
     false-unsafe rate = |A \\ F| / |A and |px| < B|      (of the initially safe states it calls unsafe)
 
-each with a one-sided 95% Clopper–Pearson upper bound (``reachability.stats``). States already
-in the failure set ``|px| >= B`` lie in every tube and fail at once, so they are left out of the
-false-unsafe denominator. ``delta = max V over failed starts`` is the smallest level whose
-super-level set ``{V > delta}`` held no failure on these rollouts (``delta <= 0`` when the tube
-was conservative; ``None`` when nothing failed).
+each with its two-sided 95% Clopper-Pearson interval (the IoU's as the rate of ``A & F``
+among the ``|A | F|`` states of the union) and, for the rates, a one-sided 95% upper bound
+(``reachability.stats``). States already in the failure set ``|px| >= B`` lie in every tube
+and fail at once, so they are left out. ``delta = max V over failed starts`` is the smallest
+level whose super-level set ``{V > delta}`` held no failure on these rollouts (``delta <= 0``
+when the tube was conservative; ``None`` when nothing failed).
 
-``calibrated_levels(ver)`` turns those into levels, and ``tube.at_level(levels)`` into the
+The rollouts cost renders, the scoring none: ``rescore(other, ver)`` scores another tube of
+the same runway on the same rollouts (the exact and grid references, the residual-only NRT),
+and a ``Verification`` saves and loads, so one set of truth rollouts scores every tube.
+
+``calibrated_levels(ver)`` turns the deltas into levels, and ``tube.at_level(levels)`` into the
 calibrated tube: the deepreach-verification step. Its false-safe rate is then measured on
 fresh rollouts (another seed), not on the ones that chose the level, which would score it 0
-by construction.
+by construction; ``calibrate_and_verify`` takes both counts before it runs (one look).
 """
 
 from __future__ import annotations
 
+import json
+import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from airsim import rollout
-from airsim.errors import InputError
+from airsim.errors import InputError, MissingInput
 from airsim.sensor import Sensor
 from reachability.sets import ReachableSet
-from reachability.stats import clopper_pearson_upper
+from reachability.stats import clopper_pearson, clopper_pearson_upper
 
 CONFIDENCE = 0.95
-Sampling = Literal["domain", "tube-safe"]
-SAMPLINGS = ("domain", "tube-safe")
+Sampling = Literal["safe-start", "domain", "tube-safe"]
+SAMPLINGS = ("safe-start", "domain", "tube-safe")
+FORMAT = "workbench.verification/1"
 
 
 @dataclass(frozen=True)
 class ConditionCheck:
-    """Rollout verdicts of one condition."""
+    """Rollout verdicts of one condition (rates over the initially safe starts ``|px| < B``)."""
 
     condition: str
     n: int  # rollouts
@@ -51,10 +64,16 @@ class ConditionCheck:
     false_safe: int  # V > 0 but failed
     false_unsafe: int  # V <= 0, |px| < B, but did not fail
     false_safe_rate: float
-    false_safe_upper: float  # one-sided CONFIDENCE Clopper–Pearson upper bound
+    false_safe_upper: float  # one-sided CONFIDENCE Clopper-Pearson upper bound
     false_unsafe_rate: float
     false_unsafe_upper: float
     delta: float | None  # max V over failed starts: {V > delta} held no failure
+    iou: float = float("nan")  # |A & F| / |A | F| over the initially safe starts (1 when both are empty)
+    iou_interval: tuple[float, float] = (0.0, 1.0)  # two-sided CONFIDENCE Clopper-Pearson
+    false_safe_interval: tuple[float, float] = (0.0, 1.0)
+    false_unsafe_interval: tuple[float, float] = (0.0, 1.0)
+    n_on_runway: int = 0  # starts with |px| < B
+    n_failed_on_runway: int = 0  # of them, those that failed
 
 
 @dataclass
@@ -67,20 +86,71 @@ class Verification:
     failed: dict[str, np.ndarray]  # (n,) bool
     confidence: float = CONFIDENCE
     seed: int = 0
+    sampling: str = "safe-start"
+    runway: str = ""
+    meta: dict[str, Any] = field(default_factory=dict)  # policy, rollout seconds, workers
 
     def to_json(self) -> dict[str, Any]:
         return {
             "confidence": self.confidence,
-            "bound": "one-sided Clopper-Pearson upper",
+            "bound": "one-sided Clopper-Pearson upper; intervals two-sided Clopper-Pearson",
             "seed": self.seed,
+            "sampling": self.sampling,
+            "runway": self.runway,
+            "meta": self.meta,
             "conditions": {k: asdict(v) for k, v in self.checks.items()},
         }
 
+    def save(self, directory: str | Path) -> Path:
+        """The rollouts (states, outcomes) and their checks: ``rollouts.npz`` and ``verification.json``."""
+        out = Path(directory)
+        out.mkdir(parents=True, exist_ok=True)
+        arrays: dict[str, np.ndarray] = {}
+        for i, c in enumerate(self.checks):
+            arrays[f"states_{i}"] = self.states[c]
+            arrays[f"failed_{i}"] = self.failed[c]
+        tmp = out / "rollouts.tmp.npz"
+        np.savez_compressed(tmp, **arrays)  # type: ignore[arg-type]
+        tmp.replace(out / "rollouts.npz")
+        doc = {"format": FORMAT, "condition_order": list(self.checks), **self.to_json()}
+        tmp_json = out / "verification.json.tmp"
+        tmp_json.write_text(json.dumps(doc, indent=2, default=float))
+        tmp_json.replace(out / "verification.json")
+        return out
 
-def _rate(k: int, n: int, confidence: float) -> tuple[float, float]:
+    @classmethod
+    def load(cls, directory: str | Path, tube: ReachableSet) -> Verification:
+        """Rollouts saved by ``save``, scored against ``tube`` (the values are recomputed from it)."""
+        d = Path(directory)
+        if not (d / "verification.json").exists() or not (d / "rollouts.npz").exists():
+            raise MissingInput(f"`{d}` holds no saved rollouts (verification.json and rollouts.npz).")
+        doc = json.loads((d / "verification.json").read_text())
+        if doc.get("format") != FORMAT:
+            raise InputError(f"`{d}/verification.json` must be {FORMAT}; got {doc.get('format')!r}.")
+        with np.load(d / "rollouts.npz") as z:
+            names = doc["condition_order"]
+            states = {c: z[f"states_{i}"] for i, c in enumerate(names)}
+            failed = {c: z[f"failed_{i}"].astype(bool) for i, c in enumerate(names)}
+        return score(
+            tube,
+            states,
+            failed,
+            confidence=float(doc["confidence"]),
+            seed=int(doc["seed"]),
+            sampling=str(doc["sampling"]),
+            meta=dict(doc.get("meta", {})),
+        )
+
+    def rollouts_per_second(self) -> float:
+        """Vision-in-the-loop rollouts per wall-clock second of these runs (nan where not timed)."""
+        s = float(self.meta.get("rollout_s", float("nan")))
+        return sum(k.n for k in self.checks.values()) / s if s > 0 else float("nan")
+
+
+def _rate(k: int, n: int, confidence: float) -> tuple[float, float, tuple[float, float]]:
     if n == 0:
-        return float("nan"), 1.0
-    return k / n, clopper_pearson_upper(k, n, confidence)
+        return float("nan"), 1.0, (0.0, 1.0)
+    return k / n, clopper_pearson_upper(k, n, confidence), clopper_pearson(k, n, confidence)
 
 
 def check(
@@ -90,12 +160,17 @@ def check(
     condition: str,
     confidence: float = CONFIDENCE,
 ) -> ConditionCheck:
-    """The verdict counts and bounds of values (n,) [m] against rollout outcomes failed (n,), on_runway (n,)."""
-    safe = values > 0.0  # (n,)
-    unsafe_rw = ~safe & on_runway  # (n,)
+    """The verdict counts, rates and bounds of values (n,) [m] against rollout outcomes failed (n,), on_runway (n,)."""
+    values, failed, on_runway = (np.asarray(a) for a in (values, failed, on_runway))
+    safe = (values > 0.0) & on_runway  # (n,) called safe (a state off the runway never is)
+    unsafe_rw = ~(values > 0.0) & on_runway  # (n,) in the tube, initially safe
+    failed_rw = failed & on_runway
     fs, fu = int((safe & failed).sum()), int((unsafe_rw & ~failed).sum())
-    fs_rate, fs_up = _rate(fs, int(safe.sum()), confidence)
-    fu_rate, fu_up = _rate(fu, int(unsafe_rw.sum()), confidence)
+    fs_rate, fs_up, fs_ci = _rate(fs, int(safe.sum()), confidence)
+    fu_rate, fu_up, fu_ci = _rate(fu, int(unsafe_rw.sum()), confidence)
+    inter, union = int((unsafe_rw & failed_rw).sum()), int((unsafe_rw | failed_rw).sum())
+    iou = inter / union if union else 1.0
+    iou_ci = clopper_pearson(inter, union, confidence) if union else (0.0, 1.0)
     return ConditionCheck(
         condition=condition,
         n=len(values),
@@ -109,6 +184,61 @@ def check(
         false_unsafe_rate=fu_rate,
         false_unsafe_upper=fu_up,
         delta=float(values[failed].max()) if failed.any() else None,
+        iou=iou,
+        iou_interval=iou_ci,
+        false_safe_interval=fs_ci,
+        false_unsafe_interval=fu_ci,
+        n_on_runway=int(on_runway.sum()),
+        n_failed_on_runway=int(failed_rw.sum()),
+    )
+
+
+def score(
+    tube: ReachableSet,
+    states: dict[str, np.ndarray],
+    failed: dict[str, np.ndarray],
+    *,
+    confidence: float = CONFIDENCE,
+    seed: int = 0,
+    sampling: str = "safe-start",
+    meta: dict[str, Any] | None = None,
+) -> Verification:
+    """``tube`` scored on rollouts already run: states (n, 3) and outcomes (n,) per condition."""
+    for c in states:
+        tube.table.index(c)  # unknown conditions fail here, by name
+    checks, values = {}, {}
+    B = tube.domain.half_width_m
+    for c, x in states.items():
+        v = tube.value(x, c)  # (n,)
+        checks[c] = check(v, failed[c], np.abs(x[:, 0]) < B, c, confidence)
+        values[c] = v
+    return Verification(
+        checks=checks,
+        states=dict(states),
+        values=values,
+        failed=dict(failed),
+        confidence=confidence,
+        seed=seed,
+        sampling=sampling,
+        runway=tube.domain.runway,
+        meta=dict(meta or {}),
+    )
+
+
+def rescore(tube: ReachableSet, ver: Verification) -> Verification:
+    """Another tube of the same runway scored on ``ver``'s rollouts: side by side at no render cost."""
+    if ver.runway and tube.domain.runway != ver.runway:
+        raise InputError(
+            f"`tube` must be of runway {ver.runway!r}, the rollouts'; got {tube.domain.runway!r}."
+        )
+    return score(
+        tube,
+        ver.states,
+        ver.failed,
+        confidence=ver.confidence,
+        seed=ver.seed,
+        sampling=ver.sampling,
+        meta=ver.meta,
     )
 
 
@@ -131,9 +261,71 @@ def _draw(
     )
 
 
+def safe_starts(tube: ReachableSet, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` states (n, 3) uniform over the initially safe part of the scored box: |px| < B, py scored, theta."""
+    d = tube.domain
+    B = d.half_width_m
+    lo = np.array([-B, d.scored_py_range_m[0], d.theta_range_deg[0]])
+    hi = np.array([B, d.scored_py_range_m[1], d.theta_range_deg[1]])
+    return rng.uniform(lo, hi, (n, 3))
+
+
+def describe_starts(tube: ReachableSet, sampling: Sampling) -> str:
+    """Where ``sampling`` draws the starts, in words with the numbers."""
+    d = tube.domain
+    (y0, y1), (t0, t1) = d.scored_py_range_m, d.theta_range_deg
+    if sampling == "safe-start":
+        return f"uniform over |px| < {d.half_width_m:g} m, py in [{y0:g}, {y1:g}] m, theta in [{t0:g}, {t1:g}] deg"
+    if sampling == "domain":
+        return f"uniform over the domain ({d.describe()})"
+    return "uniform over the tube's safe set {V > 0}"
+
+
+def starts(
+    tube: ReachableSet, condition: str, n: int, rng: np.random.Generator, sampling: Sampling
+) -> np.ndarray:
+    """The ``n`` rollout starts (n, 3) of one condition under ``sampling``."""
+    if sampling == "tube-safe":
+        return _draw(tube, condition, n, rng)
+    if sampling == "domain":
+        return rng.uniform(tube.domain.lower, tube.domain.upper, (n, 3))
+    return safe_starts(tube, n, rng)
+
+
+def _roll(
+    policy: str | Callable[..., Any],
+    runway: str,
+    condition: str,
+    x: np.ndarray,
+    horizon: float,
+    sensor: Sensor | None,
+    resolution: tuple[int, int] | None,
+    workers: int,
+    progress: bool,
+) -> np.ndarray:
+    """Whether each rollout from ``x`` left the runway (n,): in this process, or on ``workers`` for a named policy."""
+    if isinstance(policy, str):
+        from airsim.rollout_jobs import run_many
+
+        traj = run_many(
+            policy,
+            runway,
+            condition,
+            x,
+            horizon=horizon,
+            workers=workers,
+            resolution=resolution or (360, 200),
+        )
+        return traj.failed
+    traj = rollout.run(
+        policy, runway, condition, x, horizon=horizon, sensor=sensor, resolution=resolution, progress=progress
+    )
+    return traj.failed
+
+
 def verify(
     tube: ReachableSet,
-    policy: Callable[..., Any],
+    policy: str | Callable[..., Any],
     runway: str | None = None,
     conditions: Sequence[str] | None = None,
     n: int = 1000,
@@ -142,16 +334,19 @@ def verify(
     sensor: Sensor | None = None,
     resolution: tuple[int, int] | None = None,
     progress: bool = False,
-    sampling: Sampling = "domain",
+    sampling: Sampling = "safe-start",
+    workers: int = 0,
 ) -> Verification:
-    """Roll ``policy`` out from ``n`` uniform states per condition and score ``tube`` against the outcomes.
+    """Roll ``policy`` out from ``n`` starts per condition and score ``tube`` against the outcomes.
 
-    ``runway`` defaults to the tube's (and must equal it); ``conditions`` to all of the tube's.
-    ``sensor``/``resolution`` go to ``airsim.rollout.run`` for policies that need images.
-    ``sampling="tube-safe"`` draws the states uniformly from the tube's safe set ``{V > 0}``
-    instead of the domain: the false-safe rate is a rate over that set, so every rollout
-    counts towards its bound (where the tube fills most of the domain, as at night, a
-    uniform draw wastes most rollouts); false-unsafe is then not measured.
+    ``policy`` is a policy object, or a name (``true``, ``gps``, a saved controller's path) that
+    ``workers`` processes load and run in chunks (``airsim.rollout_jobs.run_many``; the same
+    outcomes for any number of workers). ``runway`` defaults to the tube's (and must equal
+    it); ``conditions`` to all of the tube's. ``sensor``/``resolution`` go to
+    ``airsim.rollout.run`` for policies that need images. ``sampling`` picks the starts
+    (module docstring): ``"safe-start"`` (default) is the truth over the initially safe box;
+    ``"tube-safe"`` spends every rollout on the false-safe rate (false-unsafe and IoU are then
+    not measured).
     """
     if sampling not in SAMPLINGS:
         raise InputError(f"`sampling` must be one of {', '.join(SAMPLINGS)}; got {sampling!r}.")
@@ -160,30 +355,26 @@ def verify(
         raise InputError(f"`runway` must be the tube's runway {d.runway!r}; got {runway!r}.")
     if n < 1:
         raise InputError(f"`n` must be >= 1 rollouts per condition; got {n}.")
+    if workers < 0:
+        raise InputError(f"`workers` must be >= 0 (0: in this process); got {workers}.")
     names = list(conditions) if conditions is not None else list(tube.table.names)
     for c in names:
         tube.table.index(c)  # unknown conditions fail before any rollout
     rng = np.random.default_rng(seed)
-    checks, states, values, failed = {}, {}, {}, {}
+    states, failed = {}, {}
+    t0 = time.perf_counter()
     for c in names:
-        x = _draw(tube, c, n, rng) if sampling == "tube-safe" else rng.uniform(d.lower, d.upper, (n, 3))
-        traj = rollout.run(
-            policy,
-            d.runway,
-            c,
-            x,
-            horizon=d.horizon_s,
-            sensor=sensor,
-            resolution=resolution,
-            progress=progress,
-        )
-        v = tube.value(x, c)  # (n,)
-        on_runway = np.abs(x[:, 0]) < d.half_width_m
-        checks[c] = check(v, traj.failed, on_runway, c, confidence)
-        states[c], values[c], failed[c] = x, v, traj.failed
-    return Verification(
-        checks=checks, states=states, values=values, failed=failed, confidence=confidence, seed=seed
-    )
+        x = starts(tube, c, n, rng, sampling)
+        states[c] = x
+        failed[c] = _roll(policy, d.runway, c, x, d.horizon_s, sensor, resolution, workers, progress)
+    meta = {
+        "policy": policy if isinstance(policy, str) else getattr(policy, "__name__", type(policy).__name__),
+        "rollout_s": time.perf_counter() - t0,
+        "workers": workers if isinstance(policy, str) else 0,
+        "n_per_condition": n,
+        "starts": describe_starts(tube, sampling),
+    }
+    return score(tube, states, failed, confidence=confidence, seed=seed, sampling=sampling, meta=meta)
 
 
 def calibrated_levels(ver: Verification) -> dict[str, float]:
@@ -214,11 +405,19 @@ def calibrate_and_verify(
     seed: int,
     *,
     progress: bool = False,
+    workers: int = 0,
 ) -> Calibration:
     """deepreach-verification's protocol, counts fixed before it runs: ``n_calibrate`` tube-safe rollouts per
     condition (seed ``seed``) choose each level, ``n_verify`` fresh ones (seed ``seed + 1``) test ``{V > level}``."""
     first = verify(
-        tube, policy, conditions=conditions, n=n_calibrate, seed=seed, progress=progress, sampling="tube-safe"
+        tube,
+        policy,
+        conditions=conditions,
+        n=n_calibrate,
+        seed=seed,
+        progress=progress,
+        sampling="tube-safe",
+        workers=workers,
     )
     levels = calibrated_levels(first)
     grown = tube.at_level(levels)
@@ -230,5 +429,6 @@ def calibrate_and_verify(
         seed=seed + 1,
         progress=progress,
         sampling="tube-safe",
+        workers=workers,
     )
     return Calibration(levels, grown, first, fresh)

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from airsim.taxinet import TrueStateController
 from reachability import GridBRT, Tube, calibrated_levels, verify
-from reachability.stats import clopper_pearson_upper
-from reachability.verify import check
+from reachability.stats import clopper_pearson, clopper_pearson_upper
+from reachability.verify import Verification, check, rescore
 
 
 def test_check_counts_by_hand() -> None:
@@ -22,13 +24,49 @@ def test_check_counts_by_hand() -> None:
     assert c.delta == 2.0  # {V > 2} held no failure
 
 
+def test_check_scores_the_iou_with_the_failed_starts_on_the_runway_only() -> None:
+    values = np.array([-1.0, -1.0, -1.0, 2.0, 2.0, -3.0])  # tube: rows 0, 1, 2 (and 5, off the runway)
+    failed = np.array([True, True, False, True, False, True])
+    on_runway = np.array([True, True, True, True, True, False])
+    c = check(values, failed, on_runway, "morning-clear")
+    assert c.iou == pytest.approx(2 / 4)  # A & F = {0, 1}; A | F = {0, 1, 2, 3}
+    assert c.iou_interval == pytest.approx(clopper_pearson(2, 4))
+    assert c.false_safe_interval == pytest.approx(clopper_pearson(1, 2))
+    assert (c.n_on_runway, c.n_failed_on_runway) == (5, 3)
+
+
 def test_grid_reference_has_no_false_safes(grid: GridBRT) -> None:
     result = verify(grid, TrueStateController(), "KMWH", ["night-overcast"], n=400, seed=0)
     c = result.checks["night-overcast"]
-    assert c.n == 400 and c.n_failed >= 400 * (1 - 10 / 15) * 0.9  # the failure set is a third of the domain
+    x = result.states["night-overcast"]
+    assert np.abs(x[:, 0]).max() < 10 and x[:, 1].min() >= 100 and x[:, 1].max() <= 250  # the paper's starts
+    assert c.n == c.n_on_runway == 400 and 10 <= c.n_failed <= 60  # a few heading out near an edge fail
     assert c.false_safe == 0 and c.false_safe_upper == pytest.approx(1 - 0.05 ** (1 / c.n_tube_safe))
+    assert c.iou >= 0.85 and c.iou_interval[0] < c.iou <= c.iou_interval[1]
     assert c.delta is not None and c.delta <= 0.05
-    assert result.to_json()["bound"] == "one-sided Clopper-Pearson upper"
+    assert result.to_json()["bound"].startswith("one-sided Clopper-Pearson upper")
+
+
+def test_rollouts_saved_once_score_other_tubes_and_load_back(
+    grid: GridBRT, nrt: Tube, tmp_path: Path
+) -> None:
+    ver = verify(grid, TrueStateController(), conditions=["morning-clear"], n=200, seed=5)
+    other = rescore(nrt, ver)
+    assert np.array_equal(other.failed["morning-clear"], ver.failed["morning-clear"])  # the same rollouts ...
+    assert np.allclose(other.values["morning-clear"], nrt.value(ver.states["morning-clear"], "morning-clear"))
+    ver.save(tmp_path / "truth")
+    back = Verification.load(tmp_path / "truth", nrt)  # ... and scored again from disk, by another tube
+    assert back.checks["morning-clear"] == other.checks["morning-clear"]
+    assert back.meta["n_per_condition"] == 200 and back.rollouts_per_second() > 0
+    with pytest.raises(ValueError, match="holds no saved rollouts"):
+        Verification.load(tmp_path, nrt)
+
+
+def test_a_named_policy_on_worker_processes_gives_the_outcomes_of_this_process(grid: GridBRT) -> None:
+    here = verify(grid, TrueStateController(), conditions=["morning-clear"], n=150, seed=6)
+    there = verify(grid, "true", conditions=["morning-clear"], n=150, seed=6, workers=2)
+    assert np.array_equal(here.failed["morning-clear"], there.failed["morning-clear"])
+    assert there.meta["workers"] == 2
 
 
 def test_nrt_false_safe_rate_is_small(nrt: Tube) -> None:
@@ -66,7 +104,9 @@ def test_tube_safe_sampling_of_a_tube_with_no_safe_state_is_an_error() -> None:
         ValueError, match=r"the 'morning-clear' tube called 0 of .* uniform states safe, short of n = 5"
     ):
         verify(doomed, TrueStateController(), n=5, sampling="tube-safe")
-    with pytest.raises(ValueError, match="`sampling` must be one of domain, tube-safe; got 'inside'"):
+    with pytest.raises(
+        ValueError, match="`sampling` must be one of safe-start, domain, tube-safe; got 'inside'"
+    ):
         verify(doomed, TrueStateController(), n=5, sampling="inside")  # type: ignore[arg-type]
 
 

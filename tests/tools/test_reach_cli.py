@@ -59,8 +59,22 @@ def test_sample_train_slice_volume_verify(tmp_path: Path, monkeypatch: pytest.Mo
     assert 0.5 < iou_exact <= 1.0  # a rough 150-step tube, but the exact tube of its own samples
     res = cli("reach", "slice", str(tmp_path / "tube"), "--py", "110", "--png", str(tmp_path / "s.png"))
     assert res.returncode == 0 and (tmp_path / "s.png").stat().st_size > 5000, res.stderr
-    res = cli("reach", "verify", str(tmp_path / "tube"), "--controller", "true", "--n", "100")
-    assert res.returncode == 0 and "Clopper-Pearson" in res.stdout, res.stderr
+    res = cli(
+        "reach",
+        "verify",
+        str(tmp_path / "tube"),
+        "--controller",
+        "true",
+        "--n",
+        "100",
+        "--samples",
+        str(tmp_path / "ps" / "samples"),
+        "--save",
+        str(tmp_path / "truth"),
+    )
+    assert res.returncode == 0 and "Clopper-Pearson" in " ".join(res.stdout.split()), res.stderr
+    assert "exact" in res.stdout and "rollouts/s" in res.stdout
+    assert (tmp_path / "truth" / "rollouts.npz").exists()
     res = cli(
         "reach",
         "verify",
@@ -79,7 +93,10 @@ def test_sample_train_slice_volume_verify(tmp_path: Path, monkeypatch: pytest.Mo
     res = cli(
         "reach", "verify", str(tmp_path / "tube"), "--controller", "true", "--n", "5", "--sampling", "inside"
     )
-    assert res.returncode != 0 and "`sampling` must be one of domain, tube-safe; got 'inside'" in res.stderr
+    assert (
+        res.returncode != 0
+        and "`sampling` must be one of safe-start, domain, tube-safe; got 'inside'" in res.stderr
+    )
     res = cli(
         "reach", "verify", str(tmp_path / "tube"), "--controller", "true", "--n", "5", "--calibrate", "-1"
     )

@@ -17,7 +17,7 @@ def test_calibration_grows_an_optimistic_tube_until_fresh_rollouts_hold() -> Non
     exact = flow_brt(samples)
     optimistic = exact.at_level(-1.5)  # calls safe the states within 1.5 m of leaving the runway
     metrics: dict[str, Any] = {}
-    title, columns, rows = _calibrated(
+    title, columns, rows, grown = _calibrated(
         optimistic,
         exact,
         TrueStateController(),
@@ -31,6 +31,7 @@ def test_calibration_grows_an_optimistic_tube_until_fresh_rollouts_hold() -> Non
     assert fresh <= 1 and iou > 0.9  # ... so fresh starts hold and the tube is near the exact one
     assert metrics["level_m[night-overcast]"] == level
     assert "120 fresh ones verify {V > level}" in title and len(columns) == len(row)
+    assert grown.volume_safe_start("night-overcast") > optimistic.volume_safe_start("night-overcast")
 
 
 def test_the_stage_and_the_cli_train_the_librarys_presets_with_what_they_set() -> None:

@@ -1,27 +1,32 @@
-"""Reachability of the vision controller: one runway x six conditions with the default controller.
+"""Reachability of the vision controller, judged against the real closed loop: KMWH x six conditions.
 
-Measures the time to sample the policy (rendering every grid node), to train the NRT and to
-solve the references; the NRT's IoU and false-safe fraction (initially safe states) against
-the exact reference (``flow_brt``: the sampled policy's closed loop simulated from every
-scored state) and against the grid, the grid's own IoU against the exact reference, and the
-NRT's false-safe rate against vision-in-the-loop rollouts (one-sided 95% Clopper-Pearson
-bound): from uniform starts over the domain, and from starts drawn uniformly from the tube's
-safe set (``sampling="tube-safe"``), where every rollout counts towards the bound
-(``reach_vision_calibrated`` then calibrates the same NRT). Rendering
-dominates the cost, so it also shows accuracy against the number of rendered samples, for
-the NRT and for the grid reference given the same renders, both scored against the exact
-reference of the densest sampling. On the densest samples the NRT is also trained without
-rollout supervision (the HJB-VI residual only), side by side.
+The headline is the truth by rollouts: ``N_TRUTH`` (1,000) vision-in-the-loop rollouts per
+condition from uniform initially safe starts (``|px| < B``, ``py`` in [100, 250] m, ``theta``
+in [-30, 30] deg, seed 0, on two worker processes), and on those same rollouts, side by side:
+the exact reference of the policy samples (``flow_brt``: the sampled policy's closed loop,
+so its error is policy sampling's alone), the exact reference of an independent sampling on
+interleaved nodes (``INDEPENDENT_GRID``), the grid reference, the residual-only NRT (DeepReach
+as the paper, ``supervise_points=0``) and the shipped, rollout-supervised NRT; per tube and
+condition the IoU with the failed starts and the false-safe and false-unsafe rates with
+two-sided 95% Clopper-Pearson intervals (``reach_vision_truth``).
+
+Beside it, over the scored cells (py in [100, 250]): the NRTs against both exact references
+and the grid (``reach_vision``), and the cost and accuracy against the number of rendered
+policy samples, for the NRT and the grid given the same renders, scored against the densest
+sampling's exact reference and against the rollouts (``reach_vision_cost``).
 
 Needs a trained controller: ``runs/controller/controller/model`` (from
-``workbench study studies/controller.toml``) or ``WORKBENCH_CONTROLLER=PATH``. Renders are
-kept in ``runs/bench/reach_vision/`` and resumed by the next run.
+``workbench study studies/controller.toml``) or ``WORKBENCH_CONTROLLER=PATH``. Renders and the
+truth rollouts are kept in ``runs/bench/reach_vision/`` and reused by the next run of the
+same controller.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import asdict, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -36,7 +41,26 @@ CONDITIONS = (
     "night-overcast",
 )
 GRIDS = ((11, 3, 11), (21, 5, 21), (31, 11, 31), (31, 21, 31))
+INDEPENDENT_GRID = (30, 20, 30)  # one node fewer per axis than the densest: interleaved, corners shared only
 NRT_DIR = "nrt-31x21x31"  # the densest grid's NRT, kept for reach_vision_calibrated
+N_TRUTH = 1000
+WORKERS = 2
+
+
+def truth_rollouts(tube: Any, model: Path, n: int, folder: Path) -> Any:
+    """The truth rollouts of ``model`` (n per condition, seed 0) scored against ``tube``: loaded from
+    ``folder`` when a run of the same controller and n left them there, else rolled out and saved."""
+    from reachability import verify
+    from reachability.verify import Verification
+
+    doc = folder / "verification.json"
+    if doc.exists():
+        meta = json.loads(doc.read_text()).get("meta", {})
+        if meta.get("policy") == str(model) and meta.get("n_per_condition") == n:
+            return Verification.load(folder, tube)
+    ver = verify(tube, str(model), conditions=list(CONDITIONS), n=n, seed=0, workers=WORKERS)
+    ver.save(folder)
+    return ver
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -44,15 +68,18 @@ def run(quick: bool = False) -> dict[str, Any]:
     (long on purpose: the module docstring lists the steps); returns the JSON it writes."""
     import torch
 
-    from airsim.taxinet import load
-    from reachability import TrainConfig, flow_brt, grid_brt, train, verify
+    from reachability import TrainConfig, flow_brt, grid_brt, train
+    from reachability.verify import rescore
     from reachability.vision_samples import sample_policy
     from tools.bench.common import RESULTS, report, trained_controller
+    from tools.truth import HEADERS, truth_rows
 
     model = trained_controller()
     grids = GRIDS[:2] if quick else GRIDS
+    independent_grid = (10, 2, 10) if quick else INDEPENDENT_GRID
+    n_truth = 60 if quick else N_TRUTH
     train_config = TrainConfig(iterations=300) if quick else TrainConfig()  # the CPU default
-    work = RESULTS / "reach_vision"
+    work = RESULTS / ("reach_vision_quick" if quick else "reach_vision")
     torch.set_num_threads(2)  # the two cores: 3 x 256 trains 1.7x faster on two threads than on one
     runs: list[dict[str, Any]] = []
     for g in grids:
@@ -92,11 +119,40 @@ def run(quick: bool = False) -> dict[str, Any]:
                 "exact_volumes": exact_volumes,
             }
         )
-    truth = runs[-1]["exact"]  # the exact reference of the densest sampling
+    best = runs[-1]
+    t = time.perf_counter()
+    other = sample_policy(
+        str(model),
+        RUNWAY,
+        list(CONDITIONS),
+        work / ("independent-" + "x".join(map(str, independent_grid))),
+        grid=independent_grid,
+        workers=2,
+        progress=False,
+    )
+    independent_sample_s = time.perf_counter() - t
+    independent = flow_brt(other)
+    # side by side on the densest samples: the same NRT without rollout supervision (HJB-VI only)
+    t = time.perf_counter()
+    residual = train(best["samples"], replace(train_config, supervise_points=0), progress=False)
+    residual_s = time.perf_counter() - t
+    if not quick:  # reach_vision_calibrated calibrates this NRT
+        best["nrt"].save(work / NRT_DIR)
+    truth = truth_rollouts(best["nrt"], model, n_truth, work / f"truth-n{n_truth}")
+    tubes = {
+        "exact reference": best["exact"],
+        "exact reference, independent sampling": independent,
+        "grid reference": best["ref"],
+        "NRT, residual only (DeepReach)": residual,
+        "NRT, supervised (shipped)": best["nrt"],
+    }
+    scored = {name: rescore(tube, truth) for name, tube in tubes.items()}
+    rows_truth = truth_rows(scored, CONDITIONS)
+
     rows_cost = []
     for r in runs:
-        iou_nrt = np.mean([r["nrt"].compare(truth, c)["iou"] for c in CONDITIONS])
-        iou_grid = np.mean([r["ref"].compare(truth, c)["iou"] for c in CONDITIONS])
+        on_truth = rescore(r["nrt"], truth)
+        grid_truth = rescore(r["ref"], truth)
         rows_cost.append(
             [
                 "x".join(map(str, r["grid"])),
@@ -105,91 +161,61 @@ def run(quick: bool = False) -> dict[str, Any]:
                 round(r["train_s"], 1),
                 round(r["grid_s"], 1),
                 round(r["flow_s"], 1),
-                round(float(iou_nrt), 3),
-                round(float(iou_grid), 3),
+                round(float(np.mean([r["nrt"].compare(best["exact"], c)["iou"] for c in CONDITIONS])), 3),
+                round(float(np.mean([r["ref"].compare(best["exact"], c)["iou"] for c in CONDITIONS])), 3),
+                round(float(np.mean([on_truth.checks[c].iou for c in CONDITIONS])), 3),
+                sum(on_truth.checks[c].false_safe for c in CONDITIONS),
+                round(float(np.mean([grid_truth.checks[c].iou for c in CONDITIONS])), 3),
+                sum(grid_truth.checks[c].false_safe for c in CONDITIONS),
             ]
         )
-    best = runs[-1]
-    # side by side on the densest samples: the same NRT without rollout supervision (HJB-VI only)
-    t = time.perf_counter()
-    hjb_only = train(best["samples"], replace(train_config, supervise_points=0), progress=False)
-    hjb_only_s = time.perf_counter() - t
-    ctrl = load(model)
-    n = 60 if quick else 300
-    t = time.perf_counter()
-    ver = verify(best["nrt"], ctrl, conditions=list(CONDITIONS), n=n, seed=0)
-    verify_s = time.perf_counter() - t
-    n_safe = 30 if quick else 150  # 150 with no failure is a 1.98% upper bound
-    safe_ver = verify(best["nrt"], ctrl, conditions=list(CONDITIONS), n=n_safe, seed=1, sampling="tube-safe")
-    if not quick:  # reach_vision_calibrated calibrates this NRT
-        best["nrt"].save(work / NRT_DIR)
-    rows, rows_sup = [], []
-    exact_safe = {}  # the exact reference's own verdicts on the same rollouts: the sampling's share
+    rows = []
     for c in CONDITIONS:
         cmp = best["nrt"].compare(best["exact"], c)
-        on_grid = best["nrt"].compare(best["ref"], c)
-        grid_exact = best["ref"].compare(best["exact"], c)
-        k = ver.checks[c]
-        called_safe = ~best["exact"].contains(ver.states[c], c)
-        exact_safe[c] = [int(called_safe.sum()), int((called_safe & ver.failed[c]).sum())]
+        res = residual.compare(best["exact"], c)
         rows.append(
             [
                 c,
                 round(100 * best["nrt"].volume_safe_start(c), 1),
+                round(100 * residual.volume_safe_start(c), 1),
                 round(100 * best["exact_volumes"][c], 1),
                 round(cmp["iou"], 3),
                 round(100 * cmp["false_safe"], 2),
-                round(on_grid["iou"], 3),
-                round(grid_exact["iou"], 3),
-                k.n,
-                k.n_tube_safe,
-                k.false_safe,
-                round(k.false_safe_rate, 4),
-                round(k.false_safe_upper, 4),
-                f"{exact_safe[c][1]}/{exact_safe[c][0]}",
-                None if k.delta is None else round(k.delta, 2),
-                safe_ver.checks[c].false_safe,
-                round(safe_ver.checks[c].false_safe_upper, 4),
+                round(best["nrt"].compare(independent, c)["iou"], 3),
+                round(res["iou"], 3),
+                round(100 * res["false_safe"], 2),
+                round(residual.compare(independent, c)["iou"], 3),
+                round(independent.compare(best["exact"], c)["iou"], 3),
+                round(best["nrt"].compare(best["ref"], c)["iou"], 3),
+                round(best["ref"].compare(best["exact"], c)["iou"], 3),
             ]
         )
-        plain = hjb_only.compare(best["exact"], c)
-        plain_safe = ~hjb_only.contains(ver.states[c], c)
-        rows_sup.append(
-            [
-                c,
-                round(plain["iou"], 3),
-                round(cmp["iou"], 3),
-                round(100 * plain["false_safe"], 2),
-                round(100 * cmp["false_safe"], 2),
-                f"{int((plain_safe & ver.failed[c]).sum())}/{int(plain_safe.sum())}",
-                f"{k.false_safe}/{k.n_tube_safe}",
-            ]
-        )
+    shipped = scored["NRT, supervised (shipped)"]
     summary = {
         "controller": str(model),
-        "verify_s": verify_s,
-        "verify_n_per_condition": n,
-        "verify_tube_safe_n_per_condition": n_safe,
-        "seconds_per_vision_trajectory": verify_s / (n * len(CONDITIONS)),
-        "accuracy_vs_renders": rows_cost,
-        "exact_reference_false_safe": exact_safe,
+        "truth_n_per_condition": n_truth,
+        "truth_rollout_s": truth.meta.get("rollout_s"),
+        "truth_workers": truth.meta.get("workers"),
+        "truth_rollouts_per_second": truth.rollouts_per_second(),
         "train_config": asdict(train_config),
-        "hjb_only_train_s": hjb_only_s,
+        "train_s": {"supervised": best["train_s"], "residual_only": residual_s},
+        "independent_grid": list(independent_grid),
+        "independent_sample_s": independent_sample_s,
+        "targets": {
+            c: {
+                "iou": shipped.checks[c].iou,
+                "false_safe_rate": shipped.checks[c].false_safe_rate,
+                "false_safe_upper95_two_sided": shipped.checks[c].false_safe_interval[1],
+                "false_safe_upper95_one_sided": shipped.checks[c].false_safe_upper,
+                "met": shipped.checks[c].iou >= 0.90
+                and shipped.checks[c].false_safe_rate <= 0.01
+                and shipped.checks[c].false_safe_upper <= 0.02,
+            }
+            for c in CONDITIONS
+        },
+        "truth": {name: v.to_json()["conditions"] for name, v in scored.items()},
     }
-    report(
-        "reach_vision_supervision",
-        [
-            "condition",
-            "IoU vs exact: HJB-VI only",
-            "supervised (default)",
-            "false-safe vs exact %: HJB-VI only",
-            "supervised",
-            "uniform rollouts false-safe / tube-safe: HJB-VI only",
-            "supervised",
-        ],
-        rows_sup,
-        extra={"train_s": {"hjb_only": hjb_only_s, "supervised": best["train_s"]}},
-    )
+    report("reach_vision_truth", HEADERS, rows_truth, extra={"summary": summary})
     report(
         "reach_vision_cost",
         [
@@ -201,30 +227,31 @@ def run(quick: bool = False) -> dict[str, Any]:
             "exact ref s",
             "NRT IoU vs densest exact",
             "grid IoU vs densest exact",
+            "NRT IoU vs rollouts",
+            "NRT false-safe on rollouts",
+            "grid IoU vs rollouts",
+            "grid false-safe on rollouts",
         ],
         rows_cost,
+        extra={"truth_rollouts": n_truth * len(CONDITIONS)},
     )
     report(
         "reach_vision",
         [
             "condition",
             "NRT tube % of safe starts",
+            "residual-only tube %",
             "exact tube %",
-            "IoU vs exact",
-            "false-safe vs exact %",
+            "NRT IoU vs exact",
+            "NRT false-safe vs exact %",
+            "NRT IoU vs independent exact",
+            "residual-only IoU vs exact",
+            "residual-only false-safe vs exact %",
+            "residual-only IoU vs independent exact",
+            "independent exact IoU vs exact",
             "NRT IoU vs grid",
             "grid IoU vs exact",
-            "rollouts",
-            "tube-safe starts",
-            "false-safe",
-            "rate",
-            "95% upper",
-            "exact ref false-safe",
-            "delta",
-            f"false-safe of {n_safe} tube-safe starts",
-            "95% upper (tube-safe)",
         ],
         rows,
-        extra={"summary": summary},
     )
     return summary

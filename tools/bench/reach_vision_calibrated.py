@@ -8,7 +8,10 @@ each condition's level (``calibrated_levels``), and ``N_FRESH`` (600) fresh ones
 the calibrated tube's safe set ``{V > level}`` give its false-safe rate with a one-sided 95%
 Clopper-Pearson bound (600 without a failure: 0.50%; two: 1.05%; five: 1.75%). A fresh draw
 can fail above the level (by exchangeability, about one in n + 1 of the failures do), so
-the bound wants more fresh rollouts than calibration ones.
+the bound wants more fresh rollouts than calibration ones. Both counts are constants of this
+file, fixed before it runs (one look); the table is the verification of that one draw. Where
+``reach_vision`` left its truth rollouts (1,000 uniform safe starts per condition), the
+calibrated tube is also scored on them: IoU with the failed starts and false-safe rate.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import time
 from dataclasses import asdict
 from typing import Any
 
-from tools.bench.reach_vision import CONDITIONS, GRIDS, NRT_DIR, RUNWAY
+from tools.bench.reach_vision import CONDITIONS, GRIDS, N_TRUTH, NRT_DIR, RUNWAY
 
 N_CAL, N_FRESH = 300, 600
 
@@ -67,6 +70,14 @@ def run(quick: bool = False) -> dict[str, Any]:
         calibration.verified_by,
     )
     rollout_s = time.perf_counter() - t
+    truth_dir = work / f"truth-n{N_TRUTH}"
+    truth = None
+    if not quick and (truth_dir / "verification.json").exists():
+        from reachability.verify import Verification
+
+        truth = Verification.load(truth_dir, tube)  # reach_vision's rollouts, of the same controller
+        if truth.meta.get("policy") != str(model):
+            truth = None
     rows = []
     for c in CONDITIONS:
         raw, h = cal.checks[c], fresh.checks[c]
@@ -82,6 +93,8 @@ def run(quick: bool = False) -> dict[str, Any]:
                 h.false_safe,
                 round(h.false_safe_rate, 4),
                 round(h.false_safe_upper, 4),
+                None if truth is None else round(truth.checks[c].iou, 3),
+                None if truth is None else f"{truth.checks[c].false_safe}/{truth.checks[c].n_tube_safe}",
             ]
         )
     pooled = sum(fresh.checks[c].false_safe for c in CONDITIONS)
@@ -108,6 +121,8 @@ def run(quick: bool = False) -> dict[str, Any]:
             f"false-safe of {n_fresh} fresh starts in {{V > level}}",
             "rate",
             "95% upper",
+            f"IoU with failed, {N_TRUTH} uniform safe starts",
+            "false-safe on them",
         ],
         rows,
         extra={"summary": summary},

@@ -176,7 +176,10 @@ def reach_verify(
     n: int = typer.Option(1000, "--n", help="rollouts per condition"),
     seed: int = typer.Option(0, "--seed"),
     sampling: str = typer.Option(
-        "domain", "--sampling", help="domain | tube-safe (starts only where the tube says safe)"
+        "safe-start",
+        "--sampling",
+        help="safe-start (uniform over |px| < B, py 100-250 m: the truth) | domain | tube-safe "
+        "(starts only where the tube says safe)",
     ),
     calibrate: int = typer.Option(
         0,
@@ -184,15 +187,33 @@ def reach_verify(
         help="first this many tube-safe rollouts (seed + 1) choose each condition's level delta; "
         "then the n rollouts verify {V > delta}",
     ),
+    samples: Path = typer.Option(
+        None, "--samples", help="policy samples: score their exact reference on the same rollouts"
+    ),
+    also: list[Path] = typer.Option(
+        [], "--also", help="another tube folder of the runway to score on the same rollouts (repeatable)"
+    ),
+    workers: int = typer.Option(0, "--workers", help="processes a saved controller's rollouts run on"),
+    save: Path = typer.Option(None, "--save", help="folder to keep the rollouts and their checks in"),
 ) -> None:
-    """Closed-loop rollouts (rendering every step) against the tube: false-safe / false-unsafe with 95% bounds."""
+    """Closed-loop rollouts (rendering every step) against the tube: IoU with the failed starts,
+    false-safe and false-unsafe rates with 95% Clopper-Pearson intervals."""
     from airsim.rollout_jobs import make_policy
-    from reachability import ReachableSet, Tube, calibrated_levels, verify
+    from airsim.taxinet.controller import NAMED_POLICIES
+    from reachability import PolicySamples, ReachableSet, Tube, calibrated_levels, flow_brt, verify
+    from reachability.verify import Verification, rescore
+    from tools.truth import COMPACT_HEADERS, compact_row, title
 
     if calibrate < 0:
         raise InputError(f"`--calibrate` must be >= 0 rollouts per condition; got {calibrate}.")
     t: ReachableSet = Tube.load(tube)
+    others: dict[str, ReachableSet] = {}
+    if samples is not None:
+        others["exact"] = flow_brt(PolicySamples.load(samples))
+    for p in also:
+        others[p.name] = Tube.load(p)
     policy = make_policy(controller, seed)
+    runner = policy if controller in NAMED_POLICIES else controller  # a saved controller runs on workers
     level = dict.fromkeys(t.table.names, 0.0)
     if calibrate:
         cal = verify(t, policy, n=calibrate, seed=seed + 1, progress=True, sampling="tube-safe")
@@ -200,35 +221,23 @@ def reach_verify(
         t = t.at_level(level)
         shown = ", ".join(f"{c} {v:.3f}" for c, v in level.items())
         console.print(f"levels (m) from {calibrate} tube-safe rollouts (seed {seed + 1}): {shown}")
-    ver = verify(t, policy, n=n, seed=seed, progress=True, sampling=sampling)  # type: ignore[arg-type]
-    title = "verification (one-sided 95% Clopper-Pearson upper bounds)"
+    ver = verify(t, runner, n=n, seed=seed, progress=True, sampling=sampling, workers=workers)  # type: ignore[arg-type]
+    if save is not None:
+        ver.save(save)
+    name = "tube at levels" if calibrate else "tube"
     if calibrate:
-        title += f" of {{V > level}}, the levels from {calibrate} other tube-safe rollouts"
-    table = Table(title=title)
-    for col in (
-        "condition",
-        "rollouts",
-        "false-safe",
-        "rate",
-        "upper",
-        "false-unsafe",
-        "rate",
-        "upper",
-        "delta [m]",
-        "level",
-    ):
+        console.print(f"verifying {{V > level}}, the levels from {calibrate} other tube-safe rollouts")
+    scored: dict[str, Verification] = {k: rescore(o, ver) for k, o in others.items()}
+    scored[name] = ver
+    table = Table(title=title(ver))
+    for col in COMPACT_HEADERS:
         table.add_column(col)
-    for c, k in ver.checks.items():
-        table.add_row(
-            c,
-            str(k.n),
-            str(k.false_safe),
-            f"{k.false_safe_rate:.4f}",
-            f"{k.false_safe_upper:.4f}",
-            str(k.false_unsafe),
-            f"{k.false_unsafe_rate:.4f}",
-            f"{k.false_unsafe_upper:.4f}",
-            "-" if k.delta is None else f"{k.delta:.3f}",
-            f"{level[c]:.3f}",
-        )
+    for c in ver.checks:
+        for key, v in scored.items():
+            table.add_row(*compact_row(c, key, v.checks[c]))
     console.print(table)
+    deltas = ", ".join(f"{c} {'-' if k.delta is None else f'{k.delta:.3f}'}" for c, k in ver.checks.items())
+    console.print(f"delta in m (the largest V of a failed start): {deltas}")
+    console.print(
+        f"{ver.rollouts_per_second():.1f} rollouts/s on {max(ver.meta.get('workers', 0), 1)} process(es)"
+    )

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
@@ -18,8 +18,22 @@ class PolicyStageConfig(BaseModel):
     grid: tuple[int, int, int] = Field(
         (31, 21, 31), description="nodes along px, py (100-300 m, 10 m apart), theta"
     )
+    independent_grid: tuple[int, int, int] | None = Field(
+        None,
+        description="a second sampling on other nodes (e.g. one fewer per axis: interleaved, only the box's "
+        "corners shared), whose exact reference the tube stage scores the NRT against",
+    )
     resolution: tuple[int, int] = (360, 200)
     workers: int = Field(2, ge=0)
+
+    @model_validator(mode="after")
+    def _independent(self) -> PolicyStageConfig:
+        if self.independent_grid is not None and tuple(self.independent_grid) == tuple(self.grid):
+            raise ValueError(
+                f"`independent_grid` must differ from `grid` {list(self.grid)} (the same nodes are the same "
+                "sampling); e.g. one fewer node per axis"
+            )
+        return self
 
 
 def run_policy(cfg: PolicyStageConfig, ctx: Context) -> StageResult:
@@ -41,6 +55,23 @@ def run_policy(cfg: PolicyStageConfig, ctx: Context) -> StageResult:
     )
     res = StageResult(artifacts={"samples": str((ctx.stage_dir / "samples").relative_to(ctx.run_dir))})
     res.metrics.update(samples=len(s), renders=len(s), grid="x".join(map(str, cfg.grid)))
+    if cfg.independent_grid is not None:
+        other = sample_policy(
+            model,
+            cfg.runway,
+            list(cfg.conditions),
+            ctx.stage_dir / "independent",
+            grid=cfg.independent_grid,
+            resolution=cfg.resolution,
+            workers=cfg.workers,
+            overwrite=True,
+        )
+        res.artifacts["independent"] = str(
+            (ctx.stage_dir / "independent" / "samples").relative_to(ctx.run_dir)
+        )
+        res.metrics.update(
+            independent_grid="x".join(map(str, cfg.independent_grid)), renders=len(s) + len(other)
+        )
     rows = []
     for i, c in enumerate(s.condition_names):
         sel = s.condition_index == i

@@ -1,4 +1,11 @@
-"""Stage `tube`: the DeepReach NRT of the sampled policy, its exact and grid references, rollout checks, figures."""
+"""Stage `tube`: the DeepReach NRT of the sampled policy, judged against vision-in-the-loop rollouts.
+
+The headline is the truth table (``tools.truth``): ``verify_n`` rollouts per condition from
+uniform initially safe starts, and on those same rollouts the exact reference of the samples,
+the exact reference of an independent sampling (when the policy stage made one), the grid
+reference, the residual-only NRT (DeepReach as the paper) and the shipped NRT. Beside it the
+references' agreement over the scored cells, the calibrated tube and the slices.
+"""
 
 from __future__ import annotations
 
@@ -35,12 +42,26 @@ class TubeStageConfig(BaseModel):
     grid_shape: tuple[int, int, int] = Field(
         (121, 9, 121), description="grid reference nodes (px, py, theta)"
     )
-    verify_n: int = Field(100, ge=1, description="vision-in-the-loop rollouts per condition")
+    verify_n: int = Field(
+        100,
+        ge=1,
+        description="truth rollouts per condition (vision in the loop) from uniform initially safe starts",
+    )
+    workers: int = Field(2, ge=0, description="processes the rollouts run on (0: this one)")
+    residual_only: bool = Field(
+        True,
+        description="also train the NRT on the HJB-VI residual alone (DeepReach as the paper) and "
+        "score it beside the shipped one",
+    )
     calibrate_n: int = Field(
         0,
         ge=0,
-        description="tube-safe rollouts per condition that choose the level delta, and as many fresh "
-        "ones that verify {V > delta} (0: no calibration)",
+        description="M: tube-safe rollouts per condition that choose the level delta (0: no calibration)",
+    )
+    calibrate_verify_n: int | None = Field(
+        None,
+        ge=1,
+        description="N: fresh tube-safe rollouts per condition that verify {V > delta} (default: M)",
     )
     slice_py: float = Field(SLICE_PY_M, description="down-track position [m] of the slices")
     overlay: tuple[str, str] | None = Field(
@@ -57,53 +78,105 @@ def nrt_config(cfg: TubeStageConfig) -> TrainConfig:
 
 
 def run_tube(cfg: TubeStageConfig, ctx: Context) -> StageResult:
-    """Train the NRT, solve the exact and grid references, compare, verify by rollouts, draw the slices."""
+    """Train the NRT (and its residual-only twin), solve the references, judge all by rollouts, draw the slices."""
     import time
+    from dataclasses import replace
 
     from airsim.taxinet import load
     from reachability import PolicySamples, flow_brt, grid_brt, train, verify
+    from reachability.verify import rescore
 
     samples = PolicySamples.load(ctx.artifact("policy", "samples"))
     conds = list(samples.condition_names)
+    config = nrt_config(cfg)
     t0 = time.perf_counter()
     tube = train(
         samples,
-        nrt_config(cfg),
+        config,
         out=ctx.stage_dir / "nrt",
         resume=True,
         stale="restart",  # the stage reruns because its inputs changed: old checkpoints are not this tube
     )
     train_s = time.perf_counter() - t0
+    residual = None
+    if cfg.residual_only and config.supervise_points > 0:
+        t0 = time.perf_counter()
+        residual = train(
+            samples,
+            replace(config, supervise_points=0),
+            out=ctx.stage_dir / "nrt-residual",
+            resume=True,
+            stale="restart",
+        )
+        residual_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     ref = grid_brt(samples, shape=cfg.grid_shape)
     grid_s = time.perf_counter() - t0
     exact = flow_brt(samples)
-    ctrl = load(ctx.artifact("controller", "model"))
-    ver = verify(tube, ctrl, conditions=conds, n=cfg.verify_n, seed=cfg.seed)
+    independent = None
+    if "independent" in ctx.upstream["policy"].artifacts:
+        independent = flow_brt(PolicySamples.load(ctx.artifact("policy", "independent")))
+    model = ctx.artifact("controller", "model")
+    ctrl = load(model)
+    truth = verify(tube, str(model), conditions=conds, n=cfg.verify_n, seed=cfg.seed, workers=cfg.workers)
+    truth.save(ctx.stage_dir / "truth")
+    shipped = "NRT, residual only (shipped)" if config.supervise_points == 0 else "NRT, supervised (shipped)"
+    scored = {"exact reference": rescore(exact, truth)}
+    if independent is not None:
+        scored["exact reference, independent sampling"] = rescore(independent, truth)
+    scored["grid reference"] = rescore(ref, truth)
+    if residual is not None:
+        scored["NRT, residual only (DeepReach)"] = rescore(residual, truth)
+    scored[shipped] = truth
     res = StageResult(artifacts={"tube": str((ctx.stage_dir / "nrt").relative_to(ctx.run_dir))})
-    res.metrics.update(train_seconds=round(train_s, 1), grid_seconds=round(grid_s, 1))
-    res.tables.append(_comparison_table(tube, ref, exact, ver, conds, res.metrics))
+    res.metrics.update(
+        train_seconds=round(train_s, 1),
+        grid_seconds=round(grid_s, 1),
+        rollouts_per_second=round(truth.rollouts_per_second(), 2),
+    )
+    if residual is not None:
+        res.metrics["residual_only_train_seconds"] = round(residual_s, 1)
+    calibration = None
     if cfg.calibrate_n:
-        res.tables.append(_calibrated(tube, exact, ctrl, conds, cfg, res.metrics))
+        calibration = _calibrated(tube, exact, ctrl, conds, cfg, res.metrics)
+        scored["NRT, calibrated"] = rescore(calibration[3], truth)
+    res.tables.append(_truth_table(scored, truth, conds, res.metrics))
+    res.tables.append(_comparison_table(tube, residual, ref, exact, independent, conds, res.metrics))
+    if calibration is not None:
+        res.tables.append(calibration[:3])
     _figures(tube, ref, ctrl, samples.domain, conds, cfg, ctx, res)
     return res
 
 
+def _truth_table(
+    scored: dict[str, Any], truth: Any, conds: list[str], metrics: dict[str, Any]
+) -> tuple[str, list[str], list[list[Any]]]:
+    """The headline: every tube against the same rollouts; the shipped NRT's figures also as metrics."""
+    from tools.truth import HEADERS, title, truth_rows
+
+    for c in conds:
+        k = truth.checks[c]
+        metrics[f"truth_iou[{c}]"] = round(k.iou, 3)
+        metrics[f"truth_false_safe_upper95[{c}]"] = round(k.false_safe_upper, 4)
+    return (title(truth), HEADERS, truth_rows(scored, conds))
+
+
 def _comparison_table(
     tube: ReachableSet,
+    residual: ReachableSet | None,
     ref: ReachableSet,
     exact: ReachableSet,
-    ver: Any,
+    independent: ReachableSet | None,
     conds: list[str],
     metrics: dict[str, Any],
 ) -> tuple[str, list[str], list[list[Any]]]:
-    """Per condition: volumes, IoU and false-safe against the exact and grid references, and the rollouts."""
+    """Per condition: volumes, and IoU and false-safe against the references over the scored cells."""
     rows = []
     for c in conds:
-        cmp = tube.compare(ref, c)
         on_exact = tube.compare(exact, c)
+        other = tube.compare(independent, c) if independent is not None else None
         grid_exact = ref.compare(exact, c)
-        chk = ver.checks[c]
+        res_exact = residual.compare(exact, c) if residual is not None else None
         rows.append(
             [
                 c,
@@ -112,38 +185,34 @@ def _comparison_table(
                 round(100 * on_exact["volume_reference"], 2),
                 round(on_exact["iou"], 3),
                 round(100 * on_exact["false_safe"], 2),
-                round(cmp["iou"], 3),
+                None if other is None else round(other["iou"], 3),
+                None if res_exact is None else round(res_exact["iou"], 3),
+                None if res_exact is None else round(100 * res_exact["false_safe"], 2),
+                round(tube.compare(ref, c)["iou"], 3),
                 round(grid_exact["iou"], 3),
-                chk.n,
-                chk.false_safe,
-                round(chk.false_safe_rate, 4),
-                round(chk.false_safe_upper, 4),
-                chk.false_unsafe,
-                round(chk.false_unsafe_rate, 4),
             ]
         )
         metrics[f"iou_vs_exact[{c}]"] = round(on_exact["iou"], 3)
-        metrics[f"iou_vs_grid[{c}]"] = round(cmp["iou"], 3)
-        metrics[f"false_safe_upper95[{c}]"] = round(chk.false_safe_upper, 4)
+        if other is not None:
+            metrics[f"iou_vs_independent_exact[{c}]"] = round(other["iou"], 3)
     return (
-        "tube per condition (volumes in %; IoU and false-safe over safe starts |px| < B against the "
-        "exact reference, the sampled policy's closed loop simulated from each state, and against the "
-        "grid; rollouts with vision in the loop, one-sided 95% Clopper-Pearson upper bound)",
+        "tube against the references over the scored cells (py in [100, 250] m; volumes in %; IoU and "
+        "false-safe over the safe starts |px| < B). The exact reference simulates the sampled policy's "
+        "closed loop from each cell, the same simulation the supervised NRT is trained towards (at other "
+        "states); the independent one does so for a sampling on other nodes; the grid solves the HJB-VI "
+        "on 121 x 9 x 121 nodes",
         [
             "condition",
-            "NRT volume (domain)",
+            "NRT volume (scored box)",
             "NRT (safe starts)",
             "exact (safe starts)",
-            "IoU vs exact",
-            "false-safe vs exact %",
-            "IoU vs grid",
+            "NRT IoU vs exact",
+            "NRT false-safe vs exact %",
+            "NRT IoU vs independent exact",
+            "residual-only IoU vs exact",
+            "residual-only false-safe vs exact %",
+            "NRT IoU vs grid",
             "grid IoU vs exact",
-            "rollouts",
-            "false-safe",
-            "false-safe rate",
-            "upper 95%",
-            "false-unsafe",
-            "false-unsafe rate",
         ],
         rows,
     )
@@ -203,12 +272,14 @@ def _calibrated(
     conds: list[str],
     cfg: TubeStageConfig,
     metrics: dict[str, Any],
-) -> tuple[str, list[str], list[list[Any]]]:
-    """deepreach-verification: tube-safe rollouts choose each level, fresh ones (another seed) test {V > level}."""
+) -> tuple[str, list[str], list[list[Any]], ReachableSet]:
+    """deepreach-verification: M tube-safe rollouts choose each level, N fresh ones (another seed) test
+    {V > level}; both counts come from the config (one look). Returns the table and the calibrated tube."""
     from reachability.verify import calibrate_and_verify
 
-    n = cfg.calibrate_n
-    cal = calibrate_and_verify(tube, ctrl, conds, n, n, seed=cfg.seed + 1)
+    m = cfg.calibrate_n
+    n = cfg.calibrate_verify_n or m
+    cal = calibrate_and_verify(tube, ctrl, conds, m, n, seed=cfg.seed + 1)
     first, level, grown, fresh = cal.chosen_by, cal.levels, cal.tube, cal.verified_by
     rows = []
     for c in conds:
@@ -228,11 +299,12 @@ def _calibrated(
         metrics[f"level_m[{c}]"] = round(level[c], 3)
         metrics[f"calibrated_false_safe_upper95[{c}]"] = round(h.false_safe_upper, 4)
     return (
-        f"calibrated tube: {n} rollouts per condition from the tube's safe set choose the level "
-        f"(the largest V of a failed start), {n} fresh ones verify {{V > level}}",
+        f"calibrated tube (counts fixed in the config: M = {m}, N = {n}): {m} rollouts per condition from "
+        f"the tube's safe set choose the level (the largest V of a failed start), {n} fresh ones verify "
+        "{V > level}; one draw, reported as drawn",
         [
             "condition",
-            f"false-safe of {n} tube-safe",
+            f"false-safe of {m} tube-safe",
             "upper 95%",
             "level m",
             "calibrated tube (safe starts) %",
@@ -241,6 +313,7 @@ def _calibrated(
             "upper 95%",
         ],
         rows,
+        grown,
     )
 
 

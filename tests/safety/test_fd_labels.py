@@ -1,0 +1,125 @@
+"""FD labels come from the tube of each row's own runway and condition: a mix-up of either must fail.
+
+The true-state tubes of the other tests ignore the condition, so a label taken under the wrong
+condition would pass them. Here each runway's tube is a hand-set ``ValueNet`` whose value at
+the horizon is ``V = l(x) - k B = (1 - k) B - |px|`` with a shift ``k`` per runway and condition
+(``SHIFT``): k = 0 puts only the failure set |px| >= B in the tube, k = 0.5 also |px| >= B / 2,
+k = 2 every state. No two (runway, condition) pairs that a swap of the condition, of the
+runway or of both could confuse share a shift, and KMWH's tube lists its conditions in another
+order than the dataset. KMWH and KSFO share one domain, so a runway mix-up shows in the
+labels, not as a domain error.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
+from reachability import ConditionTable, Domain, Tube
+from reachability.value_net import Architecture, Normalisation, SineLayer, ValueNet
+from safety.fd_data import label_rows, load_tubes
+
+RUNWAYS = ("KMWH", "KSFO")  # B = 10 m, X = 15 m on both
+CONDITIONS = ("morning-clear", "night-overcast")  # the dataset's order
+SHIFT = {  # k of V = l - k B at the horizon, by runway and condition
+    "KMWH": {"morning-clear": 0.0, "night-overcast": 2.0},
+    "KSFO": {"morning-clear": 0.5, "night-overcast": 0.0},
+}
+TABLE_ORDER = {"KMWH": CONDITIONS[::-1], "KSFO": CONDITIONS}  # KMWH's tube lists them reversed
+
+Shift = Callable[[str, str], float]  # (runway, condition) -> k
+
+
+def _shift_tube(runway: str, names: tuple[str, str], shift: dict[str, float]) -> Tube:
+    """The tube of ``V(x, d, t) = l(x) - (t / T) k(d) B`` over the two conditions ``names``.
+
+    One sine unit reads the normalised sun hour z = +-1 of the condition, ``h = sin(pi/2 z) = z``,
+    and the linear output ``NN = a h + c`` is solved for ``NN(d) = -k(d)``.
+    """
+    domain, table = Domain.of_runway(runway), ConditionTable.of(list(names))
+    norm = Normalisation.of(domain, table)
+    net = ValueNet(Architecture(hidden=1, layers=1), norm)
+    z0, z1 = ((table.params[:, 0] - norm.param_mid[0]) / norm.param_half[0]).tolist()  # -1, +1 or +1, -1
+    n0, n1 = -shift[names[0]], -shift[names[1]]
+    a = (n1 - n0) / (z1 - z0)
+    sun = 4  # input column of the sun hour in ValueNet.inputs
+    first = net.hidden[0]
+    assert isinstance(first, SineLayer)
+    with torch.no_grad():
+        first.linear.weight.zero_()
+        first.linear.bias.zero_()
+        first.linear.weight[0, sun] = (math.pi / 2) / net.arch.omega0
+        net.out.weight.fill_(a)
+        net.out.bias.fill_(n0 - a * z0)
+    return Tube(net, domain, table)
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Dataset:
+    """20 uniform states per runway on KMWH and KSFO under both conditions: 80 renders at 32x18."""
+    out = tmp_path_factory.mktemp("fd-labels") / "data"
+    cfg = DatasetConfig(
+        runways=RUNWAYS, conditions=CONDITIONS, states=StatesSpec(n=20), resolution=(32, 18), seed=0
+    )
+    render_dataset(cfg, out, workers=0, progress=False)
+    return Dataset(out)
+
+
+@pytest.fixture(scope="module")
+def tube_paths(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    root = tmp_path_factory.mktemp("shift-tubes")
+    return [_shift_tube(r, TABLE_ORDER[r], SHIFT[r]).save(root / r) for r in RUNWAYS]
+
+
+def _expected(ds: Dataset, shift: Shift) -> np.ndarray:
+    """Labels (N,) bool by hand: ``V = (1 - k) B - |px| <= 0`` with k = ``shift(runway, condition)`` of each row."""
+    out = np.empty(len(ds), bool)
+    for i in range(len(ds)):
+        runway, cond = ds.runways[ds.runway_index[i]], ds.conditions[ds.condition_index[i]]
+        B = Domain.of_runway(runway).half_width_m
+        out[i] = abs(float(ds.state[i, 0])) >= (1.0 - shift(runway, cond)) * B
+    return out
+
+
+def _own(runway: str, condition: str) -> float:
+    return SHIFT[runway][condition]
+
+
+def _other(pair: tuple[str, str], name: str) -> str:
+    return pair[1 - pair.index(name)]
+
+
+MIX_UPS: dict[str, Shift] = {
+    "condition": lambda r, c: SHIFT[r][_other(CONDITIONS, c)],
+    "runway": lambda r, c: SHIFT[_other(RUNWAYS, r)][c],
+    "transposed": lambda r, c: SHIFT[RUNWAYS[CONDITIONS.index(c)]][CONDITIONS[RUNWAYS.index(r)]],
+}
+
+
+def test_each_row_is_labelled_by_its_own_runway_and_condition(
+    tiny_dataset: Dataset, tube_paths: list[Path]
+) -> None:
+    """Labels and values equal the hand-computed verdict of each row's own (runway, condition) tube."""
+    tubes = load_tubes(tube_paths)
+    values, labels = label_rows(tiny_dataset, tubes)
+    np.testing.assert_array_equal(labels.astype(bool), _expected(tiny_dataset, _own))
+    for ri, r in enumerate(tiny_dataset.runways):
+        for ci, c in enumerate(tiny_dataset.conditions):
+            rows = np.flatnonzero((tiny_dataset.runway_index == ri) & (tiny_dataset.condition_index == ci))
+            want = tubes[r][0].value(tiny_dataset.state[rows].astype(np.float64), c)
+            np.testing.assert_allclose(values[rows], want, rtol=1e-6, atol=1e-5)
+
+
+@pytest.mark.parametrize("mix_up", list(MIX_UPS))
+def test_a_mix_up_would_change_many_labels(tiny_dataset: Dataset, mix_up: str) -> None:
+    """Labels under a swapped condition, runway or both differ on >= 10 % of rows: the test above has teeth."""
+    assert (tiny_dataset.runways, tiny_dataset.conditions) == (list(RUNWAYS), list(CONDITIONS))
+    right = _expected(tiny_dataset, _own)
+    assert 0.2 < right.mean() < 0.8  # both labels present
+    assert (right != _expected(tiny_dataset, MIX_UPS[mix_up])).mean() >= 0.1
