@@ -10,7 +10,7 @@ venv: $(VENV)/.installed
 
 # torch first, pinned to the CPU build on disk; a plain `torch` requirement would pull a CUDA build.
 # reinstalled when a package appears too: an editable install maps the packages it saw when it ran
-$(VENV)/.installed: pyproject.toml $(wildcard */__init__.py)
+$(VENV)/.installed: pyproject.toml setup.py $(wildcard */__init__.py)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q torch==2.13.0

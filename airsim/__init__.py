@@ -35,7 +35,7 @@ __all__ = [
     "taxinet",
 ]
 
-_LAZY = ("taxinet",)  # imports torch: loaded on first use
+_LAZY = ("taxinet", "env")  # import torch and dm_env: loaded on first use
 
 
 def __getattr__(name: str) -> ModuleType:

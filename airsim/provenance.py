@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from airsim.errors import InputError
-from airsim.paths import REPO_ROOT
+from airsim.paths import REPO_ROOT, is_checkout
 
 
 def code_version() -> str:
@@ -22,6 +22,8 @@ def code_version() -> str:
         v = version("runway-workbench")
     except PackageNotFoundError:
         v = "unknown"
+    if not is_checkout():  # an installed wheel: its version is the whole story
+        return v
     try:
         sha = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=5

@@ -6,7 +6,8 @@ tube = reachability.train(samples, reachability.TrainConfig())                 #
 ref = reachability.flow_brt(samples)                                            # the exact reference
 grid = reachability.grid_brt(samples)                                           # the grid reference
 tube.compare(ref, "morning-clear")                                              # iou, false_safe, ...
-reachability.verify(tube, policy, conditions=["morning-clear"], n=1000)         # rollouts, CP bounds
+truth = reachability.verify(tube, policy, conditions=["morning-clear"], n=1000) # rollouts from safe starts
+reachability.rescore(ref, truth)                                                # another tube, same rollouts
 ```
 """
 
@@ -22,7 +23,7 @@ from reachability.samples import PolicySamples, sample_state_policy
 from reachability.sets import LevelSet, ReachableSet
 from reachability.stats import clopper_pearson, clopper_pearson_upper
 from reachability.tube import Tube
-from reachability.verify import ConditionCheck, Verification, calibrated_levels, verify
+from reachability.verify import ConditionCheck, Verification, calibrated_levels, rescore, verify
 
 __all__ = [
     "PRESETS",
@@ -47,6 +48,7 @@ __all__ = [
     "grid_brt",
     "hjb_residual",
     "nrt_loss",
+    "rescore",
     "sample_state_policy",
     "train",
     "verify",

@@ -1,0 +1,306 @@
+"""The taxiing task as a ``dm_env`` environment: one aircraft, the wing camera, the exact taxi dynamics.
+
+``TaxiEnv`` is one aircraft of ``airsim.rollout.run``, stepped by the caller: each step holds
+the action for ``dt = dynamics.CONTROL_PERIOD_S`` (0.1 s), integrates it exactly with
+``dynamics.step`` at the episode's speed, and renders the new state with the same
+``Sensor`` (seeded noise included), so a policy driven through the environment follows the
+trajectory ``rollout.run`` gives it from the same start, state for state.
+
+- Observation: a dict; ``"image"`` (H, W, 3) uint8, the wing-camera image of the current
+  state under the episode's condition (``observe_image``, default on), and ``"state"`` (3,)
+  float64 ``(px [m], py [m], theta [deg])`` (``observe_state``, default off).
+- Action: (1,) float64, the yaw rate ``u`` [rad/s] that ``rollout.run`` integrates, in
+  ``[-tan 25 deg, tan 25 deg] = [-0.466, 0.466]`` (the P-controller's steering limit, ``u =
+  tan(phi)`` with ``v / L = 1``); or, with ``action="steering_deg"``, the steering angle
+  ``phi`` [deg] in ``[-25, 25]``, turned into ``u = tan(phi)`` as the P-controller does.
+  Actions outside the bounds are clipped to them (as MuJoCo clamps a limited control).
+- Reward: 1.0 for each step that ends on the runway (``|px| < B``), 0.0 for the step that
+  leaves it: the return counts the control periods survived, which is the workbench's safety
+  property (reaching the failure set ``|px| >= B`` within the horizon); the margin
+  ``l(x) = B - |px|`` would also reward centreline tracking, which the task does not ask for.
+- Termination: a step that ends with ``|px| >= B`` ends the episode (``dm_env.termination``,
+  discount 0); the horizon (default 10 s = 100 steps, counted as in ``rollout.run``) ends it
+  otherwise (``dm_env.truncation``, discount 1). A ``step`` after the last one, or on a fresh
+  environment, starts a new episode and ignores its action (the ``dm_env`` contract).
+
+The runway is fixed at construction (the sensor holds its compiled scene); the condition
+and the start are fixed per episode and can be changed for the next one with ``configure``.
+Starts are fixed or drawn from ``numpy.random.default_rng(seed)``, uniform over the initially
+safe states ``|px| < B``, ``py`` in [100, 250] m, ``theta`` in [-30, 30] deg: the first ``n``
+draws of a seed are the ``n`` starts of the rollouts stage with that seed.
+
+``GymTaxiEnv`` (this module's attribute, built on first use; needs ``gymnasium``) wraps the
+same core as a ``gymnasium.Env``: ``reset(seed=, options={"condition": ..., "start": ...})``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any, Literal
+
+import dm_env
+import numpy as np
+from dm_env import specs
+
+from airsim import dynamics, environment, runway_specs
+from airsim.environment import Condition
+from airsim.errors import InputError, MissingExtra
+from airsim.runway_specs import RunwaySpec
+from airsim.sensor import Sensor
+
+MAX_STEER_DEG = 25.0  # = airsim.taxinet.MAX_STEER_DEG (not imported from there: that imports torch)
+MAX_YAW_RATE = float(np.tan(np.deg2rad(MAX_STEER_DEG)))  # 0.466 rad/s, the P-controller's largest |u|
+START_PY_M = (100.0, 250.0)  # down-track range of the random starts (the paper's)
+START_THETA_DEG = (-30.0, 30.0)  # heading range of the random starts
+ACTIONS = ("yaw_rate", "steering_deg")
+Start = Any  # a state (px [m], py [m], theta [deg]) as any 3-sequence or (3,) array
+
+
+class TaxiEnv(dm_env.Environment):
+    """One aircraft taxiing on ``runway`` under ``condition``, seen by its wing camera (see the module)."""
+
+    def __init__(
+        self,
+        runway: str | RunwaySpec = "KMWH",
+        condition: str | Condition = "morning-clear",
+        *,
+        start: Start | None = None,
+        seed: int | None = 0,
+        horizon_s: float = 10.0,
+        speed_mps: float = dynamics.SPEED_MPS,
+        action: Literal["yaw_rate", "steering_deg"] = "yaw_rate",
+        observe_image: bool = True,
+        observe_state: bool = False,
+        resolution: tuple[int, int] | None = None,
+        sensor: Sensor | None = None,
+    ) -> None:
+        self.runway = runway if isinstance(runway, RunwaySpec) else runway_specs.runway(runway)
+        self.half_width_m = self.runway.half_width_m
+        self.dt = dynamics.CONTROL_PERIOD_S
+        self.n_steps = _horizon_steps(horizon_s, self.dt)
+        self.speed_mps = _checked_speed(speed_mps)
+        self.action_kind = _checked_action_kind(action)
+        if not (observe_image or observe_state):
+            raise InputError("`observe_image` or `observe_state` must be True; got both False.")
+        self.observe_image, self.observe_state = bool(observe_image), bool(observe_state)
+        self._condition = environment.condition(condition)
+        self._start = None if start is None else _checked_start(start, self.half_width_m)
+        self._rng = np.random.default_rng(seed)
+        self.sensor, self._own_sensor = _sensor_for(self.runway, sensor, resolution, self.observe_image)
+        self.resolution = self.sensor.resolution if self.sensor is not None else None  # (W, H) [px]
+        self.condition = self._condition  # the current episode's condition
+        self.state = np.full(3, np.nan)  # the current state (px [m], py [m], theta [deg])
+        self.step_count = 0  # control steps taken in the current episode
+        self.needs_reset = True  # True before the first episode and after the last step of one
+
+    def configure(
+        self,
+        *,
+        condition: str | Condition | None = None,
+        start: Start | Literal["random"] | None = None,
+        seed: int | None = None,
+    ) -> None:
+        """Set what the next ``reset`` uses (None leaves a setting as it is; ``start="random"`` draws again)."""
+        if condition is not None:
+            self._condition = environment.condition(condition)
+        if isinstance(start, str) and start == "random":
+            self._start = None
+        elif start is not None:
+            self._start = _checked_start(start, self.half_width_m)
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+
+    def reset(self) -> dm_env.TimeStep:
+        """Start an episode at the configured (or a freshly drawn) start under the configured condition."""
+        self.condition = self._condition
+        self.state = self._draw_start() if self._start is None else self._start.copy()
+        self.step_count = 0
+        self.needs_reset = False
+        return dm_env.restart(self._observe())
+
+    def step(self, action: Any) -> dm_env.TimeStep:
+        """Hold ``action`` for one control period, integrate it exactly, and observe the new state."""
+        if self.needs_reset:
+            return self.reset()
+        u = self.yaw_rate(action)  # (1,)
+        x = dynamics.step(self.state[None], u, self.dt, np.full(1, self.speed_mps))  # (1, 3)
+        self.state = x[0]
+        self.step_count += 1
+        if bool(dynamics.failed(x, self.half_width_m)[0]):
+            self.needs_reset = True
+            return dm_env.termination(0.0, self._observe())
+        if self.step_count >= self.n_steps:
+            self.needs_reset = True
+            return dm_env.truncation(1.0, self._observe())
+        return dm_env.transition(1.0, self._observe())
+
+    def yaw_rate(self, action: Any) -> np.ndarray:
+        """The yaw rate u (1,) [rad/s] that ``action`` commands: clipped to the bounds, then converted."""
+        a = np.asarray(action, np.float64).reshape(-1)
+        if a.shape != (1,) or not np.isfinite(a).all():
+            raise InputError(f"`action` must be one finite number; got {np.asarray(action).tolist()!r}.")
+        spec = self.action_spec()
+        a = np.clip(a, spec.minimum, spec.maximum)
+        return a if self.action_kind == "yaw_rate" else np.tan(np.deg2rad(a))
+
+    def observation_spec(self) -> dict[str, specs.Array]:
+        """``{"image": (H, W, 3) uint8, "state": (3,) float64}``, each key only where it is observed."""
+        out: dict[str, specs.Array] = {}
+        if self.observe_image and self.resolution is not None:
+            w, h = self.resolution
+            out["image"] = specs.BoundedArray((h, w, 3), np.uint8, 0, 255, name="image")
+        if self.observe_state:
+            out["state"] = specs.Array((3,), np.float64, name="state")
+        return out
+
+    def action_spec(self) -> specs.BoundedArray:
+        """(1,) float64 yaw rate [rad/s] in +-tan(25 deg), or steering angle [deg] in +-25."""
+        if self.action_kind == "yaw_rate":
+            return specs.BoundedArray((1,), np.float64, -MAX_YAW_RATE, MAX_YAW_RATE, name="yaw_rate_rad_s")
+        return specs.BoundedArray((1,), np.float64, -MAX_STEER_DEG, MAX_STEER_DEG, name="steering_deg")
+
+    def close(self) -> None:
+        """Release the sensor's renderer if this environment built it."""
+        if self._own_sensor and self.sensor is not None:
+            self.sensor.close()
+            self.sensor = None
+
+    def _draw_start(self) -> np.ndarray:
+        """A start uniform over the safe states |px| < B, py in START_PY_M, theta in START_THETA_DEG."""
+        B = self.half_width_m
+        lo, hi = [-B, START_PY_M[0], START_THETA_DEG[0]], [B, START_PY_M[1], START_THETA_DEG[1]]
+        while True:  # px = -B exactly is in the failure set: draw again (probability ~0)
+            x = self._rng.uniform(lo, hi)
+            if not dynamics.failed(x, B):
+                return np.asarray(x, np.float64)
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        """The observation of the current state: its image and/or a copy of it."""
+        obs: dict[str, np.ndarray] = {}
+        if self.observe_image:
+            assert self.sensor is not None, "the environment is closed"
+            obs["image"] = self.sensor.render_batch(self.state[None], self.condition)[0]
+        if self.observe_state:
+            obs["state"] = self.state.copy()
+        return obs
+
+
+def _horizon_steps(horizon_s: float, dt: float) -> int:
+    """Control steps in ``horizon_s``, counted as ``rollout.run`` counts them."""
+    if not (horizon_s > 0 and math.isfinite(horizon_s)):
+        raise InputError(f"`horizon_s` must be a finite number of seconds > 0; got {horizon_s}.")
+    return math.ceil(horizon_s / dt - 1e-9)
+
+
+def _checked_speed(speed_mps: float) -> float:
+    """The taxi speed as a float; it must be finite and >= 0 [m/s]."""
+    if not (math.isfinite(speed_mps) and speed_mps >= 0):
+        raise InputError(f"`speed_mps` must be a finite speed >= 0 [m/s]; got {speed_mps}.")
+    return float(speed_mps)
+
+
+def _checked_action_kind(action: str) -> str:
+    """``action`` if it names a known action; otherwise an error listing them."""
+    if action not in ACTIONS:
+        raise InputError(f"`action` must be one of {', '.join(ACTIONS)}; got {action!r}.")
+    return action
+
+
+def _checked_start(start: Start, half_width_m: float) -> np.ndarray:
+    """``start`` as a (3,) float64 state on the runway (|px| < B); anything else is an error naming it."""
+    try:
+        x = np.asarray(start, np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"`start` must be (px [m], py [m], theta [deg]); got {start!r}.") from None
+    if x.shape != (3,) or not np.isfinite(x).all():
+        raise InputError(f"`start` must be 3 finite numbers (px [m], py [m], theta [deg]); got {x.tolist()}.")
+    if dynamics.failed(x, half_width_m):
+        raise InputError(
+            f"`start` must lie on the runway, |px| < B = {half_width_m:g} m; got px = {x[0]:g} m."
+        )
+    return x
+
+
+def _sensor_for(
+    spec: RunwaySpec, sensor: Sensor | None, resolution: tuple[int, int] | None, observe_image: bool
+) -> tuple[Sensor | None, bool]:
+    """The sensor to render with and whether the environment owns it (built here, closed by ``close``)."""
+    if sensor is not None:
+        if sensor.scene.runway.name != spec.name:
+            raise InputError(
+                f"`sensor` must render runway {spec.name}; got a sensor of {sensor.scene.runway.name}."
+            )
+        return sensor, False
+    if not observe_image:
+        return None, False
+    return Sensor(spec, resolution=resolution), True
+
+
+def __getattr__(name: str) -> Any:
+    """``GymTaxiEnv`` on first use: only the adapter needs gymnasium, an optional dependency."""
+    if name == "GymTaxiEnv":
+        return _gym_taxi_env()
+    raise AttributeError(f"module 'airsim.env' has no attribute {name!r}")
+
+
+def _gym_space(spec: specs.Array) -> Any:
+    """The ``gymnasium.spaces.Box`` of a dm_env array spec (unbounded where the spec has no bounds)."""
+    from gymnasium import spaces
+
+    if isinstance(spec, specs.BoundedArray):
+        low, high = (np.broadcast_to(b, spec.shape) for b in (spec.minimum, spec.maximum))
+        return spaces.Box(low, high, spec.shape, spec.dtype)
+    return spaces.Box(-np.inf, np.inf, spec.shape, spec.dtype)
+
+
+@functools.cache
+def _gym_taxi_env() -> type[Any]:
+    """The Gymnasium adapter class; defined on first use so that importing this module needs no gymnasium."""
+    try:
+        import gymnasium
+        from gymnasium import spaces
+    except ImportError:
+        raise MissingExtra(
+            "`airsim.env.GymTaxiEnv` needs gymnasium: pip install 'gymnasium>=1.0,<2'."
+        ) from None
+
+    class GymTaxiEnv(gymnasium.Env[dict[str, Any], np.ndarray]):
+        """``TaxiEnv(**kwargs)`` as a ``gymnasium.Env``; ``reset(options=)`` takes ``condition`` and ``start``."""
+
+        metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 (gymnasium's own convention)
+
+        def __init__(self, **kwargs: Any) -> None:
+            self.core = TaxiEnv(**kwargs)
+            self.observation_space = spaces.Dict(
+                {k: _gym_space(s) for k, s in self.core.observation_spec().items()}
+            )
+            self.action_space = _gym_space(self.core.action_spec())
+
+        def reset(
+            self, *, seed: int | None = None, options: dict[str, Any] | None = None
+        ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+            """Start an episode; ``seed`` reseeds the starts, ``options`` may set ``condition`` and ``start``."""
+            super().reset(seed=seed)
+            opts = dict(options or {})
+            unknown = sorted(set(opts) - {"condition", "start"})
+            if unknown:
+                raise InputError(f"`options` may hold 'condition' and 'start'; got {unknown[0]!r}.")
+            self.core.configure(seed=seed, **opts)
+            return self.core.reset().observation, self._info()
+
+        def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+            """One control period: ``(observation, reward, terminated, truncated, info)``."""
+            if self.core.needs_reset:
+                raise InputError("`step` must follow `reset`; the episode has ended or not begun.")
+            ts = self.core.step(action)
+            terminated = ts.last() and ts.discount == 0.0
+            return ts.observation, float(ts.reward), terminated, ts.last() and not terminated, self._info()
+
+        def close(self) -> None:
+            self.core.close()
+
+        def _info(self) -> dict[str, Any]:
+            return {"state": self.core.state.copy(), "step": self.core.step_count}
+
+    return GymTaxiEnv
