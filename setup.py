@@ -4,6 +4,10 @@
 from setuptools import find_packages, setup
 
 setup(
-    packages=[*find_packages(include=["airsim*", "reachability*", "safety*", "tools*"]), "airsim.assets"],
+    packages=[
+        *find_packages(include=["airsim*", "reachability*", "safety*", "tools*"]),
+        "airsim.assets",
+        "airsim.assets.runways",
+    ],
     package_dir={"airsim.assets": "assets"},
 )
