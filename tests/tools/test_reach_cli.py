@@ -59,12 +59,9 @@ def test_sample_train_slice_volume_verify(tmp_path: Path, monkeypatch: pytest.Mo
     assert 0.5 < iou_exact <= 1.0  # a rough 150-step tube, but the exact tube of its own samples
     res = cli("reach", "slice", str(tmp_path / "tube"), "--py", "110", "--png", str(tmp_path / "s.png"))
     assert res.returncode == 0 and (tmp_path / "s.png").stat().st_size > 5000, res.stderr
+    verify = ("reach", "verify", str(tmp_path / "tube"), "--controller", "true")
     res = cli(
-        "reach",
-        "verify",
-        str(tmp_path / "tube"),
-        "--controller",
-        "true",
+        *verify,
         "--n",
         "100",
         "--samples",
@@ -76,11 +73,7 @@ def test_sample_train_slice_volume_verify(tmp_path: Path, monkeypatch: pytest.Mo
     assert "exact" in res.stdout and "rollouts/s" in res.stdout
     assert (tmp_path / "truth" / "rollouts.npz").exists()
     res = cli(
-        "reach",
-        "verify",
-        str(tmp_path / "tube"),
-        "--controller",
-        "true",
+        *verify,
         "--n",
         "50",
         "--sampling",
@@ -90,16 +83,12 @@ def test_sample_train_slice_volume_verify(tmp_path: Path, monkeypatch: pytest.Mo
     )
     assert res.returncode == 0 and "levels from 30 other tube-safe rollouts" in res.stdout, res.stderr
     assert "levels (m) from 30 tube-safe rollouts (seed 1): morning-clear" in " ".join(res.stdout.split())
-    res = cli(
-        "reach", "verify", str(tmp_path / "tube"), "--controller", "true", "--n", "5", "--sampling", "inside"
-    )
+    res = cli(*verify, "--n", "5", "--sampling", "inside")
     assert (
         res.returncode != 0
         and "`sampling` must be one of safe-start, domain, tube-safe; got 'inside'" in res.stderr
     )
-    res = cli(
-        "reach", "verify", str(tmp_path / "tube"), "--controller", "true", "--n", "5", "--calibrate", "-1"
-    )
+    res = cli(*verify, "--n", "5", "--calibrate", "-1")
     assert (
         res.returncode == 2 and "`--calibrate` must be >= 0 rollouts per condition; got -1" in res.stderr
     ), res.stderr

@@ -153,6 +153,11 @@ def run(quick: bool = False) -> dict[str, Any]:
     for r in runs:
         on_truth = rescore(r["nrt"], truth)
         grid_truth = rescore(r["ref"], truth)
+        # per condition, NRT then grid against the same exact cells: the exact reference simulates them once
+        pairs = [
+            (r["nrt"].compare(best["exact"], c)["iou"], r["ref"].compare(best["exact"], c)["iou"])
+            for c in CONDITIONS
+        ]
         rows_cost.append(
             [
                 "x".join(map(str, r["grid"])),
@@ -161,8 +166,8 @@ def run(quick: bool = False) -> dict[str, Any]:
                 round(r["train_s"], 1),
                 round(r["grid_s"], 1),
                 round(r["flow_s"], 1),
-                round(float(np.mean([r["nrt"].compare(best["exact"], c)["iou"] for c in CONDITIONS])), 3),
-                round(float(np.mean([r["ref"].compare(best["exact"], c)["iou"] for c in CONDITIONS])), 3),
+                round(float(np.mean([p[0] for p in pairs])), 3),
+                round(float(np.mean([p[1] for p in pairs])), 3),
                 round(float(np.mean([on_truth.checks[c].iou for c in CONDITIONS])), 3),
                 sum(on_truth.checks[c].false_safe for c in CONDITIONS),
                 round(float(np.mean([grid_truth.checks[c].iou for c in CONDITIONS])), 3),
