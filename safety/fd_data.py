@@ -23,7 +23,7 @@ import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -31,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
 from airsim.errors import InputError, MissingInput
 from airsim.provenance import code_version, read_json, write_json_atomic
+from airsim.runway_specs import runway
 from reachability.tube import Tube
 
 SCHEMA = "fd-data/1"
@@ -60,6 +61,14 @@ class FDDataConfig(BaseModel):
     calib: SplitSpec = SplitSpec(runways=TRAIN_RUNWAYS, conditions=TRAIN_CONDITIONS, n=250)
     test: SplitSpec = SplitSpec(runways=ALL_RUNWAYS, conditions=TEST_CONDITIONS, n=300)
     resolution: tuple[int, int] = (360, 200)
+    states: Literal["runway", "domain"] = Field(
+        "runway",
+        description="where states are drawn: on the runway |px| < B (the frames a rollout sees), or the "
+        "whole domain |px| <= X (a third already off the runway: reported apart)",
+    )
+    store_size: tuple[int, int] | None = Field(
+        None, description="(width, height) frames are area-resized to on disk (None: as rendered)"
+    )
     seed: int = Field(0, ge=0)
 
     def split(self, name: str) -> SplitSpec:
@@ -68,11 +77,13 @@ class FDDataConfig(BaseModel):
         return getattr(self, name)  # type: ignore[no-any-return]
 
 
-# the paper's sizes: 240K training, 40K calibration (failures only there), 120K test images
+# the paper's sizes: 240K training, 40K calibration (failures only there), 120K test images;
+# stored at 180 x 100 (twice the detector's input: 400K full frames would take ~90 GB raw)
 PAPER_SIZES = FDDataConfig(
     train=SplitSpec(runways=TRAIN_RUNWAYS, conditions=TRAIN_CONDITIONS, n=20_000),
     calib=SplitSpec(runways=TRAIN_RUNWAYS, conditions=TRAIN_CONDITIONS, n=3_400),
     test=SplitSpec(runways=ALL_RUNWAYS, conditions=TEST_CONDITIONS, n=12_000),
+    store_size=(180, 100),
 )
 
 
@@ -153,8 +164,9 @@ def build_fd_data(
         dcfg = DatasetConfig(
             runways=sp.runways,
             conditions=sp.conditions,
-            states=StatesSpec(mode="uniform", n=sp.n),
+            states=StatesSpec(mode="uniform", n=sp.n, px_extent=config.states),
             resolution=config.resolution,
+            store_size=config.store_size,
             seed=config.seed + i,
         )
         render_dataset(
@@ -166,9 +178,16 @@ def build_fd_data(
             progress=progress,
             overwrite=overwrite,
         )
-        values, labels = label_rows(Dataset(root / name), tubes)
+        ds = Dataset(root / name)
+        values, labels = label_rows(ds, tubes)
         arrays[f"{name}_value"], arrays[f"{name}_label"] = values, labels
-        counts[name] = {"rows": len(labels), "failures": int(labels.sum())}
+        on = Split(name, ds, labels, values).on_runway
+        counts[name] = {
+            "rows": len(labels),
+            "failures": int(labels.sum()),
+            "on_runway_rows": int(on.sum()),
+            "on_runway_failures": int(labels[on].sum()),
+        }
     tmp = root / ".labels.npz.tmp.npz"
     np.savez(tmp, **arrays)  # type: ignore[arg-type]
     tmp.replace(root / "labels.npz")
@@ -194,13 +213,26 @@ class Split:
     labels: np.ndarray
     values: np.ndarray
 
-    def groups(self) -> list[tuple[str, str, np.ndarray]]:
-        """``(runway, condition, rows)`` for each runway x condition of the split."""
+    @property
+    def on_runway(self) -> np.ndarray:
+        """Rows (bool (N,)) on the runway, ``|px| < B``: the only frames a rollout shows (it stops at failure)."""
         ds = self.dataset
+        half = np.array([runway(r).half_width_m for r in ds.runways])[ds.runway_index]
+        return np.abs(ds.state[:, 0].astype(np.float64)) < half
+
+    def failures(self, on_runway: bool = True) -> np.ndarray:
+        """Rows labelled as failures (on the runway only, by default: the calibration set)."""
+        mask = self.labels == 1
+        return np.flatnonzero(mask & self.on_runway if on_runway else mask)
+
+    def groups(self, on_runway: bool = True) -> list[tuple[str, str, np.ndarray]]:
+        """``(runway, condition, rows)`` for each runway x condition of the split (on-runway rows by default)."""
+        ds = self.dataset
+        keep = self.on_runway if on_runway else np.ones(len(ds), bool)
         out = []
         for ri, r in enumerate(ds.runways):
             for ci, c in enumerate(ds.conditions):
-                rows = np.flatnonzero((ds.runway_index == ri) & (ds.condition_index == ci))
+                rows = np.flatnonzero((ds.runway_index == ri) & (ds.condition_index == ci) & keep)
                 if len(rows):
                     out.append((r, c, rows))
         return out

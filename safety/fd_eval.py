@@ -1,11 +1,13 @@
 """The paper's Table I and its companions: a detector's recall and accuracy on held-out conditions.
 
-For every runway x cloud of the test split: recall and accuracy without conformal prediction
-(flag ``sigma >= 0.5``), with the offline threshold (calibrated on in-distribution failures),
-and with online re-calibration (a random half of that group's own failures, privileged
-test samples, calibrate; the other half and all its safe images are scored). Beside them:
-the false-alarm rate, AUROC and AUPR over the whole test split, and recall over repeated
-random calibration splits against the ``Beta(k, n + 1 - k)`` reference.
+For every runway x cloud of the test split, on the runway (``|px| < B``: the frames a rollout
+shows): recall and accuracy without conformal prediction (flag ``sigma >= 0.5``), with the
+offline threshold (calibrated on in-distribution failures), and with online re-calibration (the
+in-distribution failures plus a random half of the group's own failures, privileged test
+samples). All three columns score the same rows: the group less its privileged samples.
+Beside them: the false-alarm rate, AUROC and AUPR over the on-runway test frames (and over all
+frames where the data hold frames off the runway), and recall over repeated random calibration
+splits against the ``Beta(k, n + 1 - k)`` reference.
 """
 
 from __future__ import annotations
@@ -65,18 +67,29 @@ def _round(v: Any) -> Any:
 
 
 def online_threshold(
-    scores: np.ndarray, labels: np.ndarray, alpha: float, seed: int = 0
+    scores: np.ndarray,
+    labels: np.ndarray,
+    calib_failure_scores: np.ndarray,
+    alpha: float,
+    *,
+    share: float = 0.5,
+    seed: int = 0,
 ) -> tuple[Threshold | None, np.ndarray]:
-    """Calibrate on a random half of the group's failures; returns it and the mask of rows left to score."""
+    """Re-calibrate on the in-distribution failures plus a random ``share`` of the group's own failures
+    (privileged test samples); returns the threshold and the mask of the group's rows left to score."""
     fail = np.flatnonzero(labels == 1)
     rng = np.random.default_rng(seed)
-    priv = rng.permutation(fail)[: len(fail) // 2]
+    priv = rng.permutation(fail)[: round(len(fail) * share)]
     keep = np.ones(len(labels), bool)
     keep[priv] = False
     try:
-        return calibrate(scores[priv], alpha), keep
+        return calibrate(np.concatenate([calib_failure_scores, scores[priv]]), alpha), keep
     except (TooFewFailures, ValueError):
         return None, keep
+
+
+def _nan_rates() -> dict[str, float]:
+    return {"recall": float("nan"), "accuracy": float("nan"), "false_alarm": float("nan")}
 
 
 def table_one(
@@ -86,27 +99,28 @@ def table_one(
     calib_failure_scores: np.ndarray,
     alpha: float,
     *,
+    all_rows: np.ndarray | None = None,
+    online_share: float = 0.5,
     seed: int = 0,
     repeats: int = 500,
 ) -> TableOne:
-    """Table I of scores ``sigma`` on the test split, with the offline threshold from ``calib_failure_scores``."""
+    """Table I of scores ``sigma`` on the test ``groups`` (on-runway rows), offline threshold from
+    ``calib_failure_scores``; every column of a row is scored on the same rows (those online
+    re-calibration leaves). ``all_rows``: the test rows off the runway too, summarised beside."""
     offline = calibrate(calib_failure_scores, alpha)
     out = TableOne(alpha=alpha, offline=offline)
     for gi, (runway, cond, rows) in enumerate(groups):
         s, y = test_scores[rows], test_labels[rows]
+        th, keep = online_threshold(s, y, calib_failure_scores, alpha, share=online_share, seed=seed + gi)
+        s, y = s[keep], y[keep]
         no = rates(s >= DEFAULT_THRESHOLD, y)
         off = rates(s >= offline.threshold, y)
-        th, keep = online_threshold(s, y, alpha, seed=seed + gi)
-        on = (
-            rates(s[keep] >= th.threshold, y[keep])
-            if th
-            else {"recall": float("nan"), "accuracy": float("nan")}
-        )
+        on = rates(s >= th.threshold, y) if th else _nan_rates()
         out.rows.append(
             {
                 "runway": runway,
                 "condition": cond,
-                "images": len(rows),
+                "images": len(y),
                 "failures": int(y.sum()),
                 "recall_nocp": no["recall"],
                 "accuracy_nocp": no["accuracy"],
@@ -117,26 +131,49 @@ def table_one(
                 "false_alarm_offline": off["false_alarm"],
                 "online_n": th.n if th else 0,
                 "online_qhat": th.qhat if th else float("nan"),
+                "privileged": int((~keep).sum()),
             }
         )
-    all_off = rates(test_scores >= offline.threshold, test_labels)
-    all_no = rates(test_scores >= DEFAULT_THRESHOLD, test_labels)
+    on_rows = np.concatenate([g[2] for g in groups]) if groups else np.arange(0)
+    s_on, y_on = test_scores[on_rows], test_labels[on_rows]
+    all_off = rates(s_on >= offline.threshold, y_on)
+    all_no = rates(s_on >= DEFAULT_THRESHOLD, y_on)
     summary: dict[str, Any] = {
         "alpha": alpha,
         "calibration_n": offline.n,
         "calibration_k": offline.k,
         "qhat": offline.qhat,
         "threshold": offline.threshold,
-        "test_images": len(test_labels),
-        "test_failures": int(np.sum(test_labels)),
+        "test_images": len(y_on),
+        "test_failures": int(np.sum(y_on)),
         "recall_nocp": all_no["recall"],
         "false_alarm_nocp": all_no["false_alarm"],
         "recall_offline": all_off["recall"],
         "accuracy_offline": all_off["accuracy"],
         "false_alarm_offline": all_off["false_alarm"],
-        "auroc": auroc(test_scores, test_labels),
-        "aupr": aupr(test_scores, test_labels),
+        "auroc": auroc(s_on, y_on),
+        "aupr": aupr(s_on, y_on),
     }
+    for key in (
+        "recall_nocp",
+        "accuracy_nocp",
+        "recall_offline",
+        "accuracy_offline",
+        "recall_online",
+        "accuracy_online",
+    ):
+        vals = [r[key] for r in out.rows if np.isfinite(r[key])]
+        summary[f"mean_{key}"] = float(np.mean(vals)) if vals else float("nan")
+    if all_rows is not None and len(all_rows) > len(on_rows):  # frames off the runway too: apart
+        s_all, y_all = test_scores[all_rows], test_labels[all_rows]
+        every = rates(s_all >= offline.threshold, y_all)
+        summary.update(
+            all_frames_images=len(y_all),
+            all_frames_failures=int(y_all.sum()),
+            all_frames_recall_offline=every["recall"],
+            all_frames_false_alarm_offline=every["false_alarm"],
+            all_frames_auroc=auroc(s_all, y_all),
+        )
     n_cal = len(calib_failure_scores) // 2
     try:
         rec = recall_over_splits(calib_failure_scores, alpha, n_cal, repeats=repeats, seed=seed)

@@ -1,5 +1,5 @@
 """Fit a failure detector to failure-detector data: train on the ``train`` split, calibrate on the
-``calib`` failures, and score a whole split batch by batch."""
+``calib`` split's on-runway failures, and score a whole split batch by batch."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def calibrate_fd(
     det = FailureDetector.load(detector)
     d = FDData(data)
     ca = d.split("calib")
-    rows = np.flatnonzero(ca.labels == 1)
+    rows = ca.failures()  # on the runway: the failures a rollout can show
     th = calibrate(score_rows(det.score, ca.dataset, rows), alpha)
     det = det.calibrated(th)
     det.card["calibration_data"] = {"path": str(Path(data).resolve()), "digest": d.digest, "split": "calib"}
@@ -44,7 +44,7 @@ def calibrate_fd(
 
 @dataclass
 class Scores:
-    """Detector scores of the calibration failures and of every test row."""
+    """Detector scores of the on-runway calibration failures and of every test row."""
 
     calib_failures: np.ndarray
     test: np.ndarray
@@ -53,6 +53,6 @@ class Scores:
 def score_data(det: FailureDetector, d: FDData) -> Scores:
     ca, te = d.split("calib"), d.split("test")
     return Scores(  # batch by batch: the images never all sit in memory
-        score_rows(det.score, ca.dataset, np.flatnonzero(ca.labels == 1)),
+        score_rows(det.score, ca.dataset, ca.failures()),
         score_rows(det.score, te.dataset, np.arange(len(te.dataset))),
     )

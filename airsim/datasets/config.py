@@ -16,7 +16,7 @@ import warnings
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -46,6 +46,9 @@ class StatesSpec(BaseModel):
     file_sha256: str | None = Field(None, description="content hash of `file`, filled in by `resolve`")
     py_range_m: tuple[float, float] = Field((100.0, 250.0), description="down-track range of the domain")
     theta_range_deg: tuple[float, float] = Field((-30.0, 30.0), description="heading range of the domain")
+    px_extent: Literal["domain", "runway"] = Field(
+        "domain", description="cross-track range: the domain |px| <= X, or the runway |px| < B (on it)"
+    )
 
     @field_validator("grid")
     @classmethod
@@ -75,6 +78,10 @@ class DatasetConfig(BaseModel):
     conditions: tuple[str, ...] = Field(("morning-clear",), min_length=1, description="condition names")
     states: StatesSpec = StatesSpec()
     resolution: tuple[int, int] = Field((360, 200), description="image (width, height)")
+    store_size: tuple[int, int] | None = Field(
+        None,
+        description="(width, height) the images are area-resized to before they are stored (None: as rendered)",
+    )
     seed: int = Field(0, ge=0, description="seed of the state sampling and of the sensor's noise")
     imaging: Imaging = Field(Imaging(), description="the camera's exposure, tone curve and noise")
     lights: AircraftLights = Field(AircraftLights(), description="the aircraft's lamps")
@@ -101,6 +108,21 @@ class DatasetConfig(BaseModel):
     def _resolution(cls, v: tuple[int, int]) -> tuple[int, int]:
         CameraConfig(resolution=v)
         return v
+
+    @field_validator("store_size")
+    @classmethod
+    def _store_size(cls, v: tuple[int, int] | None, info: Any) -> tuple[int, int] | None:
+        res = info.data.get("resolution")
+        if v is not None and res is not None and not (1 <= v[0] <= res[0] and 1 <= v[1] <= res[1]):
+            raise InputError(
+                f"`store_size` must be at least 1x1 and at most the resolution {res[0]}x{res[1]}; got {v[0]}x{v[1]}."
+            )
+        return v
+
+    @property
+    def stored_size(self) -> tuple[int, int]:
+        """(width, height) of the stored images."""
+        return self.store_size or self.resolution
 
     def camera(self) -> CameraConfig:
         """The wing camera these images are taken with."""
@@ -190,7 +212,8 @@ class Plan:
         st, out = self.config.states, []
         seeds = np.random.SeedSequence(self.config.seed).spawn(len(self.specs))
         for spec, ss in zip(self.specs, seeds, strict=True):
-            X = spec.domain_half_width_m
+            # "runway": just inside the edges (also after the float32 cast): no start is already a failure
+            X = spec.domain_half_width_m if st.px_extent == "domain" else spec.half_width_m * (1 - 1e-6)
             lo = np.array([-X, st.py_range_m[0], st.theta_range_deg[0]])
             hi = np.array([X, st.py_range_m[1], st.theta_range_deg[1]])
             if st.mode == "uniform":
@@ -254,8 +277,19 @@ class Plan:
         return {
             "sensor_version": SENSOR_VERSION,
             "schema_version": SCHEMA_VERSION,
-            "config": self.config.model_dump(mode="json"),
+            "config": _config_identity(self.config),
             "runway_digests": {s.name: s.digest() for s in self.specs},
             "painter_version": PAINTER_VERSION,
             "condition_parameters": list(PARAMETERS),
         }
+
+
+def _config_identity(config: DatasetConfig) -> dict[str, Any]:
+    """The config as hashed; fields at the value they had before they existed are left out, so older
+    datasets keep their digest (and resume)."""
+    dump = config.model_dump(mode="json")
+    if dump.get("store_size") is None:
+        dump.pop("store_size", None)
+    if dump["states"].get("px_extent") == "domain":
+        dump["states"].pop("px_extent")
+    return dump

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import zarr
 from zarr.codecs import ZstdCodec
@@ -68,7 +69,7 @@ def _differences(old: dict[str, Any], new: dict[str, Any]) -> str:
 
 def _create(root: Path, plan: Plan) -> None:
     cfg = plan.config
-    w, h = cfg.resolution
+    w, h = cfg.stored_size
     n, size = plan.n_rows, cfg.unit_size
     group = zarr.open_group(str(root), mode="a")  # never mode "w": it empties the whole folder
     # zstd level 1: 3x faster to write than zarr's default level for ~15% more bytes
@@ -208,14 +209,17 @@ def _render_rows(plan: Plan, index: int) -> tuple[np.ndarray, np.ndarray]:
     unit = plan.units[index]
     cfg = plan.config
     rw, cond, st = plan.rows(unit.start, unit.stop)
-    w, h = cfg.resolution
+    w, h = cfg.stored_size
     out = np.empty((unit.stop - unit.start, h, w, 3), np.uint8)
     states = np.stack(plan.states)[rw, st]  # (rows, 3)
     for r in np.unique(rw):
         sensor = _sensor(plan.specs[r], cfg)
         for c in np.unique(cond[rw == r]):
             sel = np.nonzero((rw == r) & (cond == c))[0]
-            out[sel] = sensor.render_batch(states[sel], cfg.conditions[c])
+            frames = sensor.render_batch(states[sel], cfg.conditions[c])
+            if cfg.store_size is not None:  # area resize, as a detector's input stage does
+                frames = np.stack([cv2.resize(f, (w, h), interpolation=cv2.INTER_AREA) for f in frames])
+            out[sel] = frames
     return out, states
 
 

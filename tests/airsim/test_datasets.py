@@ -84,6 +84,28 @@ def test_reader_returns_what_the_sensor_renders(reference: Path) -> None:
     assert np.array_equal(batch.images[1], batch.images[3]) and np.array_equal(batch.index, rows)
 
 
+def test_a_store_size_keeps_the_area_resized_render_and_new_fields_keep_old_digests(
+    reference: Path, tmp_path: Path
+) -> None:
+    import cv2
+
+    small = TINY.model_copy(update={"store_size": (24, 14), "states": StatesSpec(n=4, px_extent="runway")})
+    out = tmp_path / "small"
+    render_dataset(small, out, workers=0, progress=False)
+    d = Dataset(out)
+    assert d.images.shape[1:] == (14, 24, 3) and check(out) == []
+    with airsim.Sensor("KSFO", camera=small.camera(), seed=small.seed) as s:
+        full = s.render(d.state[-1], d.conditions[d.condition_index[-1]])
+    assert np.array_equal(d[[len(d) - 1]].images[0], cv2.resize(full, (24, 14), interpolation=cv2.INTER_AREA))
+    B = max(airsim.runway(r).half_width_m for r in TINY.runways)
+    assert np.abs(d.state[:, 0]).max() < B  # on the runway: no start is already a failure
+    # unset fields hash as before they existed: old folders still resume
+    ident = Dataset(reference).manifest["identity"]["config"]
+    assert "store_size" not in ident and "px_extent" not in ident["states"]
+    with pytest.raises(ValueError, match="at most the resolution 48x27; got 96x10"):
+        DatasetConfig.model_validate({**TINY.model_dump(), "store_size": (96, 10)})
+
+
 def test_batches_cover_every_row_once_and_apply_the_transform(reference: Path) -> None:
     d = Dataset(reference)
     for shuffle in (False, True):

@@ -1,4 +1,4 @@
-"""Shared fixtures: a small tube of the true-state P-controller on KMWH and a failure-detector dataset labelled by it."""
+"""Shared fixtures: a small tube of a sluggish state P-controller on KMWH and a failure-detector dataset labelled by it."""
 
 from __future__ import annotations
 
@@ -8,20 +8,32 @@ from pathlib import Path
 import pytest
 import torch
 
-from airsim.taxinet import TrueStateController
+import numpy as np
+
+from airsim.taxinet.controller import StateController
 from reachability import TrainConfig, sample_state_policy, train
 from safety.fd_data import FDData, FDDataConfig, SplitSpec, build_fd_data
 
 CONDITIONS = ("morning-clear", "night-overcast")
 TINY_TUBE = TrainConfig(hidden=32, layers=2, iterations=300, points=2048, lr=2e-3, seed=0)
-# 180x100 renders: 600 training, 300 calibration and 300 test images (~5 s on this machine)
+# 180x100 renders: 600 training, 300 calibration and 300 test images (~5 s on this machine); states over
+# the whole domain (the true-state controller fails from few on-runway starts): both classes in number
 SMALL_DATA = FDDataConfig(
     train=SplitSpec(runways=("KMWH",), conditions=CONDITIONS, n=300),
     calib=SplitSpec(runways=("KMWH",), conditions=CONDITIONS, n=150),
     test=SplitSpec(runways=("KMWH",), conditions=CONDITIONS, n=150),
     resolution=(180, 100),
+    states="domain",
     seed=0,
 )
+
+
+class SluggishController(StateController):
+    """The P-controller on 0.4x the true (px, theta): it fails from ~13% of on-runway starts (the true
+    one from ~4%), so small splits hold enough on-runway failures to calibrate on."""
+
+    def estimate(self, states: np.ndarray, images: np.ndarray | None = None) -> np.ndarray:
+        return 0.4 * super().estimate(states)
 
 
 @pytest.fixture(autouse=True, scope="session")
@@ -35,11 +47,11 @@ def _one_thread() -> Iterator[None]:
 
 @pytest.fixture(scope="session")
 def tube_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A tube of the true-state P-controller (the failure set and the states that drift into it)."""
+    """A tube of the sluggish P-controller (the failure set and the states that drift into it)."""
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        samples = sample_state_policy(TrueStateController(), "KMWH", list(CONDITIONS), grid=(31, 3, 31))
+        samples = sample_state_policy(SluggishController(), "KMWH", list(CONDITIONS), grid=(31, 3, 31))
         out = tmp_path_factory.mktemp("tube")
         train(samples, TINY_TUBE, out=out, progress=False)
     finally:

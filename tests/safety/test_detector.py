@@ -11,8 +11,8 @@ from reachability import Tube
 from safety.conformal import TooFewFailures, calibrate
 from safety.detector import FailureDetector, FDTrainConfig, fd_inputs, train_detector
 from safety.fd_data import FDData, FDDataConfig, SplitSpec, build_fd_data, dataset_inputs
-from safety.fd_eval import table_one
-from safety.metrics import auroc
+from safety.fd_eval import online_threshold, table_one
+from safety.metrics import auroc, rates
 from tests.safety.conftest import SMALL_DATA
 
 
@@ -61,19 +61,40 @@ def test_calibrated_detector_round_trips_with_its_threshold(
     assert det.flag(ca.dataset[rows].images).sum() >= th.k
 
 
-def test_table_one_reports_every_group_and_the_offline_threshold(
-    fd_data: FDData, detector: FailureDetector
-) -> None:
-    te, ca = fd_data.split("test"), fd_data.split("calib")
-    st = detector.score_inputs(dataset_inputs(te.dataset))
-    sc = detector.score_inputs(dataset_inputs(ca.dataset, np.flatnonzero(ca.labels == 1)))
-    t1 = table_one(st, te.labels, te.groups(), sc, 0.1, repeats=100)
-    assert [r["condition"] for r in t1.rows] == list(SMALL_DATA.test.conditions)
-    assert t1.offline.n == len(sc) and t1.summary["threshold"] == pytest.approx(1 - t1.offline.qhat)
-    for r in t1.rows:
-        assert 0 <= r["recall_offline"] <= 1 and r["images"] == SMALL_DATA.test.n
+def test_table_one_scores_every_column_on_the_same_rows_and_recalibrates_on_both_sets() -> None:
+    rng = np.random.default_rng(0)
+    labels = (rng.random(900) < 0.2).astype(np.int8)
+    scores = np.clip(0.35 * labels + rng.beta(2, 5, 900), 0, 1)  # failures score higher, with overlap
+    groups = [("KMWH", "evening-clear", np.arange(0, 400)), ("KMWH", "evening-overcast", np.arange(400, 800))]
+    calib = np.clip(0.35 + rng.beta(2, 5, 120), 0, 1)  # in-distribution failures
+    t1 = table_one(scores, labels, groups, calib, 0.1, all_rows=np.arange(900), repeats=100)
+    assert [r["condition"] for r in t1.rows] == ["evening-clear", "evening-overcast"]
+    assert t1.offline.n == 120 and t1.summary["threshold"] == pytest.approx(1 - t1.offline.qhat)
+    assert t1.summary["test_images"] == 800 and t1.summary["all_frames_images"] == 900  # the rest apart
+    for gi, (r, (_, _, rows)) in enumerate(zip(t1.rows, groups, strict=True)):
+        th, keep = online_threshold(scores[rows], labels[rows], calib, 0.1, seed=gi)
+        s, y = scores[rows][keep], labels[rows][keep]
+        assert r["images"] == len(y) == len(rows) - r["privileged"] and r["privileged"] > 0
+        assert (labels[rows][~keep] == 1).all()  # only failures are privileged
+        assert r["online_n"] == 120 + r["privileged"]  # the in-distribution set plus privileged samples
+        assert r["recall_nocp"] == rates(s >= 0.5, y)["recall"]
+        assert r["accuracy_offline"] == rates(s >= t1.offline.threshold, y)["accuracy"]
+        assert th is not None and r["accuracy_online"] == rates(s >= th.threshold, y)["accuracy"]
+    assert t1.summary["mean_recall_offline"] == pytest.approx(np.mean([r["recall_offline"] for r in t1.rows]))
     with pytest.raises(TooFewFailures, match="calibration failures"):
-        table_one(st, te.labels, te.groups(), sc[:5], 0.1)
+        table_one(scores, labels, groups, calib[:5], 0.1)
+
+
+def test_on_runway_rows_and_failures_follow_the_runway_edge(fd_data: FDData) -> None:
+    te = fd_data.split("test")
+    B = 10.0  # KMWH
+    on = te.on_runway
+    assert np.array_equal(on, np.abs(te.dataset.state[:, 0]) < B) and 0 < on.mean() < 1
+    assert all(on[rows].all() for _, _, rows in te.groups())
+    assert sum(len(rows) for _, _, rows in te.groups(on_runway=False)) == len(te.labels)
+    assert np.array_equal(te.failures(), np.flatnonzero((te.labels == 1) & on))
+    counts = fd_data.manifest["counts"]["test"]
+    assert counts["on_runway_rows"] == on.sum() and counts["on_runway_failures"] == len(te.failures())
 
 
 def test_a_split_needing_a_condition_the_tube_lacks_is_one_clear_error(

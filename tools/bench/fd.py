@@ -1,19 +1,27 @@
-"""Failure-detector benchmark: Table I at the default size, training time, and inference latency.
+"""Failure-detector benchmark at the paper's sizes: Table I beside the paper's, training time, latency.
 
-Builds what the paper's split needs with the default controller: policy samples and an NRT
-per runway over its six conditions (21 x 5 x 21 grid, 3 x 128 NRT, 1,000 steps), the
-default FD data (train KMWH, KATL, PAEI by morning and night; test all five runways at
-evening; in-distribution calibration failures), the detector, its conformal threshold,
-Table I, and the baselines at equal recall. Also the detector's latency per image on one
-core and its share of a control step (render + VBC + detector).
+The steps, each resumed from ``runs/bench/fd/`` when the run is stopped and started again:
+
+1. tubes: policy samples of the default controller on the default 31 x 21 x 31 grid and the
+   default NRT (3 x 256, 2,000 steps, rollout supervision), per runway over its six conditions;
+   the grid renders (~19 GB per runway) are dropped once sampled;
+2. data: ``fd dataset --paper``: 240K train / 40K calibration / 120K test images, states on the
+   runway (|px| < B), rendered at 360 x 200 and stored at 180 x 100;
+3. the detector, its conformal threshold at alpha = 0.005, Table I beside the paper's, and the
+   baselines at equal recall on the same on-runway frames;
+4. latency: render, VBC and detector per frame on one core, and the pipeline's rate beside the VBC's.
 
 Needs ``runs/controller/controller/model`` (``workbench study studies/controller.toml``) or
-``WORKBENCH_CONTROLLER=PATH``. Everything is kept in ``runs/bench/fd/`` and resumed.
+``WORKBENCH_CONTROLLER=PATH``. ``--quick``: a smoke run (small grid, 300 NRT steps, 1/100 of the data).
 """
 
 from __future__ import annotations
 
+import json
+import shutil
 import time
+from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,8 +29,6 @@ import numpy as np
 from airsim.environment import PRESETS
 
 CONDITIONS = tuple(PRESETS)  # all six: morning, evening, night x clear, overcast
-# the paper's figures quoted in the issue (its Table I itself is not reproduced here: no copy of its values)
-PAPER_NOTE = "paper: 240K/40K/120K images; recall guaranteed >= 1 - alpha in distribution; see README"
 
 
 def _latency(det: Any, ctrl: Any) -> dict[str, float]:
@@ -53,116 +59,138 @@ def _latency(det: Any, ctrl: Any) -> dict[str, float]:
             out[name] = 1e3 * (time.perf_counter() - t0) / 200
     finally:
         sensor.close()
-    out["detector_share_of_step"] = out["detector_ms"] / (
-        out["render_ms"] + out["vbc_ms"] + out["detector_ms"]
-    )
+    step = out["render_ms"] + out["vbc_ms"]
+    out["detector_share_of_step"] = out["detector_ms"] / (step + out["detector_ms"])
+    out["rate_ratio"] = step / (step + out["detector_ms"])  # the pipeline's control rate / the VBC's
     return out
 
 
-def run(quick: bool = False) -> dict[str, Any]:
-    """The benchmark (``quick``: a smoke-size run) as one protocol read top-down, each step used once
-    (long on purpose: the module docstring lists the steps); returns the JSON it writes."""
+def _tubes(model: Path, root: Path, quick: bool, timings: dict[str, float]) -> list[Path]:
+    """The default NRT of every runway (sampled and trained unless already there); returns their folders."""
     import torch
 
-    from airsim.taxinet import load
-    from reachability import TrainConfig, train
+    from reachability import PolicySamples, TrainConfig, train
     from reachability.vision_samples import sample_policy
+    from safety.fd_data import ALL_RUNWAYS
+
+    grid = (11, 3, 11) if quick else (31, 21, 31)
+    cfg = TrainConfig(iterations=300) if quick else TrainConfig()
+    out = []
+    for r in ALL_RUNWAYS:
+        pol, tube = root / "policy" / r, root / "tubes" / r
+        out.append(tube)
+        card = tube / "card.json"
+        if card.is_file() and json.loads(card.read_text())["training"]["config"] == asdict(cfg):
+            continue
+        if not (pol / "samples" / "samples.npz").is_file():
+            t0 = time.perf_counter()
+            sample_policy(str(model), r, list(CONDITIONS), pol, grid=grid, workers=2)
+            shutil.rmtree(pol / "images")  # the samples keep what the NRT needs
+            timings[f"policy_sampling_s[{r}]"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        threads = torch.get_num_threads()
+        torch.set_num_threads(2)
+        try:
+            train(
+                PolicySamples.load(pol / "samples"),
+                cfg,
+                out=tube,
+                resume=True,
+                stale="restart",
+                progress=False,
+            )
+        finally:
+            torch.set_num_threads(threads)
+        timings[f"nrt_training_s[{r}]"] = time.perf_counter() - t0
+    return out
+
+
+def _data_config(quick: bool) -> Any:
+    from safety.fd_data import PAPER_SIZES, SplitSpec
+
+    if not quick:
+        return PAPER_SIZES
+    small = {k: getattr(PAPER_SIZES, k) for k in ("train", "calib", "test")}
+    return PAPER_SIZES.model_copy(
+        update={
+            k: SplitSpec(runways=v.runways, conditions=v.conditions, n=v.n // 100) for k, v in small.items()
+        }
+    )
+
+
+def _disk_gb(path: Path) -> float:
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file()) / 1e9
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    """The benchmark (``quick``: a smoke-size run); returns the JSON it writes."""
+    from airsim.taxinet import load
     from safety.baselines import fit_baselines
+    from safety.conformal import DEFAULT_ALPHA
     from safety.detector import FailureDetector, FDTrainConfig
-    from safety.fd_data import ALL_RUNWAYS, FDDataConfig, SplitSpec, build_fd_data
+    from safety.fd_data import build_fd_data
     from safety.fd_fit import calibrate_fd, train_fd
     from tools.bench.common import RESULTS, report, trained_controller
     from tools.stages.detector import evaluate_fd
 
     model = trained_controller()
-    root = RESULTS / "fd"
-    grid = (11, 3, 11) if quick else (21, 5, 21)
-    iters = 300 if quick else 1000
-    timings: dict[str, float] = {}
-    tubes = []
-    t0 = time.perf_counter()
-    for r in ALL_RUNWAYS:
-        sample_policy(
-            str(model), r, list(CONDITIONS), root / "policy" / r, grid=grid, workers=2, overwrite=True
-        )
-    timings["policy_sampling_s"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        from reachability import PolicySamples
+    root = RESULTS / ("fd-quick" if quick else "fd")
+    timings_file = root / "timings.json"
+    root.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = json.loads(timings_file.read_text()) if timings_file.is_file() else {}
 
-        for r in ALL_RUNWAYS:
-            s = PolicySamples.load(root / "policy" / r / "samples")
-            train(
-                s,
-                TrainConfig(hidden=128, lr=1e-3, iterations=iters),  # the fast NRT: tubes for labels
-                out=root / "tubes" / r,
-                resume=True,
-                stale="restart",
-                progress=False,
-            )
-            tubes.append(root / "tubes" / r)
-    finally:
-        torch.set_num_threads(threads)
-    timings["nrt_training_s"] = time.perf_counter() - t0
-    cfg = FDDataConfig()
-    if quick:
-        cfg = FDDataConfig(
-            train=SplitSpec(runways=cfg.train.runways, conditions=cfg.train.conditions, n=150),
-            calib=SplitSpec(runways=cfg.calib.runways, conditions=cfg.calib.conditions, n=60),
-            test=SplitSpec(runways=cfg.test.runways, conditions=cfg.test.conditions, n=60),
-        )
+    def keep(name: str, t0: float) -> None:
+        timings[name] = time.perf_counter() - t0
+        timings_file.write_text(json.dumps(timings, indent=1))
+
+    tubes = _tubes(model, root, quick, timings)
+    timings_file.write_text(json.dumps(timings, indent=1))
     t0 = time.perf_counter()
-    data = build_fd_data(tubes, root / "data", cfg, workers=2, overwrite=True)
-    timings["fd_data_s"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    path, _ = train_fd(data.path, root / "detector", FDTrainConfig())
-    timings["fd_training_s"] = time.perf_counter() - t0
-    _, th = calibrate_fd(path, data.path, 0.05)
+    data = build_fd_data(tubes, root / "data", _data_config(quick), workers=2)
+    if "fd_data_s" not in timings or not (root / "data" / ".timed").exists():
+        keep("fd_data_s", t0)
+        (root / "data" / ".timed").touch()
+    det_path = root / "detector" / "detector.pt"
+    if not det_path.is_file():
+        t0 = time.perf_counter()
+        train_fd(data.path, det_path, FDTrainConfig())
+        keep("fd_training_s", t0)
+    _, th = calibrate_fd(det_path, data.path, DEFAULT_ALPHA)
     t0 = time.perf_counter()
     base = fit_baselines(model, root / "baselines", ensemble_epochs=5 if quick else None)
-    timings["baselines_fit_s"] = time.perf_counter() - t0
+    keep("baselines_fit_s", t0)
     res = evaluate_fd(
-        path,
+        det_path,
         data.path,
         root / "eval",
-        0.05,
+        DEFAULT_ALPHA,
         controller=model,
         baselines=base,
         label_map=("KATL", "evening-clear"),
     )
-    lat = _latency(FailureDetector.load(path), load(model))
+    lat = _latency(FailureDetector.load(det_path), load(model))
     table = next(t for t in res.tables if t[0].startswith("Table I"))
-    rows = [list(r) for r in table[2]]
-    report(
-        "fd",
-        list(table[1]),
-        rows,
-        extra={
-            "timings_s": timings,
-            "latency": lat,
-            "threshold": th.to_json(),
-            "metrics": res.metrics,
-            "comparison": next((t for t in res.tables if t[0].startswith("detectors at equal recall")), None),
-            "sizes": {k: v for k, v in data.manifest["counts"].items()},
-            "paper": PAPER_NOTE,
-            "quick": quick,
-        },
-    )
-    summary = [
-        ["policy sampling (5 runways x 6 conditions)", round(timings["policy_sampling_s"], 1)],
-        ["NRT training (5 tubes)", round(timings["nrt_training_s"], 1)],
-        ["FD data rendering", round(timings["fd_data_s"], 1)],
-        ["FD training", round(timings["fd_training_s"], 1)],
-        ["baselines (ensemble + SCOD)", round(timings["baselines_fit_s"], 1)],
-        ["detector latency [ms / image, 1 core]", round(lat["detector_ms"], 3)],
-        ["VBC latency [ms / image]", round(lat["vbc_ms"], 3)],
-        ["render [ms / image]", round(lat["render_ms"], 3)],
-        ["detector share of a control step", round(lat["detector_share_of_step"], 3)],
-        ["AUROC (test)", res.metrics["auroc"]],
-        ["recall offline CP (test)", res.metrics["recall_offline_cp"]],
-        ["false alarm offline CP (test)", res.metrics["false_alarm_offline_cp"]],
+    extra = {
+        "timings_s": timings,
+        "latency": lat,
+        "threshold": th.to_json(),
+        "metrics": res.metrics,
+        "tables": res.tables,
+        "sizes": data.manifest["counts"],
+        "disk_gb": round(_disk_gb(root / "data"), 2),
+        "quick": quick,
+    }
+    report("fd-quick" if quick else "fd", list(table[1]), [list(r) for r in table[2]], extra=extra)
+    summary = [[k, round(v, 1)] for k, v in timings.items()]
+    summary += [
+        ["FD data on disk [GB]", extra["disk_gb"]],
+        ["detector latency [ms / frame, 1 core]", round(lat["detector_ms"], 3)],
+        ["VBC latency [ms / frame]", round(lat["vbc_ms"], 3)],
+        ["render [ms / frame]", round(lat["render_ms"], 3)],
+        ["pipeline rate / VBC rate", round(lat["rate_ratio"], 3)],
+        ["AUROC (test, on runway)", res.metrics["auroc"]],
+        ["recall offline CP (test, on runway)", res.metrics["recall_offline_cp"]],
+        ["false alarm offline CP (test, on runway)", res.metrics["false_alarm_offline_cp"]],
     ]
-    report("fd_summary", ["measure", "value"], summary)
-    return {"timings": timings, "latency": lat, "metrics": res.metrics}
+    report("fd_summary-quick" if quick else "fd_summary", ["measure", "value"], summary)
+    return extra

@@ -35,6 +35,12 @@ def _split(text: str | None, default: object) -> object:
     return SplitSpec(runways=tuple(parts[0].split(",")), conditions=tuple(parse_list(parts[1])), n=n)
 
 
+def _states(text: str) -> str:
+    if text not in ("runway", "domain"):
+        raise UserError(f"`--states` must be runway or domain; got {text!r}.")
+    return text
+
+
 @fd_app.command("dataset")
 def fd_dataset(
     tubes: list[Path] = typer.Option(..., "--tubes", help="tube folders, one per runway (repeat the option)"),
@@ -50,6 +56,14 @@ def fd_dataset(
     ),
     paper: bool = typer.Option(False, "--paper", help="the paper's sizes (240K / 40K / 120K images)"),
     resolution: str = typer.Option("360x200", "--resolution"),
+    states: str = typer.Option(
+        "runway",
+        "--states",
+        help="runway: |px| < B (default, the frames a rollout shows) | domain: |px| <= X",
+    ),
+    store_size: str = typer.Option(
+        None, "--store-size", help="WxH the frames are stored at (default: as rendered; 180x100 with --paper)"
+    ),
     seed: int = typer.Option(0, "--seed"),
     workers: int = typer.Option(2, "--workers"),
     executor: str = typer.Option("local", "--executor", help="local | ray"),
@@ -68,14 +82,23 @@ def fd_dataset(
         calib=_split(calib, base.calib),  # type: ignore[arg-type]
         test=_split(test, base.test),  # type: ignore[arg-type]
         resolution=parse_resolution(resolution),
+        states=_states(states),
+        store_size=parse_resolution(store_size) if store_size else base.store_size,
         seed=seed,
     )
     d = build_fd_data(
         tubes, out, cfg, workers=workers, executor=executor, address=address, overwrite=overwrite
     )
-    t = Table("split", "images", "failures", "share")
+    t = Table("split", "images", "failures", "share", "on-runway images", "on-runway failures")
     for name, c in d.manifest["counts"].items():
-        t.add_row(name, str(c["rows"]), str(c["failures"]), f"{c['failures'] / max(c['rows'], 1):.2f}")
+        t.add_row(
+            name,
+            str(c["rows"]),
+            str(c["failures"]),
+            f"{c['failures'] / max(c['rows'], 1):.2f}",
+            str(c["on_runway_rows"]),
+            str(c["on_runway_failures"]),
+        )
     console.print(t)
     console.print(f"failure-detector data: {out}")
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -35,7 +35,13 @@ class DetectorStageConfig(BaseModel):
     extra_tubes: tuple[str, ...] = Field(
         (), description="tube folders of other runways (the tube stage gives one runway's)"
     )
+    states: Literal["runway", "domain"] = Field(
+        "runway", description="FD states on the runway |px| < B, or over the domain (off-runway frames apart)"
+    )
     alpha: float = Field(DEFAULT_ALPHA, gt=0, lt=1)
+    online_share: float = Field(
+        0.5, gt=0, lt=1, description="share of a test group's failures given to online re-calibration"
+    )
     epochs: int = Field(8, ge=1)
     seed: int = 0
     ensemble: bool = Field(True, description="fit the 5-controller ensemble baseline")
@@ -56,7 +62,7 @@ def run_detector(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
     from safety.fd_fit import calibrate_fd, train_fd
 
     tubes = [str(ctx.artifact("tube", "tube")), *cfg.extra_tubes]
-    data_cfg = FDDataConfig(train=cfg.train, calib=cfg.calib, test=cfg.test, seed=cfg.seed)
+    data_cfg = FDDataConfig(train=cfg.train, calib=cfg.calib, test=cfg.test, states=cfg.states, seed=cfg.seed)
     data = build_fd_data(tubes, ctx.stage_dir / "data", data_cfg, workers=cfg.workers, overwrite=True)
     path, det = train_fd(
         data.path, ctx.stage_dir / "detector", FDTrainConfig(epochs=cfg.epochs, seed=cfg.seed)
@@ -80,6 +86,7 @@ def run_detector(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
         controller=controller,
         baselines=baselines,
         label_map=cfg.label_map,
+        online_share=cfg.online_share,
         seed=cfg.seed,
     )
     res.figures = [(t, str(Path(f).relative_to(ctx.run_dir))) for t, f in res.figures]
@@ -115,6 +122,7 @@ def evaluate_fd(
     baselines: dict[str, Any] | None = None,
     label_map: tuple[str, str] | None = None,
     label_map_cells: int = 25,
+    online_share: float = 0.5,
     seed: int = 0,
 ) -> StageResult:
     """Table I, figures and (with ``controller``) the baselines of a detector on an FD dataset, into ``out``."""
@@ -126,7 +134,17 @@ def evaluate_fd(
     t0 = time.perf_counter()
     sc = score_data(det, d)
     score_s = time.perf_counter() - t0
-    t1 = table_one(sc.test, te.labels, te.groups(), sc.calib_failures, alpha, seed=seed)
+    every = np.arange(len(te.labels))
+    t1 = table_one(
+        sc.test,
+        te.labels,
+        te.groups(),
+        sc.calib_failures,
+        alpha,
+        all_rows=every,
+        online_share=online_share,
+        seed=seed,
+    )
     res = StageResult()
     _summary_metrics(res, t1.summary, alpha, score_s, sc)
     _table_one_tables(res, t1, alpha)
@@ -153,7 +171,25 @@ def _summary_metrics(res: StageResult, s: dict[str, Any], alpha: float, score_s:
         aupr=round(s["aupr"], 4),
         score_ms_per_image=round(1e3 * score_s / max(len(sc.test) + len(sc.calib_failures), 1), 3),
     )
-    for k in ("split_recall_mean", "split_recall_q05", "split_recall_q95", "beta_q05", "beta_q95"):
+    for k in (
+        "recall_nocp",
+        "accuracy_nocp",
+        "recall_offline",
+        "accuracy_offline",
+        "recall_online",
+        "accuracy_online",
+    ):
+        res.metrics[f"mean_{k}"] = round(s[f"mean_{k}"], 4)
+    for k in (
+        "split_recall_mean",
+        "split_recall_q05",
+        "split_recall_q95",
+        "beta_q05",
+        "beta_q95",
+        "all_frames_recall_offline",
+        "all_frames_false_alarm_offline",
+        "all_frames_auroc",
+    ):
         if k in s:
             res.metrics[k] = round(s[k], 4)
 
@@ -163,13 +199,15 @@ def _table_one_tables(res: StageResult, t1: TableOne, alpha: float) -> None:
     s = t1.summary
     res.tables.append(
         (
-            f"Table I: recall and accuracy at the held-out time of day (alpha = {alpha:g}; offline qhat = "
-            f"{s['qhat']:.4f} from n = {s['calibration_n']} calibration failures, k = {s['calibration_k']}; "
-            "online: half of each group's failures recalibrate, the rest are scored)",
+            f"Table I: recall and accuracy at the held-out time of day, on-runway frames (alpha = {alpha:g}; "
+            f"offline qhat = {s['qhat']:.4f} from n = {s['calibration_n']} in-distribution failures, "
+            f"k = {s['calibration_k']}; online: those plus half of each group's failures; every column "
+            "scores the rest of the group)",
             list(t1.COLUMNS),
-            t1.table(),
+            [*t1.table(), _mean_row(s)],
         )
     )
+    res.tables.append(_beside_paper(t1))
     if "split_recall_mean" in s:
         res.tables.append(
             (
@@ -196,6 +234,56 @@ def _table_one_tables(res: StageResult, t1: TableOne, alpha: float) -> None:
         )
 
 
+def _mean_row(s: dict[str, Any]) -> list[Any]:
+    keys = (
+        "recall_nocp",
+        "accuracy_nocp",
+        "recall_offline",
+        "accuracy_offline",
+        "recall_online",
+        "accuracy_online",
+    )
+    return ["mean", "", s["test_images"], s["test_failures"], *[round(s[f"mean_{k}"], 4) for k in keys], ""]
+
+
+def _beside_paper(t1: TableOne) -> tuple[str, list[str], list[list[Any]]]:
+    """Table I row by row, ours / the paper's, in percent (the paper's rows are evening only)."""
+    from safety.paper import TABLE_I_MEAN, paper_row
+
+    keys = (
+        "recall_nocp",
+        "accuracy_nocp",
+        "recall_offline",
+        "accuracy_offline",
+        "recall_online",
+        "accuracy_online",
+    )
+
+    def cell(ours: float, paper: float | None) -> str:
+        o = "-" if not np.isfinite(ours) else f"{100 * ours:.1f}"
+        return f"{o} / {paper:.1f}" if paper is not None else o
+
+    rows = []
+    for r in t1.rows:
+        p = paper_row(r["runway"], r["condition"])
+        rows.append(
+            [r["runway"], r["condition"], *[cell(r[k], p[i] if p else None) for i, k in enumerate(keys)]]
+        )
+    s = t1.summary
+    rows.append(["mean", "", *[cell(s[f"mean_{k}"], TABLE_I_MEAN[i]) for i, k in enumerate(keys)]])
+    cols = ["runway", "condition"] + [
+        f"{m} {c} (ours / paper)"
+        for c in ("no CP", "offline CP", "online CP")
+        for m in ("recall", "accuracy")
+    ]
+    return (
+        "Table I beside the paper's (percent; the paper: EfficientNet-B0 pretrained, 224 x 224, 240K / 40K / 120K "
+        "images, alpha 0.005)",
+        cols,
+        rows,
+    )
+
+
 def _curve_figures(res: StageResult, sc: Scores, d: FDData, te: Split, alpha: float, out: Path) -> None:
     """The qhat-alpha curve and the ROC (all test images, and the runways never trained on) into ``res``."""
     from tools.figures.detector import qhat_alpha_png, roc_png
@@ -204,10 +292,13 @@ def _curve_figures(res: StageResult, sc: Scores, d: FDData, te: Split, alpha: fl
     res.figures.append(("qhat against alpha (paper Fig. 6 left)", str(fig)))
     ds = te.dataset
     unseen = sorted(set(ds.runways) - _train_runways(d))
-    curves = {"all test images": (sc.test, te.labels)}
+    on = te.on_runway
+    curves = {"on-runway test frames": (sc.test[on], te.labels[on])}
+    if not on.all():
+        curves["all test frames (off the runway too)"] = (sc.test, te.labels)
     if unseen:
-        rows = np.flatnonzero(np.isin(np.asarray(ds.runways)[ds.runway_index], unseen))
-        curves[f"unseen runways ({', '.join(unseen)})"] = (sc.test[rows], te.labels[rows])
+        rows = np.flatnonzero(np.isin(np.asarray(ds.runways)[ds.runway_index], unseen) & on)
+        curves[f"unseen runways ({', '.join(unseen)}), on runway"] = (sc.test[rows], te.labels[rows])
     fig = roc_png(curves, out / "roc.png", "ROC at the held-out time of day (paper Fig. 6 right)")
     res.figures.append(("ROC on the test split (paper Fig. 6 right)", str(fig)))
 
@@ -217,7 +308,7 @@ def _galleries(res: StageResult, sc: Scores, te: Split, threshold: float, seed: 
     from tools.figures.detector import gallery_png
 
     flagged = sc.test >= threshold
-    fails = te.labels == 1
+    fails = (te.labels == 1) & te.on_runway
     rng = np.random.default_rng(seed)
     hit = rng.permutation(np.flatnonzero(fails & flagged))[:8]
     miss = np.flatnonzero(fails & ~flagged)
@@ -257,17 +348,16 @@ def _baselines(
 
     ctrl = load(controller)
     ca, te = d.split("calib"), d.split("test")
-    cal_rows = np.flatnonzero(ca.labels == 1)
-
-    te_rows = np.arange(len(te.dataset))
+    cal_rows = ca.failures()
+    te_rows = np.flatnonzero(te.on_runway)  # the frames Table I scores
     est_cal = score_rows(ctrl.estimate, ca.dataset, cal_rows)  # (n, 2) estimates, batch by batch
     est_te = score_rows(ctrl.estimate, te.dataset, te_rows)
     named: dict[str, tuple[np.ndarray, np.ndarray]] = {
-        "NRT-trained detector (ours)": (sc.calib_failures, sc.test)
+        "NRT-trained detector (ours)": (sc.calib_failures, sc.test[te_rows])
     }
     named["prediction error (oracle: needs the true state)"] = (
         steering_error(est_cal, ca.dataset.state[cal_rows]),
-        steering_error(est_te, te.dataset.state),
+        steering_error(est_te, te.dataset.state[te_rows]),
     )
     ens = opts.get("ensemble")
     if ens is not None:
@@ -281,11 +371,12 @@ def _baselines(
             score_rows(scod.score_images, ca.dataset, cal_rows),
             score_rows(scod.score_images, te.dataset, te_rows),
         )
-    rows = calibrated_comparison(named, te.labels, alpha)
+    rows = calibrated_comparison(named, te.labels[te_rows], alpha)
     res.tables.append(
         (
             f"detectors at equal recall: each score conformally calibrated on the same {len(cal_rows)} "
-            f"calibration failures (alpha = {alpha:g}), then scored on the test split",
+            f"on-runway calibration failures (alpha = {alpha:g}), then scored on the {len(te_rows)} on-runway "
+            "test frames",
             ["detector", "threshold", "recall", "false alarm", "accuracy", "AUROC", "AUPR"],
             [
                 [
