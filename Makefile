@@ -19,6 +19,7 @@ $(VENV)/.installed: pyproject.toml setup.py $(wildcard */__init__.py)
 
 demo: venv
 	$(BIN)/workbench study studies/quickstart.toml
+	$(BIN)/workbench view runs/quickstart  # one recording of the whole study: runs/quickstart/study.rrd
 
 test: venv
 	$(BIN)/ruff check .

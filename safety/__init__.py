@@ -3,7 +3,7 @@
 ```python
 data = safety.build_fd_data(["tubes/KMWH", "tubes/KATL", ...], "runs/fd")     # images labelled by tubes
 fd = safety.FailureDetector.load("models/fd")     # .score(images) -> (N,), .flag(images) -> (N,) bool
-th = safety.calibrate(failure_scores, alpha=0.05)  # n, k, qhat; refuses when too few failures
+th = safety.calibrate(failure_scores, alpha=0.005)  # n, k, qhat; refuses when too few failures
 pipe = safety.SafetyPipeline(controller, fd, safety.GPSFallback())   # a rollout policy
 safety.retrain("models/taxinet", "runs/tube", "models/taxinet-r1")   # mined failures, same recipe
 ```

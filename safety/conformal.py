@@ -23,7 +23,9 @@ from airsim.errors import InputError
 from reachability.stats import beta_quantile, betainc
 
 log = logging.getLogger(__name__)
-DEFAULT_ALPHA = 0.005  # recall >= 99.5%, the paper's Table I (qhat 0.981 there); needs >= 199 calibration failures
+DEFAULT_ALPHA = (
+    0.005  # recall >= 99.5%, the paper's Table I (qhat 0.981 there); needs >= 199 calibration failures
+)
 
 
 class TooFewFailures(InputError):

@@ -250,6 +250,7 @@ def _run_sweep(
 def _write_report(study: Study, run_dir: Path, results: dict[str, StageResult]) -> tuple[Path, Path]:
     from airsim.provenance import code_version, write_json_atomic
     from tools.bench.common import machine
+    from tools.summary import summary_markdown
 
     m = machine()
     lines = [f"# Study `{study.name}`", ""]
@@ -259,8 +260,10 @@ def _write_report(study: Study, run_dir: Path, results: dict[str, StageResult]) 
         f"- written {datetime.now(UTC).isoformat(timespec='seconds')} by runway-workbench {code_version()}",
         f"- machine: {m['cpu']}, {m['cpus']} CPUs, Python {m['python']}",
         f"- study file: `{study.path}`",
+        f"- recording of the whole study: `workbench view {run_dir}` writes `{run_dir / 'study.rrd'}`",
         "",
     ]
+    lines += summary_markdown(results)
     all_metrics: dict[str, Any] = {}
     for sname, res in results.items():
         cfg = study.configs[sname]

@@ -5,10 +5,9 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
-
-import numpy as np
 
 from airsim.taxinet.controller import StateController
 from reachability import TrainConfig, sample_state_policy, train

@@ -45,6 +45,9 @@ def test_a_two_stage_study_runs_and_reports_every_number(tmp_path: Path) -> None
     assert res.ran == ["preview", "render"] and res.skipped == []
     report = res.report.read_text()
     assert "## preview" in report and "## render" in report and "![sample images" in report
+    # top-down: the summary (with a link to each stage's first figure) before any stage
+    assert report.index("## Summary") < report.index("## preview")
+    assert "- render: [sample images per runway and condition](render/samples.png)" in report
     metrics = json.loads(res.metrics.read_text())
     assert metrics["render"]["metrics"]["images"] == 48
     for line in report.splitlines():  # every figure the report shows exists

@@ -38,13 +38,12 @@ def view(
     out: Path = typer.Option(None, "--out", help="where to write the .rrd"),
     spawn: bool = typer.Option(False, "--spawn", help="open the rerun viewer (needs a display)"),
 ) -> None:
-    """Write a rerun recording of trajectories (and open the viewer where a display exists).
+    """Write a rerun recording (and open the viewer where a display exists).
 
-    TARGET is a trajectories folder, a tube folder (slices and the tube surface), an .rrd, or a
-    run folder: then every trajectories folder in it gets its recording.
+    TARGET is a run folder of `workbench study` (one recording of the whole study: tubes and
+    paths in state space, every trajectory set with its frames, flags and speeds), a trajectories
+    folder, a tube folder (slices and the tube surface), or an .rrd.
     """
-    import json
-
     from tools.rerun_log import view as rr_view
 
     target = Path(target)
@@ -53,16 +52,18 @@ def view(
 
         console.print(f"recording: {tube_recording(target, out=out)}")
         return
-    if target.is_dir() and not (target / "manifest.json").exists():
-        found = sorted(
-            p.parent
-            for p in target.rglob("manifest.json")
-            if json.loads(p.read_text()).get("schema", "").startswith("trajectories")
-        )
-        if not found:
-            raise UserError(f"{target} holds no trajectories (no trajectories manifest.json below it).")
-        for d in found:
-            console.print(f"recording: {rr_view(d, spawn=False)}")
+    if target.is_dir() and not (target / "manifest.json").exists():  # a run folder
+        from tools.rerun_log.study import study_recording
+
+        if not any(target.glob("*/stage.json")):
+            raise UserError(
+                f"{target} is not a study run (no */stage.json), a trajectories folder or a tube folder."
+            )
+        if out is not None and Path(out).suffix != ".rrd":
+            raise UserError(f"`--out` must end in .rrd; got {str(out)!r}.")
+        path = study_recording(target, out)
+        rr_view(path, spawn=spawn)
+        console.print(f"recording: {path}")
         return
     path = rr_view(target, out=out, spawn=spawn)
     console.print(f"recording: {path}")

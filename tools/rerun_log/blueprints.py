@@ -15,6 +15,42 @@ MAX_CAMERA_TABS = 4
 """Camera views in the trajectories layout (failed aircraft first); the others stay one click away."""
 
 
+def trajectories_view(
+    camera_aircraft: Sequence[int],
+    look_target: tuple[float, float, float] = (0.0, 175.0, 0.0),
+    eye_position: tuple[float, float, float] = (0.0, 60.0, 60.0),
+    root: str = "",
+    series: Sequence[str] = ("px", "theta", "u"),
+    name: str | None = None,
+) -> rrb.Container:
+    """3D runway view beside the cameras of ``camera_aircraft`` (tabs) and the series, under ``root``."""
+    import rerun.blueprint as rrb
+
+    at = f"/{root}/" if root else "/"
+    world = rrb.Spatial3DView(
+        origin=f"{at}{E.WORLD}",
+        name="runway (x = -px, y = py, z up)",
+        eye_controls=rrb.EyeControls3D(position=eye_position, look_target=look_target, eye_up=(0, 0, 1)),
+    )
+    right: list[rrb.Container | rrb.View] = []
+    if camera_aircraft:
+        cams = [rrb.Spatial2DView(origin=f"{at}{E.camera(n)}", name=f"camera {n}") for n in camera_aircraft]
+        right.append(cams[0] if len(cams) == 1 else rrb.Tabs(*cams))
+    titles = {
+        "px": "cross-track px [m]: true (line), estimate (x)",
+        "theta": "heading theta [deg]: true, estimate",
+        "u": "control u [rad/s]",
+        "flag": "detector flag (1: fallback engaged)",
+        "speed": "speed [m/s] (the speed fallback slows down)",
+    }
+    right += [rrb.TimeSeriesView(origin=f"{at}{E.SERIES}/{q}", name=titles[q]) for q in series]
+    right.append(rrb.TextLogView(origin=f"{at}{E.EVENTS}", name="events"))
+    shares = ([3.0] if camera_aircraft else []) + [2.0] * len(series) + [1.0]
+    return rrb.Horizontal(
+        world, rrb.Vertical(*right, row_shares=shares), column_shares=[3, 2], name=name or root or None
+    )
+
+
 def trajectories(
     camera_aircraft: Sequence[int],
     look_target: tuple[float, float, float] = (0.0, 175.0, 0.0),
@@ -23,24 +59,8 @@ def trajectories(
     """3D runway view beside the cameras of ``camera_aircraft`` (tabs) and the px, theta, u series."""
     import rerun.blueprint as rrb
 
-    world = rrb.Spatial3DView(
-        origin=f"/{E.WORLD}",
-        name="runway (x = -px, y = py, z up)",
-        eye_controls=rrb.EyeControls3D(position=eye_position, look_target=look_target, eye_up=(0, 0, 1)),
-    )
-    right: list[rrb.Container | rrb.View] = []
-    if camera_aircraft:
-        cams = [rrb.Spatial2DView(origin=f"/{E.camera(n)}", name=f"camera {n}") for n in camera_aircraft]
-        right.append(cams[0] if len(cams) == 1 else rrb.Tabs(*cams))
-    right += [
-        rrb.TimeSeriesView(origin=f"/{E.SERIES}/px", name="cross-track px [m]: true (line), estimate (x)"),
-        rrb.TimeSeriesView(origin=f"/{E.SERIES}/theta", name="heading theta [deg]: true, estimate"),
-        rrb.TimeSeriesView(origin=f"/{E.SERIES}/u", name="control u [rad/s]"),
-        rrb.TextLogView(origin=f"/{E.EVENTS}", name="events"),
-    ]
-    shares = ([3.0] if camera_aircraft else []) + [2.0, 2.0, 2.0, 1.0]
     return rrb.Blueprint(
-        rrb.Horizontal(world, rrb.Vertical(*right, row_shares=shares), column_shares=[3, 2]),
+        trajectories_view(camera_aircraft, look_target, eye_position),
         rrb.TimePanel(timeline=TIMELINE),
         collapse_panels=True,
     )

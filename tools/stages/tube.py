@@ -158,6 +158,7 @@ def _truth_table(
         k = truth.checks[c]
         metrics[f"truth_iou[{c}]"] = round(k.iou, 3)
         metrics[f"truth_false_safe_upper95[{c}]"] = round(k.false_safe_upper, 4)
+        metrics[f"truth_false_safe[{c}]"] = f"{k.false_safe}/{k.n_tube_safe}"
     return (title(truth), HEADERS, truth_rows(scored, conds))
 
 
