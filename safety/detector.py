@@ -38,30 +38,40 @@ INPUT_SIZE = (90, 50)  # (width, height) of the resized frame
 DEFAULT_THRESHOLD = 0.5  # flagging level before calibration ("without CP": qhat = 0.5)
 
 
-def fd_inputs(images: np.ndarray) -> np.ndarray:
-    """Camera images (N, H, W, 3) uint8 -> detector inputs (N, 3, 50, 90) uint8 (area-resized, channels first)."""
+def fd_inputs(images: np.ndarray, size: tuple[int, int] = INPUT_SIZE) -> np.ndarray:
+    """Camera images (N, H, W, 3) uint8 -> detector inputs (N, 3, h, w) uint8 (area-resized to ``size`` = (w, h))."""
     imgs = np.asarray(images)
     if imgs.ndim != 4 or imgs.shape[-1] != 3 or imgs.dtype != np.uint8:
         raise InputError(f"`images` must be (N, H, W, 3) uint8; got shape {imgs.shape}, dtype {imgs.dtype}.")
-    w, h = INPUT_SIZE
+    w, h = size
     out = np.empty((len(imgs), 3, h, w), np.uint8)
     for i, im in enumerate(imgs):
-        out[i] = cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA).transpose(2, 0, 1)
+        out[i] = (
+            im if im.shape[:2] == (h, w) else cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)
+        ).transpose(2, 0, 1)
     return out
 
 
 class FDNet(nn.Module):
     """The detector's network: uint8 inputs (N, 3, 50, 90) -> failure logits (N,)."""
 
-    def __init__(self, channels: Sequence[int] = (8, 16, 32, 32), hidden: int = 64) -> None:
+    def __init__(
+        self,
+        channels: Sequence[int] = (8, 16, 32, 32),
+        hidden: int = 64,
+        input_size: Sequence[int] = INPUT_SIZE,
+    ) -> None:
         super().__init__()
-        self.arch_kwargs = {"channels": [int(c) for c in channels], "hidden": int(hidden)}
+        self.input_size = (int(input_size[0]), int(input_size[1]))
+        self.arch_kwargs: dict[str, Any] = {"channels": [int(c) for c in channels], "hidden": int(hidden)}
+        if self.input_size != INPUT_SIZE:  # cards of the default size stay as they were
+            self.arch_kwargs["input_size"] = list(self.input_size)
         layers: list[nn.Module] = []
         c_in = 3
         for c in channels:  # (N, c_in, h, w) -> (N, c, ceil(h/2), ceil(w/2))
             layers += [nn.Conv2d(c_in, c, 3, stride=2, padding=1), nn.ReLU()]
             c_in = c
-        w, h = INPUT_SIZE
+        w, h = self.input_size
         for _ in channels:
             w, h = (w + 1) // 2, (h + 1) // 2
         flat = c_in * h * w  # 32 * 4 * 6 = 768
@@ -77,13 +87,25 @@ class FDNet(nn.Module):
 
 @dataclass(frozen=True)
 class FDTrainConfig:
-    """Detector training: Adam on binary cross-entropy; sizes for a 2-core CPU (~1 min on 8k images)."""
+    """Detector training: Adam on binary cross-entropy; sizes for a 2-core CPU (~1 min on 8k images).
+
+    ``channels``/``hidden``/``input_size``: the network; ``augment``: per-image exposure gain
+    in [1/1.5, 1.5], sensor noise up to 4 levels and shifts of up to 2 px, drawn per batch;
+    ``soft_label_m``: targets ``sigmoid(-V / soft_label_m)`` from the tube value ``V`` [m]
+    instead of hard 0/1, so states at the tube's boundary weigh as the uncertain cases they are
+    (0: hard labels).
+    """
 
     epochs: int = 8
     batch_size: int = 64
     lr: float = 1e-3
     seed: int = 0
     val_fraction: float = 0.1
+    channels: tuple[int, ...] = (8, 16, 32, 32)
+    hidden: int = 64
+    input_size: tuple[int, int] = INPUT_SIZE
+    augment: bool = False
+    soft_label_m: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size"):
@@ -93,6 +115,12 @@ class FDTrainConfig:
             raise InputError(f"`lr` must be > 0; got {self.lr}.")
         if not 0.0 <= self.val_fraction < 1.0:
             raise InputError(f"`val_fraction` must be in [0, 1); got {self.val_fraction}.")
+        if self.soft_label_m < 0:
+            raise InputError(f"`soft_label_m` must be >= 0 (metres of V); got {self.soft_label_m}.")
+        if min(self.input_size) < 16 or not self.channels or min(self.channels) < 1:
+            raise InputError(
+                f"`input_size` must be at least 16 x 16 and `channels` positive; got {self.input_size}, {self.channels}."
+            )
 
 
 class FailureDetector:
@@ -121,9 +149,14 @@ class FailureDetector:
         """The flagging level on ``sigma``: ``1 - qhat`` once calibrated, else 0.5."""
         return self.calibration.threshold if self.calibration else DEFAULT_THRESHOLD
 
+    @property
+    def input_size(self) -> tuple[int, int]:
+        """(width, height) the frames are resized to."""
+        return self.model.input_size  # type: ignore[no-any-return]
+
     @torch.inference_mode()
     def score_inputs(self, inputs: np.ndarray) -> np.ndarray:
-        """``sigma`` (N,) float64 of detector inputs (N, 3, 50, 90) uint8 (``fd_inputs``)."""
+        """``sigma`` (N,) float64 of detector inputs (N, 3, h, w) uint8 (``fd_inputs`` at ``input_size``)."""
         out = np.empty(len(inputs))
         for i in range(0, len(inputs), self.batch_size):
             x = torch.from_numpy(np.ascontiguousarray(inputs[i : i + self.batch_size]))
@@ -132,7 +165,7 @@ class FailureDetector:
 
     def score(self, images: np.ndarray) -> np.ndarray:
         """``sigma`` (N,) in [0, 1] of camera images (N, H, W, 3) uint8: the failure probability."""
-        return self.score_inputs(fd_inputs(images))
+        return self.score_inputs(fd_inputs(images, self.input_size))
 
     def flag(self, images: np.ndarray) -> np.ndarray:
         """Whether each image (N, H, W, 3) is flagged as leading to failure (bool (N,))."""
@@ -149,7 +182,7 @@ class FailureDetector:
             **self.card,
             "schema": SCHEMA,
             "arch_kwargs": self.model.arch_kwargs,
-            "input_size": list(INPUT_SIZE),
+            "input_size": list(self.input_size),
             "calibration": self.calibration.to_json() if self.calibration else None,
             "threshold": self.threshold,
             "code_version": self.card.get("code_version") or code_version(),
@@ -182,17 +215,35 @@ class FailureDetector:
         return cls(model, extra, calibration)
 
 
+def soft_targets(values: np.ndarray, tau_m: float) -> np.ndarray:
+    """``sigmoid(-V / tau)`` (N,): 1 deep in the tube, 0 far outside it, 0.5 on its boundary V = 0."""
+    return 1.0 / (1.0 + np.exp(np.clip(np.asarray(values, np.float64) / tau_m, -50.0, 50.0)))
+
+
+def augment_batch(x: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
+    """A uint8 batch (B, 3, h, w) as floats in [0, 255] under a random exposure gain, noise and shift."""
+    b = len(x)
+    z = x.float()
+    gain = torch.exp((torch.rand(b, 1, 1, 1, generator=gen) * 2 - 1) * np.log(1.5))  # [1/1.5, 1.5]
+    z = z * gain + torch.randn(z.shape, generator=gen) * (torch.rand(b, 1, 1, 1, generator=gen) * 4.0)
+    dx, dy = (int(v) for v in torch.randint(-2, 3, (2,), generator=gen))
+    z = torch.roll(z, shifts=(dy, dx), dims=(2, 3))  # one shift per batch: cheap, and wraps only 2 px
+    return z.clamp(0.0, 255.0)
+
+
 def train_detector(
     inputs: np.ndarray,
     labels: np.ndarray,
     config: FDTrainConfig = FDTrainConfig(),
     *,
+    values: np.ndarray | None = None,
     progress: bool = True,
 ) -> tuple[FailureDetector, dict[str, Any]]:
-    """Fit a detector to inputs (N, 3, 50, 90) uint8 (``fd_inputs``) and 0/1 labels (N,); returns it and metrics."""
+    """Fit a detector to inputs (N, 3, h, w) uint8 (``fd_inputs`` at ``config.input_size``) and 0/1 labels
+    (N,); ``values`` (N,) are the tube values, needed for ``soft_label_m``. Returns it and metrics."""
     x_all = np.asarray(inputs)
     y_all = np.asarray(labels)
-    w, h = INPUT_SIZE
+    w, h = config.input_size
     if x_all.shape[1:] != (3, h, w) or x_all.dtype != np.uint8:
         raise InputError(
             f"`inputs` must be fd_inputs of shape (N, 3, {h}, {w}) uint8; got {x_all.shape} {x_all.dtype}."
@@ -202,16 +253,25 @@ def train_detector(
     if len(np.unique(y_all)) < 2:
         raise InputError("`labels` must hold both classes (safe 0 and failure 1); got one class only.")
     cfg = config
+    if cfg.soft_label_m > 0 and (values is None or np.shape(values) != y_all.shape):
+        raise InputError(
+            f"`soft_label_m` = {cfg.soft_label_m} needs the tube `values` ({len(y_all)},); got none."
+        )
+    target = (
+        soft_targets(np.asarray(values), cfg.soft_label_m)
+        if cfg.soft_label_m > 0
+        else y_all.astype(np.float64)
+    )
     rng = np.random.default_rng(cfg.seed)
     perm = rng.permutation(len(x_all))
     n_val = round(len(x_all) * cfg.val_fraction)
     val, tr = perm[:n_val], perm[n_val:]
     torch.manual_seed(cfg.seed)
-    model = FDNet()
+    model = FDNet(cfg.channels, cfg.hidden, cfg.input_size)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
     x_tr = torch.from_numpy(np.ascontiguousarray(x_all[tr]))  # (Ntr, 3, h, w) uint8
-    y_tr = torch.from_numpy(y_all[tr].astype(np.float32))  # (Ntr,)
+    y_tr = torch.from_numpy(target[tr].astype(np.float32))  # (Ntr,)
     t0 = time.perf_counter()
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"))
     loss_sum = 0.0
@@ -223,7 +283,10 @@ def train_detector(
             loss_sum = 0.0
             for i in range(0, len(tr), cfg.batch_size):
                 idx = order[i : i + cfg.batch_size]
-                loss = nn.functional.binary_cross_entropy_with_logits(model(x_tr[idx]), y_tr[idx])
+                xb = x_tr[idx]
+                if cfg.augment:  # floats in [0, 255]: the network standardises them as it does uint8
+                    xb = (augment_batch(xb, gen) / 255.0 - 0.5) * 4.0
+                loss = nn.functional.binary_cross_entropy_with_logits(model(xb), y_tr[idx])
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()

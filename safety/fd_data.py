@@ -272,10 +272,14 @@ class FDData:
         )
 
 
-def dataset_inputs(ds: Dataset, rows: np.ndarray | None = None, batch: int = 512) -> np.ndarray:
-    """Detector inputs (N, 3, 50, 90) uint8 of a dataset's rows, computed batch by batch."""
+def dataset_inputs(
+    ds: Dataset, rows: np.ndarray | None = None, batch: int = 512, size: tuple[int, int] | None = None
+) -> np.ndarray:
+    """Detector inputs (N, 3, h, w) uint8 of a dataset's rows at ``size`` (default the detector's 90 x 50),
+    computed batch by batch."""
     from safety.detector import INPUT_SIZE, fd_inputs
 
+    w, h = size or INPUT_SIZE
     rows = np.arange(len(ds)) if rows is None else np.asarray(rows)
-    parts = [fd_inputs(ds[rows[i : i + batch]].images) for i in range(0, len(rows), batch)]
-    return np.concatenate(parts) if parts else np.empty((0, 3, INPUT_SIZE[1], INPUT_SIZE[0]), np.uint8)
+    parts = [fd_inputs(ds[rows[i : i + batch]].images, (w, h)) for i in range(0, len(rows), batch)]
+    return np.concatenate(parts) if parts else np.empty((0, 3, h, w), np.uint8)

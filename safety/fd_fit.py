@@ -20,7 +20,8 @@ def train_fd(
     """Train a detector on the data's ``train`` split; saved uncalibrated (flags at sigma >= 0.5)."""
     d = FDData(data)
     tr = d.split("train")
-    det, _ = train_detector(dataset_inputs(tr.dataset), tr.labels, config)
+    x = dataset_inputs(tr.dataset, size=config.input_size)
+    det, _ = train_detector(x, tr.labels, config, values=tr.values)
     det.card.update(
         training_data={"path": str(Path(data).resolve()), "digest": d.digest},
         tubes=d.manifest["tubes"],

@@ -3,8 +3,9 @@
 One iteration draws initially safe states ``|px| < B`` uniformly and keeps those in the
 controller's tube (``V <= 0``: they leave the runway within ``T``), renders each condition's
 states as an image dataset, labels them with the true state (targets ``(px, theta)``), repeats
-them so they make up ``share`` of the new training set, and retrains from scratch with the
-parent's recipe (architecture, epochs, batch size, learning rate, seed)::
+them so they make up ``share`` of the new training set, and fine-tunes the parent's weights on
+it with the parent's recipe (architecture, epochs, batch size, learning rate, seed), as the
+paper does; ``fine_tune=False`` trains from fresh weights instead::
 
     m = round(share / (1 - share) * n_original)      # mined rows, so m / (n_original + m) ~ share
 
@@ -143,10 +144,12 @@ def _train_with_card(
     rnd: dict[str, Any],
     earlier: list[Any],
     progress: bool,
+    init: TaxiNetwork | None = None,
 ) -> tuple[TaxiNetwork, dict[str, Any]]:
-    """Train from scratch on ``parts`` with ``cfg``; the model and its card (recipe, history, validation errors)."""
+    """Train on ``parts`` with ``cfg`` (from ``init``'s weights if given); the model and its card."""
     x, y = part_features(parts, cfg.arch)
-    model, metrics = train(x, y, **asdict(cfg), threads=1 if cfg.arch == "tiny" else None, progress=progress)
+    threads = 1 if cfg.arch == "tiny" else None
+    model, metrics = train(x, y, **asdict(cfg), threads=threads, init=init, progress=progress)
     val, _ = split_indices(len(x), cfg.val_fraction, cfg.seed)
     with torch.inference_mode():
         pred = model(torch.from_numpy(x[val])).double().numpy()  # (Nval, 2)
@@ -174,6 +177,7 @@ def retrain(
     workers: int = 2,
     epochs: int | None = None,
     mined_dir: str | Path | None = None,
+    fine_tune: bool = True,
     overwrite: bool = False,
     progress: bool = True,
 ) -> tuple[Path, dict[str, Any]]:
@@ -181,11 +185,13 @@ def retrain(
 
     ``controller`` was trained by ``train_from_dataset`` or ``retrain``; ``tube`` is its tube on one of
     its training runways. Mined images go to ``mined_dir`` (default ``OUT.mined/``), rendered at
-    ``resolution`` (default the training data's); ``epochs`` overrides the recipe's.
+    ``resolution`` (default the training data's); ``epochs`` overrides the recipe's; ``fine_tune``
+    starts from the parent's weights (the paper), else from fresh ones.
     """
     if _stem(out).resolve() == _stem(controller).resolve():
         raise InputError(f"`out` must differ from the controller retrained; got {out} for both.")
-    parent = load(controller).card  # checks the weights against the card
+    parent_ctrl = load(controller)  # checks the weights against the card
+    parent = parent_ctrl.card
     parts = training_parts(parent)
     retraining_rows(sum(len(p.rows) for p in parts), 1, share)  # a bad share fails before anything runs
     t = Tube.load(tube)
@@ -232,7 +238,9 @@ def retrain(
         m=m,
     )
     parts += round_parts(rnd, n_before)
+    rnd["fine_tuned"] = fine_tune
 
-    model, card = _train_with_card(parts, cfg, parent, rnd, earlier, progress)
+    init = parent_ctrl.model.cpu() if fine_tune else None
+    model, card = _train_with_card(parts, cfg, parent, rnd, earlier, progress, init)
     path = save(model, out, card=card)
     return path, json.loads(path.with_suffix(".json").read_text())  # as written, with the weights' hash

@@ -83,6 +83,7 @@ def train(
     val_fraction: float = 0.2,
     *,
     threads: int | None = None,
+    init: TaxiNetwork | None = None,
     progress: bool = True,
 ) -> tuple[TaxiNetwork, dict[str, Any]]:
     """Fit a network of ``arch`` to ``targets`` (N, 2) = (CTE [m], HE [deg]); returns ``(model, metrics)``.
@@ -92,6 +93,8 @@ def train(
     validation RMSE per output (``val_rmse``), the constant predictor's (``baseline_rmse``),
     the final training loss, sizes, the wall time and the config. ``threads`` sets torch's CPU
     threads for the call (TinyTaxiNet is fastest on 1, far slower on cores another process uses).
+    ``init``: fine-tune a copy of this network (of ``arch``) instead of starting from fresh weights; its
+    input and output normalisation are kept, so the fine-tuned network reads and speaks as it did.
     """
     if threads is not None and threads < 1:
         raise InputError(f"`threads` must be >= 1; got {threads}.")
@@ -99,13 +102,15 @@ def train(
     if threads is not None:
         torch.set_num_threads(threads)
     try:
-        return _fit(inputs, targets, TrainConfig(arch, seed, epochs, batch_size, lr, val_fraction), progress)
+        return _fit(
+            inputs, targets, TrainConfig(arch, seed, epochs, batch_size, lr, val_fraction), progress, init
+        )
     finally:
         torch.set_num_threads(before)
 
 
 def _fit(
-    inputs: np.ndarray, targets: np.ndarray, cfg: TrainConfig, progress: bool
+    inputs: np.ndarray, targets: np.ndarray, cfg: TrainConfig, progress: bool, init: TaxiNetwork | None = None
 ) -> tuple[TaxiNetwork, dict[str, Any]]:
     arch, seed, epochs, batch_size, lr = cfg.arch, cfg.seed, cfg.epochs, cfg.batch_size, cfg.lr
     x_all = features_of(inputs, arch)  # (N, *feature_shape)
@@ -124,9 +129,19 @@ def _fit(
     mean, std = y_all[tr].mean(axis=0), np.maximum(y_all[tr].std(axis=0), 1e-6)  # (2,), (2,)
 
     torch.manual_seed(seed)
-    model = build(arch)
-    model.set_output_normalisation(mean.tolist(), std.tolist())
-    model.set_input_normalisation(float(x_all[tr].mean()), max(float(x_all[tr].std()), 1e-6))
+    model = build(arch, **(init.arch_kwargs if init is not None else {}))
+    if init is not None:  # fine-tuning: the parent's weights and normalisations
+        try:
+            model.load_state_dict(init.state_dict())
+        except RuntimeError as err:
+            raise InputError(
+                f"`init` must be a network of arch {arch!r}: {str(err).splitlines()[0]}"
+            ) from None
+        mean = model.out_mean.double().numpy()
+        std = model.out_std.double().numpy()
+    else:
+        model.set_output_normalisation(mean.tolist(), std.tolist())
+        model.set_input_normalisation(float(x_all[tr].mean()), max(float(x_all[tr].std()), 1e-6))
     x_tr = torch.from_numpy(np.ascontiguousarray(x_all[tr]))  # (Ntr, *feature_shape)
     z_tr = torch.from_numpy(((y_all[tr] - mean) / std).astype(np.float32))  # (Ntr, 2)
     x_val = torch.from_numpy(np.ascontiguousarray(x_all[val]))  # (Nval, *feature_shape)

@@ -216,3 +216,25 @@ def test_controller_retrain_command(base: Path, tube_dir: Path, first: tuple[Pat
     )
     assert res.returncode == 2
     assert res.stderr.strip() == "error: `share` must be in (0, 1); got 1.5."
+
+
+def test_fine_tuning_starts_from_the_parents_weights_and_keeps_its_normalisation(
+    base: Path, first: tuple[Path, dict[str, Any]]
+) -> None:
+    from airsim.taxinet.training import train
+
+    _, card = first
+    assert card["retraining"]["fine_tuned"] is True  # the paper's way is the default
+    parent = load(base).model.cpu()
+    ds = Dataset(card["retraining"]["mined"][CONDITIONS[0]]["path"])
+    batch = ds[np.arange(len(ds))]
+    y = batch.state[:, [0, 2]].astype(np.float64)
+    kw = {"arch": "tiny", "epochs": 1, "batch_size": 16, "lr": 1e-7, "progress": False}
+    tuned, _ = train(batch.images, y, init=parent, **kw)  # type: ignore[arg-type]
+    fresh, _ = train(batch.images, y, **kw)  # type: ignore[arg-type]
+    p, t, f = parent.state_dict(), tuned.state_dict(), fresh.state_dict()
+    for k in p:
+        assert torch.allclose(p[k].float(), t[k].float(), atol=1e-4), k  # a tiny step from the parent
+    assert torch.equal(p["out_mean"], t["out_mean"]) and torch.equal(p["in_std"], t["in_std"])
+    weights = [k for k in p if p[k].dtype.is_floating_point and p[k].ndim > 1]
+    assert max(float((p[k] - f[k]).abs().max()) for k in weights) > 0.05  # fresh weights are elsewhere

@@ -13,6 +13,7 @@ BENCHES = (
     "reach_vision",
     "reach_vision_calibrated",
     "fd",
+    "fd_search",
     "safety",
 )
 

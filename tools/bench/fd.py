@@ -44,14 +44,14 @@ def _latency(det: Any, ctrl: Any) -> dict[str, float]:
         for fn in (
             lambda: sensor.render_batch(x, "evening-clear"),
             lambda: ctrl.act(x, img),
-            lambda: det.flag(img),
+            lambda: det.score(img),
         ):
             fn()
         out = {}
         for name, fn in (
             ("render_ms", lambda: sensor.render_batch(x, "evening-clear")),
             ("vbc_ms", lambda: ctrl.act(x, img)),
-            ("detector_ms", lambda: det.flag(img)),
+            ("detector_ms", lambda: det.score(img)),
         ):
             t0 = time.perf_counter()
             for _ in range(200):

@@ -161,9 +161,12 @@ def controller_retrain(
     epochs: int = typer.Option(None, "--epochs", help="default: the controller's recipe"),
     workers: int = typer.Option(2, "--workers", help="render processes (0 = this process)"),
     mined_dir: Path = typer.Option(None, "--mined-dir", help="where mined images go (default OUT.mined/)"),
+    from_scratch: bool = typer.Option(
+        False, "--from-scratch", help="fresh weights (default: fine-tune the controller's, as the paper)"
+    ),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace mined renders of other states"),
 ) -> None:
-    """Incremental training: mine failure states from the tube, render and label them, retrain from scratch."""
+    """Incremental training: mine failure states from the tube, render and label them, fine-tune on the augmented set."""
     from airsim.environment import parse_list
     from safety.retrain import retrain
 
@@ -178,6 +181,7 @@ def controller_retrain(
         epochs=epochs,
         workers=workers,
         mined_dir=mined_dir,
+        fine_tune=not from_scratch,
         overwrite=overwrite,
     )
     rt, rows = card["retraining"], card["retraining"]["rows"]

@@ -31,6 +31,9 @@ class RetrainStageConfig(BaseModel):
     n: int = Field(1000, ge=1, description="failure states mined per condition")
     share: float = Field(0.3, gt=0, lt=1, description="mined images' share of the retraining set")
     epochs: int | None = Field(None, ge=1, description="default: the original recipe's")
+    from_scratch: bool = Field(
+        False, description="fresh weights (default: fine-tune the parent's, the paper)"
+    )
     hidden: int | None = Field(
         None, ge=8, description="NRT of the retrained controller (default: the tube's)"
     )
@@ -74,6 +77,7 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
         seed=cfg.seed,
         workers=cfg.workers,
         epochs=cfg.epochs,
+        fine_tune=not cfg.from_scratch,
         overwrite=True,
     )
     retrain_s = time.perf_counter() - t0
