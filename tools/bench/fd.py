@@ -12,7 +12,7 @@ The steps, each resumed from ``runs/bench/fd/`` when the run is stopped and star
 4. latency: render, VBC and detector per frame on one core, and the pipeline's rate beside the VBC's.
 
 Needs ``runs/controller/controller/model`` (``workbench study studies/controller.toml``) or
-``WORKBENCH_CONTROLLER=PATH``. ``--quick``: a smoke run (small grid, 300 NRT steps, 1/100 of the data).
+``WORKBENCH_CONTROLLER=PATH``. ``--quick``: a smoke run (small grid, 300 NRT steps, 1/100 of the data, 1/10 of the calibration split).
 """
 
 from __future__ import annotations
@@ -110,12 +110,13 @@ def _data_config(quick: bool) -> Any:
 
     if not quick:
         return PAPER_SIZES
-    small = {k: getattr(PAPER_SIZES, k) for k in ("train", "calib", "test")}
-    return PAPER_SIZES.model_copy(
-        update={
-            k: SplitSpec(runways=v.runways, conditions=v.conditions, n=v.n // 100) for k, v in small.items()
-        }
-    )
+    # 1/100 of the images, but 1/10 of the calibration split: alpha = 0.005 needs 199 on-runway failures
+    shrink = {"train": 100, "calib": 10, "test": 100}
+    update = {}
+    for k, d in shrink.items():
+        v = getattr(PAPER_SIZES, k)
+        update[k] = SplitSpec(runways=v.runways, conditions=v.conditions, n=v.n // d)
+    return PAPER_SIZES.model_copy(update=update)
 
 
 def _disk_gb(path: Path) -> float:
