@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from safety.baselines import fit_baselines
 from safety.detector import FDTrainConfig
@@ -36,6 +37,12 @@ def test_evaluation_compares_the_detector_with_every_baseline_and_draws_the_labe
         label_map=("KMWH", "night-overcast"),
         label_map_cells=6,
     )
+    (t1,) = [t for t in res.tables if t[0].startswith("Table I:")]
+    *groups, mean = t1[2]
+    assert mean[0] == "mean" and mean[2] == sum(r[2] for r in groups) and mean[3] == sum(r[3] for r in groups)
+    assert mean[6] == pytest.approx(np.mean([r[6] for r in groups]), abs=1e-4)  # recall offline, averaged
+    (beside,) = [t for t in res.tables if t[0].startswith("Table I beside the paper's")]
+    assert beside[2][-1][0] == "mean" and beside[2][-1][4].endswith(" / 99.2")  # the paper's offline recall
     (cmp,) = [t for t in res.tables if t[0].startswith("detectors at equal recall")]
     names = [r[0] for r in cmp[2]]
     assert len(names) == 4 and names[0].startswith("NRT-trained") and "SCOD" in names

@@ -204,7 +204,7 @@ def _table_one_tables(res: StageResult, t1: TableOne, alpha: float) -> None:
             f"k = {s['calibration_k']}; online: those plus half of each group's failures; every column "
             "scores the rest of the group)",
             list(t1.COLUMNS),
-            [*t1.table(), _mean_row(s)],
+            [*t1.table(), _mean_row(t1)],
         )
     )
     res.tables.append(_beside_paper(t1))
@@ -234,7 +234,8 @@ def _table_one_tables(res: StageResult, t1: TableOne, alpha: float) -> None:
         )
 
 
-def _mean_row(s: dict[str, Any]) -> list[Any]:
+def _mean_row(t1: TableOne) -> list[Any]:
+    """The mean over the groups of each rate, beside the rows' total images and failures."""
     keys = (
         "recall_nocp",
         "accuracy_nocp",
@@ -243,7 +244,9 @@ def _mean_row(s: dict[str, Any]) -> list[Any]:
         "recall_online",
         "accuracy_online",
     )
-    return ["mean", "", s["test_images"], s["test_failures"], *[round(s[f"mean_{k}"], 4) for k in keys], ""]
+    s = t1.summary
+    images, failures = sum(r["images"] for r in t1.rows), sum(r["failures"] for r in t1.rows)
+    return ["mean", "", images, failures, *[round(s[f"mean_{k}"], 4) for k in keys], ""]
 
 
 def _beside_paper(t1: TableOne) -> tuple[str, list[str], list[list[Any]]]:
