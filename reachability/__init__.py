@@ -8,6 +8,8 @@ grid = reachability.grid_brt(samples)                                           
 tube.compare(ref, "morning-clear")                                              # iou, false_safe, ...
 truth = reachability.verify(tube, policy, conditions=["morning-clear"], n=1000) # rollouts from safe starts
 reachability.rescore(ref, truth)                                                # another tube, same rollouts
+speed = reachability.SpeedPolicy.from_samples(samples, flags, decel_mps2=0.25)  # speed as a 4th state
+reachability.SpeedFlowBRT(speed); reachability.train_speed(speed)               # its reference and NRT
 ```
 """
 
@@ -21,6 +23,8 @@ from reachability.policy_field import PolicyField
 from reachability.rollout_targets import RolloutTargets
 from reachability.samples import PolicySamples, sample_state_policy
 from reachability.sets import LevelSet, ReachableSet
+from reachability.speed import SpeedFlowBRT, SpeedPolicy
+from reachability.speed_nrt import SpeedTube, train_speed
 from reachability.stats import clopper_pearson, clopper_pearson_upper
 from reachability.tube import Tube
 from reachability.verify import ConditionCheck, Verification, calibrated_levels, rescore, verify
@@ -37,6 +41,9 @@ __all__ = [
     "PolicySamples",
     "ReachableSet",
     "RolloutTargets",
+    "SpeedFlowBRT",
+    "SpeedPolicy",
+    "SpeedTube",
     "TrainConfig",
     "Tube",
     "Verification",
@@ -51,5 +58,6 @@ __all__ = [
     "rescore",
     "sample_state_policy",
     "train",
+    "train_speed",
     "verify",
 ]

@@ -8,8 +8,8 @@ aircraft do over the next control period.
 * ``GPSFallback``: on flagged frames steer with the P-controller on a noisy GPS reading,
   ``u = tan(-0.74 px_gps - 0.44 theta_gps)``, ``(px_gps, theta_gps) = (px, theta) + N(0, diag(std^2))``
   (px [m], theta [deg]; the same steering law and clip as ``airsim.taxinet.p_control``).
-* ``SpeedFallback``: each flagged frame lowers the speed by ``decrement_mps``, down to a stop
-  (``v = max(v - decrement, 0)``); the speed is kept on safe frames.
+* ``SpeedFallback``: each flagged frame lowers the speed at ``decel_mps2`` (the paper's
+  0.01 m/s per frame at 25 Hz), down to a stop; the speed is kept on safe frames.
 """
 
 from __future__ import annotations
@@ -70,37 +70,55 @@ class GPSFallback(NoisyStateController):
         return u_out, est_out, np.asarray(speed_mps, np.float64)
 
 
-class SpeedFallback:
-    """Slow flagged aircraft by ``decrement_mps`` per flagged frame, down to a stop; keep the VBC's steering.
+PAPER_FRAME_HZ = 25.0  # the paper's pipeline control rate; its "0.01 m/s per frame" is stated at no rate
+DECEL_MPS2 = 0.01 * PAPER_FRAME_HZ  # 0.25 m/s^2: the paper's 0.01 m/s per frame at 25 Hz
 
-    ``v_{k+1} = max(v_k - decrement_mps, 0)`` on a flagged frame and
-    ``v_{k+1} = min(v_k + recover_mps, v0)`` on a safe one: the aircraft resumes at the rate it
-    slowed (``recover_mps = decrement_mps`` unless given; 0 never restores the speed). Steering stays the VBC's
-    on flagged frames too: there is no other estimate of the state to steer by, and at low
-    speed the same yaw rate moves the aircraft less. ``v0`` [m/s] is the start speed (a
-    pipeline hands it to ``airsim.rollout.run`` as its ``speed_mps``). Speed is a fourth state,
-    so this fallback is evaluated by rollouts, not by the 3-D tubes.
+
+class SpeedFallback:
+    """Slow flagged aircraft at ``decel_mps2`` down to a stop; keep the VBC's steering.
+
+    The rule is stated per second so that it does not depend on the control rate: a flagged
+    frame of ``frame_s`` seconds lowers the speed by ``decel_mps2 * frame_s``,
+    ``v_{k+1} = max(v_k - decel_mps2 frame_s, 0)``. The default, 0.25 m/s^2, is the paper's
+    0.01 m/s per frame at its pipeline's 25 Hz (``DECEL_MPS2``). A safe frame keeps the speed
+    (the paper hands control back to the VBC, it does not speed up again); ``recover=True``
+    raises it at the same rate back to ``v0``. Steering stays the VBC's on flagged frames too:
+    there is no other estimate of the state to steer by, and at low speed the same yaw rate
+    moves the aircraft less. ``v0`` [m/s] is the start speed (a pipeline hands it to
+    ``airsim.rollout.run`` as its ``speed_mps``). Its tube has speed as a fourth state
+    (``reachability.speed``).
     """
 
     def __init__(
-        self, decrement_mps: float = 0.01, v0: float = dynamics.SPEED_MPS, recover_mps: float | None = None
+        self,
+        decel_mps2: float = DECEL_MPS2,
+        v0: float = dynamics.SPEED_MPS,
+        recover: bool = False,
+        frame_s: float = dynamics.CONTROL_PERIOD_S,
     ) -> None:
-        if not (np.isfinite(decrement_mps) and decrement_mps >= 0):
-            raise InputError(f"`decrement_mps` must be a finite speed >= 0 [m/s]; got {decrement_mps}.")
-        recover = decrement_mps if recover_mps is None else recover_mps
-        if not (np.isfinite(recover) and recover >= 0):
-            raise InputError(f"`recover_mps` must be a finite speed >= 0 [m/s]; got {recover_mps}.")
-        self.recover_mps = float(recover)
+        if not (np.isfinite(decel_mps2) and decel_mps2 >= 0):
+            raise InputError(f"`decel_mps2` must be a finite deceleration >= 0 [m/s^2]; got {decel_mps2}.")
         if not (np.isfinite(v0) and v0 >= 0):
             raise InputError(f"`v0` must be a finite speed >= 0 [m/s]; got {v0}.")
-        self.decrement_mps = float(decrement_mps)
+        if not (np.isfinite(frame_s) and frame_s > 0):
+            raise InputError(f"`frame_s` must be a finite frame period > 0 [s]; got {frame_s}.")
+        self.decel_mps2 = float(decel_mps2)
         self.v0 = float(v0)
+        self.recover = bool(recover)
+        self.frame_s = float(frame_s)
+
+    @property
+    def decrement_mps(self) -> float:
+        """Speed taken off per flagged frame [m/s] (``decel_mps2 * frame_s``)."""
+        return self.decel_mps2 * self.frame_s
 
     def slow(self, speed_mps: np.ndarray, flags: np.ndarray) -> np.ndarray:
-        """Speeds (n,) [m/s] after one frame: lowered (not below 0) where flagged, raised (not above v0) elsewhere."""
+        """Speeds (n,) [m/s] after one frame: lowered (not below 0) where flagged; kept (or, with
+        ``recover``, raised up to ``v0``) elsewhere."""
         v = np.asarray(speed_mps, np.float64)
-        up = np.where(v < self.v0, np.minimum(v + self.recover_mps, self.v0), v)
-        return np.where(_flags(flags, len(v)), np.maximum(v - self.decrement_mps, 0.0), up)
+        d = self.decrement_mps
+        up = np.where(v < self.v0, np.minimum(v + d, self.v0), v) if self.recover else v
+        return np.where(_flags(flags, len(v)), np.maximum(v - d, 0.0), up)
 
     def respond(
         self,
@@ -133,7 +151,10 @@ class FallbackEntry:
 
 FALLBACKS: dict[str, FallbackEntry] = {
     "gps": FallbackEntry(lambda seed: GPSFallback(seed=seed), "P-controller on GPS: (px, theta) + N(0, I)"),
-    "speed": FallbackEntry(lambda seed: SpeedFallback(), "-0.01 m/s per flagged frame, down to a stop"),
+    "speed": FallbackEntry(
+        lambda seed: SpeedFallback(),
+        f"-{DECEL_MPS2:g} m/s^2 on flagged frames (0.01 m/s per frame at 25 Hz), down to a stop",
+    ),
 }
 
 

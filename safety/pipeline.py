@@ -18,7 +18,8 @@ from airsim.datasets import Dataset
 from airsim.errors import InputError
 from airsim.rollout import Action
 from reachability.samples import PolicySamples
-from safety.fallback import Fallback, GPSFallback
+from reachability.speed import SpeedPolicy
+from safety.fallback import Fallback, GPSFallback, SpeedFallback
 
 
 class Detector(Protocol):
@@ -108,33 +109,16 @@ def pipeline_samples(
     per sample in row order, for every row, so a row's noise does not depend on the threshold;
     flagged rows also carry the GPS reading as their estimate. The result feeds
     ``reachability.train`` and ``reachability.grid_brt`` unchanged: the pipeline's tube. The
-    speed fallback has no place here: speed would be a fourth state the 3-D tube schema lacks,
-    so it is evaluated by rollouts (``SafetyPipeline`` in ``airsim.rollout.run``).
+    speed fallback makes speed a fourth state: its policy is ``speed_policy``.
     """
     fb = GPSFallback() if fallback is None else fallback
     if not isinstance(fb, GPSFallback):
         raise InputError(
-            f"`fallback` must be a GPSFallback (the speed fallback adds a 4th state, so it is "
-            f"evaluated by rollouts); got {type(fb).__name__}."
+            f"`fallback` must be a GPSFallback (the speed fallback adds a 4th state: "
+            f"safety.pipeline.speed_policy); got {type(fb).__name__}."
         )
     s = vbc_samples
-    if len(images) != len(s):
-        raise InputError(f"`images` must hold one render per sample ({len(s)}); got {len(images)} rows.")
-    if list(images.conditions) != list(s.condition_names) or not np.array_equal(
-        images.condition_index, s.condition_index
-    ):
-        raise InputError(
-            f"`images` must have the samples' conditions {s.condition_names} in row order; "
-            f"got {list(images.conditions)}."
-        )
-    off = np.abs(np.asarray(images.state, np.float64) - s.states).max(axis=1) > 1e-3  # (N,)
-    if off.any():
-        row = int(np.argmax(off))
-        raise InputError(
-            f"`images` must be the samples' renders in the same row order; row {row} is state "
-            f"{np.asarray(images.state[row]).tolist()} but the sample is {s.states[row].tolist()}."
-        )
-    flags = flag_dataset(images, detector, batch_size)  # (N,)
+    flags = sample_flags(s, images, detector, batch_size)  # (N,)
     n = len(s)
     u, est, _ = fb.respond(s.states, s.u, s.estimates, flags, np.full(n, dynamics.SPEED_MPS))
     return PolicySamples(
@@ -158,3 +142,52 @@ def pipeline_samples(
             "flagged_fraction": float(flags.mean()),
         },
     )
+
+
+def sample_flags(
+    vbc_samples: PolicySamples, images: Dataset, detector: Detector, batch_size: int = 256
+) -> np.ndarray:
+    """The detector's flags (N,) on the renders of the VBC's policy samples, checked to be those renders in row order."""
+    s = vbc_samples
+    if len(images) != len(s):
+        raise InputError(f"`images` must hold one render per sample ({len(s)}); got {len(images)} rows.")
+    if list(images.conditions) != list(s.condition_names) or not np.array_equal(
+        images.condition_index, s.condition_index
+    ):
+        raise InputError(
+            f"`images` must have the samples' conditions {s.condition_names} in row order; "
+            f"got {list(images.conditions)}."
+        )
+    off = np.abs(np.asarray(images.state, np.float64) - s.states).max(axis=1) > 1e-3  # (N,)
+    if off.any():
+        row = int(np.argmax(off))
+        raise InputError(
+            f"`images` must be the samples' renders in the same row order; row {row} is state "
+            f"{np.asarray(images.state[row]).tolist()} but the sample is {s.states[row].tolist()}."
+        )
+    return flag_dataset(images, detector, batch_size)
+
+
+def speed_policy(
+    vbc_samples: PolicySamples,
+    images: Dataset,
+    detector: Detector,
+    fallback: SpeedFallback | None = None,
+    *,
+    batch_size: int = 256,
+) -> SpeedPolicy:
+    """The speed pipeline as a four-state policy: the VBC's yaw rates and the detector's flags on the same renders.
+
+    ``fallback`` (default ``SpeedFallback()``) gives the deceleration and the start speed; its
+    recovery option has no place in the tube (the paper's rule keeps the speed on safe frames).
+    The result feeds ``reachability.SpeedFlowBRT`` (the exact reference) and
+    ``reachability.train_speed`` (the NRT over ``(px, py, theta, v)``).
+    """
+    fb = SpeedFallback() if fallback is None else fallback
+    if not isinstance(fb, SpeedFallback) or fb.recover:
+        raise InputError(
+            f"`fallback` must be a SpeedFallback without recovery (the paper's rule); got {type(fb).__name__}"
+            f"{' with recover=True' if isinstance(fb, SpeedFallback) else ''}."
+        )
+    flags = sample_flags(vbc_samples, images, detector, batch_size)
+    return SpeedPolicy.from_samples(vbc_samples, flags, fb.decel_mps2, fb.v0)

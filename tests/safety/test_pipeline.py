@@ -16,12 +16,12 @@ from airsim import dynamics, rollout
 from airsim.datasets import Dataset
 from airsim.rollout_jobs import concat
 from airsim.taxinet import VisionController, save, tiny_features, train
-from reachability import PolicySamples, grid_brt
+from reachability import PolicySamples, SpeedFlowBRT, flow_brt, grid_brt
 from reachability.vision_samples import sample_policy
 from safety.conformal import calibrate
 from safety.detector import FailureDetector, FDTrainConfig, fd_inputs, train_detector
 from safety.fallback import GPSFallback, SpeedFallback
-from safety.pipeline import SafetyPipeline, flag_dataset, pipeline_samples
+from safety.pipeline import SafetyPipeline, flag_dataset, pipeline_samples, speed_policy
 from tools.figures.trajectories import top_view_png
 
 TINY_RES = (90, 50)
@@ -124,7 +124,7 @@ def test_a_pipeline_that_never_flags_is_the_vbc(tiny_sensor: airsim.Sensor) -> N
     starts = np.array([[1.0, 120.0, 5.0], [-4.0, 160.0, -10.0]])
     kw = {"horizon": 1.0, "sensor": tiny_sensor}
     plain = rollout.run(vbc, "KMWH", DAY, starts, **kw)
-    for fb in (GPSFallback(), SpeedFallback(0.5)):
+    for fb in (GPSFallback(), SpeedFallback(5.0)):
         piped = rollout.run(SafetyPipeline(vbc, Schedule(False), fb), "KMWH", DAY, starts, **kw)
         for name in ("states", "controls", "estimates", "alive"):
             np.testing.assert_array_equal(getattr(piped, name), getattr(plain, name), err_msg=name)
@@ -132,7 +132,9 @@ def test_a_pipeline_that_never_flags_is_the_vbc(tiny_sensor: airsim.Sensor) -> N
 
 # -- the speed fallback -------------------------------------------------------------------------
 def test_persistent_flags_stop_the_aircraft_while_the_vbc_keeps_steering(tiny_sensor: airsim.Sensor) -> None:
-    pipe = SafetyPipeline(ConstantVBC(0.0), Schedule(True), SpeedFallback(decrement_mps=0.5))
+    pipe = SafetyPipeline(
+        ConstantVBC(0.0), Schedule(True), SpeedFallback(decel_mps2=5.0)
+    )  # 0.5 m/s per 0.1 s frame
     assert pipe.speed_mps == 5.0
     traj = rollout.run(pipe, "KMWH", DAY, [[0.0, 120.0, 0.0]], horizon=2.0, sensor=tiny_sensor)
     assert traj.speeds is not None and traj.flags is not None
@@ -151,9 +153,7 @@ def test_the_speed_holds_on_safe_frames_and_the_start_speed_is_the_fallbacks(
 ) -> None:
     mask = np.zeros((15, 1), bool)
     mask[:4] = True  # four flagged frames, then safe ones
-    pipe = SafetyPipeline(
-        ConstantVBC(0.03), Schedule(mask), SpeedFallback(decrement_mps=0.5, v0=4.0, recover_mps=0.0)
-    )
+    pipe = SafetyPipeline(ConstantVBC(0.03), Schedule(mask), SpeedFallback(decel_mps2=5.0, v0=4.0))
     traj = rollout.run(pipe, "KMWH", DAY, [[1.0, 120.0, 0.0]], horizon=1.5, sensor=tiny_sensor)
     assert traj.speeds is not None and traj.speed_mps[0] == 4.0
     np.testing.assert_allclose(traj.speeds[0, :-1], [3.5, 3.0, 2.5, 2.0] + [2.0] * 11)
@@ -163,7 +163,7 @@ def test_the_speed_holds_on_safe_frames_and_the_start_speed_is_the_fallbacks(
         x = dynamics.step(x, 0.03, 0.1, traj.speeds[0, k])
         np.testing.assert_allclose(traj.states[0, k + 1], x, atol=1e-9)
     override = rollout.run(
-        SafetyPipeline(ConstantVBC(), Schedule(False), SpeedFallback(v0=4.0, recover_mps=0.0)),
+        SafetyPipeline(ConstantVBC(), Schedule(False), SpeedFallback(v0=4.0)),
         "KMWH",
         DAY,
         [[1.0, 120.0, 0.0]],
@@ -174,10 +174,15 @@ def test_the_speed_holds_on_safe_frames_and_the_start_speed_is_the_fallbacks(
     assert override.speeds is not None and (override.speeds[0, :-1] == 2.0).all()
 
 
-def test_the_aircraft_stopped_by_flags_resumes_on_safe_frames(tiny_sensor: airsim.Sensor) -> None:
+def test_the_aircraft_stopped_by_flags_stays_stopped_unless_recovery_is_on(
+    tiny_sensor: airsim.Sensor,
+) -> None:
     mask = np.zeros((30, 1), bool)
     mask[:12] = True  # a stop (10 flagged frames at 0.5 m/s), then safe frames
-    pipe = SafetyPipeline(ConstantVBC(0.0), Schedule(mask), SpeedFallback(decrement_mps=0.5))
+    kept = SafetyPipeline(ConstantVBC(0.0), Schedule(mask), SpeedFallback(decel_mps2=5.0))
+    still = rollout.run(kept, "KMWH", DAY, [[0.0, 120.0, 0.0]], horizon=3.0, sensor=tiny_sensor)
+    assert still.speeds is not None and (still.speeds[0, 9:-1] == 0.0).all()  # the paper: no speeding up
+    pipe = SafetyPipeline(ConstantVBC(0.0), Schedule(mask), SpeedFallback(decel_mps2=5.0, recover=True))
     traj = rollout.run(pipe, "KMWH", DAY, [[0.0, 120.0, 0.0]], horizon=3.0, sensor=tiny_sensor)
     assert traj.speeds is not None
     v = traj.speeds[0, :-1]
@@ -187,13 +192,19 @@ def test_the_aircraft_stopped_by_flags_resumes_on_safe_frames(tiny_sensor: airsi
 
 
 def test_speed_fallback_slows_only_flagged_rows_and_rejects_bad_settings() -> None:
-    fb = SpeedFallback(decrement_mps=0.01)
+    fb = SpeedFallback(decel_mps2=0.1)  # 0.01 m/s per 0.1 s frame
+    assert fb.decrement_mps == pytest.approx(0.01)
+    assert SpeedFallback().decrement_mps == pytest.approx(0.025)  # 0.25 m/s^2: the paper's 0.01 m/s at 25 Hz
+    assert SpeedFallback(frame_s=0.04).decrement_mps == pytest.approx(0.01)
     v = fb.slow(np.array([5.0, 5.0, 0.005, 0.0]), np.array([True, False, True, True]))
     np.testing.assert_allclose(v, [4.99, 5.0, 0.0, 0.0])
-    v = fb.slow(np.array([4.0, 4.995, 5.0]), np.zeros(3, bool))
+    np.testing.assert_allclose(fb.slow(np.array([4.0, 5.0]), np.zeros(2, bool)), [4.0, 5.0])  # no recovery
+    v = SpeedFallback(0.1, recover=True).slow(np.array([4.0, 4.995, 5.0]), np.zeros(3, bool))
     np.testing.assert_allclose(v, [4.01, 5.0, 5.0])
-    with pytest.raises(ValueError, match="`decrement_mps` must be a finite speed >= 0"):
-        SpeedFallback(decrement_mps=-0.1)
+    with pytest.raises(ValueError, match="`decel_mps2` must be a finite deceleration >= 0"):
+        SpeedFallback(decel_mps2=-0.1)
+    with pytest.raises(ValueError, match="`frame_s` must be a finite frame period > 0"):
+        SpeedFallback(frame_s=0.0)
     with pytest.raises(ValueError, match="`v0` must be a finite speed >= 0"):
         SpeedFallback(v0=float("nan"))
     with pytest.raises(ValueError, match=r"`flags` must be \(2,\) bool"):
@@ -310,6 +321,15 @@ def test_pipeline_samples_replace_u_exactly_on_flagged_rows_and_feed_the_grid_so
         (ref_vbc.values <= 0).double().mean((1, 2, 3)),
     )
     assert unsafe[0] == unsafe_vbc[0] and unsafe[1] < unsafe_vbc[1], (unsafe, unsafe_vbc)  # smaller at night
+    # the speed pipeline of the same renders: speed a 4th state, the detector's flags as a field
+    sp = speed_policy(PolicySamples.load(out / "samples"), ds, detector, SpeedFallback(decel_mps2=1.0))
+    np.testing.assert_array_equal(sp.flags.values.reshape(-1).numpy(), flags.astype(float))
+    np.testing.assert_allclose(sp.u.values.reshape(-1).numpy(), vs.u, atol=1e-6)
+    slowed, plain = SpeedFlowBRT(sp), flow_brt(vs)
+    assert slowed.volume_safe_start(DAY) == plain.volume_safe_start(DAY)  # nothing flagged by day
+    assert slowed.volume_safe_start(NIGHT) < plain.volume_safe_start(NIGHT)  # braking at night saves starts
+    with pytest.raises(ValueError, match="`fallback` must be a SpeedFallback without recovery"):
+        speed_policy(vs, ds, detector, SpeedFallback(recover=True))
     with pytest.raises(ValueError, match="`fallback` must be a GPSFallback"):
         pipeline_samples(vs, ds, detector, SpeedFallback())  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="`images` must hold one render per sample"):
@@ -334,7 +354,7 @@ def test_pipeline_trajectories_round_trip_and_old_files_still_load(
 ) -> None:
     mask = np.zeros((10, 2), bool)
     mask[2:6, 0] = True
-    pipe = SafetyPipeline(ConstantVBC(0.01), Schedule(mask), SpeedFallback(0.5))
+    pipe = SafetyPipeline(ConstantVBC(0.01), Schedule(mask), SpeedFallback(5.0))
     traj = rollout.run(
         pipe, "KMWH", DAY, [[0.0, 120.0, 0.0], [2.0, 140.0, 0.0]], horizon=1.0, sensor=tiny_sensor
     )
@@ -359,7 +379,7 @@ def test_pipeline_trajectories_round_trip_and_old_files_still_load(
 
 
 def test_the_top_view_colours_a_pipeline_path_by_speed(tiny_sensor: airsim.Sensor, tmp_path: Path) -> None:
-    pipe = SafetyPipeline(ConstantVBC(0.0), Schedule(True), SpeedFallback(0.25))
+    pipe = SafetyPipeline(ConstantVBC(0.0), Schedule(True), SpeedFallback(2.5))
     traj = rollout.run(
         pipe, "KMWH", DAY, [[3.0, 110.0, 0.0], [-3.0, 110.0, 0.0]], horizon=3.0, sensor=tiny_sensor
     )

@@ -43,7 +43,7 @@ def test_safety_eval_writes_the_pipeline_tube_rollouts_and_control_rate(
     res = cli(
         "safety", "eval", "--fd", str(det), "--controller", str(tiny_controller), "--tube", str(tube),
         "--samples", str(policy), "--out", str(out), "--iterations", "40",
-        "--verify-n", "2", "--n", "3", "--rate-frames", "20",
+        "--verify-n", "2", "--n", "3", "--rate-frames", "20", "--speed-verify-n", "4", "--decel", "1.0", "--gps-draws", "2",
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     metrics = json.loads((out / "metrics.json").read_text())
@@ -51,6 +51,16 @@ def test_safety_eval_writes_the_pipeline_tube_rollouts_and_control_rate(
         assert f"pipeline_tube_volume_pct[{c}]" in metrics
         assert 0 <= metrics[f"failures[pipeline, speed fallback][{c}]"] <= 3
     assert metrics["vbc_hz"] > 0 and metrics["pipeline_hz"] > 0
+    for c in CONDITIONS:  # the speed pipeline's tube: speed a 4th state, checked by 4 rollouts of it
+        assert 0 <= metrics[f"speed_tube_volume_pct[{c}]"] <= 100
+        assert 0 <= metrics[f"speed_reference_volume_pct[{c}]"] <= 100
+        assert metrics[f"speed_false_safe[{c}]"].endswith("/4")
+    card = json.loads((out / "speed_tube" / "card.json").read_text())
+    assert card["schema"] == "speed-tube/1" and card["training"]["decel_mps2"] == 1.0
+    assert (out / "speed_verification").is_dir()
+    for c in CONDITIONS:  # the GPS pipeline over its noise, on the GPS pipeline's 2 rollouts
+        assert metrics[f"gps_union_false_safe[{c}]"].endswith("/2")
     assert (out / "pipeline_tube" / "card.json").is_file() and (out / "pipeline_slices.png").is_file()
     report = (out / "report.md").read_text()
     assert "control rate" in report and "pipeline_slices.png" in report
+    assert "25.75% -> 14.83% (-42%)" in report and "speed exact ref." in report  # the paper beside ours

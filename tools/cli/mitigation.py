@@ -37,12 +37,22 @@ def safety_eval(
     rate_frames: int = typer.Option(
         150, "--rate-frames", help="control steps per timing of the control rate"
     ),
+    decel: float = typer.Option(
+        0.25, "--decel", help="the speed fallback's deceleration [m/s^2] (paper: 0.01 m/s per frame at 25 Hz)"
+    ),
+    speed_verify_n: int = typer.Option(
+        40, "--speed-verify-n", help="speed-pipeline rollouts per condition checking its tube"
+    ),
+    gps_draws: int = typer.Option(8, "--gps-draws", help="K: noisy runs per start of the GPS union tube"),
 ) -> None:
-    """Tube of the pipeline (GPS fallback) against the VBC's, rollouts with both fallbacks, control rates."""
+    """Tubes of both pipelines (GPS fallback; speed fallback, speed a 4th state) against the VBC's, rollouts
+    with both fallbacks, control rates, the paper's figures beside ours."""
     from airsim.outputs import claim_output
     from tools.stages.mitigation import evaluate_pipeline
 
-    claim_output(out, "report", allowed=(*REPORT_FILES, "pipeline_samples", "pipeline_tube", "paths_*"))
+    claim_output(
+        out, "report", allowed=(*REPORT_FILES, "pipeline_samples", "pipeline_tube", "speed_*", "paths_*")
+    )
     res = evaluate_pipeline(
         controller,
         fd,
@@ -54,5 +64,8 @@ def safety_eval(
         rollouts_n=n,
         seed=seed,
         rate_frames=rate_frames,
+        decel_mps2=decel,
+        speed_verify_n=speed_verify_n,
+        gps_draws=gps_draws,
     )
     show_result(res, out, "safety pipeline", "mitigation")

@@ -3,6 +3,9 @@
 * The pipeline's tube (GPS fallback): the VBC's policy samples with ``u`` replaced by the
   fallback's on the images the detector flags, trained with the same NRT machinery and
   verified by vision-in-the-loop rollouts of the pipeline (paper Fig. 10e-f).
+* The speed pipeline's tube, speed as a fourth state (``reachability.speed``): its exact
+  reference and its NRT over ``(px, py, theta, v)``, at the start speed beside the VBC's
+  tube (the paper's 25.75% -> 14.83%), verified by rollouts of the speed pipeline.
 * Rollouts of the VBC and of both pipelines from the same starts: failure rates, and paths
   from above, the speed pipeline's coloured by speed (Fig. 10g-h).
 * The control rate of the VBC alone and of the pipeline, timed side by side (paper: 33 vs 25 Hz).
@@ -20,14 +23,15 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from reachability.domain import SLICE_PY_M
 from reachability.sets import starts_between
-from safety.fallback import GPSFallback, fallback
+from safety.fallback import DECEL_MPS2, GPSFallback, SpeedFallback, fallback
 from tools.figures.trajectories import top_view_png
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
 
 if TYPE_CHECKING:
     from airsim.datasets import Dataset
-    from reachability import PolicySamples, Tube, Verification
+    from reachability import PolicySamples, SpeedFlowBRT, SpeedPolicy, SpeedTube, Tube, Verification
+    from reachability.stochastic_gps import StochasticGPSBRT
     from safety.detector import FailureDetector
 
 
@@ -42,6 +46,13 @@ class MitigationStageConfig(BaseModel):
     verify_n: int = Field(40, ge=1, description="pipeline rollouts per condition checking its tube")
     rollouts_n: int = Field(40, ge=1, description="starts shared by the VBC and both pipelines")
     rate_frames: int = Field(150, ge=10, description="control steps per timing of the control rate")
+    decel_mps2: float = Field(
+        DECEL_MPS2, ge=0, description="the speed fallback's deceleration (paper: 0.01 m/s per frame at 25 Hz)"
+    )
+    speed_verify_n: int = Field(
+        40, ge=1, description="speed-pipeline rollouts per condition checking its tube"
+    )
+    gps_draws: int = Field(8, ge=1, description="K: noisy runs per start of the GPS pipeline's union tube")
     seed: int = 0
 
 
@@ -60,9 +71,13 @@ def run_mitigation(cfg: MitigationStageConfig, ctx: Context) -> StageResult:
         rollouts_n=cfg.rollouts_n,
         seed=cfg.seed,
         rate_frames=cfg.rate_frames,
+        decel_mps2=cfg.decel_mps2,
+        speed_verify_n=cfg.speed_verify_n,
+        gps_draws=cfg.gps_draws,
     )
     res.figures = [(t, str(Path(f).relative_to(ctx.run_dir))) for t, f in res.figures]
     res.artifacts["pipeline_tube"] = str((ctx.stage_dir / "pipeline_tube").relative_to(ctx.run_dir))
+    res.artifacts["speed_tube"] = str((ctx.stage_dir / "speed_tube").relative_to(ctx.run_dir))
     return res
 
 
@@ -113,6 +128,9 @@ def evaluate_pipeline(
     rollouts_n: int = 40,
     seed: int = 0,
     rate_frames: int = 150,
+    decel_mps2: float = DECEL_MPS2,
+    speed_verify_n: int = 40,
+    gps_draws: int = 8,
 ) -> StageResult:
     """Tubes, rollouts, figures and the control rate of the pipeline against the VBC; files go into ``out``.
 
@@ -124,9 +142,11 @@ def evaluate_pipeline(
 
     from airsim.datasets import Dataset
     from airsim.taxinet import load
-    from reachability import PolicySamples, Tube, verify
+    from reachability import PolicyField, PolicySamples, SpeedPolicy, Tube, verify
+    from reachability.speed import flag_field
+    from reachability.stochastic_gps import StochasticGPSBRT
     from safety.detector import FailureDetector
-    from safety.pipeline import SafetyPipeline
+    from safety.pipeline import SafetyPipeline, sample_flags
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -154,19 +174,216 @@ def evaluate_pipeline(
         threshold=round(det.threshold, 4),
     )
     _tube_table(res, base, ptube, ver, samples, psamples, conds)
-    _slices_figure(res, base, ptube, conds, out)
+    flags = sample_flags(samples, images, det)  # (N,) the detector on the VBC's sample renders
+    _gps_union_table(
+        res,
+        base,
+        ptube,
+        StochasticGPSBRT(
+            PolicyField.from_samples(samples), flag_field(samples, flags), draws=gps_draws, seed=seed
+        ),
+        ver,
+        conds,
+    )
+
+    # the speed pipeline's tube: speed as a fourth state
+    slow = SpeedFallback(decel_mps2=decel_mps2)
+    speed = SafetyPipeline(ctrl, det, slow)
+    nrt = {"seed": seed, "hidden": hidden, "iterations": iterations, "lr": lr}
+    sp = SpeedPolicy.from_samples(samples, flags, slow.decel_mps2, slow.v0)
+    stube, sref, sver = _speed_tubes(sp, base, speed, out, conds, speed_verify_n, nrt)
+    _speed_table(res, base, ptube, stube, sref, sver, conds)
+    _slices_figure(res, base, ptube, stube, conds, out)
 
     # rollouts from the same starts: the VBC, the GPS pipeline, the speed pipeline
     starts = _shared_starts(base, rollouts_n, seed)
     policies: dict[str, Any] = {
         "VBC": ctrl,
         "pipeline, GPS fallback": gps,
-        "pipeline, speed fallback": SafetyPipeline(ctrl, det, fallback("speed")),
+        "pipeline, speed fallback": speed,
     }
     _failures_table(res, policies, runway, conds, starts, base.domain.horizon_s)
     _saved_paths(res, policies, base, ptube, runway, conds[-1], seed, out)
     _control_rate_table(res, ctrl, det, runway, conds[0], rate_frames)
+    _paper_table(res, conds)
     return res
+
+
+def _speed_tubes(
+    sp: SpeedPolicy,
+    base: Tube,
+    pipeline: Any,
+    out: Path,
+    conds: list[str],
+    n: int,
+    nrt: dict[str, Any],
+) -> tuple[SpeedTube, SpeedFlowBRT, Verification]:
+    """The speed pipeline's NRT over four states (trained as the VBC's, with the ``nrt`` changes that are not
+    None), its exact reference, and rollouts of the speed pipeline from safe starts checking both."""
+    from dataclasses import replace
+
+    from reachability import SpeedFlowBRT, rescore, train_speed, verify
+    from reachability.nrt_config import config_of
+
+    cfg = replace(config_of(base, **nrt), focus_fraction=0.0, form="exact")
+    stube = train_speed(sp, cfg, out=out / "speed_tube")
+    sver = verify(stube, pipeline, conditions=conds, n=n, seed=int(nrt["seed"]) + 7)
+    sver.save(out / "speed_verification")
+    sref = SpeedFlowBRT(sp)
+    rescore(sref, sver)  # the reference scored on the same rollouts (checks its own inputs)
+    return stube, sref, sver
+
+
+UNION_CELLS = (60, 6, 60)  # cells of the GPS union's volumes: K noisy runs per start cost K flows
+
+
+def _gps_union_table(
+    res: StageResult, base: Tube, ptube: Tube, union: StochasticGPSBRT, ver: Verification, conds: list[str]
+) -> None:
+    """The GPS pipeline over its noise: the NRT of one frozen draw against the union over K per-frame draws,
+    both scored on the same stochastic rollouts of the rendered pipeline, into ``res``."""
+    from reachability import rescore
+
+    uver = rescore(union, ver)
+    rows = []
+    for c in conds:
+        chk, uchk = ver.checks[c], uver.checks[c]
+        vu = union.volume_safe_start(c, UNION_CELLS)
+        rows.append(
+            [
+                c,
+                round(100 * base.volume_safe_start(c, UNION_CELLS), 2),
+                round(100 * ptube.volume_safe_start(c, UNION_CELLS), 2),
+                round(100 * vu, 2),
+                chk.n,
+                chk.n_failed,
+                f"{chk.false_safe} ({chk.false_safe_upper:.3f})",
+                f"{uchk.false_safe} ({uchk.false_safe_upper:.3f})",
+            ]
+        )
+        res.metrics[f"gps_union_volume_safe_pct[{c}]"] = round(100 * vu, 2)
+        res.metrics[f"gps_union_false_safe[{c}]"] = f"{uchk.false_safe}/{uchk.n}"
+    res.tables.append(
+        (
+            f"the GPS pipeline over its noise: the NRT of one frozen noise draw per grid node against the union "
+            f"over K = {union.draws} runs with a fresh GPS reading every frame (reachability.stochastic_gps), in % "
+            "of the safe starts (cells of 0.33 m x 25 m x 1 deg); both scored on the same rollouts of the rendered "
+            "stochastic pipeline (false-safe count, 95% upper bound)",
+            [
+                "condition",
+                "VBC",
+                "GPS NRT (one draw)",
+                f"GPS union (K = {union.draws})",
+                "rollouts",
+                "failed",
+                "false-safe NRT",
+                "false-safe union",
+            ],
+            rows,
+        )
+    )
+
+
+def _speed_table(
+    res: StageResult,
+    base: Tube,
+    gps_tube: Tube,
+    stube: SpeedTube,
+    sref: SpeedFlowBRT,
+    sver: Verification,
+    conds: list[str],
+) -> None:
+    """Per condition, the tube of the VBC against the speed pipeline's (NRT and exact reference) and the GPS
+    pipeline's, over the safe starts, with the speed tube's check by rollouts of the speed pipeline, into ``res``."""
+    from reachability import rescore
+
+    rver = rescore(sref, sver)
+    rows = []
+    for c in conds:
+        vb = base.volume_safe_start(c)
+        vs, vr, vg = stube.volume_safe_start(c), sref.volume_safe_start(c), gps_tube.volume_safe_start(c)
+        chk, rchk = sver.checks[c], rver.checks[c]
+        rows.append(
+            [
+                c,
+                round(100 * vb, 2),
+                round(100 * vs, 2),
+                round(100 * vr, 2),
+                round(100 * (vs - vb) / vb, 1) if vb > 0 else float("nan"),
+                round(100 * vg, 2),
+                round(100 * (vg - vb) / vb, 1) if vb > 0 else float("nan"),
+                chk.n,
+                f"{chk.false_safe} ({chk.false_safe_upper:.3f})",
+                f"{rchk.false_safe} ({rchk.false_safe_upper:.3f})",
+            ]
+        )
+        res.metrics[f"speed_tube_volume_pct[{c}]"] = round(100 * stube.volume(c), 2)
+        res.metrics[f"speed_reference_volume_pct[{c}]"] = round(100 * sref.volume(c), 2)
+        res.metrics[f"speed_false_safe[{c}]"] = f"{chk.false_safe}/{chk.n}"
+    res.metrics["speed_tube_train_seconds"] = stube.card.get("training", {}).get("train_time_s")
+    res.tables.append(
+        (
+            "the VBC's tube against the speed pipeline's (speed a 4th state, at the 5 m/s start; NRT and exact "
+            "reference) and the GPS pipeline's, in % of the safe starts |px| < B, py 100-250 m; the speed tubes "
+            "checked by rollouts of the speed pipeline (false-safe count, 95% upper bound)",
+            [
+                "condition",
+                "VBC",
+                "speed NRT",
+                "speed exact ref.",
+                "speed change %",
+                "GPS NRT",
+                "GPS change %",
+                "speed rollouts",
+                "false-safe NRT",
+                "false-safe ref.",
+            ],
+            rows,
+        )
+    )
+
+
+def _paper_table(res: StageResult, conds: list[str]) -> None:
+    """The paper's mitigation figures beside ours (tube volumes over every condition here, control rates), into ``res``."""
+    m = res.metrics
+
+    def mean(key: str) -> float:
+        return round(float(np.mean([m[f"{key}[{c}]"] for c in conds])), 2)
+
+    vbc, speed, gps = (
+        mean("vbc_tube_volume_pct"),
+        mean("speed_tube_volume_pct"),
+        mean("pipeline_tube_volume_pct"),
+    )
+    rows = [
+        [
+            "tube volume, VBC -> speed pipeline",
+            "25.75% -> 14.83% (-42%)",
+            f"{vbc}% -> {speed}% ({_change(vbc, speed)})",
+        ],
+        [
+            "tube volume, VBC -> GPS pipeline",
+            "'significant' (figure only)",
+            f"{vbc}% -> {gps}% ({_change(vbc, gps)})",
+        ],
+        [
+            "control rate, VBC -> pipeline",
+            "33 -> 25 Hz (0.76x)",
+            f"{m['vbc_hz']} -> {m['pipeline_hz']} Hz ({m['rate_ratio']}x)",
+        ],
+    ]
+    res.tables.append(
+        (
+            f"mitigation beside the paper (volumes in % of the whole domain |px| <= X, py 100-250 m, the mean over "
+            f"{', '.join(conds)}; the paper's domain and conditions are its own)",
+            ["", "paper", "ours"],
+            rows,
+        )
+    )
+
+
+def _change(a: float, b: float) -> str:
+    return f"{100 * (b - a) / a:+.0f}%" if a > 0 else "n/a"
 
 
 def _train_pipeline_tube(
@@ -246,14 +463,18 @@ def _tube_table(
     )
 
 
-def _slices_figure(res: StageResult, base: Tube, ptube: Tube, conds: list[str], out: Path) -> None:
-    """Slices of both tubes at py = SLICE_PY_M, the VBC's above the pipeline's (Fig. 10e-f), into ``res``."""
+def _slices_figure(
+    res: StageResult, base: Tube, ptube: Tube, stube: SpeedTube, conds: list[str], out: Path
+) -> None:
+    """Slices of the tubes at py = SLICE_PY_M: the VBC's, the GPS pipeline's, the speed pipeline's (Fig. 10e-f)."""
     from tools.figures import slices_png
 
-    fig = slices_png({"VBC": base, "pipeline (GPS fallback)": ptube}, conds, out / "pipeline_slices.png")
+    tubes = {"VBC": base, "pipeline (GPS fallback)": ptube, "pipeline (speed fallback, 5 m/s)": stube}
+    fig = slices_png(tubes, conds, out / "pipeline_slices.png")
     res.figures.append(
         (
-            f"slices at py = {SLICE_PY_M:g} m: the VBC's tube above, the pipeline's below (paper Fig. 10e-f)",
+            f"slices at py = {SLICE_PY_M:g} m: the VBC's tube, the GPS pipeline's, the speed pipeline's at its "
+            "start speed (paper Fig. 10e-f)",
             str(fig),
         )
     )
