@@ -53,6 +53,8 @@ def test_more_draws_grow_the_union_and_it_holds_the_stochastic_loops_failures() 
     np.testing.assert_array_equal(many.value(x, DAY), v16)  # seeded: the same query, the same answer
     ver = verify(many, NoisyStateController(seed=11), conditions=[DAY], n=400, seed=2)
     chk = ver.checks[DAY]
-    assert chk.n_failed >= 10 and chk.false_safe <= 2 and chk.false_safe_upper < 0.02, chk  # fresh noise, independent of the union's
+    assert chk.n_failed >= 10 and chk.false_safe <= 2 and chk.false_safe_upper < 0.02, (
+        chk
+    )  # fresh noise, independent of the union's
     with pytest.raises(ValueError, match="`draws` must be >= 1 noise draws per start"):
         _union(True, draws=0)

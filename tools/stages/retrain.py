@@ -2,11 +2,16 @@
 
 The retrained controller is sampled on the policy stage's own renders (no new rendering),
 its NRT trained like the original's and verified by rollouts; then both controllers fly
-from the same starts on the training runway and on a test runway.
+from the same starts on the training runway and on a test runway. Retraining moves between
+runs by more than its effect, so it is repeated over ``seeds`` (the mined states, the
+fine-tuning's shuffles, the new NRT): the first seed's controller, tube and figures are the
+stage's artifacts; every seed's tube change and trajectory error go into a table of means
+with their spread.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -42,7 +47,8 @@ class RetrainStageConfig(BaseModel):
     verify_n: int = Field(30, ge=1)
     test_runway: str = Field("KATL", description="a runway never trained on, for the trajectories")
     trajectories: int = Field(40, ge=1, description="shared starts per runway and condition (paper: 125)")
-    seed: int = 0
+    seed: int = Field(0, description="the first seed: its controller and tube are the stage's artifacts")
+    repeats: int = Field(3, ge=1, description="retrainings with seeds seed, seed + 1, ... (means and spread)")
     workers: int = Field(2, ge=0)
 
 
@@ -56,56 +62,88 @@ def _error(traj: Any) -> tuple[float, float]:
 
 
 def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
-    """Mine failures from the tube, retrain, and compare tubes, trajectories and errors before and after."""
-    import time
-
+    """Mine failures from the tube, retrain (over ``repeats`` seeds), and compare tubes, trajectories and errors."""
     from airsim.taxinet import load
     from reachability import PolicySamples, Tube, verify
-    from safety.retrain import retrain
 
     old_path = ctx.artifact("controller", "model")
     old_tube = Tube.load(ctx.artifact("tube", "tube"))
     samples = PolicySamples.load(ctx.artifact("policy", "samples"))
+    runs = [_one_seed(cfg, ctx, cfg.seed + i, old_path, samples, old_tube) for i in range(cfg.repeats)]
+    first = runs[0]
+    old, new = load(old_path), load(first.model)
+    conds = list(samples.condition_names)
+    ver = verify(first.tube, new, conditions=conds, n=cfg.verify_n, seed=cfg.seed)
+    res = StageResult(
+        artifacts={
+            "model": str(first.model.with_suffix("").relative_to(ctx.run_dir)),
+            "tube": str((first.out / "nrt").relative_to(ctx.run_dir)),
+        }
+    )
+    rows_info = first.card["retraining"]["rows"]
+    res.metrics.update(
+        retrain_seconds=round(first.seconds, 1),
+        mined=int(rows_info["mined"]),
+        training_rows=int(rows_info["total"]),
+        mined_share=round(float(rows_info["mined_share"]), 3),
+        seeds=len(runs),
+    )
+    _tube_table(res, cfg.conditions, old_tube, first.tube, samples, first.samples, ver)
+    _tube_figures(res, ctx, conds, old_tube, first.tube)
+    errors = _trajectory_table(res, cfg, ctx, samples, old, [load(r.model) for r in runs])
+    _seeds_table(res, cfg, old_tube, runs, conds, errors)
+    return res
+
+
+@dataclass
+class _Retrained:
+    """One seed's retraining: the controller, its samples and NRT, where they are, what it took."""
+
+    seed: int
+    model: Path
+    card: dict[str, Any]
+    samples: PolicySamples
+    tube: Tube
+    out: Path
+    seconds: float
+
+
+def _one_seed(
+    cfg: RetrainStageConfig, ctx: Context, seed: int, old_path: Path, samples: PolicySamples, old_tube: Tube
+) -> _Retrained:
+    """Retrain with ``seed`` (mined states, fine-tuning, NRT) into the stage folder (the first seed) or ``seed<k>/``."""
+    import time
+
+    from safety.retrain import retrain
+
+    out = ctx.stage_dir if seed == cfg.seed else ctx.stage_dir / f"seed{seed}"
     t0 = time.perf_counter()
     new_path, card = retrain(
         old_path,
         ctx.artifact("tube", "tube"),
-        ctx.stage_dir / "model",
+        out / "model",
         conditions=cfg.conditions,
         n=cfg.n,
         share=cfg.share,
-        seed=cfg.seed,
+        seed=seed,
         workers=cfg.workers,
         epochs=cfg.epochs,
         fine_tune=not cfg.from_scratch,
         overwrite=True,
     )
-    retrain_s = time.perf_counter() - t0
-    new_samples, new_tube = _retrained_tube(cfg, ctx, new_path, samples, old_tube)
-    old, new = load(old_path), load(new_path)
-    conds = list(samples.condition_names)
-    ver = verify(new_tube, new, conditions=conds, n=cfg.verify_n, seed=cfg.seed)
-    res = StageResult(
-        artifacts={
-            "model": str(new_path.with_suffix("").relative_to(ctx.run_dir)),
-            "tube": str((ctx.stage_dir / "nrt").relative_to(ctx.run_dir)),
-        }
-    )
-    rows_info = card["retraining"]["rows"]
-    res.metrics.update(
-        retrain_seconds=round(retrain_s, 1),
-        mined=int(rows_info["mined"]),
-        training_rows=int(rows_info["total"]),
-        mined_share=round(float(rows_info["mined_share"]), 3),
-    )
-    _tube_table(res, cfg.conditions, old_tube, new_tube, samples, new_samples, ver)
-    _tube_figures(res, ctx, conds, old_tube, new_tube)
-    _trajectory_table(res, cfg, ctx, samples, old, new)
-    return res
+    seconds = time.perf_counter() - t0
+    new_samples, new_tube = _retrained_tube(cfg, ctx, new_path, samples, old_tube, seed, out)
+    return _Retrained(seed, new_path, card, new_samples, new_tube, out, seconds)
 
 
 def _retrained_tube(
-    cfg: RetrainStageConfig, ctx: Context, new_path: Path, samples: PolicySamples, old_tube: Tube
+    cfg: RetrainStageConfig,
+    ctx: Context,
+    new_path: Path,
+    samples: PolicySamples,
+    old_tube: Tube,
+    seed: int,
+    out: Path,
 ) -> tuple[PolicySamples, Tube]:
     """The retrained controller's samples on the policy stage's renders, and its NRT trained as the original's."""
     from reachability import train
@@ -120,9 +158,9 @@ def _retrained_tube(
         samples.domain.py_range_m,
         samples.domain.theta_range_deg,
     )
-    new_samples.save(ctx.stage_dir / "samples")
-    tc = config_of(old_tube, seed=cfg.seed, hidden=cfg.hidden, iterations=cfg.iterations, lr=cfg.lr)
-    new_tube = train(new_samples, tc, out=ctx.stage_dir / "nrt", resume=True, stale="restart")
+    new_samples.save(out / "samples")
+    tc = config_of(old_tube, seed=seed, hidden=cfg.hidden, iterations=cfg.iterations, lr=cfg.lr)
+    new_tube = train(new_samples, tc, out=out / "nrt", resume=True, stale="restart")
     return new_samples, new_tube
 
 
@@ -203,24 +241,30 @@ def _tube_figures(res: StageResult, ctx: Context, conds: list[str], old_tube: Tu
 
 
 def _trajectory_table(
-    res: StageResult, cfg: RetrainStageConfig, ctx: Context, samples: PolicySamples, old: Any, new: Any
-) -> None:
-    """Both controllers from the same starts on the training and the test runway: failures, |CTE error|, paths."""
+    res: StageResult, cfg: RetrainStageConfig, ctx: Context, samples: PolicySamples, old: Any, news: list[Any]
+) -> dict[tuple[str, str], tuple[float, list[float]]]:
+    """Original and retrained controllers from the same starts on the training and the test runway.
+
+    The table shows the first seed's controller (failures, mean |CTE error|, paths); returns, per
+    (runway, condition), the original's error [m] and every seed's, for the table over seeds.
+    """
     from airsim.runway_specs import runway as runway_spec
 
     traj_rows = []
+    errors: dict[tuple[str, str], tuple[float, list[float]]] = {}
     rng = np.random.default_rng(cfg.seed + 7)
     for rw in (samples.domain.runway, cfg.test_runway):
         B = runway_spec(rw).half_width_m
         starts = rng.uniform([-B, 100.0, -30.0], [B, 250.0, 30.0], size=(cfg.trajectories, 3))
         for c in cfg.conditions:
-            row = _trajectory_row(res, cfg, ctx, rw, c, starts, samples.domain.horizon_s, old, new)
+            row, errs = _trajectory_row(res, cfg, ctx, rw, c, starts, samples.domain.horizon_s, old, news)
             res.metrics[f"trajectory_cte_error_change_pct[{rw}][{c}]"] = row[-1]
             traj_rows.append(row)
+            errors[(rw, c)] = (errs[0], errs[1:])
     res.tables.append(
         (
-            "closed loop from the same starts, original against retrained: failures and mean |CTE error| along "
-            "the trajectories (paper: -10% prediction error on a test runway)",
+            "closed loop from the same starts, original against retrained (the first seed): failures and mean "
+            "|CTE error| along the trajectories (paper: -10% prediction error on a test runway)",
             [
                 "runway",
                 "condition",
@@ -234,6 +278,7 @@ def _trajectory_table(
             traj_rows,
         )
     )
+    return errors
 
 
 def _trajectory_row(
@@ -245,9 +290,10 @@ def _trajectory_row(
     starts: np.ndarray,
     horizon: float,
     old: Any,
-    new: Any,
-) -> list[Any]:
-    """One runway x condition: both controllers' failures and |CTE error| [m] from ``starts`` (n, 3), the change %.
+    news: list[Any],
+) -> tuple[list[Any], list[float]]:
+    """One runway x condition: the original's and the first retrained controller's failures and |CTE error| [m]
+    from ``starts`` (n, 3) and the change %; and the mean |CTE error| of the original and of every retrained one.
 
     At the last mined condition the paths also go into ``res`` as figures.
     """
@@ -255,19 +301,83 @@ def _trajectory_row(
 
     row: list[Any] = [rw, c, cfg.trajectories]
     errs = []
-    for name, ctrl in (("original", old), ("retrained", new)):
+    for i, (name, ctrl) in enumerate(
+        [("original", old), *((f"retrained{k}", n) for k, n in enumerate(news))]
+    ):
         traj = rollout.run(ctrl, rw, c, starts, horizon=horizon)
         e = _error(traj)
-        errs.append(e)
+        errs.append(e[0])
+        if i > 1:
+            continue
+        name = "retrained" if i == 1 else name
         row += [int(traj.failed.sum()), round(e[0], 2)]
         if c == cfg.conditions[-1]:
             fig = top_view_png(traj, ctx.stage_dir / f"paths_{rw}_{name}.png")
             res.figures.append(
                 (f"{rw} {c}: the {name} controller from shared starts (Fig. 11)", _rel(fig, ctx))
             )
-    change = 100 * (errs[1][0] - errs[0][0]) / errs[0][0] if errs[0][0] > 0 else float("nan")
+    change = 100 * (errs[1] - errs[0]) / errs[0] if errs[0] > 0 else float("nan")
     row.append(round(change, 1))
-    return row
+    return row, errs
+
+
+def _spread(values: list[float]) -> str:
+    """``mean ± std (min to max)`` of per-seed values, or the one value."""
+    v = np.asarray(values, np.float64)
+    if len(v) == 1:
+        return f"{v[0]:+.1f}"
+    return f"{v.mean():+.1f} ± {v.std(ddof=1):.1f} ({v.min():+.1f} to {v.max():+.1f})"
+
+
+def _seeds_table(
+    res: StageResult,
+    cfg: RetrainStageConfig,
+    old_tube: Tube,
+    runs: list[_Retrained],
+    conds: list[str],
+    errors: dict[tuple[str, str], tuple[float, list[float]]],
+) -> None:
+    """Over the seeds: the tube's change on mined and unmined conditions (forgetting) and the |CTE error| change."""
+    rows: list[list[Any]] = []
+    for c in conds:
+        vb = old_tube.volume_safe_start(c)
+        changes = [100 * (r.tube.volume_safe_start(c) - vb) / vb if vb > 0 else float("nan") for r in runs]
+        rows.append(
+            [
+                "tube volume (safe starts)",
+                c,
+                "mined" if c in cfg.conditions else "unmined",
+                round(100 * vb, 2),
+                _spread(changes),
+            ]
+        )
+        res.metrics[f"tube_change_pct_mean[{c}]"] = round(float(np.mean(changes)), 1)
+        res.metrics[f"tube_change_pct_std[{c}]"] = (
+            round(float(np.std(changes, ddof=1)), 1) if len(runs) > 1 else 0.0
+        )
+    for (rw, c), (e0, es) in errors.items():
+        changes = [100 * (e - e0) / e0 if e0 > 0 else float("nan") for e in es]
+        where = "test runway" if rw == cfg.test_runway else "training runway"
+        rows.append(
+            [
+                f"|CTE error| along {cfg.trajectories} trajectories",
+                f"{rw} {c}",
+                where,
+                round(e0, 2),
+                _spread(changes),
+            ]
+        )
+        res.metrics[f"cte_error_change_pct_mean[{rw}][{c}]"] = round(float(np.mean(changes)), 1)
+    seeds = ", ".join(str(r.seed) for r in runs)
+    res.tables.append(
+        (
+            f"retraining over {len(runs)} seeds ({seeds}: mined states, fine-tuning, NRT): change in % against the "
+            "original, mean ± sample std (min to max); unmined conditions and the test runway show forgetting "
+            "(paper, one run: tube -20%, KATL prediction error -10% over 125 trajectories)",
+            ["measure", "where", "", "original", "change % over seeds"],
+            rows,
+        )
+    )
 
 
 def _rel(path: Path, ctx: Context) -> str:
