@@ -99,17 +99,24 @@ def _detector(m: dict[str, Any]) -> list[Row]:
 
 
 def _mitigation(m: dict[str, Any]) -> list[Row]:
-    vbc, pipe = _by_condition(m, "vbc_tube_volume_pct"), _by_condition(m, "pipeline_tube_volume_pct")
+    vbc = _by_condition(m, "vbc_tube_volume_pct")
     rows = []
-    if vbc and pipe:
-        c = max(vbc, key=vbc.get)  # type: ignore[arg-type]
-        if c in pipe:
-            change = 100 * (pipe[c] - vbc[c]) / vbc[c] if vbc[c] else float("nan")
+    for key, name, paper in (
+        ("speed_tube_volume_pct", "speed fallback, speed a 4th state", "14.83% vs 25.75% (-42%)"),
+        ("pipeline_tube_volume_pct", "GPS fallback", "'significant' (figure only)"),
+    ):
+        pipe = _by_condition(m, key)
+        common = [c for c in vbc if c in pipe]
+        if common:
+            a = sum(vbc[c] for c in common) / len(common)
+            b = sum(pipe[c] for c in common) / len(common)
+            change = 100 * (b - a) / a if a else float("nan")
             rows.append(
                 (
-                    f"tube of the safety pipeline (GPS fallback) against the VBC's, % of the domain ({c})",
-                    f"{pipe[c]:.1f}% vs {vbc[c]:.1f}% ({change:+.0f}%)",
-                    "14.83% vs 25.75% (-42%, speed fallback)",
+                    f"tube of the safety pipeline ({name}) against the VBC's, % of the domain, mean of "
+                    f"{len(common)} conditions",
+                    f"{b:.1f}% vs {a:.1f}% ({change:+.0f}%)",
+                    paper,
                 )
             )
     if "rate_ratio" in m:
@@ -125,7 +132,18 @@ def _retrain(m: dict[str, Any]) -> list[Row]:
         _by_condition(m, "tube_safe_start_pct_after"),
     )
     rows = []
-    if before and after:
+    means, stds = _by_condition(m, "tube_change_pct_mean"), _by_condition(m, "tube_change_pct_std")
+    if means:
+        n = m.get("seeds", 1)
+        parts = [f"{c} {v:+.0f}% ± {stds.get(c, 0.0):.0f}" for c, v in means.items()]
+        rows.append(
+            (
+                f"tube change after retraining, % of safe starts, mean ± std over {n} seeds",
+                "; ".join(parts),
+                "-20% tube volume",
+            )
+        )
+    elif before and after:
         parts = [f"{c} {before[c]:.1f}% -> {after[c]:.1f}%" for c in before if c in after]
         rows.append(("tube after one retraining, % of safe starts", "; ".join(parts), "-20% tube volume"))
     katl = {k: v for k, v in m.items() if k.startswith("trajectory_cte_error_change_pct[KATL]")}

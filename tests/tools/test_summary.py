@@ -65,3 +65,26 @@ def test_the_papers_table_i_rows_are_found_by_runway_and_evening_condition() -> 
     means = [sum(r[i] for r in TABLE_I.values()) / len(TABLE_I) for i in range(6)]
     # the copied rows give the paper's mean row (within its rounding of the rows)
     assert all(abs(x - p) <= 0.1 for x, p in zip(means, TABLE_I_MEAN, strict=True))
+
+
+def test_mitigation_and_retraining_headlines_are_means_beside_the_papers() -> None:
+    mit = {
+        "vbc_tube_volume_pct[night-clear]": 60.0,
+        "vbc_tube_volume_pct[morning-clear]": 20.0,
+        "speed_tube_volume_pct[night-clear]": 30.0,
+        "speed_tube_volume_pct[morning-clear]": 20.0,
+        "pipeline_tube_volume_pct[night-clear]": 20.0,
+        "rate_ratio": 0.81,
+    }
+    ret = {"seeds": 3, "tube_change_pct_mean[night-clear]": -30.0, "tube_change_pct_std[night-clear]": 12.0}
+    rows = _rows(
+        summary_markdown({"mitigation": StageResult(metrics=mit), "retrain": StageResult(metrics=ret)})
+    )
+    speed = next(r for f, r in rows.items() if "speed fallback" in f)
+    assert (
+        speed[2] == "25.0% vs 40.0% (-38%)" and speed[3] == "14.83% vs 25.75% (-42%)"
+    )  # means over 2 conditions
+    gps = next(r for f, r in rows.items() if "GPS fallback" in f)
+    assert gps[2] == "20.0% vs 60.0% (-67%)"  # only the condition both have
+    seeds = next(r for f, r in rows.items() if "over 3 seeds" in f)
+    assert seeds[2] == "night-clear -30% ± 12" and seeds[3] == "-20% tube volume"

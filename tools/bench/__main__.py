@@ -15,6 +15,7 @@ BENCHES = (
     "fd",
     "fd_search",
     "safety",
+    "mitigation",
 )
 
 

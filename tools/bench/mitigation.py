@@ -1,0 +1,96 @@
+"""Mitigation benchmark: both pipelines' tubes checked by >= 300 rollouts per condition at night and in the evening.
+
+It reads a finished study run (``WORKBENCH_RUN``, default ``runs/quickstart``: its controller,
+detector, tube and policy samples) and runs the mitigation stage's evaluation on the night and
+evening conditions the run holds, with 300 rollouts per condition for each pipeline's check
+(``--quick``: 30): the speed pipeline's four-state tube (NRT and exact reference) and the GPS
+pipeline's NRT and its union over K = 16 noise draws, each with its false-safe count and 95%
+Clopper-Pearson bound (target: <= 2%), the tube volumes against the VBC's, the control rates.
+Writes ``runs/bench/mitigation.json`` and the stage's report under ``runs/bench/mitigation/``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+from airsim.errors import MissingInput
+from tools.bench.common import RESULTS, report
+
+TARGET_UPPER = 0.02  # the 95% upper bound of the false-safe rate each tube must meet
+
+
+def _run_dir() -> Path:
+    run = Path(os.environ.get("WORKBENCH_RUN", "runs/quickstart"))
+    for stage in ("controller", "tube", "detector", "policy"):
+        if not (run / stage).is_dir():
+            raise MissingInput(
+                f"no finished study at {run} (its `{stage}` stage is missing): run `make demo` first "
+                "or set WORKBENCH_RUN to a study run with controller, policy, tube and detector stages."
+            )
+    return run
+
+
+def run(quick: bool = False) -> None:
+    import json
+
+    from reachability import PolicySamples
+    from tools.stages.mitigation import evaluate_pipeline
+
+    root = _run_dir()
+    samples = PolicySamples.load(root / "policy" / "samples")
+    conds = [c for c in samples.condition_names if c.startswith(("night", "evening"))]
+    if not conds:
+        raise MissingInput(
+            f"the study at {root} samples no night or evening condition; got {samples.condition_names}."
+        )
+    n = 30 if quick else 300
+    out = RESULTS / "mitigation"
+    t0 = time.perf_counter()
+    res = evaluate_pipeline(
+        root / "controller" / "model",
+        root / "detector" / "detector",
+        root / "tube" / "tube",
+        root / "policy",
+        out,
+        conditions=conds,
+        verify_n=n,
+        speed_verify_n=n,
+        rollouts_n=n // 3,
+        gps_draws=16,
+    )
+    seconds = time.perf_counter() - t0
+    (out / "metrics.json").write_text(json.dumps(res.metrics, indent=1, default=str))
+    rows = []
+    for title, _, body in res.tables:
+        for r in body:
+            if title.startswith(
+                "the VBC's tube against the speed"
+            ):  # condition, VBC, NRT, ref, ..., n, fs, fs
+                rows.append(["speed NRT (4 states)", r[0], r[1], r[2], r[7], r[8]])
+                rows.append(["speed exact reference", r[0], r[1], r[3], r[7], r[9]])
+            elif title.startswith(
+                "the GPS pipeline over its noise"
+            ):  # condition, VBC, NRT, union, n, failed, fs, fs
+                rows.append(["GPS NRT (one noise draw)", r[0], r[1], r[2], r[4], r[6]])
+                rows.append(["GPS union (K = 16)", r[0], r[1], r[3], r[4], r[7]])
+    report(
+        "mitigation",
+        [
+            "tube",
+            "condition",
+            "VBC % safe starts",
+            "tube % safe starts",
+            "rollouts",
+            "false-safe (95% upper)",
+        ],
+        rows,
+        extra={
+            "rollouts_per_check": n,
+            "seconds": round(seconds, 1),
+            "target_false_safe_upper": TARGET_UPPER,
+            "metrics": res.metrics,
+            "tables": [[t, h, b] for t, h, b in res.tables],
+        },
+    )
