@@ -49,6 +49,12 @@ class RetrainStageConfig(BaseModel):
     trajectories: int = Field(40, ge=1, description="shared starts per runway and condition (paper: 125)")
     seed: int = Field(0, description="the first seed: its controller and tube are the stage's artifacts")
     repeats: int = Field(3, ge=1, description="retrainings with seeds seed, seed + 1, ... (means and spread)")
+    rounds: int = Field(
+        1,
+        ge=1,
+        le=3,
+        description="iterations per seed: round k mines the tube of round k-1's controller (paper: 1)",
+    )
     workers: int = Field(2, ge=0)
 
 
@@ -69,8 +75,10 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
     old_path = ctx.artifact("controller", "model")
     old_tube = Tube.load(ctx.artifact("tube", "tube"))
     samples = PolicySamples.load(ctx.artifact("policy", "samples"))
-    runs = [_one_seed(cfg, ctx, cfg.seed + i, old_path, samples, old_tube) for i in range(cfg.repeats)]
-    first = runs[0]
+    runs = [
+        r for i in range(cfg.repeats) for r in _one_seed(cfg, ctx, cfg.seed + i, old_path, samples, old_tube)
+    ]
+    first = runs[0]  # the first seed's first round: the stage's controller, tube and figures
     old, new = load(old_path), load(first.model)
     conds = list(samples.condition_names)
     ver = verify(first.tube, new, conditions=conds, n=cfg.verify_n, seed=cfg.seed)
@@ -86,7 +94,8 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
         mined=int(rows_info["mined"]),
         training_rows=int(rows_info["total"]),
         mined_share=round(float(rows_info["mined_share"]), 3),
-        seeds=len(runs),
+        seeds=cfg.repeats,
+        rounds=cfg.rounds,
     )
     _tube_table(res, cfg.conditions, old_tube, first.tube, samples, first.samples, ver)
     _tube_figures(res, ctx, conds, old_tube, first.tube)
@@ -97,9 +106,10 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
 
 @dataclass
 class _Retrained:
-    """One seed's retraining: the controller, its samples and NRT, where they are, what it took."""
+    """One seed's round of retraining: the controller, its samples and NRT, where they are, what it took."""
 
     seed: int
+    round: int
     model: Path
     card: dict[str, Any]
     samples: PolicySamples
@@ -110,30 +120,36 @@ class _Retrained:
 
 def _one_seed(
     cfg: RetrainStageConfig, ctx: Context, seed: int, old_path: Path, samples: PolicySamples, old_tube: Tube
-) -> _Retrained:
-    """Retrain with ``seed`` (mined states, fine-tuning, NRT) into the stage folder (the first seed) or ``seed<k>/``."""
+) -> list[_Retrained]:
+    """``cfg.rounds`` retrainings with ``seed`` (mined states, fine-tuning, NRT), each mining the previous round's
+    tube; into the stage folder (the first seed's first round), ``seed<k>/`` and ``.../round<r>/``."""
     import time
 
     from safety.retrain import retrain
 
-    out = ctx.stage_dir if seed == cfg.seed else ctx.stage_dir / f"seed{seed}"
-    t0 = time.perf_counter()
-    new_path, card = retrain(
-        old_path,
-        ctx.artifact("tube", "tube"),
-        out / "model",
-        conditions=cfg.conditions,
-        n=cfg.n,
-        share=cfg.share,
-        seed=seed,
-        workers=cfg.workers,
-        epochs=cfg.epochs,
-        fine_tune=not cfg.from_scratch,
-        overwrite=True,
-    )
-    seconds = time.perf_counter() - t0
-    new_samples, new_tube = _retrained_tube(cfg, ctx, new_path, samples, old_tube, seed, out)
-    return _Retrained(seed, new_path, card, new_samples, new_tube, out, seconds)
+    base = ctx.stage_dir if seed == cfg.seed else ctx.stage_dir / f"seed{seed}"
+    parent, parent_tube, out_runs = old_path, ctx.artifact("tube", "tube"), []
+    for k in range(1, cfg.rounds + 1):
+        out = base if k == 1 else base / f"round{k}"
+        t0 = time.perf_counter()
+        new_path, card = retrain(
+            parent,
+            parent_tube,
+            out / "model",
+            conditions=cfg.conditions,
+            n=cfg.n,
+            share=cfg.share,
+            seed=seed,
+            workers=cfg.workers,
+            epochs=cfg.epochs,
+            fine_tune=not cfg.from_scratch,
+            overwrite=True,
+        )
+        seconds = time.perf_counter() - t0
+        new_samples, new_tube = _retrained_tube(cfg, ctx, new_path, samples, old_tube, seed, out)
+        out_runs.append(_Retrained(seed, k, new_path, card, new_samples, new_tube, out, seconds))
+        parent, parent_tube = new_path, out / "nrt"
+    return out_runs
 
 
 def _retrained_tube(
@@ -337,43 +353,50 @@ def _seeds_table(
     conds: list[str],
     errors: dict[tuple[str, str], tuple[float, list[float]]],
 ) -> None:
-    """Over the seeds: the tube's change on mined and unmined conditions (forgetting) and the |CTE error| change."""
+    """Over the seeds, per round: the tube's change on mined and unmined conditions (forgetting) and the |CTE
+    error| change, against the original controller. ``errors`` lists the retrained controllers in ``runs`` order."""
     rows: list[list[Any]] = []
-    for c in conds:
-        vb = old_tube.volume_safe_start(c)
-        changes = [100 * (r.tube.volume_safe_start(c) - vb) / vb if vb > 0 else float("nan") for r in runs]
-        rows.append(
-            [
-                "tube volume (safe starts)",
-                c,
-                "mined" if c in cfg.conditions else "unmined",
-                round(100 * vb, 2),
-                _spread(changes),
+    for k in sorted({r.round for r in runs}):
+        mine = [i for i, r in enumerate(runs) if r.round == k]
+        tag = "" if k == 1 else f"_round{k}"
+        label = f"round {k}: " if len({r.round for r in runs}) > 1 else ""
+        for c in conds:
+            vb = old_tube.volume_safe_start(c)
+            changes = [
+                100 * (runs[i].tube.volume_safe_start(c) - vb) / vb if vb > 0 else float("nan") for i in mine
             ]
-        )
-        res.metrics[f"tube_change_pct_mean[{c}]"] = round(float(np.mean(changes)), 1)
-        res.metrics[f"tube_change_pct_std[{c}]"] = (
-            round(float(np.std(changes, ddof=1)), 1) if len(runs) > 1 else 0.0
-        )
-    for (rw, c), (e0, es) in errors.items():
-        changes = [100 * (e - e0) / e0 if e0 > 0 else float("nan") for e in es]
-        where = "test runway" if rw == cfg.test_runway else "training runway"
-        rows.append(
-            [
-                f"|CTE error| along {cfg.trajectories} trajectories",
-                f"{rw} {c}",
-                where,
-                round(e0, 2),
-                _spread(changes),
-            ]
-        )
-        res.metrics[f"cte_error_change_pct_mean[{rw}][{c}]"] = round(float(np.mean(changes)), 1)
-    seeds = ", ".join(str(r.seed) for r in runs)
+            rows.append(
+                [
+                    f"{label}tube volume (safe starts)",
+                    c,
+                    "mined" if c in cfg.conditions else "unmined",
+                    round(100 * vb, 2),
+                    _spread(changes),
+                ]
+            )
+            res.metrics[f"tube_change_pct_mean{tag}[{c}]"] = round(float(np.mean(changes)), 1)
+            res.metrics[f"tube_change_pct_std{tag}[{c}]"] = (
+                round(float(np.std(changes, ddof=1)), 1) if len(changes) > 1 else 0.0
+            )
+        for (rw, c), (e0, es) in errors.items():
+            changes = [100 * (es[i] - e0) / e0 if e0 > 0 else float("nan") for i in mine]
+            where = "test runway" if rw == cfg.test_runway else "training runway"
+            rows.append(
+                [
+                    f"{label}|CTE error| along {cfg.trajectories} trajectories",
+                    f"{rw} {c}",
+                    where,
+                    round(e0, 2),
+                    _spread(changes),
+                ]
+            )
+            res.metrics[f"cte_error_change_pct_mean{tag}[{rw}][{c}]"] = round(float(np.mean(changes)), 1)
+    seeds = sorted({r.seed for r in runs})
     res.tables.append(
         (
-            f"retraining over {len(runs)} seeds ({seeds}: mined states, fine-tuning, NRT): change in % against the "
-            "original, mean ± sample std (min to max); unmined conditions and the test runway show forgetting "
-            "(paper, one run: tube -20%, KATL prediction error -10% over 125 trajectories)",
+            f"retraining over {len(seeds)} seeds ({', '.join(map(str, seeds))}: mined states, fine-tuning, NRT): "
+            "change in % against the original, mean ± sample std (min to max); unmined conditions and the test "
+            "runway show forgetting (paper, one run: tube -20%, KATL prediction error -10% over 125 trajectories)",
             ["measure", "where", "", "original", "change % over seeds"],
             rows,
         )
