@@ -21,6 +21,16 @@ from safety.conformal import BetaReference, Threshold, TooFewFailures, calibrate
 from safety.detector import DEFAULT_THRESHOLD
 from safety.metrics import aupr, auroc, rates
 
+RATES = (
+    "recall_nocp",
+    "accuracy_nocp",
+    "recall_offline",
+    "accuracy_offline",
+    "recall_online",
+    "accuracy_online",
+)
+"""Table I's six columns per row: recall and accuracy without CP, with the offline and the online threshold."""
+
 
 @dataclass
 class TableOne:
@@ -51,12 +61,7 @@ class TableOne:
             "condition",
             "images",
             "failures",
-            "recall_nocp",
-            "accuracy_nocp",
-            "recall_offline",
-            "accuracy_offline",
-            "recall_online",
-            "accuracy_online",
+            *RATES,
             "false_alarm_offline",
         )
         return [[_round(r[k]) for k in keys] for r in self.rows]
@@ -154,14 +159,7 @@ def table_one(
         "auroc": auroc(s_on, y_on),
         "aupr": aupr(s_on, y_on),
     }
-    for key in (
-        "recall_nocp",
-        "accuracy_nocp",
-        "recall_offline",
-        "accuracy_offline",
-        "recall_online",
-        "accuracy_online",
-    ):
+    for key in RATES:
         vals = [r[key] for r in out.rows if np.isfinite(r[key])]
         summary[f"mean_{key}"] = float(np.mean(vals)) if vals else float("nan")
     if all_rows is not None and len(all_rows) > len(on_rows):  # frames off the runway too: apart

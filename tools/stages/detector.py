@@ -18,7 +18,7 @@ from safety.baselines import score_rows
 from safety.conformal import DEFAULT_ALPHA
 from safety.detector import FailureDetector
 from safety.fd_data import FDData, FDDataConfig, Split, SplitSpec
-from safety.fd_eval import TableOne, calibrated_comparison, table_one
+from safety.fd_eval import RATES, TableOne, calibrated_comparison, table_one
 from safety.fd_fit import Scores, score_data
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
@@ -171,14 +171,7 @@ def _summary_metrics(res: StageResult, s: dict[str, Any], alpha: float, score_s:
         aupr=round(s["aupr"], 4),
         score_ms_per_image=round(1e3 * score_s / max(len(sc.test) + len(sc.calib_failures), 1), 3),
     )
-    for k in (
-        "recall_nocp",
-        "accuracy_nocp",
-        "recall_offline",
-        "accuracy_offline",
-        "recall_online",
-        "accuracy_online",
-    ):
+    for k in RATES:
         res.metrics[f"mean_{k}"] = round(s[f"mean_{k}"], 4)
     for k in (
         "split_recall_mean",
@@ -236,14 +229,7 @@ def _table_one_tables(res: StageResult, t1: TableOne, alpha: float) -> None:
 
 def _mean_row(t1: TableOne) -> list[Any]:
     """The mean over the groups of each rate, beside the rows' total images and failures."""
-    keys = (
-        "recall_nocp",
-        "accuracy_nocp",
-        "recall_offline",
-        "accuracy_offline",
-        "recall_online",
-        "accuracy_online",
-    )
+    keys = RATES
     s = t1.summary
     images, failures = sum(r["images"] for r in t1.rows), sum(r["failures"] for r in t1.rows)
     return ["mean", "", images, failures, *[round(s[f"mean_{k}"], 4) for k in keys], ""]
@@ -253,14 +239,7 @@ def _beside_paper(t1: TableOne) -> tuple[str, list[str], list[list[Any]]]:
     """Table I row by row, ours / the paper's, in percent (the paper's rows are evening only)."""
     from safety.paper import TABLE_I_MEAN, paper_row
 
-    keys = (
-        "recall_nocp",
-        "accuracy_nocp",
-        "recall_offline",
-        "accuracy_offline",
-        "recall_online",
-        "accuracy_online",
-    )
+    keys = RATES
 
     def cell(ours: float, paper: float | None) -> str:
         o = "-" if not np.isfinite(ours) else f"{100 * ours:.1f}"
