@@ -21,15 +21,21 @@ from tools.bench.common import RESULTS, report
 TARGET_UPPER = 0.02  # the 95% upper bound of the false-safe rate each tube must meet
 
 
-def _run_dir() -> Path:
-    run = Path(os.environ.get("WORKBENCH_RUN", "runs/quickstart"))
-    for stage in ("controller", "tube", "detector", "policy"):
-        if not (run / stage).is_dir():
+def _artifacts(run: Path) -> dict[str, Path]:
+    """The controller, tube, detector and policy samples of a finished study run (from its stages' records)."""
+    import json
+
+    want = {"controller": "model", "tube": "tube", "detector": "detector", "policy": "samples"}
+    out = {}
+    for stage, name in want.items():
+        record = run / stage / "stage.json"
+        if not record.is_file():
             raise MissingInput(
                 f"no finished study at {run} (its `{stage}` stage is missing): run `make demo` first "
                 "or set WORKBENCH_RUN to a study run with controller, policy, tube and detector stages."
             )
-    return run
+        out[stage] = run / json.loads(record.read_text())["result"]["artifacts"][name]
+    return out
 
 
 def run(quick: bool = False) -> None:
@@ -38,8 +44,9 @@ def run(quick: bool = False) -> None:
     from reachability import PolicySamples
     from tools.stages.mitigation import evaluate_pipeline
 
-    root = _run_dir()
-    samples = PolicySamples.load(root / "policy" / "samples")
+    root = Path(os.environ.get("WORKBENCH_RUN", "runs/quickstart"))
+    art = _artifacts(root)
+    samples = PolicySamples.load(art["policy"])
     conds = [c for c in samples.condition_names if c.startswith(("night", "evening"))]
     if not conds:
         raise MissingInput(
@@ -49,10 +56,10 @@ def run(quick: bool = False) -> None:
     out = RESULTS / "mitigation"
     t0 = time.perf_counter()
     res = evaluate_pipeline(
-        root / "controller" / "model",
-        root / "detector" / "detector",
-        root / "tube" / "tube",
-        root / "policy",
+        art["controller"],
+        art["detector"],
+        art["tube"],
+        art["policy"].parent,
         out,
         conditions=conds,
         verify_n=n,
