@@ -146,10 +146,12 @@ def _retrain(m: dict[str, Any]) -> list[Row]:
     elif before and after:
         parts = [f"{c} {before[c]:.1f}% -> {after[c]:.1f}%" for c in before if c in after]
         rows.append(("tube after one retraining, % of safe starts", "; ".join(parts), "-20% tube volume"))
-    katl = {k: v for k, v in m.items() if k.startswith("trajectory_cte_error_change_pct[KATL]")}
+    mean_katl = {k: v for k, v in m.items() if k.startswith("cte_error_change_pct_mean[KATL]")}
+    katl = mean_katl or {k: v for k, v in m.items() if k.startswith("trajectory_cte_error_change_pct[KATL]")}
     if katl:
         ours = ", ".join(f"{k.rsplit('[', 1)[-1][:-1]} {v:+.0f}%" for k, v in katl.items())
-        rows.append(("prediction error along trajectories on the unseen KATL", ours, "-10%"))
+        over = f", mean over {m.get('seeds')} seeds" if mean_katl else ""
+        rows.append((f"prediction error along trajectories on the unseen KATL{over}", ours, "-10%"))
     return rows
 
 

@@ -76,7 +76,13 @@ def test_mitigation_and_retraining_headlines_are_means_beside_the_papers() -> No
         "pipeline_tube_volume_pct[night-clear]": 20.0,
         "rate_ratio": 0.81,
     }
-    ret = {"seeds": 3, "tube_change_pct_mean[night-clear]": -30.0, "tube_change_pct_std[night-clear]": 12.0}
+    ret = {
+        "seeds": 3,
+        "tube_change_pct_mean[night-clear]": -30.0,
+        "tube_change_pct_std[night-clear]": 12.0,
+        "trajectory_cte_error_change_pct[KATL][night-clear]": -8.0,  # the first seed's
+        "cte_error_change_pct_mean[KATL][night-clear]": -13.0,  # the mean over the seeds
+    }
     rows = _rows(
         summary_markdown({"mitigation": StageResult(metrics=mit), "retrain": StageResult(metrics=ret)})
     )
@@ -88,3 +94,5 @@ def test_mitigation_and_retraining_headlines_are_means_beside_the_papers() -> No
     assert gps[2] == "20.0% vs 60.0% (-67%)"  # only the condition both have
     seeds = next(r for f, r in rows.items() if "over 3 seeds" in f)
     assert seeds[2] == "night-clear -30% ± 12" and seeds[3] == "-20% tube volume"
+    katl = next(r for f, r in rows.items() if "KATL, mean over 3 seeds" in f)
+    assert katl[2] == "night-clear -13%"

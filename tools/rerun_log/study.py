@@ -32,13 +32,19 @@ if TYPE_CHECKING:
     import rerun.blueprint as rrb
 
     from airsim.rollout import Trajectories
-    from reachability import Tube
+    from reachability import ReachableSet
 
 STUDY_RRD = "study.rrd"
-TUBE_RGB = {"tube": (214, 39, 40), "pipeline_tube": (255, 127, 14), "retrained_tube": (31, 119, 180)}
+TUBE_RGB = {
+    "tube": (214, 39, 40),
+    "pipeline_tube": (255, 127, 14),
+    "speed_tube": (44, 160, 44),
+    "retrained_tube": (31, 119, 180),
+}
 TUBE_ARTIFACTS = {
     ("tube", "tube"): "tube",
     ("mitigation", "pipeline_tube"): "pipeline_tube",
+    ("mitigation", "speed_tube"): "speed_tube",  # the speed pipeline's, read at its 5 m/s start
     ("retrain", "tube"): "retrained_tube",
 }
 FRAME_SIZE = (180, 100)
@@ -82,6 +88,14 @@ def find_sets(run_dir: Path) -> list[_Set]:
     return out
 
 
+def _load_tube(path: Path) -> ReachableSet:
+    """A three-state tube, or the speed pipeline's four-state one (its queries answer at the start speed)."""
+    from reachability import SpeedTube, Tube
+
+    schema = json.loads((path / "card.json").read_text()).get("schema")
+    return SpeedTube.load(path) if schema == "speed-tube/1" else Tube.load(path)
+
+
 def find_tubes(run_dir: Path) -> dict[str, Path]:
     """The tubes the run's stages list as artifacts: name -> folder."""
     out = {}
@@ -95,7 +109,9 @@ def find_tubes(run_dir: Path) -> dict[str, Path]:
     return out
 
 
-def _surface_grid(tube: Tube, cells: tuple[int, int, int]) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+def _surface_grid(
+    tube: ReachableSet, cells: tuple[int, int, int]
+) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
     dom = tube.domain
     axes = (
         np.linspace(-dom.domain_half_width_m, dom.domain_half_width_m, cells[0]),
@@ -106,7 +122,9 @@ def _surface_grid(tube: Tube, cells: tuple[int, int, int]) -> tuple[np.ndarray, 
     return mesh, axes
 
 
-def _log_tubes(rec: rr.RecordingStream, tubes: dict[str, Tube], cells: tuple[int, int, int]) -> list[str]:
+def _log_tubes(
+    rec: rr.RecordingStream, tubes: dict[str, ReachableSet], cells: tuple[int, int, int]
+) -> list[str]:
     """Surfaces under ``state/<c>/tube/<name>`` and slices under ``slices/<name>/<c>``; returns the slice entities."""
     import rerun as rr
 
@@ -257,15 +275,13 @@ def study_recording(
     ``rollouts.night-clear``); the first tube tab by default."""
     import rerun as rr
 
-    from reachability import Tube
-
     run = Path(run_dir)
     sets, tube_dirs = find_sets(run), find_tubes(run)
     if not sets and not tube_dirs:
         raise MissingInput(
             f"{run} holds no trajectories and no tubes of a study; run `workbench study` first."
         )
-    tubes = {name: Tube.load(p) for name, p in tube_dirs.items()}
+    tubes = {name: _load_tube(p) for name, p in tube_dirs.items()}
     conditions = sorted({c for t in tubes.values() for c in t.table.names} | {s.traj.condition for s in sets})
     # the layout needs the camera aircraft before logging: the same rule as _log_set
     cams = {s.key: [int(n) for n in np.argsort(~s.traj.failed, kind="stable")[:frames_per_set]] for s in sets}
