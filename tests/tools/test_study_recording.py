@@ -13,7 +13,7 @@ import torch
 
 from airsim.rollout import Trajectories, run
 from airsim.taxinet import TrueStateController
-from reachability import TrainConfig, sample_state_policy, train
+from reachability import SpeedPolicy, TrainConfig, sample_state_policy, train, train_speed
 from tests.cli_run import cli
 from tests.tools.test_rerun_log import STARTS, column, read, seconds, views
 from tools.rerun_log.study import FRAME_SIZE, study_recording
@@ -41,6 +41,11 @@ def study_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
             out=root / "tube" / "nrt",
             progress=False,
         )
+        slow = SpeedPolicy.from_samples(samples, samples.condition_index == 1, 1.0)  # flagged at night
+        small = TrainConfig(
+            hidden=16, layers=2, iterations=20, points=256, supervise_points=256, supervise_pool=512
+        )
+        train_speed(slow, small, out=root / "mitigation" / "speed_tube", progress=False)
     finally:
         torch.set_num_threads(threads)
     _stage(root, "tube", {"tube": "tube/nrt"})
@@ -52,7 +57,7 @@ def study_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     flags[:, 5:] = True
     piped = dataclasses.replace(traj, flags=flags, speeds=np.where(flags, 4.5, 5.0))
     piped.save(root / "mitigation" / "paths_pipeline_speed")
-    _stage(root, "mitigation", {})
+    _stage(root, "mitigation", {"speed_tube": "mitigation/speed_tube"})
     return root
 
 
@@ -70,6 +75,9 @@ def test_one_recording_holds_the_tube_in_state_space_every_set_and_their_frames(
     for c in CONDITIONS:
         assert f"/slices/tube/{c}" in paths
     assert "/state/night-clear/tube/tube" in paths  # the V = 0 surface, where the tube crosses zero
+    assert (
+        "/slices/speed_tube/night-clear" in paths
+    )  # the speed pipeline's four-state tube, at its start speed
     for key in ("rollouts.night-clear", "mitigation.paths_pipeline_speed"):
         for n in range(len(traj.failed)):
             (strip,) = column(chunks[f"/state/night-clear/paths/{key}/{n}"], "LineStrips3D:strips")[0]
