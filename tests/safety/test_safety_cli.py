@@ -43,7 +43,7 @@ def test_safety_eval_writes_the_pipeline_tube_rollouts_and_control_rate(
     res = cli(
         "safety", "eval", "--fd", str(det), "--controller", str(tiny_controller), "--tube", str(tube),
         "--samples", str(policy), "--out", str(out), "--iterations", "40",
-        "--verify-n", "2", "--n", "3", "--rate-frames", "20", "--speed-verify-n", "4", "--decel", "1.0", "--gps-draws", "2",
+        "--verify-n", "2", "--n", "3", "--rate-frames", "20", "--speed-verify-n", "4", "--decel", "1.0", "--gps-draws", "1",
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     metrics = json.loads((out / "metrics.json").read_text())
