@@ -59,20 +59,8 @@ class SpeedPolicy:
         cls, samples: PolicySamples, flags: np.ndarray, decel_mps2: float, v0: float = dynamics.SPEED_MPS
     ) -> SpeedPolicy:
         """The pipeline of grid ``samples`` (the VBC's) with the detector's ``flags`` (N,) bool on their renders."""
-        f = np.asarray(flags)
-        if f.shape != (len(samples),) or f.dtype != bool:
-            raise InputError(
-                f"`flags` must be ({len(samples)},) bool, one per sample; got shape {f.shape}, dtype {f.dtype}."
-            )
-        if samples.grid_shape is None:
-            raise InputError(
-                "`samples` must be grid samples (grid_shape set) for the speed pipeline's fields."
-            )
-        u = PolicyField.from_samples(samples)
-        values = torch.from_numpy(
-            f.astype(np.float64).reshape(len(samples.condition_names), *samples.grid_shape)
-        )
-        return cls(u, PolicyField(values, u.grid, u.domain, u.table), decel_mps2, v0)
+        flag = flag_field(samples, flags)  # checks the flags against the samples
+        return cls(PolicyField.from_samples(samples), flag, decel_mps2, v0)
 
     def digest(self) -> str:
         """Hash of the fields, the rule and the domain: what a tube of this policy was computed from."""

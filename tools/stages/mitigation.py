@@ -222,16 +222,14 @@ def _speed_tubes(
     None), its exact reference, and rollouts of the speed pipeline from safe starts checking both."""
     from dataclasses import replace
 
-    from reachability import SpeedFlowBRT, rescore, train_speed, verify
+    from reachability import SpeedFlowBRT, train_speed, verify
     from reachability.nrt_config import config_of
 
     cfg = replace(config_of(base, **nrt), focus_fraction=0.0, form="exact")
     stube = train_speed(sp, cfg, out=out / "speed_tube")
     sver = verify(stube, pipeline, conditions=conds, n=n, seed=int(nrt["seed"]) + 7)
     sver.save(out / "speed_verification")
-    sref = SpeedFlowBRT(sp)
-    rescore(sref, sver)  # the reference scored on the same rollouts (checks its own inputs)
-    return stube, sref, sver
+    return stube, SpeedFlowBRT(sp), sver
 
 
 UNION_CELLS = (60, 6, 60)  # cells of the GPS union's volumes: K noisy runs per start cost K flows
