@@ -153,11 +153,12 @@ class SpeedFlowBRT(ReachableSet):
     def value4(self, states: Any, speed_mps: Any, condition: Condition) -> np.ndarray:
         """``V(x, v, d)`` (N,) [m] of states (N, 3) in the domain and start speeds (N,) in [0, v0]."""
         x = self.domain.check(states)
-        v = _speeds(speed_mps, len(x), self.policy.v0)
+        v = checked_speeds(speed_mps, len(x), self.policy.v0)
         return self.values_at_speed(x, v, self.table.index(condition))
 
 
-def _speeds(speed_mps: Any, n: int, v0: float) -> np.ndarray:
+def checked_speeds(speed_mps: Any, n: int, v0: float) -> np.ndarray:
+    """Start speeds (n,) [m/s] in [0, v0] from a scalar or an array, or a one-line error naming the first bad one."""
     v = np.broadcast_to(np.asarray(speed_mps, np.float64), (n,)).copy()
     if not np.isfinite(v).all() or (v < 0).any() or (v > v0 + 1e-9).any():
         bad = v[~(np.isfinite(v) & (v >= 0) & (v <= v0 + 1e-9))][0]

@@ -36,7 +36,7 @@ from airsim.provenance import code_version, write_json_atomic
 from reachability.domain import ConditionTable, Domain
 from reachability.nrt_config import TrainConfig, resolve_device
 from reachability.sets import Condition, ReachableSet
-from reachability.speed import SpeedPolicy, _speeds, speed_margins
+from reachability.speed import SpeedPolicy, checked_speeds, speed_margins
 from reachability.value_net import Normalisation, SineLayer
 
 SCHEMA = "speed-tube/1"
@@ -113,7 +113,9 @@ class SpeedTube(ReachableSet):
     def value4(self, states: Any, speed_mps: Any, condition: Condition) -> np.ndarray:
         """``V(x, v, d)`` (N,) [m] of states (N, 3) in the domain and start speeds (N,) in [0, v0]."""
         x = self.domain.check(states)
-        return self.values_at_speed(x, _speeds(speed_mps, len(x), self.v0), self.table.index(condition))
+        return self.values_at_speed(
+            x, checked_speeds(speed_mps, len(x), self.v0), self.table.index(condition)
+        )
 
     def save(self, directory: str | Path) -> Path:
         d = Path(directory)

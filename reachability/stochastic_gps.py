@@ -65,9 +65,6 @@ class StochasticGPSBRT(ReachableSet):
         self.draws, self.seed, self.dt, self.steps = int(draws), int(seed), float(dt), steps
         self._last: tuple[tuple[int, bytes], np.ndarray] | None = None  # comparisons re-query the same cells
 
-    def flagged_fraction(self) -> float:
-        return float((self.flags.values >= 0.5).double().mean())
-
     def _values(self, states: np.ndarray, row: int) -> np.ndarray:
         key = (row, hashlib.sha1(np.ascontiguousarray(states).tobytes()).digest())
         if self._last is not None and self._last[0] == key:
