@@ -20,7 +20,7 @@ from typing import Any
 import cv2
 import numpy as np
 import zarr
-from zarr.codecs import ZstdCodec
+from zarr.codecs import BloscCodec
 
 from airsim.datasets import store
 from airsim.datasets.config import SCHEMA_VERSION, DatasetConfig, Plan
@@ -67,14 +67,18 @@ def _differences(old: dict[str, Any], new: dict[str, Any]) -> str:
     return "; ".join(diffs[:4]) + (" ..." if len(diffs) > 4 else "")
 
 
+# blosc lz4 on bit-planes: 4-7x faster to write than zstd level 1 and smaller by day (the sensor's noise
+# lives in the low bits; the high bit-planes compress); `tools/bench/datasets.py` measures the choice
+IMAGE_CODEC = BloscCodec(cname="lz4", clevel=5, shuffle="bitshuffle", typesize=1)
+
+
 def _create(root: Path, plan: Plan) -> None:
     cfg = plan.config
     w, h = cfg.stored_size
     n, size = plan.n_rows, cfg.unit_size
     group = zarr.open_group(str(root), mode="a")  # never mode "w": it empties the whole folder
-    # zstd level 1: 3x faster to write than zarr's default level for ~15% more bytes
     group.create_array(
-        "images", shape=(n, h, w, 3), chunks=(size, h, w, 3), dtype="uint8", compressors=[ZstdCodec(level=1)]
+        "images", shape=(n, h, w, 3), chunks=(size, h, w, 3), dtype="uint8", compressors=[IMAGE_CODEC]
     )
     rw, cond, st = plan.rows(0, n)
     states = np.stack(plan.states)[rw, st]  # (n, 3)

@@ -238,3 +238,20 @@ def test_fine_tuning_starts_from_the_parents_weights_and_keeps_its_normalisation
     assert torch.equal(p["out_mean"], t["out_mean"]) and torch.equal(p["in_std"], t["in_std"])
     weights = [k for k in p if p[k].dtype.is_floating_point and p[k].ndim > 1]
     assert max(float((p[k] - f[k]).abs().max()) for k in weights) > 0.05  # fresh weights are elsewhere
+
+
+def test_the_trajectory_comparison_flies_every_controller_from_the_same_starts(tiny_controller: Path) -> None:
+    from tools.stages.retrain import trajectory_comparison
+
+    flown = trajectory_comparison(
+        [tiny_controller, tiny_controller], ("KMWH", "KATL"), ("morning-clear",), 3, seed=0, horizon=1.0
+    )
+    assert list(flown) == [("KMWH", "morning-clear"), ("KATL", "morning-clear")]
+    for (a, ea), (b, eb) in flown.values():
+        np.testing.assert_array_equal(a.states, b.states)  # one controller twice: the same paths, the same error
+        assert ea == eb and ea > 0
+    again = trajectory_comparison([tiny_controller], ("KMWH",), ("morning-clear",), 3, seed=0, horizon=1.0)
+    other = trajectory_comparison([tiny_controller], ("KMWH",), ("morning-clear",), 3, seed=1, horizon=1.0)
+    first = flown[("KMWH", "morning-clear")][0][0].states[:, 0]
+    np.testing.assert_array_equal(again[("KMWH", "morning-clear")][0][0].states[:, 0], first)
+    assert not np.allclose(other[("KMWH", "morning-clear")][0][0].states[:, 0], first)  # the seed moves the starts

@@ -43,7 +43,7 @@ def test_safety_eval_writes_the_pipeline_tube_rollouts_and_control_rate(
     res = cli(
         "safety", "eval", "--fd", str(det), "--controller", str(tiny_controller), "--tube", str(tube),
         "--samples", str(policy), "--out", str(out), "--iterations", "40",
-        "--verify-n", "2", "--n", "3", "--rate-frames", "20", "--speed-verify-n", "4", "--decel", "1.0", "--gps-draws", "1",
+        "--verify-n", "2", "--n", "3", "--rate-frames", "20", "--speed-verify-n", "4", "--speed-calibrate-n", "3", "--decel", "1.0", "--gps-draws", "1",
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     metrics = json.loads((out / "metrics.json").read_text())
@@ -54,7 +54,9 @@ def test_safety_eval_writes_the_pipeline_tube_rollouts_and_control_rate(
     for c in CONDITIONS:  # the speed pipeline's tube: speed a 4th state, checked by 4 rollouts of it
         assert 0 <= metrics[f"speed_tube_volume_pct[{c}]"] <= 100
         assert 0 <= metrics[f"speed_reference_volume_pct[{c}]"] <= 100
-        assert metrics[f"speed_false_safe[{c}]"].endswith("/4")
+        assert metrics[f"speed_false_safe[{c}]"].endswith("/4")  # 4 fresh rollouts from {V > level}
+        assert metrics[f"speed_level_m[{c}]"] >= 0  # chosen by 3 tube-safe rollouts: the tube only grows
+        assert metrics[f"speed_tube_checked_volume_pct[{c}]"] >= metrics[f"speed_tube_volume_pct[{c}]"]
     card = json.loads((out / "speed_tube" / "card.json").read_text())
     assert card["schema"] == "speed-tube/1" and card["training"]["decel_mps2"] == 1.0
     assert (out / "speed_verification").is_dir()

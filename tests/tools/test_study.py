@@ -137,6 +137,8 @@ def test_the_quickstart_and_paper_studies_parse() -> None:
     for name in ("quickstart", "paper", "controller"):
         study = load_study(ROOT / "studies" / f"{name}.toml")
         assert "render" in study.configs
+    quick, paper = (load_study(ROOT / "studies" / f"{n}.toml") for n in ("quickstart", "paper"))
+    assert set(quick.configs) <= set(paper.configs)  # the paper's scale runs every stage the quickstart does
 
 
 def test_a_swept_parameter_runs_once_per_value_with_a_comparison_table(tmp_path: Path) -> None:

@@ -16,6 +16,7 @@ BENCHES = (
     "fd_search",
     "safety",
     "mitigation",
+    "retrain",
 )
 
 

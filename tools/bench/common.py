@@ -53,6 +53,23 @@ def trained_controller() -> Path:
     return model
 
 
+def study_stage(run: Path, stage: str) -> dict[str, Any]:
+    """The record (``stage.json``: config, result) of a finished study run's stage; a one-line error if missing."""
+    record = run / stage / "stage.json"
+    if not record.is_file():
+        raise MissingInput(
+            f"no finished study at {run} (its `{stage}` stage is missing): run `make demo` first "
+            "or set WORKBENCH_RUN to a study run that has it."
+        )
+    doc: dict[str, Any] = json.loads(record.read_text())
+    return doc
+
+
+def study_artifacts(run: Path, want: dict[str, str]) -> dict[str, Path]:
+    """Artifact paths of a finished study run: ``want`` maps a stage to the name of one of its artifacts."""
+    return {s: run / study_stage(run, s)["result"]["artifacts"][name] for s, name in want.items()}
+
+
 def rate(fn: Callable[[], int], min_seconds: float = 1.0) -> float:
     """Items per second of ``fn`` (which returns how many items it did), repeated for at least ``min_seconds``."""
     done, start = 0, time.perf_counter()

@@ -3,7 +3,8 @@
 It reads a finished study run (``WORKBENCH_RUN``, default ``runs/quickstart``: its controller,
 detector, tube and policy samples) and runs the mitigation stage's evaluation on the night and
 evening conditions the run holds, with 300 rollouts per condition for each pipeline's check
-(``--quick``: 30): the speed pipeline's four-state tube (NRT and exact reference) and the GPS
+(``--quick``: 30): the speed pipeline's four-state tube (its NRT calibrated on 300 tube-safe
+rollouts, checked on 300 fresh ones from its safe set; the exact reference on the same) and the GPS
 pipeline's NRT and its union over K = 16 noise draws, each with its false-safe count and 95%
 Clopper-Pearson bound (target: <= 2%), the tube volumes against the VBC's, the control rates.
 Writes ``runs/bench/mitigation.json`` and the stage's report under ``runs/bench/mitigation/``.
@@ -16,26 +17,9 @@ import time
 from pathlib import Path
 
 from airsim.errors import MissingInput
-from tools.bench.common import RESULTS, report
+from tools.bench.common import RESULTS, report, study_artifacts
 
 TARGET_UPPER = 0.02  # the 95% upper bound of the false-safe rate each tube must meet
-
-
-def _artifacts(run: Path) -> dict[str, Path]:
-    """The controller, tube, detector and policy samples of a finished study run (from its stages' records)."""
-    import json
-
-    want = {"controller": "model", "tube": "tube", "detector": "detector", "policy": "samples"}
-    out = {}
-    for stage, name in want.items():
-        record = run / stage / "stage.json"
-        if not record.is_file():
-            raise MissingInput(
-                f"no finished study at {run} (its `{stage}` stage is missing): run `make demo` first "
-                "or set WORKBENCH_RUN to a study run with controller, policy, tube and detector stages."
-            )
-        out[stage] = run / json.loads(record.read_text())["result"]["artifacts"][name]
-    return out
 
 
 def run(quick: bool = False) -> None:
@@ -45,7 +29,9 @@ def run(quick: bool = False) -> None:
     from tools.stages.mitigation import evaluate_pipeline
 
     root = Path(os.environ.get("WORKBENCH_RUN", "runs/quickstart"))
-    art = _artifacts(root)
+    art = study_artifacts(
+        root, {"controller": "model", "tube": "tube", "detector": "detector", "policy": "samples"}
+    )
     samples = PolicySamples.load(art["policy"])
     conds = [c for c in samples.condition_names if c.startswith(("night", "evening"))]
     if not conds:
@@ -64,6 +50,7 @@ def run(quick: bool = False) -> None:
         conditions=conds,
         verify_n=n,
         speed_verify_n=n,
+        speed_calibrate_n=n,
         rollouts_n=n // 3,
         gps_draws=16,
     )
@@ -74,9 +61,9 @@ def run(quick: bool = False) -> None:
         for r in body:
             if title.startswith(
                 "the VBC's tube against the speed"
-            ):  # condition, VBC, NRT, ref, ..., n, fs, fs
-                rows.append(["speed NRT (4 states)", r[0], r[1], r[2], r[7], r[8]])
-                rows.append(["speed exact reference", r[0], r[1], r[3], r[7], r[9]])
+            ):  # condition, VBC, NRT, level, NRT at level, ref, ..., n, fs, fs
+                rows.append([f"speed NRT (4 states) at level {r[3]} m", r[0], r[1], r[4], r[9], r[10]])
+                rows.append(["speed exact reference", r[0], r[1], r[5], r[9], r[11]])
             elif title.startswith(
                 "the GPS pipeline over its noise"
             ):  # condition, VBC, NRT, union, n, failed, fs, fs

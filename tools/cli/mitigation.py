@@ -41,7 +41,14 @@ def safety_eval(
         0.25, "--decel", help="the speed fallback's deceleration [m/s^2] (paper: 0.01 m/s per frame at 25 Hz)"
     ),
     speed_verify_n: int = typer.Option(
-        40, "--speed-verify-n", help="speed-pipeline rollouts per condition checking its tube"
+        40,
+        "--speed-verify-n",
+        help="speed-pipeline rollouts per condition from its tube's safe set checking it",
+    ),
+    speed_calibrate_n: int = typer.Option(
+        0,
+        "--speed-calibrate-n",
+        help="tube-safe speed-pipeline rollouts per condition choosing its tube's level first (0: level 0)",
     ),
     gps_draws: int = typer.Option(8, "--gps-draws", help="K: noisy runs per start of the GPS union tube"),
 ) -> None:
@@ -66,6 +73,7 @@ def safety_eval(
         rate_frames=rate_frames,
         decel_mps2=decel,
         speed_verify_n=speed_verify_n,
+        speed_calibrate_n=speed_calibrate_n,
         gps_draws=gps_draws,
     )
     show_result(res, out, "safety pipeline", "mitigation")

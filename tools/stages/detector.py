@@ -38,6 +38,10 @@ class DetectorStageConfig(BaseModel):
     states: Literal["runway", "domain"] = Field(
         "runway", description="FD states on the runway |px| < B, or over the domain (off-runway frames apart)"
     )
+    store_size: tuple[int, int] | None = Field(
+        None,
+        description="(width, height) frames are stored at (None: as rendered; the paper's sizes: 180 x 100)",
+    )
     alpha: float = Field(DEFAULT_ALPHA, gt=0, lt=1)
     online_share: float = Field(
         0.5, gt=0, lt=1, description="share of a test group's failures given to online re-calibration"
@@ -62,7 +66,14 @@ def run_detector(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
     from safety.fd_fit import calibrate_fd, train_fd
 
     tubes = [str(ctx.artifact("tube", "tube")), *cfg.extra_tubes]
-    data_cfg = FDDataConfig(train=cfg.train, calib=cfg.calib, test=cfg.test, states=cfg.states, seed=cfg.seed)
+    data_cfg = FDDataConfig(
+        train=cfg.train,
+        calib=cfg.calib,
+        test=cfg.test,
+        states=cfg.states,
+        store_size=cfg.store_size,
+        seed=cfg.seed,
+    )
     data = build_fd_data(tubes, ctx.stage_dir / "data", data_cfg, workers=cfg.workers, overwrite=True)
     path, det = train_fd(
         data.path, ctx.stage_dir / "detector", FDTrainConfig(epochs=cfg.epochs, seed=cfg.seed)

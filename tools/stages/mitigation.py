@@ -32,6 +32,7 @@ if TYPE_CHECKING:
     from airsim.datasets import Dataset
     from reachability import PolicySamples, SpeedFlowBRT, SpeedPolicy, SpeedTube, Tube, Verification
     from reachability.stochastic_gps import StochasticGPSBRT
+    from reachability.verify import Calibration
     from safety.detector import FailureDetector
 
 
@@ -50,7 +51,14 @@ class MitigationStageConfig(BaseModel):
         DECEL_MPS2, ge=0, description="the speed fallback's deceleration (paper: 0.01 m/s per frame at 25 Hz)"
     )
     speed_verify_n: int = Field(
-        40, ge=1, description="speed-pipeline rollouts per condition checking its tube"
+        40,
+        ge=1,
+        description="N: speed-pipeline rollouts per condition from the speed tube's safe set checking it",
+    )
+    speed_calibrate_n: int = Field(
+        0,
+        ge=0,
+        description="M: tube-safe speed-pipeline rollouts per condition choosing its level first (0: level 0)",
     )
     gps_draws: int = Field(8, ge=1, description="K: noisy runs per start of the GPS pipeline's union tube")
     seed: int = 0
@@ -73,6 +81,7 @@ def run_mitigation(cfg: MitigationStageConfig, ctx: Context) -> StageResult:
         rate_frames=cfg.rate_frames,
         decel_mps2=cfg.decel_mps2,
         speed_verify_n=cfg.speed_verify_n,
+        speed_calibrate_n=cfg.speed_calibrate_n,
         gps_draws=cfg.gps_draws,
     )
     res.figures = [(t, str(Path(f).relative_to(ctx.run_dir))) for t, f in res.figures]
@@ -130,6 +139,7 @@ def evaluate_pipeline(
     rate_frames: int = 150,
     decel_mps2: float = DECEL_MPS2,
     speed_verify_n: int = 40,
+    speed_calibrate_n: int = 0,
     gps_draws: int = 8,
 ) -> StageResult:
     """Tubes, rollouts, figures and the control rate of the pipeline against the VBC; files go into ``out``.
@@ -191,8 +201,8 @@ def evaluate_pipeline(
     speed = SafetyPipeline(ctrl, det, slow)
     nrt = {"seed": seed, "hidden": hidden, "iterations": iterations, "lr": lr}
     sp = SpeedPolicy.from_samples(samples, flags, slow.decel_mps2, slow.v0)
-    stube, sref, sver = _speed_tubes(sp, base, speed, out, conds, speed_verify_n, nrt)
-    _speed_table(res, base, ptube, stube, sref, sver, conds)
+    stube, sref, scal = _speed_tubes(sp, base, speed, out, conds, speed_calibrate_n, speed_verify_n, nrt)
+    _speed_table(res, base, ptube, stube, sref, scal, conds)
     _slices_figure(res, base, ptube, stube, conds, out)
 
     # rollouts from the same starts: the VBC, the GPS pipeline, the speed pipeline
@@ -215,21 +225,33 @@ def _speed_tubes(
     pipeline: Any,
     out: Path,
     conds: list[str],
+    m: int,
     n: int,
     nrt: dict[str, Any],
-) -> tuple[SpeedTube, SpeedFlowBRT, Verification]:
+) -> tuple[SpeedTube, SpeedFlowBRT, Calibration]:
     """The speed pipeline's NRT over four states (trained as the VBC's, with the ``nrt`` changes that are not
-    None), its exact reference, and rollouts of the speed pipeline from safe starts checking both."""
+    None), its exact reference, and its check by rollouts of the speed pipeline from the tube's safe set.
+
+    With ``m`` > 0, ``m`` tube-safe rollouts per condition first choose each level (deepreach-verification,
+    as the tube stage's calibration) and ``n`` fresh ones check ``{V > level}``; with ``m`` = 0 the ``n``
+    check the NRT's own zero level. Every check's rollout goes to the false-safe rate (``sampling="tube-safe"``).
+    """
     from dataclasses import replace
 
     from reachability import SpeedFlowBRT, train_speed, verify
     from reachability.nrt_config import config_of
+    from reachability.verify import Calibration, calibrate_and_verify
 
     cfg = replace(config_of(base, **nrt), focus_fraction=0.0, form="exact")
     stube = train_speed(sp, cfg, out=out / "speed_tube")
-    sver = verify(stube, pipeline, conditions=conds, n=n, seed=int(nrt["seed"]) + 7)
-    sver.save(out / "speed_verification")
-    return stube, SpeedFlowBRT(sp), sver
+    seed = int(nrt["seed"]) + 7
+    if m:
+        cal = calibrate_and_verify(stube, pipeline, conds, m, n, seed=seed)
+    else:
+        ver = verify(stube, pipeline, conditions=conds, n=n, seed=seed, sampling="tube-safe")
+        cal = Calibration(dict.fromkeys(conds, 0.0), stube.at_level(0.0), ver, ver)
+    cal.verified_by.save(out / "speed_verification")
+    return stube, SpeedFlowBRT(sp), cal
 
 
 UNION_CELLS = (60, 6, 60)  # cells of the GPS union's volumes: K noisy runs per start cost K flows
@@ -288,52 +310,70 @@ def _speed_table(
     gps_tube: Tube,
     stube: SpeedTube,
     sref: SpeedFlowBRT,
-    sver: Verification,
+    cal: Calibration,
     conds: list[str],
 ) -> None:
-    """Per condition, the tube of the VBC against the speed pipeline's (NRT and exact reference) and the GPS
-    pipeline's, over the safe starts, with the speed tube's check by rollouts of the speed pipeline, into ``res``."""
+    """Per condition, the tube of the VBC against the speed pipeline's (NRT, NRT at its checked level, exact
+    reference) and the GPS pipeline's, over the safe starts, with the check by rollouts of the speed pipeline
+    from the checked tube's safe set (the reference scored on the same rollouts), into ``res``."""
     from reachability import rescore
 
+    sver = cal.verified_by
     rver = rescore(sref, sver)
+    m = next(iter(cal.chosen_by.checks.values())).n if cal.chosen_by is not cal.verified_by else 0
     rows = []
     for c in conds:
         vb = base.volume_safe_start(c)
         vs, vr, vg = stube.volume_safe_start(c), sref.volume_safe_start(c), gps_tube.volume_safe_start(c)
+        vc = cal.tube.volume_safe_start(c)
         chk, rchk = sver.checks[c], rver.checks[c]
         rows.append(
             [
                 c,
                 round(100 * vb, 2),
                 round(100 * vs, 2),
+                round(cal.levels[c], 3),
+                round(100 * vc, 2),
                 round(100 * vr, 2),
                 round(100 * (vs - vb) / vb, 1) if vb > 0 else float("nan"),
                 round(100 * vg, 2),
                 round(100 * (vg - vb) / vb, 1) if vb > 0 else float("nan"),
                 chk.n,
                 f"{chk.false_safe} ({chk.false_safe_upper:.3f})",
-                f"{rchk.false_safe} ({rchk.false_safe_upper:.3f})",
+                f"{rchk.false_safe} of {rchk.n_tube_safe} ({rchk.false_safe_upper:.3f})",
             ]
         )
         res.metrics[f"speed_tube_volume_pct[{c}]"] = round(100 * stube.volume(c), 2)
+        res.metrics[f"speed_tube_checked_volume_pct[{c}]"] = round(100 * cal.tube.volume(c), 2)
+        res.metrics[f"speed_level_m[{c}]"] = round(cal.levels[c], 3)
         res.metrics[f"speed_reference_volume_pct[{c}]"] = round(100 * sref.volume(c), 2)
         res.metrics[f"speed_false_safe[{c}]"] = f"{chk.false_safe}/{chk.n}"
+        res.metrics[f"speed_false_safe_upper95[{c}]"] = round(chk.false_safe_upper, 4)
     res.metrics["speed_tube_train_seconds"] = stube.card.get("training", {}).get("train_time_s")
+    how = (
+        f"{m} tube-safe rollouts per condition chose the level (the largest V of a failed start), "
+        f"then {sver.checks[conds[0]].n} fresh ones from {{V > level}} checked it"
+        if m
+        else f"{sver.checks[conds[0]].n} rollouts per condition from the NRT's safe set {{V > 0}} checked it"
+    )
     res.tables.append(
         (
-            "the VBC's tube against the speed pipeline's (speed a 4th state, at the 5 m/s start; NRT and exact "
-            "reference) and the GPS pipeline's, in % of the safe starts |px| < B, py 100-250 m; the speed tubes "
-            "checked by rollouts of the speed pipeline (false-safe count, 95% upper bound)",
+            "the VBC's tube against the speed pipeline's (speed a 4th state, at the 5 m/s start: NRT, NRT at its "
+            "checked level, exact reference) and the GPS pipeline's, in % of the safe starts |px| < B, "
+            f"py 100-250 m; {how}, rolling out the speed pipeline (false-safe count, 95% upper bound; the exact "
+            "reference scored on the same rollouts, among those it calls safe)",
             [
                 "condition",
                 "VBC",
                 "speed NRT",
+                "level m",
+                "speed NRT at level",
                 "speed exact ref.",
                 "speed change %",
                 "GPS NRT",
                 "GPS change %",
                 "speed rollouts",
-                "false-safe NRT",
+                "false-safe NRT at level",
                 "false-safe ref.",
             ],
             rows,

@@ -79,7 +79,7 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
         r for i in range(cfg.repeats) for r in _one_seed(cfg, ctx, cfg.seed + i, old_path, samples, old_tube)
     ]
     first = runs[0]  # the first seed's first round: the stage's controller, tube and figures
-    old, new = load(old_path), load(first.model)
+    new = load(first.model)
     conds = list(samples.condition_names)
     ver = verify(first.tube, new, conditions=conds, n=cfg.verify_n, seed=cfg.seed)
     res = StageResult(
@@ -99,7 +99,7 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
     )
     _tube_table(res, cfg.conditions, old_tube, first.tube, samples, first.samples, ver)
     _tube_figures(res, ctx, conds, old_tube, first.tube)
-    errors = _trajectory_table(res, cfg, ctx, samples, old, [load(r.model) for r in runs])
+    errors = _trajectory_table(res, cfg, ctx, samples, old_path, [r.model for r in runs])
     _seeds_table(res, cfg, old_tube, runs, conds, errors)
     return res
 
@@ -127,10 +127,9 @@ def _one_seed(
 
     from safety.retrain import retrain
 
-    base = ctx.stage_dir if seed == cfg.seed else ctx.stage_dir / f"seed{seed}"
     parent, parent_tube, out_runs = old_path, ctx.artifact("tube", "tube"), []
     for k in range(1, cfg.rounds + 1):
-        out = base if k == 1 else base / f"round{k}"
+        out = _round_dir(ctx.stage_dir, cfg, seed, k)
         t0 = time.perf_counter()
         new_path, card = retrain(
             parent,
@@ -256,27 +255,90 @@ def _tube_figures(res: StageResult, ctx: Context, conds: list[str], old_tube: Tu
     )
 
 
+def trajectory_starts(runway: str, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` shared starts (n, 3) uniform over the initially safe box of ``runway``: |px| < B, py 100-250 m, theta +-30."""
+    from airsim.runway_specs import runway as runway_spec
+
+    B = runway_spec(runway).half_width_m
+    return rng.uniform([-B, 100.0, -30.0], [B, 250.0, 30.0], size=(n, 3))
+
+
+def trajectory_errors(
+    model: str | Path, runway: str, condition: str, starts: np.ndarray, horizon: float, workers: int = 0
+) -> tuple[Any, float]:
+    """The saved controller's closed loop from ``starts`` (n, 3) and its mean |CTE error| [m] along the paths.
+
+    More starts than one chunk go to ``workers`` processes (``airsim.rollout_jobs.run_many``: the same
+    paths for any number of workers); fewer fly in this process, sparing the workers' start-up.
+    """
+    from airsim import rollout
+    from airsim.rollout_jobs import CHUNK, run_many
+    from airsim.taxinet import load
+
+    if workers and len(starts) > CHUNK:
+        traj = run_many(str(model), runway, condition, starts, horizon=horizon, workers=workers)
+    else:
+        traj = rollout.run(load(model), runway, condition, starts, horizon=horizon)
+    return traj, _error(traj)[0]
+
+
+def trajectory_comparison(
+    models: list[Path],
+    runways: tuple[str, ...],
+    conditions: tuple[str, ...],
+    n: int,
+    seed: int,
+    horizon: float,
+    workers: int = 0,
+) -> dict[tuple[str, str], list[tuple[Any, float]]]:
+    """Every model from the same ``n`` starts per runway (drawn with ``seed + 7``), per condition:
+    (runway, condition) -> [(trajectories, mean |CTE error| [m]) per model, in ``models`` order]."""
+    rng = np.random.default_rng(seed + 7)
+    out: dict[tuple[str, str], list[tuple[Any, float]]] = {}
+    for rw in runways:
+        starts = trajectory_starts(rw, n, rng)
+        for c in conditions:
+            out[(rw, c)] = [trajectory_errors(m, rw, c, starts, horizon, workers) for m in models]
+    return out
+
+
 def _trajectory_table(
-    res: StageResult, cfg: RetrainStageConfig, ctx: Context, samples: PolicySamples, old: Any, news: list[Any]
+    res: StageResult,
+    cfg: RetrainStageConfig,
+    ctx: Context,
+    samples: PolicySamples,
+    old: Path,
+    news: list[Path],
 ) -> dict[tuple[str, str], tuple[float, list[float]]]:
     """Original and retrained controllers from the same starts on the training and the test runway.
 
     The table shows the first seed's controller (failures, mean |CTE error|, paths); returns, per
     (runway, condition), the original's error [m] and every seed's, for the table over seeds.
     """
-    from airsim.runway_specs import runway as runway_spec
-
+    flown = trajectory_comparison(
+        [old, *news],
+        (samples.domain.runway, cfg.test_runway),
+        cfg.conditions,
+        cfg.trajectories,
+        cfg.seed,
+        samples.domain.horizon_s,
+        cfg.workers,
+    )
     traj_rows = []
     errors: dict[tuple[str, str], tuple[float, list[float]]] = {}
-    rng = np.random.default_rng(cfg.seed + 7)
-    for rw in (samples.domain.runway, cfg.test_runway):
-        B = runway_spec(rw).half_width_m
-        starts = rng.uniform([-B, 100.0, -30.0], [B, 250.0, 30.0], size=(cfg.trajectories, 3))
-        for c in cfg.conditions:
-            row, errs = _trajectory_row(res, cfg, ctx, rw, c, starts, samples.domain.horizon_s, old, news)
-            res.metrics[f"trajectory_cte_error_change_pct[{rw}][{c}]"] = row[-1]
-            traj_rows.append(row)
-            errors[(rw, c)] = (errs[0], errs[1:])
+    for (rw, c), runs in flown.items():
+        (t0, e0), (t1, e1) = runs[0], runs[1]
+        change = 100 * (e1 - e0) / e0 if e0 > 0 else float("nan")
+        failed = [int(t0.failed.sum()), round(e0, 2), int(t1.failed.sum()), round(e1, 2)]
+        traj_rows.append([rw, c, cfg.trajectories, *failed, round(change, 1)])
+        res.metrics[f"trajectory_cte_error_change_pct[{rw}][{c}]"] = round(change, 1)
+        errors[(rw, c)] = (e0, [e for _, e in runs[1:]])
+        if c == cfg.conditions[-1]:
+            for name, traj in (("original", t0), ("retrained", t1)):
+                fig = top_view_png(traj, ctx.stage_dir / f"paths_{rw}_{name}.png")
+                res.figures.append(
+                    (f"{rw} {c}: the {name} controller from shared starts (Fig. 11)", _rel(fig, ctx))
+                )
     res.tables.append(
         (
             "closed loop from the same starts, original against retrained (the first seed): failures and mean "
@@ -297,44 +359,19 @@ def _trajectory_table(
     return errors
 
 
-def _trajectory_row(
-    res: StageResult,
-    cfg: RetrainStageConfig,
-    ctx: Context,
-    rw: str,
-    c: str,
-    starts: np.ndarray,
-    horizon: float,
-    old: Any,
-    news: list[Any],
-) -> tuple[list[Any], list[float]]:
-    """One runway x condition: the original's and the first retrained controller's failures and |CTE error| [m]
-    from ``starts`` (n, 3) and the change %; and the mean |CTE error| of the original and of every retrained one.
+def seed_models(stage_dir: Path, cfg: RetrainStageConfig) -> list[tuple[int, int, Path]]:
+    """(seed, round, controller path) of every retraining the stage wrote into ``stage_dir`` (``_one_seed``'s layout)."""
+    return [
+        (seed, k, _round_dir(stage_dir, cfg, seed, k) / "model.pt")
+        for seed in range(cfg.seed, cfg.seed + cfg.repeats)
+        for k in range(1, cfg.rounds + 1)
+    ]
 
-    At the last mined condition the paths also go into ``res`` as figures.
-    """
-    from airsim import rollout
 
-    row: list[Any] = [rw, c, cfg.trajectories]
-    errs = []
-    for i, (name, ctrl) in enumerate(
-        [("original", old), *((f"retrained{k}", n) for k, n in enumerate(news))]
-    ):
-        traj = rollout.run(ctrl, rw, c, starts, horizon=horizon)
-        e = _error(traj)
-        errs.append(e[0])
-        if i > 1:
-            continue
-        name = "retrained" if i == 1 else name
-        row += [int(traj.failed.sum()), round(e[0], 2)]
-        if c == cfg.conditions[-1]:
-            fig = top_view_png(traj, ctx.stage_dir / f"paths_{rw}_{name}.png")
-            res.figures.append(
-                (f"{rw} {c}: the {name} controller from shared starts (Fig. 11)", _rel(fig, ctx))
-            )
-    change = 100 * (errs[1] - errs[0]) / errs[0] if errs[0] > 0 else float("nan")
-    row.append(round(change, 1))
-    return row, errs
+def _round_dir(stage_dir: Path, cfg: RetrainStageConfig, seed: int, k: int) -> Path:
+    """Where round ``k`` of ``seed`` lives: the stage folder (the first seed's first round), ``seed<s>/``, ``.../round<k>/``."""
+    base = stage_dir if seed == cfg.seed else stage_dir / f"seed{seed}"
+    return base if k == 1 else base / f"round{k}"
 
 
 def _spread(values: list[float]) -> str:
