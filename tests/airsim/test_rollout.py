@@ -162,3 +162,40 @@ def test_bad_policies_and_mismatched_sensors_are_one_line_errors(tiny_sensor: ai
         rollout.run(Constant(0.0), "KATL", "morning-clear", np.zeros((1, 3)), sensor=tiny_sensor)
     with pytest.raises(ValueError, match="`horizon` must be a finite number of seconds > 0; got -1"):
         rollout.run(Constant(0.0), "KMWH", "morning-clear", np.zeros((1, 3)), horizon=-1)
+
+
+class NoisyBrightness:
+    """An image policy that steers by the left-right brightness difference plus seeded noise drawn per aircraft,
+    and records the thread and batch of every call."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.calls: list[tuple[str, int]] = []
+
+    def __call__(self, states: np.ndarray, images: np.ndarray) -> np.ndarray:
+        import threading
+
+        self.calls.append((threading.current_thread().name, len(images)))
+        g = images.astype(np.float64).mean(axis=(1, 3))  # (n, W)
+        half = g.shape[1] // 2
+        return 0.002 * (g[:, :half].mean(1) - g[:, half:].mean(1)) + 0.02 * self.rng.standard_normal(len(images))
+
+
+def test_overlapping_renders_with_decisions_changes_no_trajectory(
+    tiny_sensor: airsim.Sensor, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rng = np.random.default_rng(3)
+    starts = np.column_stack([rng.uniform(-9, 9, 70), rng.uniform(100, 250, 70), rng.uniform(-30, 30, 70)])
+    runs = {}
+    for chunks in (1, rollout.OVERLAP_CHUNKS):
+        monkeypatch.setattr(rollout, "OVERLAP_CHUNKS", chunks)
+        pol = NoisyBrightness(seed=0)
+        runs[chunks] = (rollout.run(pol, "KMWH", "night-clear", starts, horizon=1.5, sensor=tiny_sensor), pol)
+    (one, p1), (many, pn) = runs[1], runs[rollout.OVERLAP_CHUNKS]
+    np.testing.assert_array_equal(one.states, many.states)  # the same noise stream, drawn in aircraft order
+    np.testing.assert_array_equal(one.controls, many.controls)
+    np.testing.assert_array_equal(one.failed, many.failed)
+    assert one.failed.any() and not one.failed.all()  # the runs branch: some leave the runway
+    assert all(n == 70 for _, n in p1.calls[:1])  # one group per step without overlap ...
+    assert len(pn.calls) > len(p1.calls) and {t for t, _ in pn.calls} != {"MainThread"}  # ... groups on the helper
+    assert min(n for _, n in pn.calls) >= 1 and max(n for _, n in pn.calls) <= 70 // 4 + 1

@@ -17,6 +17,7 @@ BENCHES = (
     "safety",
     "mitigation",
     "retrain",
+    "paper_scale",
 )
 
 

@@ -26,18 +26,23 @@ from tools.bench.common import rate, report
 
 
 def _bare_rate(resolution: tuple[int, int], conditions: list[str], seconds: float = 3.0) -> float:
-    """Images/s of one process's ``Sensor.render_batch`` (the sensor's whole image, nothing written)."""
+    """Images/s of one process's ``Sensor.render_batch`` (the sensor's whole image, nothing written).
+
+    Every batch draws fresh states, as a dataset's are: a heading seen before reuses its cached
+    shadow (about 1-2 ms a frame cheaper), so re-rendering the same states would overstate the rate.
+    """
     import airsim
 
     rng = np.random.default_rng(0)
-    states = np.column_stack(
-        [rng.uniform(-15, 15, 200), rng.uniform(100, 250, 200), rng.uniform(-30, 30, 200)]
-    )
+
+    def fresh(n: int) -> np.ndarray:
+        return np.column_stack([rng.uniform(-15, 15, n), rng.uniform(100, 250, n), rng.uniform(-30, 30, n)])
+
     with airsim.Sensor("KMWH", resolution=resolution) as s:
         rates = []
         for c in conditions:
-            s.render_batch(states[:5], c)
-            rates.append(rate(lambda: len(s.render_batch(states, c)), seconds))  # noqa: B023
+            s.render_batch(fresh(5), c)
+            rates.append(rate(lambda: len(s.render_batch(fresh(64), c)), seconds))  # noqa: B023
     return float(np.mean(rates))
 
 

@@ -1,0 +1,235 @@
+"""Paper-scale cost: every stage of ``studies/paper.toml`` at its sizes, from unit costs timed here.
+
+Nothing here runs at the paper's scale (on 2 cores its NRTs alone would take weeks): each unit
+cost is measured in a short run on this machine, then multiplied by the counts the paper study's
+config gives (every row says which). The unit costs:
+
+* renders to disk, images/s: a 2-worker ``render_dataset`` of 768 images (its own timing);
+* vision-in-the-loop steps/s: 64 aircraft for 2 s with the CNN controller, one process;
+* one NRT step of the paper's preset (3 x 512, 65,536 collocation + 65,536 supervised points):
+  the difference of two short runs (2 and 5 steps), so setup is not counted;
+* controller training, s per image and epoch: the CNN recipe on the 768 renders, 1 and 3 epochs;
+* detector training, s per image and epoch: ``train_detector`` on the same renders, 1 and 3 epochs.
+
+Writes ``runs/bench/paper_scale.json``. The paper's own times (one GPU workstation) come from its
+compute table (docs/paper.md).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tools.bench.common import report
+
+ROOT = Path(__file__).resolve().parents[2]
+N_RENDER = 768
+
+
+def _render_rate(tmp: Path) -> float:
+    from airsim.datasets import DatasetConfig, StatesSpec, render_dataset
+
+    cfg = DatasetConfig(
+        runways=("KMWH",),
+        conditions=("morning-clear", "night-clear"),
+        states=StatesSpec(n=N_RENDER // 2),
+        resolution=(360, 200),
+        seed=0,
+    )
+    s = render_dataset(cfg, tmp / "data", workers=2, progress=False)
+    return s.rendered / s.seconds
+
+
+def _loop_rate() -> float:
+    import torch
+
+    import airsim
+    from airsim import rollout
+    from airsim.taxinet import VisionController, build
+
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    starts = np.column_stack([rng.uniform(-8, 8, 64), rng.uniform(100, 200, 64), rng.uniform(-15, 15, 64)])
+    ctrl = VisionController(build("cnn"))
+    with airsim.Sensor("KMWH") as sensor:
+        rollout.run(ctrl, "KMWH", "morning-clear", starts[:4], horizon=0.3, sensor=sensor)
+        t = time.perf_counter()
+        traj = rollout.run(ctrl, "KMWH", "morning-clear", starts, horizon=2.0, sensor=sensor)
+        return int(np.isfinite(traj.controls).sum()) / (time.perf_counter() - t)
+
+
+def _nrt_step(paper: Any) -> float:
+    from reachability import sample_state_policy, train
+    from reachability.nrt_config import TrainConfig
+
+    samples = sample_state_policy(_true_policy(), "KMWH", ["morning-clear", "night-clear"], grid=(21, 5, 21))
+    cfg = replace(TrainConfig(**paper), pretrain_fraction=0.0)  # every step a full-horizon one
+
+    def timed(k: int) -> float:
+        t = time.perf_counter()
+        train(samples, cfg, progress=False, stop_at=k)
+        return time.perf_counter() - t
+
+    return (timed(5) - timed(2)) / 3
+
+
+def _true_policy() -> Any:
+    from airsim.taxinet import TrueStateController
+
+    return TrueStateController()
+
+
+def _per_image_epoch(fit: Any, n: int) -> float:
+    """Seconds per image and epoch of ``fit(epochs)``: the difference of 3 epochs and 1."""
+    t = time.perf_counter()
+    fit(1)
+    one = time.perf_counter() - t
+    t = time.perf_counter()
+    fit(3)
+    return (time.perf_counter() - t - one) / (2 * n)
+
+
+def _controller_cost(data: Path, out: Path) -> float:
+    from airsim.taxinet.recipe import recipe, train_from_dataset
+
+    def fit(epochs: int) -> None:
+        train_from_dataset(data, out / f"c{epochs}", recipe("cnn", epochs=epochs), progress=False)
+
+    return _per_image_epoch(fit, N_RENDER)
+
+
+def _detector_cost(data: Path) -> float:
+    from airsim.datasets import Dataset
+    from safety.detector import FDTrainConfig, fd_inputs, train_detector
+
+    x = fd_inputs(Dataset(data).images[:])
+    y = (np.arange(len(x)) % 3 == 0).astype(np.int8)  # labels do not change the cost
+
+    def fit(epochs: int) -> None:
+        train_detector(x, y, FDTrainConfig(epochs=epochs), progress=False)
+
+    return _per_image_epoch(fit, len(x))
+
+
+def _hours(seconds: float) -> str:
+    return f"{seconds / 3600:.1f} h" if seconds < 48 * 3600 else f"{seconds / 86400:.0f} days"
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    from reachability.nrt_config import PRESETS
+    from tools.study import load_study
+
+    study: dict[str, Any] = dict(load_study(ROOT / "studies" / "paper.toml").configs)
+    tmp = Path(tempfile.mkdtemp(prefix="bench-paper-"))
+    unit = {"render_ips": _render_rate(tmp), "loop_steps_per_s": _loop_rate()}
+    unit["nrt_step_s"] = _nrt_step(PRESETS["paper"])
+    unit["controller_s_per_image_epoch"] = _controller_cost(tmp / "data", tmp)
+    unit["detector_s_per_image_epoch"] = _detector_cost(tmp / "data")
+    r, ctrl, pol, tube = study["render"], study["controller"], study["policy"], study["tube"]
+    det, mit, ret = study["detector"], study["mitigation"], study["retrain"]
+    conds = len(pol.conditions)
+    steps = 100  # control steps of a 10 s rollout
+    nrt = PRESETS["paper"]["iterations"] * unit["nrt_step_s"]
+    images = len(r.runways) * len(r.conditions) * r.states.n
+    n_ctrl = len(r.runways) * len(ctrl.train_conditions) * r.states.n * 0.9  # less the validation tenth
+    ctrl_s = n_ctrl * ctrl.epochs * unit["controller_s_per_image_epoch"]
+    grid = int(np.prod(pol.grid)) * conds
+    fd_images = sum(len(s.runways) * len(s.conditions) * s.n for s in (det.train, det.calib, det.test))
+    fd_train = len(det.train.runways) * len(det.train.conditions) * det.train.n
+    tube_rollouts = conds * (tube.verify_n + tube.calibrate_n + (tube.calibrate_verify_n or tube.calibrate_n))
+    mit_rollouts = conds * (mit.verify_n + mit.speed_calibrate_n + mit.speed_verify_n + 3 * mit.rollouts_n)
+    fits = ret.repeats * ret.rounds
+    mined = fits * len(ret.conditions) * ret.n
+    traj = 2 * len(ret.conditions) * (1 + fits) * ret.trajectories
+    rows = [
+        ["render", f"{images:,} images", images / unit["render_ips"], "measured rate x count", "(X-Plane)"],
+        [
+            "controller",
+            f"{n_ctrl:,.0f} images x {ctrl.epochs} epochs",
+            ctrl_s,
+            "measured per image-epoch x count",
+            "",
+        ],
+        [
+            "rollouts",
+            f"{conds} x {study['rollouts'].n:,} trajectories",
+            conds * study["rollouts"].n * steps / unit["loop_steps_per_s"],
+            "measured steps/s x count",
+            "",
+        ],
+        ["policy samples", f"{grid:,} renders", grid / unit["render_ips"], "render rate x count", "~13 h"],
+        [
+            "tube: NRT and its residual-only twin",
+            f"2 x {PRESETS['paper']['iterations']:,} steps",
+            2 * nrt,
+            f"{unit['nrt_step_s']:.2f} s a step, extrapolated",
+            "~2 h",
+        ],
+        [
+            "tube: verification rollouts",
+            f"{tube_rollouts:,} trajectories",
+            tube_rollouts * steps / unit["loop_steps_per_s"],
+            "measured steps/s x count",
+            "",
+        ],
+        [
+            "detector: data",
+            f"{fd_images:,} renders",
+            fd_images / unit["render_ips"],
+            "render rate x count",
+            "",
+        ],
+        [
+            "detector: training",
+            f"{fd_train:,} images x {det.epochs} epochs",
+            fd_train * det.epochs * unit["detector_s_per_image_epoch"],
+            "measured per image-epoch x count",
+            "~1.5 h (30 epochs, GPU)",
+        ],
+        [
+            "detector: ensemble baseline",
+            f"5 controllers x {n_ctrl:,.0f} images x {det.ensemble_epochs or ctrl.epochs} epochs",
+            5 * n_ctrl * (det.ensemble_epochs or ctrl.epochs) * unit["controller_s_per_image_epoch"],
+            "measured per image-epoch x count",
+            "",
+        ],
+        ["mitigation: two NRTs (GPS, speed)", "2 x 100,000 steps", 2 * nrt, "NRT step, extrapolated", ""],
+        [
+            "mitigation: rollouts",
+            f"{mit_rollouts:,} trajectories",
+            mit_rollouts * steps / unit["loop_steps_per_s"],
+            "measured steps/s x count",
+            "",
+        ],
+        [
+            "retrain: mined renders, fine-tuning, NRTs",
+            f"{fits} fits: {mined:,} renders, {fits} x {ctrl.epochs} epochs, {fits} NRTs",
+            mined / unit["render_ips"]
+            + fits * (n_ctrl / (1 - ret.share)) * ctrl.epochs * unit["controller_s_per_image_epoch"]
+            + fits * nrt,
+            "measured units x count",
+            "",
+        ],
+        [
+            "retrain: trajectories",
+            f"{traj:,} trajectories",
+            traj * steps / unit["loop_steps_per_s"],
+            "measured steps/s x count",
+            "",
+        ],
+    ]
+    total = sum(float(r[2]) for r in rows)
+    rows.append(["all stages", "", total, "", "~15 h for the NRT, ~1.5 h for the detector"])
+    table = [[a, b, _hours(float(s)), how, paper] for a, b, s, how, paper in rows]
+    report(
+        "paper_scale",
+        ["stage", "paper study's size", "2 cores (this machine)", "how", "paper (one GPU)"],
+        table,
+        extra={"unit_costs": unit, "seconds": {r[0]: float(r[2]) for r in rows}},
+    )
+    return {"unit_costs": unit, "total_s": total}
