@@ -178,7 +178,9 @@ class NoisyBrightness:
         self.calls.append((threading.current_thread().name, len(images)))
         g = images.astype(np.float64).mean(axis=(1, 3))  # (n, W)
         half = g.shape[1] // 2
-        return 0.002 * (g[:, :half].mean(1) - g[:, half:].mean(1)) + 0.02 * self.rng.standard_normal(len(images))
+        return 0.002 * (g[:, :half].mean(1) - g[:, half:].mean(1)) + 0.02 * self.rng.standard_normal(
+            len(images)
+        )
 
 
 def test_overlapping_renders_with_decisions_changes_no_trajectory(
@@ -197,5 +199,7 @@ def test_overlapping_renders_with_decisions_changes_no_trajectory(
     np.testing.assert_array_equal(one.failed, many.failed)
     assert one.failed.any() and not one.failed.all()  # the runs branch: some leave the runway
     assert all(n == 70 for _, n in p1.calls[:1])  # one group per step without overlap ...
-    assert len(pn.calls) > len(p1.calls) and {t for t, _ in pn.calls} != {"MainThread"}  # ... groups on the helper
+    assert len(pn.calls) > len(p1.calls) and {t for t, _ in pn.calls} != {
+        "MainThread"
+    }  # ... groups on the helper
     assert min(n for _, n in pn.calls) >= 1 and max(n for _, n in pn.calls) <= 70 // 4 + 1

@@ -248,10 +248,14 @@ def test_the_trajectory_comparison_flies_every_controller_from_the_same_starts(t
     )
     assert list(flown) == [("KMWH", "morning-clear"), ("KATL", "morning-clear")]
     for (a, ea), (b, eb) in flown.values():
-        np.testing.assert_array_equal(a.states, b.states)  # one controller twice: the same paths, the same error
+        np.testing.assert_array_equal(
+            a.states, b.states
+        )  # one controller twice: the same paths, the same error
         assert ea == eb and ea > 0
     again = trajectory_comparison([tiny_controller], ("KMWH",), ("morning-clear",), 3, seed=0, horizon=1.0)
     other = trajectory_comparison([tiny_controller], ("KMWH",), ("morning-clear",), 3, seed=1, horizon=1.0)
     first = flown[("KMWH", "morning-clear")][0][0].states[:, 0]
     np.testing.assert_array_equal(again[("KMWH", "morning-clear")][0][0].states[:, 0], first)
-    assert not np.allclose(other[("KMWH", "morning-clear")][0][0].states[:, 0], first)  # the seed moves the starts
+    assert not np.allclose(
+        other[("KMWH", "morning-clear")][0][0].states[:, 0], first
+    )  # the seed moves the starts
