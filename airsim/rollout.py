@@ -12,11 +12,6 @@ sets the speed (e.g. a safety pipeline that slows down on flagged frames) has
 ``decide(states, images, speed_mps (n,)) -> Action`` instead: it sees each live aircraft's
 current speed and returns the yaw rates, optionally the estimates, the speed to hold over the
 step and per-aircraft flags; ``Trajectories.speeds`` and ``.flags`` record them per step.
-
-With many live aircraft the step is cut into up to ``OVERLAP_CHUNKS`` groups, and each group's
-decision runs on a helper thread while the next group renders (torch, cv2 and MuJoCo's renderer
-release the GIL): the policy's time hides behind the renders. Groups are decided in order, one
-at a time, so a policy that draws random numbers draws the same stream.
 """
 
 from __future__ import annotations
@@ -24,7 +19,6 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -43,8 +37,6 @@ Policy = Callable[[Any, Any], np.ndarray]  # (states (N, 3) or None, images (N, 
 SCHEMA = "trajectories/1"
 _ARRAYS = ("times", "states", "controls", "estimates", "alive", "failure_time", "failed", "speed_mps")
 _OPTIONAL = ("frames", "speeds", "flags")  # saved when present; files without them still load
-OVERLAP_CHUNKS = 4  # groups per step whose decisions overlap the next group's renders ...
-OVERLAP_MIN_GROUP = 16  # ... of at least this many aircraft (fewer: one group, nothing to overlap)
 
 
 @dataclass
@@ -258,7 +250,6 @@ def run(
     tr.meta["policy"] = getattr(policy, "__name__", type(policy).__name__)
     tr.alive[:, 0] = ~np.asarray(dynamics.failed(x0, B))
     tr.failure_time[~tr.alive[:, 0]] = 0.0
-    helper = ThreadPoolExecutor(max_workers=1, thread_name_prefix="decide") if needs_images else None
     try:
         with Progress(disable=not progress, transient=True) as bar:
             task = bar.add_task("rollout", total=steps)
@@ -267,11 +258,13 @@ def run(
                 if not len(idx):
                     break
                 x = tr.states[idx, k]  # (n, 3)
-                if helper is None:
-                    _record(tr, k, idx, decide(x.copy(), None, v[idx].copy()), v)
-                else:
+                images = None
+                if needs_images:
                     assert sensor is not None
-                    _overlapped_step(tr, k, idx, x, v, sensor, c, decide, helper)
+                    images = sensor.render_batch(x, c)  # (n, H, W, 3)
+                    if tr.frames is not None:
+                        tr.frames[idx, k] = images
+                _record(tr, k, idx, decide(x.copy(), images, v[idx].copy()), v)
                 nxt = dynamics.step(x, tr.controls[idx, k], dt, v[idx])  # (n, 3)
                 tr.states[idx, k + 1] = nxt
                 hit = np.asarray(dynamics.failed(nxt, B))
@@ -279,36 +272,10 @@ def run(
                 tr.failure_time[idx[hit]] = tr.times[k + 1]
                 bar.advance(task)
     finally:
-        if helper is not None:
-            helper.shutdown()
         if own and sensor is not None:
             sensor.close()
     tr.failed = np.isfinite(tr.failure_time)
     return tr
-
-
-def _overlapped_step(
-    tr: Trajectories,
-    k: int,
-    idx: np.ndarray,
-    x: np.ndarray,
-    v: np.ndarray,
-    sensor: Sensor,
-    c: Condition,
-    decide: Decider,
-    helper: ThreadPoolExecutor,
-) -> None:
-    """Render the live aircraft ``idx`` (states ``x`` (n, 3)) group by group, each group decided on ``helper``
-    while the next renders; record every group's action, in order."""
-    groups = np.array_split(np.arange(len(idx)), max(1, min(OVERLAP_CHUNKS, len(idx) // OVERLAP_MIN_GROUP)))
-    pending: list[tuple[np.ndarray, Future[Action]]] = []
-    for g in groups:
-        images = sensor.render_batch(x[g], c)  # (g, H, W, 3)
-        if tr.frames is not None:
-            tr.frames[idx[g], k] = images
-        pending.append((g, helper.submit(decide, x[g].copy(), images, v[idx[g]].copy())))
-    for g, done in pending:
-        _record(tr, k, idx[g], done.result(), v)
 
 
 def _empty(

@@ -1,9 +1,8 @@
 """Controller and closed-loop benchmark: vision-in-the-loop aircraft-steps/s beside the bare render rate
 (same run, same states), true-state rollout state-steps/s, and controller inference time per image.
 
-The loop runs twice per controller, side by side: with the policy's decisions overlapping the next
-group's renders (``airsim.rollout.OVERLAP_CHUNKS``, the default) and without. Every loop and every
-bare render starts from a fresh sensor, so each pays the same first-heading shadow costs.
+Every loop and every bare render starts from a fresh sensor, so each pays the same first-heading
+shadow costs (a heading seen before reuses its cached shadow).
 
 Targets (2 cores): closed loop >= 0.8x the bare render rate; true-state rollouts >= 1e7 state-steps/s.
 """
@@ -32,38 +31,30 @@ def run(quick: bool = False) -> dict[str, Any]:
     )
     rows: list[list[Any]] = []
     out: dict[str, Any] = {}
-    default_chunks = rollout.OVERLAP_CHUNKS
     for arch in ("tiny", "cnn"):
         torch.manual_seed(0)
         ctrl: Any = VisionController(build(arch))
         horizon = 2.0 if quick else 4.0
-        for overlap in (True, False):  # side by side: groups decided while the next renders, or not
-            rollout.OVERLAP_CHUNKS = default_chunks if overlap else 1
-            try:
-                with airsim.Sensor("KMWH") as sensor:  # a fresh shadow cache for every loop
-                    warm = starts[:4] + np.array([0.0, 0.0, 0.37])  # other headings than the run's
-                    rollout.run(ctrl, "KMWH", "morning-clear", warm, horizon=0.3, sensor=sensor)
-                    t = time.perf_counter()
-                    traj = rollout.run(ctrl, "KMWH", "morning-clear", starts, horizon=horizon, sensor=sensor)
-                    secs = time.perf_counter() - t
-            finally:
-                rollout.OVERLAP_CHUNKS = default_chunks
-            steps = int(np.isfinite(traj.controls).sum())
-            loop = steps / secs
-            # the bare render rate over the same states the loop visited, on a fresh sensor: a heading
-            # seen before reuses its cached shadow, so re-rendering them on a warm one would overstate it
-            visited = traj.states[np.isfinite(traj.controls)]  # (steps, 3)
-            with airsim.Sensor("KMWH") as cold:
-                cold.render_batch(warm, "morning-clear")
-                t = time.perf_counter()
-                imgs = cold.render_batch(visited, "morning-clear")
-                bare = len(visited) / (time.perf_counter() - t)
-            inf = rate(lambda: len(ctrl.estimate(imgs[:256])), 1.0)  # noqa: B023
-            name = f"vision in the loop ({arch}{'' if overlap else ', no overlap'})"
-            rows.append([name, loop, bare, loop / bare, 1e3 / inf])
-            tag = arch if overlap else f"{arch},no_overlap"
-            out[f"loop_over_bare[{tag}]"] = loop / bare
-            out[f"inference_ms_per_image[{arch}]"] = 1e3 / inf
+        with airsim.Sensor("KMWH") as sensor:  # a fresh shadow cache for every loop
+            warm = starts[:4] + np.array([0.0, 0.0, 0.37])  # other headings than the run's
+            rollout.run(ctrl, "KMWH", "morning-clear", warm, horizon=0.3, sensor=sensor)
+            t = time.perf_counter()
+            traj = rollout.run(ctrl, "KMWH", "morning-clear", starts, horizon=horizon, sensor=sensor)
+            secs = time.perf_counter() - t
+        steps = int(np.isfinite(traj.controls).sum())
+        loop = steps / secs
+        # the bare render rate over the same states the loop visited, on a fresh sensor: a heading
+        # seen before reuses its cached shadow, so re-rendering them on a warm one would overstate it
+        visited = traj.states[np.isfinite(traj.controls)]  # (steps, 3)
+        with airsim.Sensor("KMWH") as cold:
+            cold.render_batch(warm, "morning-clear")
+            t = time.perf_counter()
+            imgs = cold.render_batch(visited, "morning-clear")
+            bare = len(visited) / (time.perf_counter() - t)
+        inf = rate(lambda: len(ctrl.estimate(imgs[:256])), 1.0)  # noqa: B023
+        rows.append([f"vision in the loop ({arch})", loop, bare, loop / bare, 1e3 / inf])
+        out[f"loop_over_bare[{arch}]"] = loop / bare
+        out[f"inference_ms_per_image[{arch}]"] = 1e3 / inf
     # true-state rollouts: batched integrator, no rendering
     n = 100_000 if quick else 1_000_000
     x = np.column_stack([rng.uniform(-10, 10, n), rng.uniform(100, 250, n), rng.uniform(-30, 30, n)])
