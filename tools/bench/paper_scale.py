@@ -4,12 +4,14 @@ Nothing here runs at the paper's scale (on 2 cores its NRTs alone would take wee
 cost is measured in a short run on this machine, then multiplied by the counts the paper study's
 config gives (every row says which). The unit costs:
 
-* renders to disk, images/s: a 2-worker ``render_dataset`` of 768 images (its own timing);
+* renders to disk, images/s: two 2-worker ``render_dataset`` runs (256 and 1,536 images), their
+  difference (the pool's start-up left out);
 * vision-in-the-loop steps/s: 64 aircraft for 2 s with the CNN controller, one process;
 * one NRT step of the paper's preset (3 x 512, 65,536 collocation + 65,536 supervised points):
   the difference of two short runs (2 and 5 steps), so setup is not counted;
-* controller training, s per image and epoch: the CNN recipe on the 768 renders, 1 and 3 epochs;
-* detector training, s per image and epoch: ``train_detector`` on the same renders, 1 and 3 epochs.
+* controller training, s per image once (features) and per epoch: the CNN recipe on the 1,536
+  renders for 1 and 3 epochs;
+* detector training, likewise: ``train_detector`` on the same renders.
 
 Writes ``runs/bench/paper_scale.json``. The paper's own times (one GPU workstation) come from its
 compute table (docs/paper.md).
@@ -28,21 +30,25 @@ import numpy as np
 from tools.bench.common import report
 
 ROOT = Path(__file__).resolve().parents[2]
-N_RENDER = 768
+N_RENDER = 1536  # images of the larger render (the training measurements use it) ...
+N_SMALL = 256  # ... and of the smaller one: their difference excludes the pool's start-up
 
 
 def _render_rate(tmp: Path) -> float:
+    """Images/s of a 2-worker ``render_dataset`` past its start-up: the difference of two sizes."""
     from airsim.datasets import DatasetConfig, StatesSpec, render_dataset
 
-    cfg = DatasetConfig(
-        runways=("KMWH",),
-        conditions=("morning-clear", "night-clear"),
-        states=StatesSpec(n=N_RENDER // 2),
-        resolution=(360, 200),
-        seed=0,
-    )
-    s = render_dataset(cfg, tmp / "data", workers=2, progress=False)
-    return s.rendered / s.seconds
+    def timed(n: int) -> float:
+        cfg = DatasetConfig(
+            runways=("KMWH",),
+            conditions=("morning-clear", "night-clear"),
+            states=StatesSpec(n=n // 2),
+            resolution=(360, 200),
+            seed=0,
+        )
+        return render_dataset(cfg, tmp / f"data{n}", workers=2, progress=False).seconds
+
+    return (N_RENDER - N_SMALL) / (timed(N_RENDER) - timed(N_SMALL))
 
 
 def _loop_rate() -> float:
@@ -84,17 +90,18 @@ def _true_policy() -> Any:
     return TrueStateController()
 
 
-def _per_image_epoch(fit: Any, n: int) -> float:
-    """Seconds per image and epoch of ``fit(epochs)``: the difference of 3 epochs and 1."""
+def _per_image_epoch(fit: Any, n: int) -> tuple[float, float]:
+    """Seconds per image of ``fit(epochs)`` on ``n`` images: (once, per epoch), from 1 and 3 epochs."""
     t = time.perf_counter()
     fit(1)
     one = time.perf_counter() - t
     t = time.perf_counter()
     fit(3)
-    return (time.perf_counter() - t - one) / (2 * n)
+    per_epoch = (time.perf_counter() - t - one) / (2 * n)
+    return max(one / n - per_epoch, 0.0), per_epoch
 
 
-def _controller_cost(data: Path, out: Path) -> float:
+def _controller_cost(data: Path, out: Path) -> tuple[float, float]:
     from airsim.taxinet.recipe import recipe, train_from_dataset
 
     def fit(epochs: int) -> None:
@@ -103,7 +110,7 @@ def _controller_cost(data: Path, out: Path) -> float:
     return _per_image_epoch(fit, N_RENDER)
 
 
-def _detector_cost(data: Path) -> float:
+def _detector_cost(data: Path) -> tuple[float, float]:
     from airsim.datasets import Dataset
     from safety.detector import FDTrainConfig, fd_inputs, train_detector
 
@@ -128,8 +135,9 @@ def run(quick: bool = False) -> dict[str, Any]:
     tmp = Path(tempfile.mkdtemp(prefix="bench-paper-"))
     unit = {"render_ips": _render_rate(tmp), "loop_steps_per_s": _loop_rate()}
     unit["nrt_step_s"] = _nrt_step(PRESETS["paper"])
-    unit["controller_s_per_image_epoch"] = _controller_cost(tmp / "data", tmp)
-    unit["detector_s_per_image_epoch"] = _detector_cost(tmp / "data")
+    data = tmp / f"data{N_RENDER}"
+    unit["controller_s_per_image"], unit["controller_s_per_image_epoch"] = _controller_cost(data, tmp)
+    unit["detector_s_per_image"], unit["detector_s_per_image_epoch"] = _detector_cost(data)
     r, ctrl, pol, tube = study["render"], study["controller"], study["policy"], study["tube"]
     det, mit, ret = study["detector"], study["mitigation"], study["retrain"]
     conds = len(pol.conditions)
@@ -137,7 +145,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     nrt = PRESETS["paper"]["iterations"] * unit["nrt_step_s"]
     images = len(r.runways) * len(r.conditions) * r.states.n
     n_ctrl = len(r.runways) * len(ctrl.train_conditions) * r.states.n * 0.9  # less the validation tenth
-    ctrl_s = n_ctrl * ctrl.epochs * unit["controller_s_per_image_epoch"]
+    ctrl_s = n_ctrl * (unit["controller_s_per_image"] + ctrl.epochs * unit["controller_s_per_image_epoch"])
     grid = int(np.prod(pol.grid)) * conds
     fd_images = sum(len(s.runways) * len(s.conditions) * s.n for s in (det.train, det.calib, det.test))
     fd_train = len(det.train.runways) * len(det.train.conditions) * det.train.n
@@ -187,14 +195,15 @@ def run(quick: bool = False) -> dict[str, Any]:
         [
             "detector: training",
             f"{fd_train:,} images x {det.epochs} epochs",
-            fd_train * det.epochs * unit["detector_s_per_image_epoch"],
+            fd_train * (unit["detector_s_per_image"] + det.epochs * unit["detector_s_per_image_epoch"]),
             "measured per image-epoch x count",
             "~1.5 h (30 epochs, GPU)",
         ],
         [
             "detector: ensemble baseline",
             f"5 controllers x {n_ctrl:,.0f} images x {det.ensemble_epochs or ctrl.epochs} epochs",
-            5 * n_ctrl * (det.ensemble_epochs or ctrl.epochs) * unit["controller_s_per_image_epoch"],
+            5 * n_ctrl * (det.ensemble_epochs or ctrl.epochs) * unit["controller_s_per_image_epoch"]
+            + n_ctrl * unit["controller_s_per_image"],
             "measured per image-epoch x count",
             "",
         ],
