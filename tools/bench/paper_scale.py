@@ -70,10 +70,13 @@ def _loop_rate() -> float:
 
 
 def _nrt_step(paper: Any) -> float:
+    from airsim.taxinet import TrueStateController
     from reachability import sample_state_policy, train
     from reachability.nrt_config import TrainConfig
 
-    samples = sample_state_policy(_true_policy(), "KMWH", ["morning-clear", "night-clear"], grid=(21, 5, 21))
+    samples = sample_state_policy(
+        TrueStateController(), "KMWH", ["morning-clear", "night-clear"], grid=(21, 5, 21)
+    )
     cfg = replace(TrainConfig(**paper), pretrain_fraction=0.0)  # every step a full-horizon one
 
     def timed(k: int) -> float:
@@ -82,12 +85,6 @@ def _nrt_step(paper: Any) -> float:
         return time.perf_counter() - t
 
     return (timed(5) - timed(2)) / 3
-
-
-def _true_policy() -> Any:
-    from airsim.taxinet import TrueStateController
-
-    return TrueStateController()
 
 
 def _per_image_epoch(fit: Any, n: int) -> tuple[float, float]:

@@ -202,7 +202,7 @@ def evaluate_pipeline(
     nrt = {"seed": seed, "hidden": hidden, "iterations": iterations, "lr": lr}
     sp = SpeedPolicy.from_samples(samples, flags, slow.decel_mps2, slow.v0)
     stube, sref, scal = _speed_tubes(sp, base, speed, out, conds, speed_calibrate_n, speed_verify_n, nrt)
-    _speed_table(res, base, ptube, stube, sref, scal, conds)
+    _speed_table(res, base, ptube, stube, sref, scal, speed_calibrate_n, conds)
     _slices_figure(res, base, ptube, stube, conds, out)
 
     # rollouts from the same starts: the VBC, the GPS pipeline, the speed pipeline
@@ -311,16 +311,17 @@ def _speed_table(
     stube: SpeedTube,
     sref: SpeedFlowBRT,
     cal: Calibration,
+    m: int,
     conds: list[str],
 ) -> None:
     """Per condition, the tube of the VBC against the speed pipeline's (NRT, NRT at its checked level, exact
     reference) and the GPS pipeline's, over the safe starts, with the check by rollouts of the speed pipeline
-    from the checked tube's safe set (the reference scored on the same rollouts), into ``res``."""
+    from the checked tube's safe set (the reference scored on the same rollouts; ``m`` chose the level, 0:
+    none did), into ``res``."""
     from reachability import rescore
 
     sver = cal.verified_by
     rver = rescore(sref, sver)
-    m = next(iter(cal.chosen_by.checks.values())).n if cal.chosen_by is not cal.verified_by else 0
     rows = []
     for c in conds:
         vb = base.volume_safe_start(c)
