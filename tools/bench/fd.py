@@ -19,7 +19,10 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -29,6 +32,39 @@ import numpy as np
 from airsim.environment import PRESETS
 
 CONDITIONS = tuple(PRESETS)  # all six: morning, evening, night x clear, overcast
+
+
+class _Clock:
+    """Wall time per step, summed over every run that worked on it: a killed run's part is kept.
+
+    ``timings.json`` holds the seconds, ``done.json`` the steps that finished; a finished step
+    is not timed again when a later run finds it done. A step that starts over when killed
+    (``resumes=False``) keeps only its last run's time.
+    """
+
+    def __init__(self, root: Path) -> None:
+        self.file, self.done_file = root / "timings.json", root / "done.json"
+        self.timings: dict[str, float] = json.loads(self.file.read_text()) if self.file.is_file() else {}
+        self.done: list[str] = json.loads(self.done_file.read_text()) if self.done_file.is_file() else []
+
+    @contextmanager
+    def step(self, name: str, resumes: bool = True) -> Iterator[None]:
+        if not resumes and name not in self.done:
+            self.timings.pop(name, None)
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            if name not in self.done:
+                self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t0
+                self.file.write_text(json.dumps(self.timings, indent=1))
+        if name not in self.done:
+            self.done.append(name)
+            self.done_file.write_text(json.dumps(self.done))
+
+
+def _stop_on_term(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt  # a ``kill`` unwinds like Ctrl-C, so the step's time so far is kept
 
 
 def _latency(det: Any, ctrl: Any) -> dict[str, float]:
@@ -65,7 +101,7 @@ def _latency(det: Any, ctrl: Any) -> dict[str, float]:
     return out
 
 
-def _tubes(model: Path, root: Path, quick: bool, timings: dict[str, float]) -> list[Path]:
+def _tubes(model: Path, root: Path, quick: bool, clock: _Clock) -> list[Path]:
     """The default NRT of every runway (sampled and trained unless already there); returns their folders."""
     import torch
 
@@ -83,25 +119,23 @@ def _tubes(model: Path, root: Path, quick: bool, timings: dict[str, float]) -> l
         if card.is_file() and json.loads(card.read_text())["training"]["config"] == asdict(cfg):
             continue
         if not (pol / "samples" / "samples.npz").is_file():
-            t0 = time.perf_counter()
-            sample_policy(str(model), r, list(CONDITIONS), pol, grid=grid, workers=2)
-            shutil.rmtree(pol / "images")  # the samples keep what the NRT needs
-            timings[f"policy_sampling_s[{r}]"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
+            with clock.step(f"policy_sampling_s[{r}]"):
+                sample_policy(str(model), r, list(CONDITIONS), pol, grid=grid, workers=2)
+                shutil.rmtree(pol / "images")  # the samples keep what the NRT needs
         threads = torch.get_num_threads()
         torch.set_num_threads(2)
         try:
-            train(
-                PolicySamples.load(pol / "samples"),
-                cfg,
-                out=tube,
-                resume=True,
-                stale="restart",
-                progress=False,
-            )
+            with clock.step(f"nrt_training_s[{r}]"):
+                train(
+                    PolicySamples.load(pol / "samples"),
+                    cfg,
+                    out=tube,
+                    resume=True,
+                    stale="restart",
+                    progress=False,
+                )
         finally:
             torch.set_num_threads(threads)
-        timings[f"nrt_training_s[{r}]"] = time.perf_counter() - t0
     return out
 
 
@@ -136,30 +170,20 @@ def run(quick: bool = False) -> dict[str, Any]:
 
     model = trained_controller()
     root = RESULTS / ("fd-quick" if quick else "fd")
-    timings_file = root / "timings.json"
     root.mkdir(parents=True, exist_ok=True)
-    timings: dict[str, float] = json.loads(timings_file.read_text()) if timings_file.is_file() else {}
-
-    def keep(name: str, t0: float) -> None:
-        timings[name] = time.perf_counter() - t0
-        timings_file.write_text(json.dumps(timings, indent=1))
-
-    tubes = _tubes(model, root, quick, timings)
-    timings_file.write_text(json.dumps(timings, indent=1))
-    t0 = time.perf_counter()
-    data = build_fd_data(tubes, root / "data", _data_config(quick), workers=2)
-    if "fd_data_s" not in timings or not (root / "data" / ".timed").exists():
-        keep("fd_data_s", t0)
-        (root / "data" / ".timed").touch()
+    signal.signal(signal.SIGTERM, _stop_on_term)
+    clock = _Clock(root)
+    tubes = _tubes(model, root, quick, clock)
+    with clock.step("fd_data_s"):
+        data = build_fd_data(tubes, root / "data", _data_config(quick), workers=2)
     det_path = root / "detector" / "detector.pt"
     if not det_path.is_file():
-        t0 = time.perf_counter()
-        train_fd(data.path, det_path, FDTrainConfig())
-        keep("fd_training_s", t0)
+        with clock.step("fd_training_s", resumes=False):
+            train_fd(data.path, det_path, FDTrainConfig())
     _, th = calibrate_fd(det_path, data.path, DEFAULT_ALPHA)
-    t0 = time.perf_counter()
-    base = fit_baselines(model, root / "baselines", ensemble_epochs=5 if quick else None)
-    keep("baselines_fit_s", t0)
+    with clock.step("baselines_fit_s"):
+        base = fit_baselines(model, root / "baselines", ensemble_epochs=5 if quick else None)
+    timings = clock.timings
     res = evaluate_fd(
         det_path,
         data.path,
