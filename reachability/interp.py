@@ -73,24 +73,31 @@ class RegularGrid:
             raise InputError(
                 f"`cond` must have one condition per point ({p.shape[0]}); got {tuple(cond.shape)}."
             )
-        corners = []  # per axis: lower index (P,), upper index (P,), upper weight (P,)
-        for j, n in enumerate(self.shape):
-            if n == 1:
-                zero = torch.zeros(p.shape[0], dtype=torch.long, device=p.device)
-                corners.append((zero, zero, torch.zeros(p.shape[0], dtype=p.dtype, device=p.device)))
-                continue
-            s = (p[:, j] - self.lower[j]) * ((n - 1) / (self.upper[j] - self.lower[j]))  # (P,) node units
-            s = s.clamp(0.0, n - 1.0)
-            i0 = s.floor().to(torch.long).clamp(max=n - 2)  # (P,)
-            corners.append((i0, i0 + 1, s - i0.to(p.dtype)))
+        n = torch.tensor(self.shape, dtype=p.dtype, device=p.device)  # (3,) nodes per axis
+        lower = torch.tensor(self.lower, dtype=p.dtype, device=p.device)
+        scale = torch.tensor(  # node units per metre (degree); 0 on a single-node axis
+            [
+                (k - 1) / (hi - lo) if k > 1 else 0.0
+                for lo, hi, k in zip(self.lower, self.upper, self.shape, strict=True)
+            ],
+            dtype=p.dtype,
+            device=p.device,
+        )
+        s = torch.minimum(((p - lower) * scale).clamp(min=0.0), n - 1)  # (P, 3) node units, on the grid
+        i0 = torch.minimum(s.floor(), (n - 2).clamp(min=0))  # (P, 3) the cell's lower node
+        frac = s - i0  # (P, 3) the upper node's weight per axis (0 on a single-node axis)
         nx, ny, nt = self.shape
-        idx, w = [], []
-        for ix, wx in ((corners[0][0], 1 - corners[0][2]), (corners[0][1], corners[0][2])):
-            for iy, wy in ((corners[1][0], 1 - corners[1][2]), (corners[1][1], corners[1][2])):
-                for it, wt in ((corners[2][0], 1 - corners[2][2]), (corners[2][1], corners[2][2])):
-                    idx.append(((c * nx + ix) * ny + iy) * nt + it)
-                    w.append(wx * wy * wt)
-        return torch.stack(idx, dim=-1), torch.stack(w, dim=-1)  # (P, 8), (P, 8)
+        i0 = i0.to(torch.long)
+        base = ((c * nx + i0[:, 0]) * ny + i0[:, 1]) * nt + i0[:, 2]  # (P,) flat index of the lower corner
+        step = [ny * nt if nx > 1 else 0, nt if ny > 1 else 0, 1 if nt > 1 else 0]
+        offsets = torch.tensor(  # the 8 corners, (x, y, theta) in {0, 1}^3 with theta fastest
+            [dx * step[0] + dy * step[1] + dt * step[2] for dx in (0, 1) for dy in (0, 1) for dt in (0, 1)],
+            dtype=torch.long,
+            device=p.device,
+        )
+        hat = torch.stack([1 - frac, frac], dim=2)  # (P, 3, 2) lower and upper weight per axis
+        w = hat[:, 0, :, None, None] * hat[:, 1, None, :, None] * hat[:, 2, None, None, :]
+        return base[:, None] + offsets, w.reshape(-1, 8)  # (P, 8), (P, 8)
 
     def interpolate(self, values: torch.Tensor, points: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         """Multilinear interpolant of ``values`` (C, NX, NY, NT) at ``points`` (..., 3) of conditions ``cond`` (...).

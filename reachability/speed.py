@@ -41,7 +41,12 @@ class SpeedPolicy:
             raise InputError(f"`decel_mps2` must be a finite deceleration >= 0 [m/s^2]; got {decel_mps2}.")
         if not (math.isfinite(v0) and v0 > 0):
             raise InputError(f"`v0` must be a finite start speed > 0 [m/s]; got {v0}.")
-        if flags.grid.shape != u.grid.shape or flags.table.names != u.table.names:
+        same_grid = (flags.grid.shape, flags.grid.lower, flags.grid.upper) == (
+            u.grid.shape,
+            u.grid.lower,
+            u.grid.upper,
+        )
+        if not same_grid or flags.table.names != u.table.names:
             raise InputError(
                 f"`flags` must share the yaw rates' grid {u.grid.shape} and conditions {u.table.names}; "
                 f"got {flags.grid.shape}, {flags.table.names}."
@@ -112,6 +117,8 @@ def speed_margins(
     ``SpeedFallback``). Returns (n, 1) at the end, or (n, steps + 1) with ``every_step``.
     """
     B = policy.domain.half_width_m
+    grid = policy.u.grid  # the flags share it (``flag_field``): one stencil serves both fields
+    u_flat, f_flat = policy.u.values.reshape(-1), policy.flags.values.reshape(-1)
     out = torch.empty(len(x0), steps + 1 if every_step else 1, dtype=torch.float64)
     for i in range(0, len(x0), CHUNK):
         x, c = x0[i : i + CHUNK, :3].to(torch.float64), cond[i : i + CHUNK]
@@ -120,8 +127,9 @@ def speed_margins(
         if every_step:
             out[i : i + CHUNK, 0] = m
         for k in range(1, steps + 1):
-            v = torch.clamp(v - policy.decel_mps2 * dt * policy.flags(x, c), min=0.0)
-            x = dynamics.step(x, policy.u(x, c), dt, v)
+            idx, w = grid.stencil(x, c)
+            v = torch.clamp(v - policy.decel_mps2 * dt * (f_flat[idx] * w).sum(-1), min=0.0)
+            x = dynamics.step(x, (u_flat[idx] * w).sum(-1), dt, v)
             m = torch.minimum(m, dynamics.failure_margin(x, B))
             if every_step:
                 out[i : i + CHUNK, k] = m

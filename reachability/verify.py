@@ -406,9 +406,12 @@ def calibrate_and_verify(
     *,
     progress: bool = False,
     workers: int = 0,
+    sensor: Sensor | None = None,
 ) -> Calibration:
     """deepreach-verification's protocol, counts fixed before it runs: ``n_calibrate`` tube-safe rollouts per
-    condition (seed ``seed``) choose each level, ``n_verify`` fresh ones (seed ``seed + 1``) test ``{V > level}``."""
+    condition (seed ``seed``) choose each level, ``n_verify`` fresh ones (seed ``seed + 1``) test ``{V > level}``.
+
+    ``sensor`` renders every rollout of an in-process policy (one is built per run when None)."""
     first = verify(
         tube,
         policy,
@@ -418,6 +421,7 @@ def calibrate_and_verify(
         progress=progress,
         sampling="tube-safe",
         workers=workers,
+        sensor=sensor,
     )
     levels = calibrated_levels(first)
     grown = tube.at_level(levels)
@@ -430,5 +434,6 @@ def calibrate_and_verify(
         progress=progress,
         sampling="tube-safe",
         workers=workers,
+        sensor=sensor,
     )
     return Calibration(levels, grown, first, fresh)

@@ -29,6 +29,7 @@ from tools.report import StageResult
 from tools.stages.base import Context, Stage
 
 if TYPE_CHECKING:
+    from airsim import Sensor
     from airsim.datasets import Dataset
     from reachability import PolicySamples, SpeedFlowBRT, SpeedPolicy, SpeedTube, Tube, Verification
     from reachability.stochastic_gps import StochasticGPSBRT
@@ -150,6 +151,7 @@ def evaluate_pipeline(
     and ``lr`` given, so that the two tubes differ by the policy only.
     """
 
+    from airsim import Sensor
     from airsim.datasets import Dataset
     from airsim.taxinet import load
     from reachability import PolicyField, PolicySamples, SpeedPolicy, Tube, verify
@@ -174,46 +176,50 @@ def evaluate_pipeline(
     psamples, ptube, train_s = _train_pipeline_tube(
         samples, images, det, base, out, seed=seed, hidden=hidden, iterations=iterations, lr=lr
     )
-    gps = SafetyPipeline(ctrl, det, fallback("gps", seed))
-    ver = verify(ptube, gps, conditions=conds, n=verify_n, seed=seed)
-    flagged = psamples.config.get("n_flagged", 0)
-    res.metrics.update(
-        pipeline_tube_train_seconds=round(train_s, 1),
-        samples_flagged=int(flagged),
-        samples=len(psamples),
-        threshold=round(det.threshold, 4),
-    )
-    _tube_table(res, base, ptube, ver, samples, psamples, conds)
-    flags = sample_flags(samples, images, det)  # (N,) the detector on the VBC's sample renders
-    _gps_union_table(
-        res,
-        base,
-        ptube,
-        StochasticGPSBRT(
-            PolicyField.from_samples(samples), flag_field(samples, flags), draws=gps_draws, seed=seed
-        ),
-        ver,
-        conds,
-    )
+    # one renderer for every rollout of the stage (building one costs about a second)
+    with Sensor(runway) as sensor:
+        gps = SafetyPipeline(ctrl, det, fallback("gps", seed))
+        ver = verify(ptube, gps, conditions=conds, n=verify_n, seed=seed, sensor=sensor)
+        flagged = psamples.config.get("n_flagged", 0)
+        res.metrics.update(
+            pipeline_tube_train_seconds=round(train_s, 1),
+            samples_flagged=int(flagged),
+            samples=len(psamples),
+            threshold=round(det.threshold, 4),
+        )
+        _tube_table(res, base, ptube, ver, samples, psamples, conds)
+        flags = sample_flags(samples, images, det)  # (N,) the detector on the VBC's sample renders
+        _gps_union_table(
+            res,
+            base,
+            ptube,
+            StochasticGPSBRT(
+                PolicyField.from_samples(samples), flag_field(samples, flags), draws=gps_draws, seed=seed
+            ),
+            ver,
+            conds,
+        )
 
-    # the speed pipeline's tube: speed as a fourth state
-    slow = SpeedFallback(decel_mps2=decel_mps2)
-    speed = SafetyPipeline(ctrl, det, slow)
-    nrt = {"seed": seed, "hidden": hidden, "iterations": iterations, "lr": lr}
-    sp = SpeedPolicy.from_samples(samples, flags, slow.decel_mps2, slow.v0)
-    stube, sref, scal = _speed_tubes(sp, base, speed, out, conds, speed_calibrate_n, speed_verify_n, nrt)
-    _speed_table(res, base, ptube, stube, sref, scal, speed_calibrate_n, conds)
-    _slices_figure(res, base, ptube, stube, conds, out)
+        # the speed pipeline's tube: speed as a fourth state
+        slow = SpeedFallback(decel_mps2=decel_mps2)
+        speed = SafetyPipeline(ctrl, det, slow)
+        nrt = {"seed": seed, "hidden": hidden, "iterations": iterations, "lr": lr}
+        sp = SpeedPolicy.from_samples(samples, flags, slow.decel_mps2, slow.v0)
+        stube, sref, scal = _speed_tubes(
+            sp, base, speed, out, conds, speed_calibrate_n, speed_verify_n, nrt, sensor
+        )
+        _speed_table(res, base, ptube, stube, sref, scal, speed_calibrate_n, conds)
+        _slices_figure(res, base, ptube, stube, conds, out)
 
-    # rollouts from the same starts: the VBC, the GPS pipeline, the speed pipeline
-    starts = _shared_starts(base, rollouts_n, seed)
-    policies: dict[str, Any] = {
-        "VBC": ctrl,
-        "pipeline, GPS fallback": gps,
-        "pipeline, speed fallback": speed,
-    }
-    _failures_table(res, policies, runway, conds, starts, base.domain.horizon_s)
-    _saved_paths(res, policies, base, ptube, runway, conds[-1], seed, out)
+        # rollouts from the same starts: the VBC, the GPS pipeline, the speed pipeline
+        starts = _shared_starts(base, rollouts_n, seed)
+        policies: dict[str, Any] = {
+            "VBC": ctrl,
+            "pipeline, GPS fallback": gps,
+            "pipeline, speed fallback": speed,
+        }
+        _failures_table(res, policies, sensor, conds, starts, base.domain.horizon_s)
+        _saved_paths(res, policies, base, ptube, sensor, conds[-1], seed, out)
     _control_rate_table(res, ctrl, det, runway, conds[0], rate_frames)
     _paper_table(res, conds)
     return res
@@ -228,6 +234,7 @@ def _speed_tubes(
     m: int,
     n: int,
     nrt: dict[str, Any],
+    sensor: Sensor,
 ) -> tuple[SpeedTube, SpeedFlowBRT, Calibration]:
     """The speed pipeline's NRT over four states (trained as the VBC's, with the ``nrt`` changes that are not
     None), its exact reference, and its check by rollouts of the speed pipeline from the tube's safe set.
@@ -246,9 +253,9 @@ def _speed_tubes(
     stube = train_speed(sp, cfg, out=out / "speed_tube")
     seed = int(nrt["seed"]) + 7
     if m:
-        cal = calibrate_and_verify(stube, pipeline, conds, m, n, seed=seed)
+        cal = calibrate_and_verify(stube, pipeline, conds, m, n, seed=seed, sensor=sensor)
     else:
-        ver = verify(stube, pipeline, conditions=conds, n=n, seed=seed, sampling="tube-safe")
+        ver = verify(stube, pipeline, conditions=conds, n=n, seed=seed, sampling="tube-safe", sensor=sensor)
         cal = Calibration(dict.fromkeys(conds, 0.0), stube.at_level(0.0), ver, ver)
     cal.verified_by.save(out / "speed_verification")
     return stube, SpeedFlowBRT(sp), cal
@@ -529,7 +536,7 @@ def _shared_starts(base: Tube, n: int, seed: int) -> np.ndarray:
 def _failures_table(
     res: StageResult,
     policies: dict[str, Any],
-    runway: str,
+    sensor: Sensor,
     conds: list[str],
     starts: np.ndarray,
     horizon: float,
@@ -541,7 +548,7 @@ def _failures_table(
     for c in conds:
         row: list[Any] = [c, len(starts)]
         for name, pol in policies.items():
-            traj = rollout.run(pol, runway, c, starts, horizon=horizon)
+            traj = rollout.run(pol, sensor.scene.runway.name, c, starts, horizon=horizon, sensor=sensor)
             row.append(int(traj.failed.sum()))
             res.metrics[f"failures[{name}][{c}]"] = int(traj.failed.sum())
             if traj.flags is not None and name.endswith("speed fallback"):
@@ -568,7 +575,7 @@ def _saved_paths(
     policies: dict[str, Any],
     base: Tube,
     ptube: Tube,
-    runway: str,
+    sensor: Sensor,
     show: str,
     seed: int,
     out: Path,
@@ -583,7 +590,9 @@ def _saved_paths(
             ("pipeline_gps", policies["pipeline, GPS fallback"], "outcome"),
             ("pipeline_speed", policies["pipeline, speed fallback"], "speed"),
         ):
-            traj = rollout.run(pol, runway, show, x0, horizon=base.domain.horizon_s)
+            traj = rollout.run(
+                pol, sensor.scene.runway.name, show, x0, horizon=base.domain.horizon_s, sensor=sensor
+            )
             traj.save(out / f"paths_{name}")
             fig = top_view_png(traj, out / f"paths_{name}.png", color_by=color)
             res.figures.append(
