@@ -134,11 +134,20 @@ def test_cli_reports_a_bad_study_in_one_line(tmp_path: Path) -> None:
 
 
 def test_the_quickstart_and_paper_studies_parse() -> None:
-    for name in ("quickstart", "paper", "controller"):
+    for name in ("quickstart", "paper", "paper-cpu", "controller"):
         study = load_study(ROOT / "studies" / f"{name}.toml")
         assert "render" in study.configs
-    quick, paper = (load_study(ROOT / "studies" / f"{n}.toml") for n in ("quickstart", "paper"))
+    quick, paper, cpu = (
+        load_study(ROOT / "studies" / f"{n}.toml") for n in ("quickstart", "paper", "paper-cpu")
+    )
     assert set(quick.configs) <= set(paper.configs)  # the paper's scale runs every stage the quickstart does
+    assert set(cpu.configs) == set(paper.configs)  # and so does its CPU-sized variant
+    for split in ("train", "calib", "test"):  # with the paper's detector data: 240K / 40K / 120K images
+        spec = getattr(cpu.configs["detector"], split)
+        assert (
+            len(spec.runways) * len(spec.conditions) * spec.n
+            == {"train": 240_000, "calib": 40_000, "test": 120_000}[split]
+        )
 
 
 def test_a_swept_parameter_runs_once_per_value_with_a_comparison_table(tmp_path: Path) -> None:

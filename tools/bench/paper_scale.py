@@ -124,118 +124,136 @@ def _hours(seconds: float) -> str:
     return f"{seconds / 3600:.1f} h" if seconds < 48 * 3600 else f"{seconds / 86400:.0f} days"
 
 
-def run(quick: bool = False) -> dict[str, Any]:
-    from reachability.nrt_config import PRESETS
-    from tools.study import load_study
+def stage_costs(study: dict[str, Any], unit: dict[str, float]) -> list[list[Any]]:
+    """Rows (stage, size, seconds, how) of a study's configs at the ``unit`` costs; the last row the total.
 
-    study: dict[str, Any] = dict(load_study(ROOT / "studies" / "paper.toml").configs)
-    tmp = Path(tempfile.mkdtemp(prefix="bench-paper-"))
-    unit = {"render_ips": _render_rate(tmp), "loop_steps_per_s": _loop_rate()}
-    unit["nrt_step_s"] = _nrt_step(PRESETS["paper"])
-    data = tmp / f"data{N_RENDER}"
-    unit["controller_s_per_image"], unit["controller_s_per_image_epoch"] = _controller_cost(data, tmp)
-    unit["detector_s_per_image"], unit["detector_s_per_image_epoch"] = _detector_cost(data)
+    ``unit["nrt_step_s[P]"]`` is one NRT step of preset ``P`` (the tube's, which the mitigation's
+    and the retraining's NRTs share).
+    """
+    from airsim.taxinet.recipe import recipe
+
     r, ctrl, pol, tube = study["render"], study["controller"], study["policy"], study["tube"]
     det, mit, ret = study["detector"], study["mitigation"], study["retrain"]
     conds = len(pol.conditions)
     steps = 100  # control steps of a 10 s rollout
-    nrt = PRESETS["paper"]["iterations"] * unit["nrt_step_s"]
+    iters = _nrt_config(tube).iterations
+    step_s = unit[f"nrt_step_s[{tube.preset}]"]
+    nrt = iters * step_s
+    twins = 2 if tube.residual_only and _nrt_config(tube).supervise_points > 0 else 1
+    epochs = ctrl.epochs or recipe(ctrl.arch).epochs
     images = len(r.runways) * len(r.conditions) * r.states.n
     n_ctrl = len(r.runways) * len(ctrl.train_conditions) * r.states.n * 0.8  # less the validation fifth
-    ctrl_s = n_ctrl * (unit["controller_s_per_image"] + ctrl.epochs * unit["controller_s_per_image_epoch"])
-    grid = int(np.prod(pol.grid)) * conds
+    ctrl_s = n_ctrl * (unit["controller_s_per_image"] + epochs * unit["controller_s_per_image_epoch"])
+    main_grid = int(np.prod(pol.grid)) * conds  # a retrained controller's tube samples it again
+    grid = main_grid
+    grid += int(np.prod(pol.independent_grid)) * conds if pol.independent_grid else 0
     fd_images = sum(len(s.runways) * len(s.conditions) * s.n for s in (det.train, det.calib, det.test))
     fd_train = len(det.train.runways) * len(det.train.conditions) * det.train.n
     tube_rollouts = conds * (tube.verify_n + tube.calibrate_n + (tube.calibrate_verify_n or tube.calibrate_n))
     mit_rollouts = conds * (mit.verify_n + mit.speed_calibrate_n + mit.speed_verify_n + 3 * mit.rollouts_n)
     fits = ret.repeats * ret.rounds
     mined = fits * len(ret.conditions) * ret.n
-    traj = 2 * len(ret.conditions) * (1 + fits) * ret.trajectories
+    traj = 2 * len(ret.conditions) * (1 + fits) * ret.trajectories + conds * ret.verify_n
+    loop = steps / unit["loop_steps_per_s"]  # seconds per trajectory
     rows = [
-        ["render", f"{images:,} images", images / unit["render_ips"], "measured rate x count", "(X-Plane)"],
-        [
-            "controller",
-            f"{n_ctrl:,.0f} images x {ctrl.epochs} epochs",
-            ctrl_s,
-            "measured per image-epoch x count",
-            "",
-        ],
+        ["render", f"{images:,} images", images / unit["render_ips"], "measured rate x count"],
+        ["controller", f"{n_ctrl:,.0f} images x {epochs} epochs", ctrl_s, "measured per image-epoch x count"],
         [
             "rollouts",
             f"{conds} x {study['rollouts'].n:,} trajectories",
-            conds * study["rollouts"].n * steps / unit["loop_steps_per_s"],
+            conds * study["rollouts"].n * loop,
             "measured steps/s x count",
-            "",
         ],
-        ["policy samples", f"{grid:,} renders", grid / unit["render_ips"], "render rate x count", "~13 h"],
+        ["policy samples", f"{grid:,} renders", grid / unit["render_ips"], "render rate x count"],
         [
-            "tube: NRT and its residual-only twin",
-            f"2 x {PRESETS['paper']['iterations']:,} steps",
-            2 * nrt,
-            f"{unit['nrt_step_s']:.2f} s a step, extrapolated",
-            "~2 h",
+            "tube: NRT" + (" and its residual-only twin" if twins == 2 else ""),
+            f"{twins} x {iters:,} steps",
+            twins * nrt,
+            f"{step_s:.2f} s a step" + (", extrapolated" if iters > 5000 else ""),
         ],
         [
             "tube: verification rollouts",
             f"{tube_rollouts:,} trajectories",
-            tube_rollouts * steps / unit["loop_steps_per_s"],
+            tube_rollouts * loop,
             "measured steps/s x count",
-            "",
         ],
-        [
-            "detector: data",
-            f"{fd_images:,} renders",
-            fd_images / unit["render_ips"],
-            "render rate x count",
-            "",
-        ],
+        ["detector: data", f"{fd_images:,} renders", fd_images / unit["render_ips"], "render rate x count"],
         [
             "detector: training",
             f"{fd_train:,} images x {det.epochs} epochs",
             fd_train * (unit["detector_s_per_image"] + det.epochs * unit["detector_s_per_image_epoch"]),
             "measured per image-epoch x count",
-            "~1.5 h (30 epochs, GPU)",
         ],
         [
             "detector: ensemble baseline",
-            f"5 controllers x {n_ctrl:,.0f} images x {det.ensemble_epochs or ctrl.epochs} epochs",
-            5 * n_ctrl * (det.ensemble_epochs or ctrl.epochs) * unit["controller_s_per_image_epoch"]
+            f"5 controllers x {n_ctrl:,.0f} images x {det.ensemble_epochs or epochs} epochs",
+            5 * n_ctrl * (det.ensemble_epochs or epochs) * unit["controller_s_per_image_epoch"]
             + n_ctrl * unit["controller_s_per_image"],
             "measured per image-epoch x count",
-            "",
         ],
-        ["mitigation: two NRTs (GPS, speed)", "2 x 100,000 steps", 2 * nrt, "NRT step, extrapolated", ""],
+        ["mitigation: two NRTs (GPS, speed)", f"2 x {iters:,} steps", 2 * nrt, "NRT step x count"],
         [
             "mitigation: rollouts",
             f"{mit_rollouts:,} trajectories",
-            mit_rollouts * steps / unit["loop_steps_per_s"],
+            mit_rollouts * loop,
             "measured steps/s x count",
-            "",
         ],
         [
-            "retrain: mined renders, fine-tuning, NRTs",
-            f"{fits} fits: {mined:,} renders, {fits} x {ctrl.epochs} epochs, {fits} NRTs",
-            mined / unit["render_ips"]
-            + fits * (n_ctrl / (1 - ret.share)) * ctrl.epochs * unit["controller_s_per_image_epoch"]
+            "retrain: mined renders, fine-tuning, policy samples, NRTs",
+            f"{fits} fits: {mined:,} mined + {fits} x {main_grid:,} grid renders, {fits} x {epochs} epochs, {fits} NRTs",
+            (mined + fits * main_grid) / unit["render_ips"]
+            + fits * (n_ctrl / (1 - ret.share)) * epochs * unit["controller_s_per_image_epoch"]
             + fits * nrt,
             "measured units x count",
-            "",
         ],
-        [
-            "retrain: trajectories",
-            f"{traj:,} trajectories",
-            traj * steps / unit["loop_steps_per_s"],
-            "measured steps/s x count",
-            "",
-        ],
+        ["retrain: trajectories and checks", f"{traj:,} trajectories", traj * loop, "measured steps/s x count"],
     ]
-    total = sum(float(r[2]) for r in rows)
-    rows.append(["all stages", "", total, "", "~15 h for the NRT, ~1.5 h for the detector"])
-    table = [[a, b, _hours(float(s)), how, paper] for a, b, s, how, paper in rows]
+    rows.append(["all stages", "", sum(float(row[2]) for row in rows), ""])
+    return rows
+
+
+def _nrt_config(tube: Any) -> Any:
+    """The tube stage's NRT config: its preset with the stage's changes on top."""
+    from reachability.nrt_config import TrainConfig
+
+    return TrainConfig.preset(tube.preset, iterations=tube.iterations, supervise_points=tube.supervise_points)
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    from reachability.nrt_config import PRESETS
+    from tools.study import load_study
+
+    studies: dict[str, dict[str, Any]] = {
+        name: dict(load_study(ROOT / "studies" / f"{name}.toml").configs) for name in ("paper", "paper-cpu")
+    }
+    tmp = Path(tempfile.mkdtemp(prefix="bench-paper-"))
+    unit = {"render_ips": _render_rate(tmp), "loop_steps_per_s": _loop_rate()}
+    for preset in sorted({s["tube"].preset for s in studies.values()}):
+        unit[f"nrt_step_s[{preset}]"] = _nrt_step(PRESETS[preset])
+    data = tmp / f"data{N_RENDER}"
+    unit["controller_s_per_image"], unit["controller_s_per_image_epoch"] = _controller_cost(data, tmp)
+    unit["detector_s_per_image"], unit["detector_s_per_image_epoch"] = _detector_cost(data)
+    paper_rows = stage_costs(studies["paper"], unit)
+    for row, theirs in zip(paper_rows, PAPER_TIMES, strict=True):
+        row.append(theirs)
     report(
         "paper_scale",
         ["stage", "paper study's size", "2 cores (this machine)", "how", "paper (one GPU)"],
-        table,
-        extra={"unit_costs": unit, "seconds": {r[0]: float(r[2]) for r in rows}},
+        [[a, b, _hours(float(s)), how, paper] for a, b, s, how, paper in paper_rows],
+        extra={"unit_costs": unit, "seconds": {r[0]: float(r[2]) for r in paper_rows}},
     )
-    return {"unit_costs": unit, "total_s": total}
+    cpu_rows = stage_costs(studies["paper-cpu"], unit)
+    report(
+        "paper_cpu_estimate",
+        ["stage", "paper-cpu study's size", "2 cores, estimated", "how"],
+        [[a, b, f"{float(sec) / 60:.0f} min", how] for a, b, sec, how in cpu_rows],
+        extra={"unit_costs": unit, "seconds": {r[0]: float(r[2]) for r in cpu_rows}},
+    )
+    return {"unit_costs": unit, "total_s": paper_rows[-1][2], "paper_cpu_s": cpu_rows[-1][2]}
+
+
+# the paper's own times per row of ``stage_costs`` (its compute table, docs/paper.md)
+PAPER_TIMES = (
+    "(X-Plane)", "", "", "~13 h", "~2 h", "", "", "~1.5 h (30 epochs, GPU)", "", "", "", "", "",
+    "~15 h for the NRT, ~1.5 h for the detector",
+)  # fmt: skip

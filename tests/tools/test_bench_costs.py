@@ -1,0 +1,50 @@
+"""The paper-scale cost model: each study's counts times unit costs, the paper's own counts, the CPU study's."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tools.bench.paper_scale import stage_costs
+from tools.study import load_study
+
+ROOT = Path(__file__).resolve().parents[2]
+UNIT = {  # seconds (rates per second) of the kind the benchmark measures
+    "render_ips": 250.0,
+    "loop_steps_per_s": 300.0,
+    "nrt_step_s[paper]": 15.0,
+    "nrt_step_s[cpu]": 0.15,
+    "nrt_step_s[fast]": 0.06,
+    "controller_s_per_image": 4e-3,
+    "controller_s_per_image_epoch": 4e-4,
+    "detector_s_per_image": 1e-4,
+    "detector_s_per_image_epoch": 2e-4,
+}
+
+
+def _rows(name: str) -> dict[str, list[Any]]:
+    study = dict(load_study(ROOT / "studies" / f"{name}.toml").configs)
+    return {row[0]: row for row in stage_costs(study, UNIT)}
+
+
+@pytest.mark.parametrize("name", ["quickstart", "paper-cpu", "paper"])
+def test_every_stage_costs_something_and_the_total_is_their_sum(name: str) -> None:
+    rows = _rows(name)
+    total = rows.pop("all stages")[2]
+    assert all(row[2] > 0 for row in rows.values()), rows
+    assert total == pytest.approx(sum(row[2] for row in rows.values()))
+
+
+def test_the_paper_study_is_costed_at_the_papers_counts() -> None:
+    rows = _rows("paper")
+    assert rows["detector: data"][1] == "400,000 renders"  # 240K + 40K + 120K
+    assert rows["tube: NRT and its residual-only twin"][1] == "2 x 100,000 steps"
+    assert rows["tube: NRT and its residual-only twin"][2] == pytest.approx(2 * 100_000 * 15.0)
+
+
+def test_the_cpu_study_keeps_the_papers_detector_data_and_is_costed_in_hours_not_days() -> None:
+    rows = _rows("paper-cpu")
+    assert rows["detector: data"][1] == "400,000 renders"
+    assert rows["all stages"][2] < 3 * 3600 < _rows("paper")["all stages"][2]
