@@ -70,6 +70,9 @@ def _differences(old: dict[str, Any], new: dict[str, Any]) -> str:
 # blosc lz4 on bit-planes: 4-7x faster to write than zstd level 1 and smaller by day (the sensor's noise
 # lives in the low bits; the high bit-planes compress); `tools/bench/datasets.py` measures the choice
 IMAGE_CODEC = BloscCodec(cname="lz4", clevel=5, shuffle="bitshuffle", typesize=1)
+# every unit's chunk is written, even an all-black one (its marker records the chunk file), and
+# zarr's scan for chunks equal to the fill value, ~1 ms a 360 x 200 frame, is skipped
+WRITE_CONFIG: Any = {"write_empty_chunks": True}
 
 
 def _create(root: Path, plan: Plan) -> None:
@@ -178,7 +181,7 @@ def _worker_plan(root: str) -> tuple[Plan, Any]:
         _WORKER.update(
             root=root,
             plan=Plan(DatasetConfig.model_validate(manifest["config"])),
-            images=zarr.open_array(str(Path(root) / "images"), mode="r+"),
+            images=zarr.open_array(str(Path(root) / "images"), mode="r+").with_config(WRITE_CONFIG),
         )
     return _WORKER["plan"], _WORKER["images"]
 
