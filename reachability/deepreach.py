@@ -44,9 +44,10 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from airsim.errors import InputError
 from airsim.provenance import code_version
+from airsim.torch_device import resolve_device
 from reachability.collocation import FocusPool, sample_points
 from reachability.hjb import hjb_residual, nrt_loss
-from reachability.nrt_config import RESUMABLE, TrainConfig, resolve_device
+from reachability.nrt_config import RESUMABLE, TrainConfig
 from reachability.policy_field import PolicyField
 from reachability.rollout_targets import RolloutTargets
 from reachability.samples import PolicySamples

@@ -7,9 +7,9 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
-import torch
 
 from airsim.errors import InputError
+from airsim.torch_device import check_device
 from reachability.tube import Tube
 from reachability.value_net import FORMS, Architecture, Form
 
@@ -86,8 +86,7 @@ class TrainConfig:
             )
         if not self.lr > 0 or self.init_weight < 0:
             raise InputError(f"`lr` must be > 0 and `init_weight` >= 0; got {self.lr}, {self.init_weight}.")
-        if self.device != "cpu" and not self.device.startswith("cuda"):
-            raise InputError(f"`device` must be 'cpu' or 'cuda[:i]'; got {self.device!r}.")
+        check_device(self.device)
 
     @classmethod
     def preset(cls, name: str = "cpu", **changes: Any) -> TrainConfig:
@@ -125,15 +124,6 @@ PRESETS: dict[str, dict[str, Any]] = {
     "cpu": {},  # TrainConfig's defaults: 3 x 256, 2,000 steps, lr 3e-4; ~5 min on 2 cores
     "paper": {"hidden": 512, "iterations": 100_000, "points": 65536, "supervise_points": 65536, "lr": 2e-5},
 }
-
-
-def resolve_device(device: str) -> torch.device:
-    """The torch device of ``device``; 'cuda' without a CUDA device is an error, not a silent CPU run."""
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise InputError(
-            f"`device` must name a present device; got {device!r} but no CUDA device is available."
-        )
-    return torch.device(device)
 
 
 def config_fields() -> list[str]:

@@ -33,8 +33,9 @@ from torch import nn
 from airsim import dynamics, model_files
 from airsim.errors import InputError
 from airsim.provenance import code_version, write_json_atomic
+from airsim.torch_device import resolve_device
 from reachability.domain import ConditionTable, Domain
-from reachability.nrt_config import TrainConfig, resolve_device
+from reachability.nrt_config import TrainConfig
 from reachability.sets import Condition, ReachableSet
 from reachability.speed import SpeedPolicy, checked_speeds, speed_margins
 from reachability.value_net import Normalisation, SineLayer

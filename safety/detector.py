@@ -31,6 +31,7 @@ from torch import nn
 from airsim import model_files
 from airsim.errors import InputError
 from airsim.provenance import code_version
+from airsim.torch_device import check_device, resolve_device
 from safety.conformal import Threshold
 
 SCHEMA = "failure-detector/1"
@@ -106,8 +107,10 @@ class FDTrainConfig:
     input_size: tuple[int, int] = INPUT_SIZE
     augment: bool = False
     soft_label_m: float = 0.0
+    device: str = "cpu"  # "cpu", or "cuda[:i]" where one is present; the saved detector is on the CPU
 
     def __post_init__(self) -> None:
+        check_device(self.device)
         for name in ("epochs", "batch_size"):
             if getattr(self, name) < 1:
                 raise InputError(f"`{name}` must be >= 1; got {getattr(self, name)}.")
@@ -267,7 +270,8 @@ def train_detector(
     n_val = round(len(x_all) * cfg.val_fraction)
     val, tr = perm[:n_val], perm[n_val:]
     torch.manual_seed(cfg.seed)
-    model = FDNet(cfg.channels, cfg.hidden, cfg.input_size)
+    device = resolve_device(cfg.device)
+    model = FDNet(cfg.channels, cfg.hidden, cfg.input_size).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
     x_tr = torch.from_numpy(np.ascontiguousarray(x_all[tr]))  # (Ntr, 3, h, w) uint8
@@ -286,14 +290,16 @@ def train_detector(
                 xb = x_tr[idx]
                 if cfg.augment:  # floats in [0, 255]: the network standardises them as it does uint8
                     xb = (augment_batch(xb, gen) / 255.0 - 0.5) * 4.0
-                loss = nn.functional.binary_cross_entropy_with_logits(model(xb), y_tr[idx])
+                loss = nn.functional.binary_cross_entropy_with_logits(
+                    model(xb.to(device)), y_tr[idx].to(device)
+                )
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
                 loss_sum += loss.item() * len(idx)
             bar.update(task, description=f"train detector  loss {loss_sum / len(tr):.3f}")
             bar.advance(task)
-    det = FailureDetector(model.eval())
+    det = FailureDetector(model.cpu().eval())
     metrics: dict[str, Any] = {
         "n_train": len(tr),
         "n_val": n_val,

@@ -21,6 +21,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from airsim.errors import InputError
 from airsim.taxinet.networks import OUTPUTS, TaxiNetwork, architecture, build
+from airsim.torch_device import check_device, resolve_device
 
 
 @dataclass(frozen=True)
@@ -33,9 +34,11 @@ class TrainConfig:
     batch_size: int = 128  # samples per Adam step
     lr: float = 3e-3  # Adam learning rate
     val_fraction: float = 0.2  # share of the samples held out for validation, in (0, 1)
+    device: str = "cpu"  # "cpu", or "cuda[:i]" where one is present; the saved network is on the CPU
 
     def __post_init__(self) -> None:
         architecture(self.arch)
+        check_device(self.device)
         if self.epochs < 1:
             raise InputError(f"`epochs` must be >= 1; got {self.epochs}.")
         if self.batch_size < 1:
@@ -81,6 +84,7 @@ def train(
     batch_size: int = 128,
     lr: float = 3e-3,
     val_fraction: float = 0.2,
+    device: str = "cpu",
     *,
     threads: int | None = None,
     init: TaxiNetwork | None = None,
@@ -103,7 +107,7 @@ def train(
         torch.set_num_threads(threads)
     try:
         return _fit(
-            inputs, targets, TrainConfig(arch, seed, epochs, batch_size, lr, val_fraction), progress, init
+            inputs, targets, TrainConfig(arch, seed, epochs, batch_size, lr, val_fraction, device), progress, init
         )
     finally:
         torch.set_num_threads(before)
@@ -142,16 +146,18 @@ def _fit(
     else:
         model.set_output_normalisation(mean.tolist(), std.tolist())
         model.set_input_normalisation(float(x_all[tr].mean()), max(float(x_all[tr].std()), 1e-6))
-    x_tr = torch.from_numpy(np.ascontiguousarray(x_all[tr]))  # (Ntr, *feature_shape)
-    z_tr = torch.from_numpy(((y_all[tr] - mean) / std).astype(np.float32))  # (Ntr, 2)
-    x_val = torch.from_numpy(np.ascontiguousarray(x_all[val]))  # (Nval, *feature_shape)
+    device = resolve_device(cfg.device)
+    model.to(device)
+    x_tr = torch.from_numpy(np.ascontiguousarray(x_all[tr])).to(device)  # (Ntr, *feature_shape)
+    z_tr = torch.from_numpy(((y_all[tr] - mean) / std).astype(np.float32)).to(device)  # (Ntr, 2)
+    x_val = torch.from_numpy(np.ascontiguousarray(x_all[val])).to(device)  # (Nval, *feature_shape)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(seed)
 
     def validate() -> dict[str, float]:
         model.eval()
         with torch.inference_mode():
-            pred = model(x_val).double().numpy()  # (Nval, 2)
+            pred = model(x_val).double().cpu().numpy()  # (Nval, 2)
         model.train()
         return _rmse(pred, y_all[val])
 
@@ -165,7 +171,7 @@ def _fit(
             perm = torch.randperm(len(tr), generator=gen)
             loss_sum = 0.0
             for i in range(0, len(tr), batch_size):
-                idx = perm[i : i + batch_size]
+                idx = perm[i : i + batch_size].to(device)
                 loss = torch.nn.functional.mse_loss(model.normalised(x_tr[idx]), z_tr[idx])  # (B, 2) -> ()
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
@@ -179,8 +185,10 @@ def _fit(
                 )
             bar.advance(task)
     model.eval()
+    val_rmse = validate()
+    model.cpu()
     metrics: dict[str, Any] = {
-        "val_rmse": validate(),
+        "val_rmse": val_rmse,
         "baseline_rmse": _rmse(np.broadcast_to(mean, (n_val, 2)), y_all[val]),
         "train_loss": loss_sum / len(tr),
         "n_train": len(tr),

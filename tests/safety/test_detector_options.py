@@ -66,3 +66,19 @@ def test_a_detector_of_another_size_and_width_trains_on_soft_augmented_labels_an
         train_detector(x, labels, cfg, progress=False)
     with pytest.raises(ValueError, match=r"`inputs` must be fd_inputs of shape \(N, 3, 50, 90\)"):
         train_detector(x, labels, FDTrainConfig(epochs=1), progress=False)  # the default size expects 90 x 50
+
+
+def test_a_device_is_named_or_refused_and_the_trained_detector_comes_back_on_the_cpu() -> None:
+    frames, labels, _ = _toy(64, (32, 16))
+    x = fd_inputs(frames, (32, 16))
+    with pytest.raises(ValueError, match=r"`device` must be 'cpu' or 'cuda\[:i\]'; got 'gpu'"):
+        FDTrainConfig(device="gpu")
+    cfg = FDTrainConfig(epochs=1, input_size=(32, 16), channels=(4, 8), hidden=8, device="cuda")
+    if not torch.cuda.is_available():  # a GPU is used only where present: no silent CPU run
+        with pytest.raises(ValueError, match="`device` must name a present device; got 'cuda'"):
+            train_detector(x, labels, cfg, progress=False)
+        cfg = FDTrainConfig(epochs=1, input_size=(32, 16), channels=(4, 8), hidden=8, device="cpu")
+    det, metrics = train_detector(x, labels, cfg, progress=False)
+    assert metrics["config"]["device"] == cfg.device
+    assert {p.device.type for p in det.model.parameters()} == {"cpu"}
+    assert det.score_inputs(x).shape == (64,)

@@ -24,3 +24,17 @@ def test_a_bench_without_a_finished_study_names_the_missing_stage(
     with pytest.raises(MissingInput, match=r"its `(policy|tube|detector)` stage is missing") as err:
         importlib.import_module(f"tools.bench.{name}").run(quick=True)
     assert "\n" not in str(err.value) and str(tmp_path) in str(err.value)
+
+
+def test_the_gpu_bench_steps_aside_in_one_line_without_a_cuda_device(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    import torch
+
+    from tools.bench import gpu
+
+    if torch.cuda.is_available():
+        pytest.skip("a CUDA device is present: the benchmark would run")
+    assert gpu.run(quick=True) == {}
+    out = capsys.readouterr().out.strip()
+    assert len(out.splitlines()) == 1 and "no CUDA device" in out

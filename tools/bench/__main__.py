@@ -18,6 +18,7 @@ BENCHES = (
     "mitigation",
     "retrain",
     "paper_scale",
+    "gpu",
 )
 
 

@@ -69,7 +69,7 @@ def _loop_rate() -> float:
         return int(np.isfinite(traj.controls).sum()) / (time.perf_counter() - t)
 
 
-def _nrt_step(paper: Any) -> float:
+def _nrt_step(paper: Any, device: str = "cpu") -> float:
     from airsim.taxinet import TrueStateController
     from reachability import sample_state_policy, train
     from reachability.nrt_config import TrainConfig
@@ -77,7 +77,7 @@ def _nrt_step(paper: Any) -> float:
     samples = sample_state_policy(
         TrueStateController(), "KMWH", ["morning-clear", "night-clear"], grid=(21, 5, 21)
     )
-    cfg = replace(TrainConfig(**paper), pretrain_fraction=0.0)  # every step a full-horizon one
+    cfg = replace(TrainConfig(**paper), pretrain_fraction=0.0, device=device)  # every step a full-horizon one
 
     def timed(k: int) -> float:
         t = time.perf_counter()
@@ -98,16 +98,17 @@ def _per_image_epoch(fit: Any, n: int) -> tuple[float, float]:
     return max(one / n - per_epoch, 0.0), per_epoch
 
 
-def _controller_cost(data: Path, out: Path) -> tuple[float, float]:
+def _controller_cost(data: Path, out: Path, device: str = "cpu") -> tuple[float, float]:
     from airsim.taxinet.recipe import recipe, train_from_dataset
 
     def fit(epochs: int) -> None:
-        train_from_dataset(data, out / f"c{epochs}", recipe("cnn", epochs=epochs), progress=False)
+        cfg = replace(recipe("cnn", epochs=epochs), device=device)
+        train_from_dataset(data, out / f"c{epochs}", cfg, progress=False)
 
     return _per_image_epoch(fit, N_RENDER)
 
 
-def _detector_cost(data: Path) -> tuple[float, float]:
+def _detector_cost(data: Path, device: str = "cpu") -> tuple[float, float]:
     from airsim.datasets import Dataset
     from safety.detector import FDTrainConfig, fd_inputs, train_detector
 
@@ -115,7 +116,7 @@ def _detector_cost(data: Path) -> tuple[float, float]:
     y = (np.arange(len(x)) % 3 == 0).astype(np.int8)  # labels do not change the cost
 
     def fit(epochs: int) -> None:
-        train_detector(x, y, FDTrainConfig(epochs=epochs), progress=False)
+        train_detector(x, y, FDTrainConfig(epochs=epochs, device=device), progress=False)
 
     return _per_image_epoch(fit, len(x))
 
@@ -206,7 +207,12 @@ def stage_costs(study: dict[str, Any], unit: dict[str, float]) -> list[list[Any]
             + fits * nrt,
             "measured units x count",
         ],
-        ["retrain: trajectories and checks", f"{traj:,} trajectories", traj * loop, "measured steps/s x count"],
+        [
+            "retrain: trajectories and checks",
+            f"{traj:,} trajectories",
+            traj * loop,
+            "measured steps/s x count",
+        ],
     ]
     rows.append(["all stages", "", sum(float(row[2]) for row in rows), ""])
     return rows

@@ -44,11 +44,14 @@ def controller_train(
     conditions: str = typer.Option(
         None, "--conditions", help="train only on these conditions of the dataset"
     ),
+    device: str = typer.Option("cpu", "--device", help="cpu | cuda (where one is present)"),
 ) -> None:
     """MSE + Adam training of a controller on a rendered dataset; validation error per condition in the card."""
+    from dataclasses import replace
+
     from airsim.taxinet.recipe import recipe, train_from_dataset
 
-    cfg = recipe(arch, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr)
+    cfg = replace(recipe(arch, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr), device=device)
     conds = [c.strip() for c in conditions.split(",")] if conditions else None
     path, card = train_from_dataset(data, out, cfg, conditions=conds)
     _error_table("validation error", card["val_per_condition"])

@@ -111,12 +111,14 @@ def fd_train(
     batch_size: int = typer.Option(64, "--batch-size"),
     lr: float = typer.Option(1e-3, "--lr"),
     seed: int = typer.Option(0, "--seed"),
+    device: str = typer.Option("cpu", "--device", help="cpu | cuda (where one is present)"),
 ) -> None:
     """Train the compact CNN detector on the train split (cross-entropy, Adam)."""
     from safety.detector import FDTrainConfig
     from safety.fd_fit import train_fd
 
-    path, det = train_fd(data, out, FDTrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed))
+    cfg = FDTrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, device=device)
+    path, det = train_fd(data, out, cfg)
     m = det.card["training"]
     console.print(
         f"trained on {m['n_train']} images ({100 * m['failure_share']:.0f}% failures) in {m['seconds']:.0f} s; "

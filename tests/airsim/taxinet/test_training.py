@@ -64,3 +64,8 @@ def test_bad_training_arguments_are_one_line_errors(renders: tuple) -> None:
         train(images[:10], targets[:9])
     with pytest.raises(ValueError, match="`inputs` must be images"):
         train(np.zeros((10, 64)), targets[:10])
+    with pytest.raises(ValueError, match=r"`device` must be 'cpu' or 'cuda\[:i\]'; got 'gpu'"):
+        train(images[:10], targets[:10], device="gpu")
+    if not torch.cuda.is_available():  # a GPU is used only where present: no silent CPU run
+        with pytest.raises(ValueError, match="no CUDA device is available"):
+            train(images[:10], targets[:10], epochs=1, device="cuda", progress=False)
