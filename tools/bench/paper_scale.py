@@ -145,7 +145,7 @@ def stage_costs(study: dict[str, Any], unit: dict[str, float]) -> list[list[Any]
     images = len(r.runways) * len(r.conditions) * r.states.n
     n_ctrl = len(r.runways) * len(ctrl.train_conditions) * r.states.n * 0.8  # less the validation fifth
     ctrl_s = n_ctrl * (unit["controller_s_per_image"] + epochs * unit["controller_s_per_image_epoch"])
-    main_grid = int(np.prod(pol.grid)) * conds  # a retrained controller's tube samples it again
+    main_grid = int(np.prod(pol.grid)) * conds  # a retrained controller is sampled on these renders
     grid = main_grid
     grid += int(np.prod(pol.independent_grid)) * conds if pol.independent_grid else 0
     fd_images = sum(len(s.runways) * len(s.conditions) * s.n for s in (det.train, det.calib, det.test))
@@ -201,9 +201,10 @@ def stage_costs(study: dict[str, Any], unit: dict[str, float]) -> list[list[Any]
         ],
         [
             "retrain: mined renders, fine-tuning, policy samples, NRTs",
-            f"{fits} fits: {mined:,} mined + {fits} x {main_grid:,} grid renders, {fits} x {epochs} epochs, {fits} NRTs",
-            (mined + fits * main_grid) / unit["render_ips"]
+            f"{fits} fits: {mined:,} renders, {fits} x {epochs} epochs, {fits} x {main_grid:,} grid frames, {fits} NRTs",
+            mined / unit["render_ips"]
             + fits * (n_ctrl / (1 - ret.share)) * epochs * unit["controller_s_per_image_epoch"]
+            + fits * main_grid * unit["controller_s_per_image"]  # the parent's grid renders, read again
             + fits * nrt,
             "measured units x count",
         ],
