@@ -107,7 +107,11 @@ def train(
         torch.set_num_threads(threads)
     try:
         return _fit(
-            inputs, targets, TrainConfig(arch, seed, epochs, batch_size, lr, val_fraction, device), progress, init
+            inputs,
+            targets,
+            TrainConfig(arch, seed, epochs, batch_size, lr, val_fraction, device),
+            progress,
+            init,
         )
     finally:
         torch.set_num_threads(before)
