@@ -38,3 +38,30 @@ def test_the_gpu_bench_steps_aside_in_one_line_without_a_cuda_device(
     assert gpu.run(quick=True) == {}
     out = capsys.readouterr().out.strip()
     assert len(out.splitlines()) == 1 and "no CUDA device" in out
+
+
+def test_the_fd_bench_clock_keeps_a_killed_steps_time_and_adds_the_rerun(tmp_path: Path) -> None:
+    import time
+
+    from tools.bench.fd import _Clock
+
+    clock = _Clock(tmp_path)
+    with pytest.raises(KeyboardInterrupt), clock.step("data"):
+        time.sleep(0.2)
+        raise KeyboardInterrupt  # killed part-way: the time so far is kept, the step is not done
+    first = json.loads((tmp_path / "timings.json").read_text())["data"]
+    assert first >= 0.2 and clock.done == []
+    again = _Clock(tmp_path)  # the next run reads it back and adds its own part
+    with again.step("data"):
+        pass
+    assert again.timings["data"] >= first and again.done == ["data"]
+    with _Clock(tmp_path).step("data"):  # a finished step is not timed again
+        pass
+    assert json.loads((tmp_path / "timings.json").read_text())["data"] == again.timings["data"]
+    clock = _Clock(tmp_path)
+    with pytest.raises(KeyboardInterrupt), clock.step("training", resumes=False):
+        time.sleep(0.2)
+        raise KeyboardInterrupt
+    with clock.step("training", resumes=False):  # it starts over: only this run's time counts
+        pass
+    assert clock.timings["training"] < 0.2 and "training" in clock.done
