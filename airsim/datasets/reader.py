@@ -99,7 +99,7 @@ class Dataset:
         """Images of sorted rows, each run of up to ``SLICE_CHUNKS`` consecutive chunks read as one slice.
 
         zarr reads a slice several times faster than the same rows through its orthogonal index
-        (0.5 against 3.7 ms a 360 x 200 frame); a chunk is decoded whole either way.
+        (0.6 against 3.7 ms a 360 x 200 frame); a chunk is decoded whole either way.
         """
         chunk = rows // self.chunk_rows
         cut = np.flatnonzero((np.diff(chunk) > 1) | (np.diff(chunk // SLICE_CHUNKS) != 0)) + 1
