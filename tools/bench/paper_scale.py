@@ -7,8 +7,9 @@ config gives (every row says which). The unit costs:
 * renders to disk, images/s: two 2-worker ``render_dataset`` runs (256 and 1,536 images), their
   difference (the pool's start-up left out);
 * vision-in-the-loop steps/s: 64 aircraft for 2 s with the CNN controller, one process;
-* one NRT step of the paper's preset (3 x 512, 65,536 collocation + 65,536 supervised points):
-  the difference of two short runs (2 and 5 steps), so setup is not counted;
+* one NRT step of each preset the studies use (the paper's: 3 x 512, 65,536 collocation +
+  65,536 supervised points): the difference of two short runs after a warm-up, so setup is
+  not counted;
 * controller training, s per image once (features) and per epoch: the CNN recipe on the 1,536
   renders for 1 and 3 epochs;
 * detector training, likewise: ``train_detector`` on the same renders.
@@ -69,7 +70,10 @@ def _loop_rate() -> float:
         return int(np.isfinite(traj.controls).sum()) / (time.perf_counter() - t)
 
 
-def _nrt_step(paper: Any, device: str = "cpu") -> float:
+def _nrt_step(preset: Any, device: str = "cpu") -> float:
+    """Seconds of one full-horizon NRT step of ``preset``: the difference of two short runs after a
+    warm-up run (a process's first training pays a one-time cost of seconds, which inflated the
+    step three-fold when it fell into the longer run), over 3 steps of the paper's size, 20 else."""
     from airsim.taxinet import TrueStateController
     from reachability import sample_state_policy, train
     from reachability.nrt_config import TrainConfig
@@ -77,14 +81,19 @@ def _nrt_step(paper: Any, device: str = "cpu") -> float:
     samples = sample_state_policy(
         TrueStateController(), "KMWH", ["morning-clear", "night-clear"], grid=(21, 5, 21)
     )
-    cfg = replace(TrainConfig(**paper), pretrain_fraction=0.0, device=device)  # every step a full-horizon one
+    cfg = replace(
+        TrainConfig(**preset), pretrain_fraction=0.0, device=device
+    )  # every step a full-horizon one
+    span = 3 if cfg.hidden >= 512 else 20
 
     def timed(k: int) -> float:
         t = time.perf_counter()
         train(samples, cfg, progress=False, stop_at=k)
         return time.perf_counter() - t
 
-    return (timed(5) - timed(2)) / 3
+    timed(1)  # the warm-up
+    short = timed(2)
+    return (timed(2 + span) - short) / span
 
 
 def _per_image_epoch(fit: Any, n: int) -> tuple[float, float]:
