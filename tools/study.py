@@ -12,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import time
 import tomllib
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -21,6 +20,7 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from tools.costs import StageMeter, size_text
 from tools.report import StageResult, result_markdown
 from tools.stages import stages
 from tools.stages.base import Context, Stage, StudyError
@@ -193,13 +193,14 @@ def run_study(
             continue
         sdir.mkdir(parents=True, exist_ok=True)
         console.print(f"[bold]{sname}[/bold]: {st.doc}")
-        t0 = time.perf_counter()
         upstream = {n: results[n] for n in results}
-        if sname in study.sweeps:
-            res = _run_sweep(st, variants, run_dir, sdir, upstream, console)
-        else:
-            res = st.run(cfg, Context(run_dir, sdir, upstream))
-        res.metrics.setdefault("seconds", round(time.perf_counter() - t0, 2))
+        with StageMeter(sdir) as meter:
+            if sname in study.sweeps:
+                res = _run_sweep(st, variants, run_dir, sdir, upstream, console)
+            else:
+                res = st.run(cfg, Context(run_dir, sdir, upstream))
+        for k, v in meter.metrics().items():
+            res.metrics.setdefault(k, v)
         from airsim.provenance import write_json_atomic
 
         write_json_atomic(
@@ -247,6 +248,46 @@ def _run_sweep(
     return first
 
 
+def costs_markdown(results: dict[str, StageResult]) -> list[str]:
+    """Markdown lines of the table of each stage's wall time, peak memory (with its workers) and disk."""
+    rows = [(s, r.metrics) for s, r in results.items() if "seconds" in r.metrics]
+    if not rows:
+        return []
+    lines = [
+        "## Cost of each stage",
+        "",
+        "Wall time, the peak resident memory of the runner and its workers, and the stage folder's disk;",
+        "a stage skipped as unchanged shows the run that made it.",
+        "",
+        "| stage | wall time | peak memory | disk |",
+        "|---|---|---|---|",
+    ]
+    for s, m in rows:
+        peak, disk = m.get("peak_rss_mb"), m.get("disk_mb")
+        lines.append(
+            f"| {s} | {_duration(m['seconds'])} | {size_text(peak) if peak is not None else '-'} "
+            f"| {size_text(disk) if disk is not None else '-'} |"
+        )
+    total = sum(float(m["seconds"]) for _, m in rows)
+    peaks = [float(m["peak_rss_mb"]) for _, m in rows if "peak_rss_mb" in m]
+    disk_all = sum(float(m.get("disk_mb", 0.0)) for _, m in rows)
+    top = size_text(max(peaks)) if peaks else "-"
+    lines += [
+        f"| all (time and disk summed, memory the largest) | {_duration(total)} | {top} | {size_text(disk_all)} |",
+        "",
+    ]
+    return lines
+
+
+def _duration(seconds: float) -> str:
+    """``'42 s'``, ``'12.5 min'`` or ``'1.75 h'``."""
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.2f} h"
+
+
 def _write_report(study: Study, run_dir: Path, results: dict[str, StageResult]) -> tuple[Path, Path]:
     from airsim.provenance import code_version, write_json_atomic
     from tools.bench.common import machine
@@ -264,6 +305,7 @@ def _write_report(study: Study, run_dir: Path, results: dict[str, StageResult]) 
         "",
     ]
     lines += summary_markdown(results)
+    lines += costs_markdown(results)
     all_metrics: dict[str, Any] = {}
     for sname, res in results.items():
         cfg = study.configs[sname]

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from tools.costs import disk_bytes
 from tools.study import StudyError, load_study, run_study
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -50,6 +51,13 @@ def test_a_two_stage_study_runs_and_reports_every_number(tmp_path: Path) -> None
     assert "- render: [sample images per runway and condition](render/samples.png)" in report
     metrics = json.loads(res.metrics.read_text())
     assert metrics["render"]["metrics"]["images"] == 48
+    # every stage's cost: wall time, peak memory with its workers, and the disk its folder holds
+    assert "## Cost of each stage" in report and report.index("## Cost of each stage") < report.index(
+        "## preview"
+    )
+    cost = metrics["render"]["metrics"]
+    assert cost["seconds"] > 0 and cost["peak_rss_mb"] > 50
+    assert cost["disk_mb"] == round(disk_bytes(res.run_dir / "render") / 1e6, 1) > 0
     for line in report.splitlines():  # every figure the report shows exists
         if line.startswith("!["):
             assert (res.run_dir / line.split("](")[1].rstrip(")")).exists()
