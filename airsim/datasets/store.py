@@ -64,9 +64,9 @@ def damaged_on_disk(root: Path, done: dict[int, dict[str, Any]]) -> list[int]:
 
 def unit_hash(images: np.ndarray, state: np.ndarray) -> str:
     """Content hash of one unit's rows (images and states)."""
-    h = hashlib.sha256()
-    h.update(np.ascontiguousarray(images).tobytes())
-    h.update(np.ascontiguousarray(state, np.float32).tobytes())
+    h = hashlib.sha256()  # fed the arrays' own buffers: the bytes of ``tobytes()``, without its copy
+    h.update(np.ascontiguousarray(images).reshape(-1).view(np.uint8).data)
+    h.update(np.ascontiguousarray(state, np.float32).reshape(-1).view(np.uint8).data)
     return h.hexdigest()
 
 

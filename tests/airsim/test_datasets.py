@@ -117,6 +117,19 @@ def test_batches_cover_every_row_once_and_apply_the_transform(reference: Path) -
     assert not np.array_equal(shuffled, np.arange(len(d)))
 
 
+def test_a_units_marker_holds_the_sha256_of_its_pixel_and_state_bytes(reference: Path) -> None:
+    import hashlib
+
+    from airsim.datasets import store
+
+    d = Dataset(reference)
+    rec = json.loads(store.marker(reference, 1).read_text())
+    start, stop = rec["rows"]
+    h = hashlib.sha256(np.asarray(d.images[start:stop]).tobytes())
+    h.update(d.state[start:stop].astype(np.float32).tobytes())
+    assert rec["sha256"] == h.hexdigest()  # markers written by any version verify alike
+
+
 def test_rendering_again_when_complete_does_nothing(reference: Path) -> None:
     before = {p.name: p.stat().st_mtime_ns for p in (reference / "done").iterdir()}
     s = render_dataset(TINY, reference, workers=0, progress=False)
