@@ -53,6 +53,7 @@ class TableOne:
         "recall (online CP)",
         "accuracy (online CP)",
         "false alarm (offline CP)",
+        "AUROC",
     )
 
     def table(self) -> list[list[Any]]:
@@ -63,6 +64,7 @@ class TableOne:
             "failures",
             *RATES,
             "false_alarm_offline",
+            "auroc",
         )
         return [[_round(r[k]) for k in keys] for r in self.rows]
 
@@ -134,6 +136,8 @@ def table_one(
                 "recall_online": on["recall"],
                 "accuracy_online": on["accuracy"],
                 "false_alarm_offline": off["false_alarm"],
+                # the group's ranking, free of any threshold (undefined with one class only)
+                "auroc": auroc(s, y) if 0 < y.sum() < len(y) else float("nan"),
                 "online_n": th.n if th else 0,
                 "online_qhat": th.qhat if th else float("nan"),
                 "privileged": int((~keep).sum()),

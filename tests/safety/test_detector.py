@@ -80,9 +80,12 @@ def test_table_one_scores_every_column_on_the_same_rows_and_recalibrates_on_both
         assert r["recall_nocp"] == rates(s >= 0.5, y)["recall"]
         assert r["accuracy_offline"] == rates(s >= t1.offline.threshold, y)["accuracy"]
         assert th is not None and r["accuracy_online"] == rates(s >= th.threshold, y)["accuracy"]
+        assert r["auroc"] == auroc(s, y) and 0.6 < r["auroc"] < 1  # each group's own ranking, same rows
     assert t1.summary["mean_recall_offline"] == pytest.approx(np.mean([r["recall_offline"] for r in t1.rows]))
     with pytest.raises(TooFewFailures, match="calibration failures"):
         table_one(scores, labels, groups, calib[:5], 0.1)
+    safe_only = table_one(scores, np.zeros_like(labels), groups, calib, 0.1, repeats=10)
+    assert all(np.isnan(r["auroc"]) for r in safe_only.rows)  # no failures: no ranking to score
 
 
 def test_on_runway_rows_and_failures_follow_the_runway_edge(fd_data: FDData) -> None:

@@ -243,7 +243,16 @@ def _mean_row(t1: TableOne) -> list[Any]:
     keys = RATES
     s = t1.summary
     images, failures = sum(r["images"] for r in t1.rows), sum(r["failures"] for r in t1.rows)
-    return ["mean", "", images, failures, *[round(s[f"mean_{k}"], 4) for k in keys], ""]
+    group_auroc = np.nanmean([r["auroc"] for r in t1.rows]) if t1.rows else float("nan")
+    return [
+        "mean",
+        "",
+        images,
+        failures,
+        *[round(s[f"mean_{k}"], 4) for k in keys],
+        "",
+        round(float(group_auroc), 4),
+    ]
 
 
 def _beside_paper(t1: TableOne) -> tuple[str, list[str], list[list[Any]]]:
