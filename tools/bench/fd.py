@@ -214,6 +214,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         ["render [ms / frame]", round(lat["render_ms"], 3)],
         ["pipeline rate / VBC rate", round(lat["rate_ratio"], 3)],
         ["AUROC (test, on runway)", res.metrics["auroc"]],
+        ["AUROC, mean over the runway x cloud groups", table[2][-1][-1]],
         ["recall offline CP (test, on runway)", res.metrics["recall_offline_cp"]],
         ["false alarm offline CP (test, on runway)", res.metrics["false_alarm_offline_cp"]],
     ]
