@@ -1,9 +1,10 @@
 """What a stage cost: wall time, the peak memory of the process and its workers, and its disk.
 
 The study runner wraps every stage in a ``StageMeter``, so each report lists its stages' costs
-(the paper-scale table of the README is read from them). Memory is the resident set of this
-process plus all its descendants (render and sampling workers), sampled every quarter second by
-a daemon thread: a peak shorter than that can be missed, which a stage of minutes does not hide.
+(the README quotes them for the quickstart and the CPU-sized paper study). Memory is the
+resident set of this process plus all its descendants (render and sampling workers), sampled
+every quarter second by a daemon thread: a peak shorter than that can be missed, and pages the
+processes share (libraries) count once per process, so the figure is an upper bound.
 """
 
 from __future__ import annotations
