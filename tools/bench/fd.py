@@ -153,10 +153,6 @@ def _data_config(quick: bool) -> Any:
     return PAPER_SIZES.model_copy(update=update)
 
 
-def _disk_gb(path: Path) -> float:
-    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file()) / 1e9
-
-
 def run(quick: bool = False) -> dict[str, Any]:
     """The benchmark (``quick``: a smoke-size run); returns the JSON it writes."""
     from airsim.taxinet import load
@@ -166,6 +162,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     from safety.fd_data import build_fd_data
     from safety.fd_fit import calibrate_fd, train_fd
     from tools.bench.common import RESULTS, report, trained_controller
+    from tools.costs import disk_bytes
     from tools.stages.detector import evaluate_fd
 
     model = trained_controller()
@@ -202,7 +199,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         "metrics": res.metrics,
         "tables": res.tables,
         "sizes": data.manifest["counts"],
-        "disk_gb": round(_disk_gb(root / "data"), 2),
+        "disk_gb": round(disk_bytes(root / "data") / 1e9, 2),
         "quick": quick,
     }
     report("fd-quick" if quick else "fd", list(table[1]), [list(r) for r in table[2]], extra=extra)
