@@ -274,7 +274,8 @@ def train_detector(
     model = FDNet(cfg.channels, cfg.hidden, cfg.input_size).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
-    x_tr = torch.from_numpy(np.ascontiguousarray(x_all[tr]))  # (Ntr, 3, h, w) uint8
+    x = torch.from_numpy(np.ascontiguousarray(x_all))  # (N, 3, h, w) uint8, shared with x_all: no copy
+    tr_rows = torch.from_numpy(tr)
     y_tr = torch.from_numpy(target[tr].astype(np.float32))  # (Ntr,)
     t0 = time.perf_counter()
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"))
@@ -287,7 +288,7 @@ def train_detector(
             loss_sum = 0.0
             for i in range(0, len(tr), cfg.batch_size):
                 idx = order[i : i + cfg.batch_size]
-                xb = x_tr[idx]
+                xb = x[tr_rows[idx]]
                 if cfg.augment:  # floats in [0, 255]: the network standardises them as it does uint8
                     xb = (augment_batch(xb, gen) / 255.0 - 0.5) * 4.0
                 loss = nn.functional.binary_cross_entropy_with_logits(

@@ -276,10 +276,12 @@ def dataset_inputs(
     ds: Dataset, rows: np.ndarray | None = None, batch: int = 512, size: tuple[int, int] | None = None
 ) -> np.ndarray:
     """Detector inputs (N, 3, h, w) uint8 of a dataset's rows at ``size`` (default the detector's 90 x 50),
-    computed batch by batch."""
+    computed batch by batch into one array (no second copy: 240K inputs are 3.2 GB)."""
     from safety.detector import INPUT_SIZE, fd_inputs
 
     w, h = size or INPUT_SIZE
     rows = np.arange(len(ds)) if rows is None else np.asarray(rows)
-    parts = [fd_inputs(ds[rows[i : i + batch]].images, (w, h)) for i in range(0, len(rows), batch)]
-    return np.concatenate(parts) if parts else np.empty((0, 3, h, w), np.uint8)
+    out = np.empty((len(rows), 3, h, w), np.uint8)
+    for i in range(0, len(rows), batch):
+        out[i : i + batch] = fd_inputs(ds[rows[i : i + batch]].images, (w, h))
+    return out

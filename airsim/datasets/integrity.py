@@ -29,7 +29,7 @@ def _problems(root: Path) -> list[tuple[int | None, str]]:
         problems.append(
             (None, "manifest digest does not match its config (edited by hand, or written by other code)")
         )
-    done = store.done_units(root)
+    done = store.done_records(root)
     group = zarr.open_group(str(root), mode="r")
     images, state = store.array(group, "images"), store.array(group, "state")
     if images.shape[0] != plan.n_rows or state.shape[0] != plan.n_rows:
@@ -39,17 +39,31 @@ def _problems(root: Path) -> list[tuple[int | None, str]]:
         if u.index not in done:
             problems.append((u.index, f"{where} missing"))
             continue
+        kind, want = store.digest_of(done[u.index]) or ("crc32c", "")
         try:
-            got = store.unit_hash(np.asarray(images[u.start : u.stop]), np.asarray(state[u.start : u.stop]))
+            got = store.DIGESTS[kind](
+                np.asarray(images[u.start : u.stop]), np.asarray(state[u.start : u.stop])
+            )
         except Exception as err:  # a truncated or corrupted chunk fails to decode
             problems.append((u.index, f"{where} unreadable: {type(err).__name__}: {err}"))
             continue
-        if got != done[u.index]:
-            problems.append((u.index, f"{where} hash mismatch: its chunk changed after it was written"))
+        if got != want:
+            problems.append((u.index, f"{where} {_mismatch(kind, got, want, u.start)}"))
     extra = sorted(set(done) - {u.index for u in plan.units})
     if extra:
         problems.append((None, f"markers for units that do not exist: {json.dumps(extra)}"))
     return problems
+
+
+def _mismatch(kind: str, got: str, want: str, start: int) -> str:
+    """What a digest mismatch says: the changed rows where the digest has one checksum a row."""
+    if kind != "crc32c" or len(got) != len(want):
+        return f"{kind} mismatch: its chunk changed after it was written"
+    n = len(got) // 8 - 1  # image rows; the last checksum is the states'
+    rows = [start + i for i in range(n) if got[8 * i : 8 * i + 8] != want[8 * i : 8 * i + 8]]
+    parts = [f"rows {', '.join(map(str, rows[:5]))}{' ...' if len(rows) > 5 else ''}"] if rows else []
+    parts += ["the states"] if got[-8:] != want[-8:] else []
+    return f"crc32c mismatch: {' and '.join(parts) or 'its chunk'} changed after it was written"
 
 
 def repair(root: str | Path) -> list[int]:

@@ -3,7 +3,7 @@
 ```
 DIR/zarr.json, images/, state/, condition/, runway_index/, condition_index/   (zarr v3)
 DIR/manifest.json      schema, config, code version, seeds, input hashes (deterministic)
-DIR/done/<unit>.json   written atomically after the unit's chunk: its content hash
+DIR/done/<unit>.json   written atomically after the unit's chunk: its content digest (CRC32C a row)
 DIR/run.json           timings of the last run that rendered (not part of the dataset's identity)
 ```
 """
@@ -15,6 +15,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import google_crc32c
 import numpy as np
 
 from airsim.errors import InputError
@@ -63,11 +64,35 @@ def damaged_on_disk(root: Path, done: dict[int, dict[str, Any]]) -> list[int]:
 
 
 def unit_hash(images: np.ndarray, state: np.ndarray) -> str:
-    """Content hash of one unit's rows (images and states)."""
+    """SHA-256 of one unit's rows (images and states): the digest of markers written before 2026-12-18."""
     h = hashlib.sha256()  # fed the arrays' own buffers: the bytes of ``tobytes()``, without its copy
     h.update(np.ascontiguousarray(images).reshape(-1).view(np.uint8).data)
     h.update(np.ascontiguousarray(state, np.float32).reshape(-1).view(np.uint8).data)
     return h.hexdigest()
+
+
+def unit_crc(images: np.ndarray, state: np.ndarray) -> str:
+    """The digest of one unit's rows that markers record: the CRC32C of each image, then of the states (hex).
+
+    CRC32C runs in hardware (google-crc32c, zarr's own checksum library): 0.01 ms a 360 x 200 frame
+    against SHA-256's 0.15, which cost the dataset's workers ~10% of their rate on 2 cores; a
+    checksum a row finds any change to a chunk that a check must catch, and says which row.
+    """
+    ims = np.ascontiguousarray(images)
+    crcs = [google_crc32c.value(im.reshape(-1).view(np.uint8).data) for im in ims]
+    crcs.append(google_crc32c.value(np.ascontiguousarray(state, np.float32).reshape(-1).view(np.uint8).data))
+    return "".join(f"{c:08x}" for c in crcs)
+
+
+DIGESTS = {"crc32c": unit_crc, "sha256": unit_hash}  # a marker's key -> how its digest is computed
+
+
+def digest_of(rec: dict[str, Any]) -> tuple[str, str] | None:
+    """(kind, digest) a marker records (``crc32c``, or ``sha256`` for older markers); None if neither."""
+    for kind in DIGESTS:
+        if isinstance(rec.get(kind), str):
+            return kind, rec[kind]
+    return None
 
 
 def marker(root: Path, index: int) -> Path:
@@ -75,12 +100,12 @@ def marker(root: Path, index: int) -> Path:
 
 
 def done_units(root: Path) -> dict[int, str]:
-    """Unit index -> recorded hash, for every unit marked done."""
-    return {k: rec["sha256"] for k, rec in done_records(root).items()}
+    """Unit index -> recorded digest, for every unit marked done."""
+    return {k: d[1] for k, rec in done_records(root).items() if (d := digest_of(rec))}
 
 
 def done_records(root: Path) -> dict[int, dict[str, Any]]:
-    """Unit index -> its marker (``sha256``, ``rows``, ``chunk_bytes``), for every unit marked done."""
+    """Unit index -> its marker (``crc32c`` or ``sha256``, ``rows``, ``chunk_bytes``), for every unit marked done."""
     d = Path(root) / DONE
     out: dict[int, dict[str, Any]] = {}
     if not d.exists():
@@ -88,7 +113,7 @@ def done_records(root: Path) -> dict[int, dict[str, Any]]:
     for p in d.glob("*.json"):
         try:
             rec = json.loads(p.read_text())
-            if isinstance(rec.get("sha256"), str):
+            if isinstance(rec, dict) and digest_of(rec):
                 out[int(p.stem)] = rec
         except (ValueError, AttributeError, json.JSONDecodeError):
             continue  # an unreadable marker counts as not done

@@ -2,7 +2,7 @@
 
 Each unit (one zarr chunk of rows) is rendered by a worker that keeps one sensor per runway
 for the whole run, written as whole chunks (zarr writes a chunk to ``.partial`` and renames
-it), then recorded as done by an atomic marker holding its content hash. A killed run
+it), then recorded as done by an atomic marker holding its content digest (a CRC32C a row). A killed run
 leaves only finished units and orphan ``.partial`` files, which the next run sweeps; it
 then renders exactly the missing units, so the final store equals an uninterrupted run's.
 """
@@ -67,9 +67,11 @@ def _differences(old: dict[str, Any], new: dict[str, Any]) -> str:
     return "; ".join(diffs[:4]) + (" ..." if len(diffs) > 4 else "")
 
 
-# blosc lz4 on bit-planes: 4-7x faster to write than zstd level 1 and smaller by day (the sensor's noise
-# lives in the low bits; the high bit-planes compress); `tools/bench/datasets.py` measures the choice
-IMAGE_CODEC = BloscCodec(cname="lz4", clevel=5, shuffle="bitshuffle", typesize=1)
+# blosc lz4 on bit-planes: 2-3x faster to write than zstd level 1 and smaller by day (the sensor's noise
+# lives in the low bits; the high bit-planes compress); level 1 encodes a 360 x 200 frame in 0.2 ms by
+# day against level 5's 0.3, to the same size (1.59x against 1.60x); `tools/bench/datasets.py`
+# measures the rate
+IMAGE_CODEC = BloscCodec(cname="lz4", clevel=1, shuffle="bitshuffle", typesize=1)
 # every unit's chunk is written, even an all-black one (its marker records the chunk file), and
 # zarr's scan for chunks equal to the fill value, ~1 ms a 360 x 200 frame, is skipped
 WRITE_CONFIG: Any = {"write_empty_chunks": True}
@@ -165,7 +167,7 @@ def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[
         log.warning("unit %d's chunk is missing or damaged; rendering it again", index)
         store.marker(out, index).unlink(missing_ok=True)
         del records[index]
-    return plan, {k: rec["sha256"] for k, rec in records.items()}
+    return plan, {k: d[1] for k, rec in records.items() if (d := store.digest_of(rec))}
 
 
 # --- the worker side ---------------------------------------------------------------------------
@@ -211,8 +213,8 @@ def _maybe_fault(root: str, index: int) -> None:
         os._exit(17)
 
 
-def _render_rows(plan: Plan, index: int) -> tuple[np.ndarray, np.ndarray]:
-    """Images (rows, H, W, 3) and states (rows, 3) of unit ``index``."""
+def render_unit(plan: Plan, index: int) -> tuple[np.ndarray, np.ndarray]:
+    """Images (rows, H, W, 3) and states (rows, 3) of unit ``index``, on this process's sensors (nothing written)."""
     unit = plan.units[index]
     cfg = plan.config
     rw, cond, st = plan.rows(unit.start, unit.stop)
@@ -236,11 +238,11 @@ def _write_unit(
     """Write a unit's chunk, then (only then) its done-marker with the content hash."""
     unit = plan.units[index]
     images[unit.start : unit.stop] = pixels
-    digest = store.unit_hash(pixels, states)
+    digest = store.unit_crc(pixels, states)
     size = store.chunk_file(Path(root), index).stat().st_size
     write_json_atomic(
         store.marker(Path(root), index),
-        {"sha256": digest, "rows": [unit.start, unit.stop], "chunk_bytes": size},
+        {"crc32c": digest, "rows": [unit.start, unit.stop], "chunk_bytes": size},
     )
 
 
@@ -263,7 +265,7 @@ def render_job(item: tuple[int, str, tuple[int, ...]]) -> int:
             if index in done:  # a retried job: keep what the last attempt finished
                 continue
             _maybe_fault(root, index)
-            pixels, states = _render_rows(plan, index)
+            pixels, states = render_unit(plan, index)
             if pending is not None:
                 pending.result()
             pending = writer.submit(_write_unit, root, images, plan, index, pixels, states)

@@ -117,17 +117,47 @@ def test_batches_cover_every_row_once_and_apply_the_transform(reference: Path) -
     assert not np.array_equal(shuffled, np.arange(len(d)))
 
 
-def test_a_units_marker_holds_the_sha256_of_its_pixel_and_state_bytes(reference: Path) -> None:
-    import hashlib
+def test_a_units_marker_holds_the_crc32c_of_each_image_and_of_its_states(reference: Path) -> None:
+    import google_crc32c
 
     from airsim.datasets import store
 
     d = Dataset(reference)
     rec = json.loads(store.marker(reference, 1).read_text())
     start, stop = rec["rows"]
+    want = [google_crc32c.value(np.asarray(d.images[i]).tobytes()) for i in range(start, stop)]
+    want.append(google_crc32c.value(d.state[start:stop].astype(np.float32).tobytes()))
+    assert rec["crc32c"] == "".join(f"{c:08x}" for c in want)
+
+
+def test_check_names_the_changed_row_and_still_verifies_sha256_markers(
+    reference: Path, tmp_path: Path
+) -> None:
+    import hashlib
+    import shutil
+
+    import zarr
+
+    from airsim.datasets import store
+
+    copy = tmp_path / "copy"
+    shutil.copytree(reference, copy)
+    # a marker as versions before 2026-12-18 wrote it: the SHA-256 of the unit's pixel and state bytes
+    d = Dataset(copy)
+    rec = json.loads(store.marker(copy, 2).read_text())
+    start, stop = rec["rows"]
     h = hashlib.sha256(np.asarray(d.images[start:stop]).tobytes())
     h.update(d.state[start:stop].astype(np.float32).tobytes())
-    assert rec["sha256"] == h.hexdigest()  # markers written by any version verify alike
+    old = {"sha256": h.hexdigest(), "rows": rec["rows"], "chunk_bytes": rec["chunk_bytes"]}
+    store.marker(copy, 2).write_text(json.dumps(old))
+    assert check(copy) == []
+    images = zarr.open_array(str(copy / "images"), mode="r+")
+    images[start + 3] = 255 - np.asarray(images[start + 3])  # one row of unit 2 changed in place
+    images[9] = 255 - np.asarray(images[9])  # ... and row 9, in unit 1 (rows 8-15)
+    problems = check(copy)
+    assert len(problems) == 2, problems
+    assert "unit 1 (rows 8-16) crc32c mismatch: rows 9 changed" in problems[0], problems
+    assert "unit 2 (rows 16-24) sha256 mismatch" in problems[1], problems
 
 
 def test_rendering_again_when_complete_does_nothing(reference: Path) -> None:
