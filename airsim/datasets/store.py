@@ -75,8 +75,8 @@ def unit_crc(images: np.ndarray, state: np.ndarray) -> str:
     """The digest of one unit's rows that markers record: the CRC32C of each image, then of the states (hex).
 
     CRC32C runs in hardware (google-crc32c, zarr's own checksum library): 0.01 ms a 360 x 200 frame
-    against SHA-256's 0.15, which cost the dataset's workers ~10% of their rate on 2 cores; a
-    checksum a row finds any change to a chunk that a check must catch, and says which row.
+    against SHA-256's 0.15, CPU the renderers beside the writer need; a checksum a row finds the
+    changes a check must catch (bit rot, a truncated or rewritten chunk), and says which row.
     """
     ims = np.ascontiguousarray(images)
     crcs = [google_crc32c.value(im.reshape(-1).view(np.uint8).data) for im in ims]

@@ -5,9 +5,9 @@ against N.
 The bare rate of W workers is W processes rendering the same dataset between them, as its
 workers render it (``writer.render_unit``: the same states, camera and sensors) and keeping
 nothing, timed together past each one's first unit. (Until 2026-12-18 it rendered fresh random
-states and averaged the conditions' rates; that understated the bare rate by 10-25%: the
-dataset's own states render faster, and a plain mean of a cheap and a dear condition is not
-their joint rate.) The dataset's rate is taken three ways: steady, from the first unit's
+states, not the dataset's, and took the plain mean of the conditions' rates: the dataset's own
+units, rendered without writing, ran 10-25% faster than that bare rate, so its ratios flattered
+the write path.) The dataset's rate is taken three ways: steady, from the first unit's
 done-marker to the last (rendering, compression, checksums and writing: the rate a large
 dataset runs at); over the render itself (the command's summary, with the pool's start-up:
 imports and a sensor per worker); and over the command's whole wall time.
