@@ -99,9 +99,14 @@ def marker(root: Path, index: int) -> Path:
     return Path(root) / DONE / f"{index:08d}.json"
 
 
+def digests(records: dict[int, dict[str, Any]]) -> dict[int, str]:
+    """Unit index -> recorded digest, of markers as ``done_records`` returns them."""
+    return {k: d[1] for k, rec in records.items() if (d := digest_of(rec))}
+
+
 def done_units(root: Path) -> dict[int, str]:
     """Unit index -> recorded digest, for every unit marked done."""
-    return {k: d[1] for k, rec in done_records(root).items() if (d := digest_of(rec))}
+    return digests(done_records(root))
 
 
 def done_records(root: Path) -> dict[int, dict[str, Any]]:

@@ -167,7 +167,7 @@ def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[
         log.warning("unit %d's chunk is missing or damaged; rendering it again", index)
         store.marker(out, index).unlink(missing_ok=True)
         del records[index]
-    return plan, {k: d[1] for k, rec in records.items() if (d := store.digest_of(rec))}
+    return plan, store.digests(records)
 
 
 # --- the worker side ---------------------------------------------------------------------------

@@ -123,9 +123,10 @@ def _summary(out: Path) -> tuple[int, float, float]:
     """(images, render seconds, MB on disk) of the dataset at ``out``, from its run record."""
     import json
 
+    from tools.costs import disk_bytes
+
     run = json.loads((out / "run.json").read_text())
-    size = sum(f.stat().st_size for f in (out / "images").rglob("*") if f.is_file())
-    return int(run["rendered"]), float(run["seconds"]), size / 1e6
+    return int(run["rendered"]), float(run["seconds"]), disk_bytes(out / "images") / 1e6
 
 
 TARGET = 0.85  # the render's steady rate over the bare rate of as many processes
@@ -154,8 +155,8 @@ def _row(label: str, out: Path, timed: dict[str, float], bare: float) -> tuple[l
         f"{secs:.1f} ({timed['wall_s']:.1f})",
         f"{steady:.0f} / {ips:.0f} ({wall_ips:.0f})",
         f"{bare:.0f}",
-        f"{steady / bare:.2f} / {ips / bare:.2f} ({wall_ips / bare:.2f})",
-        f"{1000 * mb / images:.0f}",
+        f"{rec['ratio']:.2f} / {rec['render_ratio']:.2f} ({rec['wall_ratio']:.2f})",
+        f"{rec['mb_per_1000']:.0f}",
         f"{timed['peak_mb']:.0f}",
     ]
     return row, rec
