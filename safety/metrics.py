@@ -49,12 +49,15 @@ def auroc(scores: np.ndarray, labels: np.ndarray) -> float:
 
 
 def aupr(scores: np.ndarray, labels: np.ndarray) -> float:
-    """Average precision: the area under precision-recall, stepwise (failures as the positive class)."""
+    """Average precision, ``AP = sum_t (R_t - R_{t-1}) P_t`` over the distinct score thresholds ``t``
+    (sklearn's ``average_precision_score``): tied scores enter at once, so row order cannot change it."""
     s, y = _check(scores, labels)
     if not y.any():
         return float("nan")
     order = np.argsort(-s, kind="stable")
-    y = y[order]
-    tp = np.cumsum(y)
-    precision = tp / np.arange(1, len(y) + 1)
-    return float(precision[y].sum() / y.sum())
+    s, y = s[order], y[order]
+    cut = np.r_[np.flatnonzero(np.diff(s)), len(s) - 1]  # last row of each run of tied scores
+    tp = np.cumsum(y)[cut]  # (thresholds,)
+    precision = tp / (cut + 1)
+    recall = tp / y.sum()
+    return float(np.sum(np.diff(np.r_[0.0, recall]) * precision))

@@ -41,3 +41,20 @@ def test_rates_count_recall_false_alarms_and_accuracy() -> None:
 def test_scores_and_labels_of_different_lengths_are_a_clear_error() -> None:
     with pytest.raises(ValueError, match="one value per image"):
         auroc(np.zeros(3), np.zeros(4))
+
+
+def test_aupr_groups_tied_scores_as_standard_average_precision() -> None:
+    # thresholds 0.9 (tp 1 of 1), 0.5 (tp 2 of 4), 0.1 (tp 3 of 5): AP = (1 + 1/2 + 3/5) / 3 = 0.7 by hand
+    s = np.array([0.9, 0.5, 0.5, 0.5, 0.1])
+    y = np.array([1, 1, 0, 0, 1])
+    assert aupr(s, y) == pytest.approx(0.7, abs=1e-12)
+
+
+def test_aupr_does_not_change_when_the_rows_are_permuted() -> None:
+    rng = np.random.default_rng(2)
+    y = rng.random(400) < 0.3
+    s = np.round(rng.normal(y * 1.0, 1.0), 0)  # coarse scores: many ties across both classes
+    ref = aupr(s, y)
+    for _ in range(5):
+        p = rng.permutation(len(y))
+        assert aupr(s[p], y[p]) == pytest.approx(ref, abs=1e-12)
