@@ -4,8 +4,10 @@ One iteration draws initially safe states ``|px| < B`` uniformly and keeps those
 controller's tube (``V <= 0``: they leave the runway within ``T``), renders each condition's
 states as an image dataset, labels them with the true state (targets ``(px, theta)``), repeats
 them so they make up ``share`` of the new training set, and fine-tunes the parent's weights on
-it with the parent's recipe (architecture, epochs, batch size, learning rate, seed), as the
-paper does; ``fine_tune=False`` trains from fresh weights instead::
+it with the parent's recipe (architecture, epochs, batch size, learning rate), as the paper
+does; ``fine_tune=False`` trains from fresh weights instead. The validation split is drawn over
+source frames, so an upsampled image's copies all sit on one side of it; the fine-tuning's seed
+(split, batch order) comes from ``(seed, k)``, as the mined sample does::
 
     m = round(share / (1 - share) * n_original)      # mined rows, so m / (n_original + m) ~ share
 
@@ -25,6 +27,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from airsim.datasets import Dataset
@@ -36,6 +39,7 @@ from airsim.taxinet.training_set import (
     Part,
     part_errors,
     part_features,
+    part_groups,
     retraining_rows,
     round_parts,
     training_parts,
@@ -52,6 +56,14 @@ def _stem(out: str | Path) -> Path:
     """``out`` without a ``.pt``/``.json`` suffix: a model's weights and card share this stem."""
     p = Path(out)
     return p.with_suffix("") if p.suffix in (".pt", ".json") else p
+
+
+def fine_tuning_seed(seed: int, iteration: int) -> int:
+    """The fine-tuning's seed (validation split, batch order) of retraining ``seed``'s ``iteration``.
+
+    Drawn from the stream ``(seed, iteration)``, as the mined sample is, so every seed varies both.
+    """
+    return int(np.random.SeedSequence([seed, iteration]).generate_state(1)[0])
 
 
 def _mining_ranges(states: Mapping[str, Any], dom: Domain) -> tuple[list[float], list[float]]:
@@ -148,9 +160,10 @@ def _train_with_card(
 ) -> tuple[TaxiNetwork, dict[str, Any]]:
     """Train on ``parts`` with ``cfg`` (from ``init``'s weights if given); the model and its card."""
     x, y = part_features(parts, cfg.arch)
+    groups = part_groups(parts)  # (N,) source frames: upsampled copies stay on one side of the split
     threads = 1 if cfg.arch == "tiny" else None
-    model, metrics = train(x, y, **asdict(cfg), threads=threads, init=init, progress=progress)
-    val, _ = split_indices(len(x), cfg.val_fraction, cfg.seed)
+    model, metrics = train(x, y, **asdict(cfg), threads=threads, init=init, groups=groups, progress=progress)
+    val, _ = split_indices(len(x), cfg.val_fraction, cfg.seed, groups)
     with torch.inference_mode():
         pred = model(torch.from_numpy(x[val])).double().numpy()  # (Nval, 2)
     card = {
@@ -197,10 +210,14 @@ def retrain(
     t = Tube.load(tube)
     data_cfg = parent["recipe"]["data"]
     _check_tube_and_conditions(t, data_cfg["runways"], conditions)
-    cfg = TrainConfig(**{**parent["recipe"]["train"], **({"epochs": epochs} if epochs is not None else {})})
+    iteration = int(parent.get("iteration", 0)) + 1
+    changes = {
+        "seed": fine_tuning_seed(seed, iteration),
+        **({"epochs": epochs} if epochs is not None else {}),
+    }
+    cfg = TrainConfig(**{**parent["recipe"]["train"], **changes})
 
     py, th = _mining_ranges(data_cfg["states"], t.domain)
-    iteration = int(parent.get("iteration", 0)) + 1
     # each iteration mines a fresh stream, even from the same tube
     mined_states = mine_failure_states(t, conditions, n, (seed, iteration), py_range_m=py, theta_range_deg=th)
     w, h = resolution or data_cfg["resolution"]

@@ -63,11 +63,28 @@ def features_of(inputs: np.ndarray, arch: str) -> np.ndarray:
     return x.astype(np.float32, copy=False)
 
 
-def split_indices(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(validation rows, training rows) of ``n`` samples: the seeded split ``train`` uses."""
-    n_val = round(n * val_fraction)
-    order = np.random.default_rng(seed).permutation(n)
-    return order[:n_val], order[n_val:]
+def split_indices(
+    n: int, val_fraction: float, seed: int, groups: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(validation rows, training rows) of ``n`` samples: the seeded split ``train`` uses.
+
+    With ``groups`` (n,), the ids of each row's source frame (an upsampled image repeats its id),
+    the split is drawn over the distinct ids, so no frame sits on both sides: the validation
+    rows are one row per validation frame, the training rows every copy of the others.
+    """
+    if groups is None:
+        n_val = round(n * val_fraction)
+        order = np.random.default_rng(seed).permutation(n)
+        return order[:n_val], order[n_val:]
+    g = np.asarray(groups)
+    if g.shape != (n,):
+        raise InputError(f"`groups` must hold one id per sample, shape ({n},); got shape {g.shape}.")
+    ids, first, inv = np.unique(g, return_index=True, return_inverse=True)
+    n_val = round(len(ids) * val_fraction)
+    order = np.random.default_rng(seed).permutation(len(ids))
+    is_val = np.zeros(len(ids), bool)
+    is_val[order[:n_val]] = True
+    return first[order[:n_val]], np.flatnonzero(~is_val[inv])
 
 
 def _rmse(pred: np.ndarray, y: np.ndarray) -> dict[str, float]:
@@ -88,6 +105,7 @@ def train(
     *,
     threads: int | None = None,
     init: TaxiNetwork | None = None,
+    groups: np.ndarray | None = None,
     progress: bool = True,
 ) -> tuple[TaxiNetwork, dict[str, Any]]:
     """Fit a network of ``arch`` to ``targets`` (N, 2) = (CTE [m], HE [deg]); returns ``(model, metrics)``.
@@ -99,6 +117,7 @@ def train(
     threads for the call (TinyTaxiNet is fastest on 1, far slower on cores another process uses).
     ``init``: fine-tune a copy of this network (of ``arch``) instead of starting from fresh weights; its
     input and output normalisation are kept, so the fine-tuned network reads and speaks as it did.
+    ``groups`` (N,): each row's source-frame id; the validation split is drawn over frames (``split_indices``).
     """
     if threads is not None and threads < 1:
         raise InputError(f"`threads` must be >= 1; got {threads}.")
@@ -112,13 +131,19 @@ def train(
             TrainConfig(arch, seed, epochs, batch_size, lr, val_fraction, device),
             progress,
             init,
+            groups,
         )
     finally:
         torch.set_num_threads(before)
 
 
 def _fit(
-    inputs: np.ndarray, targets: np.ndarray, cfg: TrainConfig, progress: bool, init: TaxiNetwork | None = None
+    inputs: np.ndarray,
+    targets: np.ndarray,
+    cfg: TrainConfig,
+    progress: bool,
+    init: TaxiNetwork | None = None,
+    groups: np.ndarray | None = None,
 ) -> tuple[TaxiNetwork, dict[str, Any]]:
     arch, seed, epochs, batch_size, lr = cfg.arch, cfg.seed, cfg.epochs, cfg.batch_size, cfg.lr
     x_all = features_of(inputs, arch)  # (N, *feature_shape)
@@ -128,12 +153,12 @@ def _fit(
             f"`targets` must be finite (CTE, HE) rows of shape ({len(x_all)}, 2); got shape {y_all.shape}."
         )
     n = len(x_all)
-    n_val = round(n * cfg.val_fraction)
-    if n_val < 1 or n - n_val < 1:
+    val, tr = split_indices(n, cfg.val_fraction, seed, groups)
+    n_val = len(val)
+    if n_val < 1 or len(tr) < 1:
         raise InputError(
             f"`inputs` must hold enough samples for a {cfg.val_fraction} validation split; got {n}."
         )
-    val, tr = split_indices(n, cfg.val_fraction, seed)
     mean, std = y_all[tr].mean(axis=0), np.maximum(y_all[tr].std(axis=0), 1e-6)  # (2,), (2,)
 
     torch.manual_seed(seed)

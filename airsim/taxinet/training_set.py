@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -147,6 +148,22 @@ def part_features(parts: Sequence[Part], arch: str) -> tuple[np.ndarray, np.ndar
         y[i : i + len(p.rows)] = p.dataset.state[p.rows][:, [0, 2]]
         i += len(p.rows)
     return x, y
+
+
+def part_groups(parts: Sequence[Part]) -> np.ndarray:
+    """Source-frame ids (N,) of the parts' rows: one id per (dataset, row), so upsampled copies share one.
+
+    ``split_indices(..., groups=part_groups(parts))`` keeps every copy of a frame on one side of the split.
+    """
+    offsets: dict[Path, int] = {}
+    out, start = [], 0
+    for p in parts:
+        key = p.dataset.path.resolve()
+        if key not in offsets:
+            offsets[key] = start
+            start += len(p.dataset)
+        out.append(offsets[key] + np.asarray(p.rows, np.int64))
+    return np.concatenate(out) if out else np.zeros(0, np.int64)
 
 
 def part_errors(parts: Sequence[Part], val: np.ndarray, pred: np.ndarray) -> list[dict[str, Any]]:

@@ -14,10 +14,11 @@ import torch
 
 from airsim.datasets import Dataset
 from airsim.taxinet import load
-from airsim.taxinet.training_set import retraining_rows, training_parts
+from airsim.taxinet.training import split_indices
+from airsim.taxinet.training_set import part_groups, retraining_rows, training_parts
 from reachability import Tube
 from safety.mining import mine_failure_states
-from safety.retrain import retrain
+from safety.retrain import fine_tuning_seed, retrain
 from tests.cli_run import cli
 
 CONDITIONS = ("morning-clear", "night-overcast")  # those of the `tube_dir` fixture
@@ -110,7 +111,11 @@ def test_retrain_mines_renders_labels_and_records_the_iteration(
     assert card["iteration"] == 1 and rt["iteration"] == 1 and rt["earlier"] == []
     assert rt["parent"]["weights_sha256"] == parent["weights_sha256"]
     assert card["training_data"] == parent["training_data"]
-    assert card["recipe"]["train"] == {**parent["recipe"]["train"], "epochs": 40}
+    assert card["recipe"]["train"] == {
+        **parent["recipe"]["train"],
+        "epochs": 40,
+        "seed": fine_tuning_seed(0, 1),
+    }
     assert rt["tube"]["path"] == str(tube_dir.resolve()) and len(rt["tube"]["digest"]) == 16
     assert {c: m["n"] for c, m in rt["mined"].items()} == dict.fromkeys(CONDITIONS, 50)
     assert rt["share"] == 0.5 and rt["rows"] == {
@@ -138,6 +143,49 @@ def test_retrain_mines_renders_labels_and_records_the_iteration(
     est = ctrl.estimate(Dataset(rt["mined"][CONDITIONS[0]]["path"])[:5].images)
     assert est.shape == (5, 2) and np.isfinite(est).all()
     assert {r["source"] for r in card["val_per_condition"]} == {"original", "mined, iteration 1"}
+
+
+def test_a_split_over_source_frames_keeps_every_copy_on_one_side() -> None:
+    groups = np.repeat(np.arange(50), np.arange(50) % 4 + 1)  # frames repeated 1-4 times, as upsampling does
+    val, tr = split_indices(len(groups), 0.2, 3, groups)
+    assert not set(groups[val]) & set(groups[tr])
+    assert len(val) == len(set(groups[val])) == 10  # one row per validation frame: 20% of the 50 frames
+    assert set(groups[val]) | set(groups[tr]) == set(range(50)) and len(tr) + len(val) < len(groups)
+    plain = split_indices(len(groups), 0.2, 3)  # without groups: the split over rows, as before
+    order = np.random.default_rng(3).permutation(len(groups))
+    assert np.array_equal(plain[0], order[: round(0.2 * len(groups))])
+
+
+def test_no_validation_image_equals_a_training_image_after_upsampling(
+    first: tuple[Path, dict[str, Any]],
+) -> None:
+    _, card = first
+    parts = training_parts(card)
+    images = np.concatenate(
+        [p.dataset[p.rows].images for p in parts]
+    )  # (400, H, W, 3): 100 mined, twice each
+    rows = np.concatenate([p.rows for p in parts])
+    assert len(np.unique(rows[200:])) < 200  # the mined part holds copies
+    train_cfg = card["recipe"]["train"]
+    val, tr = split_indices(len(images), train_cfg["val_fraction"], train_cfg["seed"], part_groups(parts))
+    assert card["metrics"]["n_val"] == len(val) and card["metrics"]["n_train"] == len(tr)
+    seen = {images[i].tobytes() for i in tr}
+    assert not [i for i in val if images[i].tobytes() in seen]
+
+
+def test_each_seed_varies_the_mined_sample_and_the_fine_tunings_shuffle(
+    base: Path, tube_dir: Path, first: tuple[Path, dict[str, Any]]
+) -> None:
+    path, card = first
+    _, other = retrain(
+        base, tube_dir, path.with_name("ctrl1-seed1"), conditions=CONDITIONS, n=50, share=0.5, epochs=1, seed=1,
+        workers=0, progress=False,
+    )  # fmt: skip
+    assert other["recipe"]["train"]["seed"] == fine_tuning_seed(1, 1) != card["recipe"]["train"]["seed"]
+    for c in CONDITIONS:
+        a, b = (Dataset(k["retraining"]["mined"][c]["path"]).state for k in (card, other))
+        assert not np.array_equal(a, b)
+    assert fine_tuning_seed(0, 2) not in (fine_tuning_seed(0, 1), fine_tuning_seed(1, 1))
 
 
 def test_a_second_iteration_accumulates_the_failures(
@@ -197,7 +245,7 @@ def test_controller_retrain_command(base: Path, tube_dir: Path, first: tuple[Pat
     assert res.returncode == 0, res.stderr
     assert "mined failure states per condition: morning-clear 50, night-overcast 50" in res.stdout
     assert "training set: 400 images = 200 earlier + 200 mined (mined share 0.500)" in res.stdout
-    assert "validation RMSE (held-out split, upsampled copies included): CTE" in res.stdout
+    assert "validation RMSE (held-out frames, no copy in training): CTE" in res.stdout
     card = json.loads(out.with_suffix(".json").read_text())
     assert card["retraining"]["mined"] == first[1]["retraining"]["mined"]
     same = zip(load(out).model.state_dict().values(), load(first[0]).model.state_dict().values(), strict=True)

@@ -196,7 +196,7 @@ def controller_retrain(
     )
     val = card["metrics"]["val_rmse"]
     console.print(
-        f"validation RMSE (held-out split, upsampled copies included): CTE {val['cte_m']:.2f} m, "
+        f"validation RMSE (held-out frames, no copy in training): CTE {val['cte_m']:.2f} m, "
         f"HE {val['he_deg']:.2f} deg"
     )
     _error_table(
