@@ -228,11 +228,28 @@ def _resumable_state(
     ckpt = _last_checkpoint(out_dir) if out_dir is not None else None
     if ckpt is None or out_dir is None:
         return None
-    state: dict[str, Any] = torch.load(ckpt, map_location=device, weights_only=True)
-    saved, mine = dict(state["config"]), asdict(cfg)
+    try:
+        state: dict[str, Any] = torch.load(ckpt, map_location=device, weights_only=True)
+        saved, step = dict(state["config"]), int(state["step"])
+    except Exception as err:  # truncated, overwritten, or not a checkpoint at all
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0].split(". ")[0][:100]
+        if stale == "error":
+            raise InputError(
+                f"checkpoint {ckpt} cannot be read ({first}); delete it to resume from the one before, "
+                "or start afresh (--fresh)."
+            ) from None
+        state, saved, step = {}, {}, -1
+    mine = asdict(cfg)
     diff = [k for k in mine if k not in RESUMABLE and saved.get(k) != mine[k]]
-    if state.get("data_digest") != data_digest:
+    if step < 0:
+        why = f"checkpoint {ckpt} cannot be read"
+    elif state.get("data_digest") != data_digest:
         why = f"checkpoint {ckpt} was trained on other policy samples; start afresh (--fresh) or choose another --out."
+    elif step > cfg.iterations:  # its weights are past the schedule asked for: they cannot be un-trained
+        why = (
+            f"`iterations` must be at least the checkpoint's {step} steps to resume ({ckpt}); got "
+            f"{cfg.iterations}: start afresh (--fresh) or choose another --out."
+        )
     elif diff:  # e.g. a checkpoint of an older version, without a field this one has
         k = diff[0]
         why = f"`config.{k}` must equal the checkpoint's to resume ({ckpt.name}: {saved.get(k)!r}); got {mine[k]!r}."

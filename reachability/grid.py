@@ -36,6 +36,11 @@ from reachability.samples import PolicySamples
 from reachability.sets import ReachableSet
 
 GRID_SHAPE = (121, 9, 121)  # (px, py, theta) nodes of the reference
+# The coarsest reference that can score a tube: px and theta need a node on the centreline and
+# one within each half of the runway (5 nodes: every 7.5 m at X = 15, every 15 deg), py two
+# nodes (it enters only through the policy). Coarser grids interpolate V between the domain's
+# edges and say "IoU 1.000" of anything.
+GRID_MIN = (5, 2, 5)
 
 
 class GridBRT(ReachableSet):
@@ -70,6 +75,7 @@ def grid_brt(
     ``policy`` is the sampled policy (or its field); ``shape`` the (px, py, theta) node counts
     over its domain; ``dt`` [s] must divide the horizon ``T`` (the domain's, by default).
     """
+    shape = checked_shape(shape)
     field = policy if isinstance(policy, PolicyField) else PolicyField.from_samples(policy)
     domain = field.domain
     T = domain.horizon_s if horizon_s is None else float(horizon_s)
@@ -78,7 +84,7 @@ def grid_brt(
     steps = round(T / dt)
     if steps < 1 or not math.isclose(steps * dt, T, rel_tol=1e-9, abs_tol=1e-9):
         raise InputError(f"`dt` must divide the horizon {T:g} s into whole steps; got {dt}.")
-    grid = RegularGrid(domain.lower, domain.upper, tuple(int(n) for n in shape))
+    grid = RegularGrid(domain.lower, domain.upper, shape)
     nodes = grid.nodes().to(field.values.device)  # (NX, NY, NT, 3)
     c = len(field.table)
     cond = torch.arange(c).view(c, 1, 1, 1).expand(c, *grid.shape)  # (C, NX, NY, NT)
@@ -91,3 +97,20 @@ def grid_brt(
     for _ in range(steps):
         v = torch.minimum(margin, (v[idx] * w).sum(dim=-1))  # (P,)
     return GridBRT(v.reshape(c, *grid.shape), grid, domain, field.table, dt)
+
+
+def checked_shape(shape: Sequence[int]) -> tuple[int, int, int]:
+    """``shape`` as three node counts of at least ``GRID_MIN``; a coarser grid cannot score a tube."""
+    try:
+        counts = tuple(int(n) for n in shape)
+    except (TypeError, ValueError):
+        raise InputError(f"`shape` must be three node counts (px, py, theta); got {shape!r}.") from None
+    if len(counts) != 3:
+        raise InputError(f"`shape` must be three node counts (px, py, theta); got {counts}.")
+    if any(n < m for n, m in zip(counts, GRID_MIN, strict=True)):
+        lo = " x ".join(map(str, GRID_MIN))
+        raise InputError(
+            f"`shape` must have at least {lo} nodes along (px, py, theta) to score a tube; got "
+            f"{' x '.join(map(str, counts))}."
+        )
+    return counts  # type: ignore[return-value]

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from airsim import dynamics
+from airsim.errors import InputError
 from reachability import GridBRT, PolicySamples, grid_brt, sample_state_policy
 from tests.reachability.conftest import GRID_SHAPE, RUNWAY, SAMPLE_GRID, Biased
 
@@ -113,3 +114,12 @@ def test_mirrored_policy_gives_the_mirrored_tube(mirrored_pair: PolicySamples) -
 def test_dt_must_divide_the_horizon(samples: PolicySamples) -> None:
     with pytest.raises(ValueError, match="`dt` must divide the horizon 10 s"):
         grid_brt(samples, (5, 2, 5), dt=0.3)
+
+
+@pytest.mark.parametrize("shape", [(1, 1, 1), (4, 9, 121), (121, 1, 121), (121, 9, 3)])
+def test_a_grid_too_coarse_to_score_a_tube_is_refused_naming_the_minimum(shape: tuple[int, int, int]) -> None:
+    tiny = sample_state_policy(Constant(0.0), RUNWAY, ["morning-clear"], grid=(3, 2, 3))
+    with pytest.raises(InputError, match=r"at least 5 x 2 x 5 nodes along \(px, py, theta\)") as err:
+        grid_brt(tiny, shape)
+    assert " x ".join(map(str, shape)) in str(err.value) and "\n" not in str(err.value)
+    assert grid_brt(tiny, (5, 2, 5)).values.shape == (1, 5, 2, 5)  # the minimum itself is scored

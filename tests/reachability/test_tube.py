@@ -122,3 +122,74 @@ def test_a_condition_is_accepted_as_a_name_a_point_or_its_parameters(tube: Reach
     assert np.array_equal(tube.value(x, point), by_name)  # what the annotation promises
     assert np.array_equal(tube.value(x, point.vector()), by_name)
     assert np.array_equal(tube.contains(x, point), by_name <= 0)
+
+
+def _workbench(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: str
+) -> tuple[int, str]:
+    """Run the `workbench` CLI in this process: (exit code, stderr)."""
+    import sys
+
+    from tools.cli.app import commands, main
+
+    commands()
+    monkeypatch.setattr(sys, "argv", ["workbench", *args])
+    capsys.readouterr()
+    try:
+        main()
+        code = 0
+    except SystemExit as done:
+        code = int(done.code or 0)
+    return code, capsys.readouterr().err
+
+
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture
+def finished_tube(tmp_path: Path) -> tuple[Path, list[str]]:
+    """A 6-step tube of a tiny sampled policy trained by `reach train`, and the arguments that made it."""
+    from airsim.taxinet import TrueStateController
+    from reachability import sample_state_policy
+
+    sample_state_policy(TrueStateController(), "KMWH", ["morning-clear"], grid=(5, 2, 5)).save(tmp_path / "s")
+    args = ["reach", "train", "--samples", str(tmp_path / "s"), "--out", str(tmp_path / "tube"), "--preset",
+            "fast", "--hidden", "8", "--layers", "1", "--points", "64", "--supervise", "0"]  # fmt: skip
+    return tmp_path / "tube", args
+
+
+def test_a_shorter_rerun_into_a_finished_tube_is_refused_and_keeps_its_card_true(
+    finished_tube: tuple[Path, list[str]], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, args = finished_tube
+    code, err = _workbench(monkeypatch, capsys, *args, "--iterations", "6")
+    assert code == 0, err
+    before = _snapshot(out)
+    code, err = _workbench(monkeypatch, capsys, *args, "--iterations", "3")
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "Traceback" not in err
+    assert "`iterations` must be at least the checkpoint's 6 steps" in lines[0] and "--fresh" in lines[0]
+    assert _snapshot(out) == before  # the 6-step weights and the card that says 6
+    import json
+
+    assert json.loads((out / "card.json").read_text())["training"]["steps_done"] == 6
+
+
+def test_a_truncated_tube_checkpoint_is_one_line_naming_the_file(
+    finished_tube: tuple[Path, list[str]], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, args = finished_tube
+    assert _workbench(monkeypatch, capsys, *args, "--iterations", "4")[0] == 0
+    (ckpt,) = (out / "checkpoints").glob("checkpoint-*.pt")
+    ckpt.write_bytes(ckpt.read_bytes()[:300])
+    before = _snapshot(out)
+    code, err = _workbench(monkeypatch, capsys, *args, "--iterations", "8")
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
+    assert str(ckpt) in lines[0] and "cannot be read" in lines[0] and "--fresh" in lines[0]
+    assert _snapshot(out) == before
+    (out / "model.pt").write_bytes((out / "model.pt").read_bytes()[:100])  # the tube's own weights, truncated
+    with pytest.raises(ValueError, match=r"card.json must match model.pt") as bad:
+        Tube.load(out)
+    assert "\n" not in str(bad.value)
