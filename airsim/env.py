@@ -13,15 +13,21 @@ trajectory ``rollout.run`` gives it from the same start, state for state.
   ``[-tan 25 deg, tan 25 deg] = [-0.466, 0.466]`` (the P-controller's steering limit, ``u =
   tan(phi)`` with ``v / L = 1``); or, with ``action="steering_deg"``, the steering angle
   ``phi`` [deg] in ``[-25, 25]``, turned into ``u = tan(phi)`` as the P-controller does.
-  Actions outside the bounds are clipped to them (as MuJoCo clamps a limited control).
+  Actions outside the bounds are clipped to them (as MuJoCo clamps a limited control). An
+  action must be one real, finite number (a float or an integer, a scalar or shape (1,)):
+  strings, dicts, booleans and complex numbers are an ``InputError`` in one line, never
+  converted.
 - Reward: 1.0 for each step that ends on the runway (``|px| < B``), 0.0 for the step that
   leaves it: the return counts the control periods survived, which is the workbench's safety
   property (reaching the failure set ``|px| >= B`` within the horizon); the margin
   ``l(x) = B - |px|`` would also reward centreline tracking, which the task does not ask for.
 - Termination: a step that ends with ``|px| >= B`` ends the episode (``dm_env.termination``,
   discount 0); the horizon (default 10 s = 100 steps, counted as in ``rollout.run``) ends it
-  otherwise (``dm_env.truncation``, discount 1). A ``step`` after the last one, or on a fresh
-  environment, starts a new episode and ignores its action (the ``dm_env`` contract).
+  otherwise (``dm_env.truncation``, discount 1), and so does passing the runway's far end
+  ``py >= length_m`` (a truncation too, reward 1: the aircraft has not failed, but there is no
+  runway left to taxi on). A ``step`` after the last one, or on a fresh environment, starts a
+  new episode and ignores its action (the ``dm_env`` contract). After ``close`` (which may be
+  called again), ``reset`` and ``step`` raise ``EnvironmentClosed``.
 
 The runway is fixed at construction (the sensor holds its compiled scene); the condition
 and the start are fixed per episode and can be changed for the next one with ``configure``.
@@ -45,7 +51,7 @@ from dm_env import specs
 
 from airsim import dynamics, environment, runway_specs
 from airsim.environment import Condition
-from airsim.errors import InputError, MissingExtra
+from airsim.errors import InputError, MissingExtra, WorkbenchError
 from airsim.runway_specs import RunwaySpec
 from airsim.sensor import Sensor
 
@@ -55,6 +61,10 @@ START_PY_M = (100.0, 250.0)  # down-track range of the random starts (the paper'
 START_THETA_DEG = (-30.0, 30.0)  # heading range of the random starts
 ACTIONS = ("yaw_rate", "steering_deg")
 Start = Any  # a state (px [m], py [m], theta [deg]) as any 3-sequence or (3,) array
+
+
+class EnvironmentClosed(WorkbenchError, RuntimeError):
+    """``reset`` or ``step`` of an environment after its ``close``."""
 
 
 class TaxiEnv(dm_env.Environment):
@@ -85,7 +95,7 @@ class TaxiEnv(dm_env.Environment):
             raise InputError("`observe_image` or `observe_state` must be True; got both False.")
         self.observe_image, self.observe_state = bool(observe_image), bool(observe_state)
         self._condition = environment.condition(condition)
-        self._start = None if start is None else _checked_start(start, self.half_width_m)
+        self._start = None if start is None else _checked_start(start, self.runway)
         self._rng = np.random.default_rng(seed)
         self.sensor, self._own_sensor = _sensor_for(self.runway, sensor, resolution, self.observe_image)
         self.resolution = self.sensor.resolution if self.sensor is not None else None  # (W, H) [px]
@@ -93,6 +103,7 @@ class TaxiEnv(dm_env.Environment):
         self.state = np.full(3, np.nan)  # the current state (px [m], py [m], theta [deg])
         self.step_count = 0  # control steps taken in the current episode
         self.needs_reset = True  # True before the first episode and after the last step of one
+        self.closed = False  # True after ``close``: no more episodes
 
     def configure(
         self,
@@ -107,12 +118,13 @@ class TaxiEnv(dm_env.Environment):
         if isinstance(start, str) and start == "random":
             self._start = None
         elif start is not None:
-            self._start = _checked_start(start, self.half_width_m)
+            self._start = _checked_start(start, self.runway)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
 
     def reset(self) -> dm_env.TimeStep:
         """Start an episode at the configured (or a freshly drawn) start under the configured condition."""
+        self.check_open("reset")
         self.condition = self._condition
         self.state = self._draw_start() if self._start is None else self._start.copy()
         self.step_count = 0
@@ -121,6 +133,7 @@ class TaxiEnv(dm_env.Environment):
 
     def step(self, action: Any) -> dm_env.TimeStep:
         """Hold ``action`` for one control period, integrate it exactly, and observe the new state."""
+        self.check_open("step")
         if self.needs_reset:
             return self.reset()
         u = self.yaw_rate(action)  # (1,)
@@ -130,16 +143,14 @@ class TaxiEnv(dm_env.Environment):
         if bool(dynamics.failed(x, self.half_width_m)[0]):
             self.needs_reset = True
             return dm_env.termination(0.0, self._observe())
-        if self.step_count >= self.n_steps:
+        if self.step_count >= self.n_steps or self.state[1] >= self.runway.length_m:  # horizon or far end
             self.needs_reset = True
             return dm_env.truncation(1.0, self._observe())
         return dm_env.transition(1.0, self._observe())
 
     def yaw_rate(self, action: Any) -> np.ndarray:
         """The yaw rate u (1,) [rad/s] that ``action`` commands: clipped to the bounds, then converted."""
-        a = np.asarray(action, np.float64).reshape(-1)
-        if a.shape != (1,) or not np.isfinite(a).all():
-            raise InputError(f"`action` must be one finite number; got {np.asarray(action).tolist()!r}.")
+        a = checked_action(action)  # (1,) float64
         spec = self.action_spec()
         a = np.clip(a, spec.minimum, spec.maximum)
         return a if self.action_kind == "yaw_rate" else np.tan(np.deg2rad(a))
@@ -161,10 +172,18 @@ class TaxiEnv(dm_env.Environment):
         return specs.BoundedArray((1,), np.float64, -MAX_STEER_DEG, MAX_STEER_DEG, name="steering_deg")
 
     def close(self) -> None:
-        """Release the sensor's renderer if this environment built it."""
+        """End the environment: release the sensor's renderer if it built it; ``reset``/``step`` then raise."""
+        self.closed = True
         if self._own_sensor and self.sensor is not None:
             self.sensor.close()
             self.sensor = None
+
+    def check_open(self, call: str) -> None:
+        """Raise ``EnvironmentClosed`` naming ``call`` once the environment is closed."""
+        if self.closed:
+            raise EnvironmentClosed(
+                f"`{call}` must be called before `close`; this environment is closed (make a new one)."
+            )
 
     def _draw_start(self) -> np.ndarray:
         """A start uniform over the safe states |px| < B, py in START_PY_M, theta in START_THETA_DEG."""
@@ -184,6 +203,24 @@ class TaxiEnv(dm_env.Environment):
         if self.observe_state:
             obs["state"] = self.state.copy()
         return obs
+
+
+def checked_action(action: Any) -> np.ndarray:
+    """``action`` as (1,) float64 if it is one real, finite number; anything else is a one-line ``InputError``."""
+    if isinstance(action, str | bytes | dict):
+        raise InputError(f"`action` must be one real number; got a {type(action).__name__}: {action!r}.")
+    try:
+        a = np.asarray(action)
+    except (TypeError, ValueError):  # ragged sequences, objects numpy cannot hold
+        raise InputError(f"`action` must be one real number; got {action!r}.") from None
+    if a.dtype.kind not in "iuf":  # booleans, complex numbers, strings, objects: never converted
+        raise InputError(f"`action` must be one real number (float or int); got {a.dtype} {action!r}.")
+    if a.shape not in ((), (1,)):
+        raise InputError(f"`action` must be one number, shape (1,); got shape {a.shape}: {a.tolist()!r}.")
+    a = a.astype(np.float64).reshape(1)
+    if not np.isfinite(a).all():
+        raise InputError(f"`action` must be one finite number; got {a.tolist()!r}.")
+    return a
 
 
 def _horizon_steps(horizon_s: float, dt: float) -> int:
@@ -207,8 +244,9 @@ def _checked_action_kind(action: str) -> str:
     return action
 
 
-def _checked_start(start: Start, half_width_m: float) -> np.ndarray:
-    """``start`` as a (3,) float64 state on the runway (|px| < B); anything else is an error naming it."""
+def _checked_start(start: Start, spec: RunwaySpec) -> np.ndarray:
+    """``start`` as a (3,) float64 state on the runway (|px| < B, py before its far end); else an error naming it."""
+    half_width_m = spec.half_width_m
     try:
         x = np.asarray(start, np.float64)
     except (TypeError, ValueError):
@@ -218,6 +256,10 @@ def _checked_start(start: Start, half_width_m: float) -> np.ndarray:
     if dynamics.failed(x, half_width_m):
         raise InputError(
             f"`start` must lie on the runway, |px| < B = {half_width_m:g} m; got px = {x[0]:g} m."
+        )
+    if x[1] >= spec.length_m:
+        raise InputError(
+            f"`start` must lie before the runway's far end, py < {spec.length_m:g} m; got py = {x[1]:g} m."
         )
     return x
 
@@ -291,6 +333,7 @@ def _gym_taxi_env() -> type[Any]:
 
         def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
             """One control period: ``(observation, reward, terminated, truncated, info)``."""
+            self.core.check_open("step")
             if self.core.needs_reset:
                 raise InputError("`step` must follow `reset`; the episode has ended or not begun.")
             ts = self.core.step(action)

@@ -15,7 +15,7 @@ from dm_env import test_utils
 
 import airsim
 from airsim import rollout
-from airsim.env import MAX_YAW_RATE, TaxiEnv
+from airsim.env import MAX_YAW_RATE, EnvironmentClosed, TaxiEnv
 from airsim.errors import InputError
 from airsim.taxinet import MAX_STEER_DEG, TrueStateController, VisionController, build
 
@@ -206,6 +206,63 @@ def test_a_bad_action_or_start_later_is_a_one_line_input_error() -> None:
         env.configure(condition="dusk")
 
 
+def test_passing_the_runways_far_end_truncates_the_episode_whatever_the_horizon() -> None:
+    env = TaxiEnv(start=(0.0, 1400.0, 0.0), horizon_s=1e6, observe_image=False, observe_state=True)
+    ts, steps = env.reset(), 0
+    while not ts.last() and steps < 1000:  # the old task ran 176,990 steps, to py = 88.6 km
+        ts = env.step([0.0])
+        steps += 1
+    assert ts.last() and ts.discount == 1.0 and ts.reward == 1.0  # a truncation: it has not failed
+    assert steps == 200 and 1500.0 <= env.state[1] < 1500.5  # 100 m at 5 m/s in 0.1 s steps
+    assert env.step([0.0]).first()
+    with pytest.raises(InputError, match="far end, py < 1500 m; got py = 1500"):
+        env.configure(start=(0.0, 1500.0, 0.0))
+
+
+@pytest.mark.parametrize(
+    ("action", "named"),
+    [
+        ("0.1", "got a str: '0.1'"),
+        (b"0.1", "got a bytes"),
+        ({"u": 0.1}, "got a dict"),
+        (0.1 + 0j, "complex128"),
+        (np.array([0.1 + 0.2j]), "complex128"),
+        (True, "bool"),
+        ([np.True_], "bool"),
+        (["0.1"], "<U3"),
+        (None, "object None"),
+        ([[0.1]], "shape (1, 1)"),
+        ([0.1, [0.2]], "[0.1, [0.2]]"),
+        (np.array([math.nan]), "[nan]"),
+    ],
+)
+def test_an_action_that_is_not_one_real_finite_number_is_refused_in_one_line(action: Any, named: str) -> None:
+    env = TaxiEnv(start=(0.0, 150.0, 0.0), observe_image=False, observe_state=True)
+    env.reset()
+    with pytest.raises(InputError) as err:
+        env.step(action)
+    assert named in str(err.value) and "\n" not in str(err.value) and "`action` must be" in str(err.value)
+    assert env.state.tolist() == [0.0, 150.0, 0.0] and env.step_count == 0  # nothing was taken
+    for fine in (0.1, np.float32(0.1), [0], np.array([1], np.int64), torch.tensor([0.1])):
+        env.step(fine)  # real numbers of any float or integer type
+
+
+def test_reset_or_step_after_close_is_a_clear_error(sensor: airsim.Sensor) -> None:
+    for env in (
+        TaxiEnv(observe_image=False, observe_state=True),
+        TaxiEnv(sensor=sensor),  # a shared sensor: close leaves it to its owner
+        TaxiEnv(resolution=RES),  # its own sensor: close releases it
+    ):
+        env.reset()
+        env.close()
+        env.close()  # again: nothing to do
+        for call, args in ((env.step, ([0.0],)), (env.reset, ())):
+            with pytest.raises(EnvironmentClosed, match="closed") as err:
+                call(*args)
+            assert not isinstance(err.value, AssertionError) and "\n" not in str(err.value)
+    assert sensor.render_batch(np.array([[0.0, 150.0, 0.0]]), COND).shape == (1, 36, 64, 3)
+
+
 @pytest.mark.filterwarnings("ignore:.*Box observation space m:UserWarning")  # the state is unbounded
 def test_the_gymnasium_adapter_wraps_the_same_core() -> None:
     gymnasium = pytest.importorskip("gymnasium")
@@ -230,6 +287,9 @@ def test_the_gymnasium_adapter_wraps_the_same_core() -> None:
     truncated = [env.step(np.zeros(1)) for _ in range(100)][-1]
     assert truncated[2:4] == (False, True)
     env.close()
+    for call in (lambda: env.step(np.zeros(1)), env.reset):
+        with pytest.raises(EnvironmentClosed, match="closed"):
+            call()
 
 
 class TestTheEnvironmentKeepsTheDmEnvContract(test_utils.EnvironmentTestMixin, absltest.TestCase):
