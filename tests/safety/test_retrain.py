@@ -288,22 +288,46 @@ def test_fine_tuning_starts_from_the_parents_weights_and_keeps_its_normalisation
     assert max(float((p[k] - f[k]).abs().max()) for k in weights) > 0.05  # fresh weights are elsewhere
 
 
-def test_the_trajectory_comparison_flies_every_controller_from_the_same_starts(tiny_controller: Path) -> None:
-    from tools.stages.retrain import trajectory_comparison
+def test_the_closed_loop_comparison_flies_every_controller_from_the_same_starts(
+    tiny_controller: Path,
+) -> None:
+    from safety.retrain_eval import closed_loop_comparison
 
-    flown = trajectory_comparison(
+    flown = closed_loop_comparison(
         [tiny_controller, tiny_controller], ("KMWH", "KATL"), ("morning-clear",), 3, seed=0, horizon=1.0
     )
     assert list(flown) == [("KMWH", "morning-clear"), ("KATL", "morning-clear")]
-    for (a, ea), (b, eb) in flown.values():
-        np.testing.assert_array_equal(
-            a.states, b.states
-        )  # one controller twice: the same paths, the same error
-        assert ea == eb and ea > 0
-    again = trajectory_comparison([tiny_controller], ("KMWH",), ("morning-clear",), 3, seed=0, horizon=1.0)
-    other = trajectory_comparison([tiny_controller], ("KMWH",), ("morning-clear",), 3, seed=1, horizon=1.0)
-    first = flown[("KMWH", "morning-clear")][0][0].states[:, 0]
-    np.testing.assert_array_equal(again[("KMWH", "morning-clear")][0][0].states[:, 0], first)
+    for a, b in flown.values():
+        np.testing.assert_array_equal(a.states, b.states)  # one controller twice: the same paths
+    again = closed_loop_comparison([tiny_controller], ("KMWH",), ("morning-clear",), 3, seed=0, horizon=1.0)
+    other = closed_loop_comparison([tiny_controller], ("KMWH",), ("morning-clear",), 3, seed=1, horizon=1.0)
+    first = flown[("KMWH", "morning-clear")][0].states[:, 0]
+    np.testing.assert_array_equal(again[("KMWH", "morning-clear")][0].states[:, 0], first)
     assert not np.allclose(
-        other[("KMWH", "morning-clear")][0][0].states[:, 0], first
+        other[("KMWH", "morning-clear")][0].states[:, 0], first
     )  # the seed moves the starts
+
+
+class _Zero:
+    """An estimator that always answers (0, 0): its |CTE error| is the mean |px| of the frames it is shown."""
+
+    def estimate(self, images: np.ndarray) -> np.ndarray:
+        return np.zeros((len(images), 2))
+
+
+def test_prediction_error_is_measured_on_the_frames_of_the_true_state_paths(tiny_controller: Path) -> None:
+    from airsim import rollout
+    from airsim.taxinet import TrueStateController
+    from safety.retrain_eval import common_frame_errors, trajectory_starts
+
+    net = load(tiny_controller)
+    out = common_frame_errors([net, _Zero(), net], ("KMWH",), ("morning-clear",), 4, seed=2, horizon=1.0)
+    fe = out[("KMWH", "morning-clear")]
+    # the frames are those along the true-state controller's paths from the shared starts, whatever the network
+    starts = trajectory_starts("KMWH", 4, np.random.default_rng(2 + 11))
+    truth = rollout.run(TrueStateController(), "KMWH", "morning-clear", starts, horizon=1.0)
+    seen = np.isfinite(truth.controls)  # (4, T): the steps the controller was asked
+    assert fe.frames == int(seen.sum()) > 0 and fe.true_state_failed == int(truth.failed.sum())
+    assert fe.cte_m[1] == pytest.approx(float(np.abs(truth.states[..., 0][seen]).mean()))
+    assert fe.he_deg[1] == pytest.approx(float(np.abs(truth.states[..., 2][seen]).mean()))
+    assert fe.cte_m[0] == fe.cte_m[2] > 0  # one network twice: the same frames, the same error

@@ -1,11 +1,12 @@
-"""Retraining benchmark: the original and every retrained controller over 125 shared trajectories per runway.
+"""Retraining benchmark: every network's prediction error on the same frames, and every controller's failures.
 
 It reads a finished study run (``WORKBENCH_RUN``, default ``runs/quickstart``: its controller and
-its retrain stage's controllers, one per seed and round) and flies every controller from the
-same 125 starts (the paper's count; ``--quick``: 20) per runway (the training runway and the
-stage's test runway, KATL) and mined condition, on 2 worker processes. Per runway x condition:
-the original's failures and mean |CTE error|, and the retrained controllers' change in %,
-mean ± sample std (min to max) over the seeds, per round. Writes ``runs/bench/retrain.json``.
+its retrain stage's controllers, one per seed and round). Per runway (the training runway and the
+stage's test runway, KATL) and mined condition: the prediction error of the original and of every
+retrained network on the frames along 125 shared paths of the true-state controller (the paper's
+count; ``--quick``: 20), each frame rendered once for all of them, and the closed-loop failures of
+every controller from 125 shared starts, on 2 worker processes. The change is in % against the
+original, mean ± sample std (min to max) over the seeds, per round. Writes ``runs/bench/retrain.json``.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ WORKERS = 2
 
 def run(quick: bool = False) -> None:
     from reachability import PolicySamples
-    from tools.stages.retrain import RetrainStageConfig, seed_models, trajectory_comparison
+    from safety.retrain_eval import closed_loop_comparison, common_frame_errors
+    from tools.stages.retrain import RetrainStageConfig, seed_models
 
     root = Path(os.environ.get("WORKBENCH_RUN", "runs/quickstart"))
     art = study_artifacts(root, {"controller": "model", "policy": "samples"})
@@ -32,24 +34,23 @@ def run(quick: bool = False) -> None:
     retrained = seed_models(root / "retrain", cfg)
     samples = PolicySamples.load(art["policy"])
     n = 20 if quick else N
+    models = [art["controller"], *(p for _, _, p in retrained)]
+    runways = (samples.domain.runway, cfg.test_runway)
+    horizon = samples.domain.horizon_s
     t0 = time.perf_counter()
-    flown = trajectory_comparison(
-        [art["controller"], *(p for _, _, p in retrained)],
-        (samples.domain.runway, cfg.test_runway),
-        cfg.conditions,
-        n,
-        cfg.seed,
-        samples.domain.horizon_s,
-        WORKERS,
-    )
+    frames = common_frame_errors(models, runways, cfg.conditions, n, cfg.seed, horizon)
+    frames_s = time.perf_counter() - t0
+    flown = closed_loop_comparison(models, runways, cfg.conditions, n, cfg.seed, horizon, WORKERS)
     seconds = time.perf_counter() - t0
     rows, per_seed = [], {}
-    for (rw, c), runs in flown.items():
-        (t_old, e_old), new = runs[0], runs[1:]
+    for (rw, c), fe in frames.items():
+        trajs = flown[(rw, c)]
+        e_old, f_old = fe.cte_m[0], int(trajs[0].failed.sum())
         for k in sorted({r for _, r, _ in retrained}):
-            mine = [(t, e) for (_, r, _), (t, e) in zip(retrained, new, strict=True) if r == k]
-            change = np.array([100 * (e - e_old) / e_old for _, e in mine])
-            fails = [int(t.failed.sum()) for t, _ in mine]
+            mine = [i for i, (_, r, _) in enumerate(retrained) if r == k]
+            errs = [fe.cte_m[1 + i] for i in mine]
+            change = np.array([100 * (e - e_old) / e_old for e in errs])
+            fails = [int(trajs[1 + i].failed.sum()) for i in mine]
             spread = f"{change.mean():+.1f} ± {change.std(ddof=1) if len(change) > 1 else 0.0:.1f}"
             rows.append(
                 [
@@ -57,17 +58,22 @@ def run(quick: bool = False) -> None:
                     c,
                     k,
                     n,
-                    int(t_old.failed.sum()),
+                    fe.frames,
                     round(e_old, 3),
-                    ", ".join(map(str, fails)),
                     f"{spread} ({change.min():+.1f} to {change.max():+.1f})",
+                    f_old,
+                    ", ".join(map(str, fails)),
                 ]
             )
             per_seed[f"{rw}/{c}/round{k}"] = {
+                "frames": fe.frames,
                 "original_cte_error_m": e_old,
-                "retrained_cte_error_m": [e for _, e in mine],
+                "retrained_cte_error_m": errs,
+                "original_he_error_deg": fe.he_deg[0],
+                "retrained_he_error_deg": [fe.he_deg[1 + i] for i in mine],
                 "change_pct": change.tolist(),
-                "failed_original": int(t_old.failed.sum()),
+                "true_state_failed": fe.true_state_failed,
+                "failed_original": f_old,
                 "failed_retrained": fails,
             }
     report(
@@ -77,10 +83,11 @@ def run(quick: bool = False) -> None:
             "condition",
             "round",
             "trajectories",
-            "failed (original)",
+            "frames (true-state paths)",
             "|CTE error| original [m]",
+            "|CTE error| change % over seeds (same frames)",
+            "failed (original, own closed loop)",
             "failed (retrained, per seed)",
-            "|CTE error| change % over seeds",
         ],
         rows,
         extra={
@@ -88,6 +95,7 @@ def run(quick: bool = False) -> None:
             "trajectories": n,
             "seeds": sorted({s for s, _, _ in retrained}),
             "seconds": round(seconds, 1),
+            "frames_seconds": round(frames_s, 1),
             "per_seed": per_seed,
         },
     )

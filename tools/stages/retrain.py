@@ -1,12 +1,14 @@
 """Stage `retrain`: incremental retraining on failures mined from the tube, and the retrained controller's tube.
 
 The retrained controller is sampled on the policy stage's own renders (no new rendering),
-its NRT trained like the original's and verified by rollouts; then both controllers fly
-from the same starts on the training runway and on a test runway. Retraining moves between
-runs by more than its effect, so it is repeated over ``seeds`` (the mined states, the
-fine-tuning's shuffles, the new NRT): the first seed's controller, tube and figures are the
-stage's artifacts; every seed's tube change and trajectory error go into a table of means
-with their spread.
+its NRT trained like the original's and verified by rollouts. Retraining moves between runs by
+more than its effect, so it is repeated over ``seeds`` (the mined sample, the fine-tuning's
+shuffle, the NRT); the original controller's NRT is trained again with each seed, so every
+seed's tube change is against the same seed's baseline (the baselines scored on the tube
+stage's own rollouts of the original, no new rollouts). Each network's prediction error is
+measured on the same frames, those along the true-state controller's paths from shared starts
+(``safety.retrain_eval``), and the controllers' closed-loop failures from shared starts are
+counted apart. The first seed's controller, tube and figures are the stage's artifacts.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from tools.stages.base import Context, Stage
 
 if TYPE_CHECKING:
     from reachability import PolicySamples, Tube, Verification
+    from safety.retrain_eval import FrameErrors
 
 
 class RetrainStageConfig(BaseModel):
@@ -46,7 +49,15 @@ class RetrainStageConfig(BaseModel):
     lr: float | None = Field(None, gt=0, description="its learning rate (default: the tube's)")
     verify_n: int = Field(30, ge=1)
     test_runway: str = Field("KATL", description="a runway never trained on, for the trajectories")
-    trajectories: int = Field(40, ge=1, description="shared starts per runway and condition (paper: 125)")
+    trajectories: int = Field(
+        40, ge=1, description="shared starts per runway of every controller's closed loop (failures)"
+    )
+    error_trajectories: int = Field(
+        125,
+        ge=1,
+        description="true-state trajectories per runway whose frames every network's prediction error is "
+        "measured on (paper: 125)",
+    )
     seed: int = Field(0, description="the first seed: its controller and tube are the stage's artifacts")
     repeats: int = Field(3, ge=1, description="retrainings with seeds seed, seed + 1, ... (means and spread)")
     rounds: int = Field(
@@ -58,19 +69,11 @@ class RetrainStageConfig(BaseModel):
     workers: int = Field(2, ge=0)
 
 
-def _error(traj: Any) -> tuple[float, float]:
-    """Mean |CTE error| [m] and |HE error| [deg] over every step the controller saw a frame."""
-    est, x = traj.estimates[:, :-1], traj.states[:, :-1]
-    ok = np.isfinite(est).all(axis=-1)
-    return float(np.abs(est[..., 0] - x[..., 0])[ok].mean()), float(
-        np.abs(est[..., 1] - x[..., 2])[ok].mean()
-    )
-
-
 def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
-    """Mine failures from the tube, retrain (over ``repeats`` seeds), and compare tubes, trajectories and errors."""
+    """Mine failures from the tube, retrain (over ``repeats`` seeds), and compare tubes, errors and failures."""
     from airsim.taxinet import load
     from reachability import PolicySamples, Tube, verify
+    from safety.retrain_eval import closed_loop_comparison, common_frame_errors
 
     old_path = ctx.artifact("controller", "model")
     old_tube = Tube.load(ctx.artifact("tube", "tube"))
@@ -78,6 +81,7 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
     runs = [
         r for i in range(cfg.repeats) for r in _one_seed(cfg, ctx, cfg.seed + i, old_path, samples, old_tube)
     ]
+    baselines, base_s = _baseline_tubes(cfg, ctx, samples, old_tube)
     first = runs[0]  # the first seed's first round: the stage's controller, tube and figures
     new = load(first.model)
     conds = list(samples.condition_names)
@@ -91,17 +95,78 @@ def run_retrain(cfg: RetrainStageConfig, ctx: Context) -> StageResult:
     rows_info = first.card["retraining"]["rows"]
     res.metrics.update(
         retrain_seconds=round(first.seconds, 1),
+        baseline_nrt_seconds=round(base_s, 1),
         mined=int(rows_info["mined"]),
         training_rows=int(rows_info["total"]),
         mined_share=round(float(rows_info["mined_share"]), 3),
         seeds=cfg.repeats,
         rounds=cfg.rounds,
     )
-    _tube_table(res, cfg.conditions, old_tube, first.tube, samples, first.samples, ver)
-    _tube_figures(res, ctx, conds, old_tube, first.tube)
-    errors = _trajectory_table(res, cfg, ctx, samples, old_path, [r.model for r in runs])
-    _seeds_table(res, cfg, old_tube, runs, conds, errors)
+    base = baselines[cfg.seed]
+    _tube_table(res, cfg.conditions, base, first.tube, samples, first.samples, ver)
+    _tube_figures(res, ctx, conds, base, first.tube)
+    runways = (samples.domain.runway, cfg.test_runway)
+    models = [old_path, *(r.model for r in runs)]
+    horizon = samples.domain.horizon_s
+    flown = closed_loop_comparison(
+        models, runways, cfg.conditions, cfg.trajectories, cfg.seed, horizon, cfg.workers
+    )
+    _failures_table(res, cfg, ctx, flown)
+    frames = common_frame_errors(models, runways, cfg.conditions, cfg.error_trajectories, cfg.seed, horizon)
+    _seeds_table(res, cfg, baselines, runs, conds, frames, flown)
+    _baseline_truth(res, ctx, baselines, conds)
     return res
+
+
+def _baseline_tubes(
+    cfg: RetrainStageConfig, ctx: Context, samples: PolicySamples, old_tube: Tube
+) -> tuple[dict[int, Tube], float]:
+    """The original controller's NRT trained with each seed the retrained ones use (its samples, their NRT
+    settings): seed -> tube, and the seconds it took. The tube stage's NRT serves where its config is the same."""
+    import time
+    from dataclasses import asdict
+
+    from reachability import train
+    from reachability.nrt_config import config_of
+
+    out, t0 = {}, time.perf_counter()
+    own = asdict(config_of(old_tube))
+    for seed in range(cfg.seed, cfg.seed + cfg.repeats):
+        tc = config_of(old_tube, seed=seed, hidden=cfg.hidden, iterations=cfg.iterations, lr=cfg.lr)
+        if asdict(tc) == own:
+            out[seed] = old_tube
+        else:
+            d = ctx.stage_dir / "baseline" / f"seed{seed}"
+            out[seed] = train(samples, tc, out=d, resume=True, stale="restart")
+    return out, time.perf_counter() - t0
+
+
+def _baseline_truth(res: StageResult, ctx: Context, baselines: dict[int, Tube], conds: list[str]) -> None:
+    """Each seed's baseline NRT scored on the tube stage's rollouts of the original controller (one truth set)."""
+    from reachability.verify import Verification
+
+    truth = ctx.artifact("tube", "tube").parent / "truth"
+    if not (truth / "verification.json").exists():
+        res.notes.append(
+            f"No saved rollouts of the original controller at {truth}: the baselines are unchecked."
+        )
+        return
+    rows = []
+    for seed, tube in baselines.items():
+        ver = Verification.load(truth, tube)
+        for c in conds:
+            if c in ver.checks:
+                k = ver.checks[c]
+                rows.append([seed, c, k.n, round(k.iou, 3), k.false_safe, round(k.false_safe_upper, 4)])
+                res.metrics[f"baseline_false_safe[seed{seed}][{c}]"] = f"{k.false_safe}/{k.n_tube_safe}"
+    res.tables.append(
+        (
+            "the original controller's NRT over the seeds, scored on the tube stage's rollouts of the original "
+            "(the same rollouts for every seed)",
+            ["NRT seed", "condition", "rollouts", "IoU with failed starts", "false-safe", "upper 95%"],
+            rows,
+        )
+    )
 
 
 @dataclass
@@ -255,84 +320,15 @@ def _tube_figures(res: StageResult, ctx: Context, conds: list[str], old_tube: Tu
     )
 
 
-def trajectory_starts(runway: str, n: int, rng: np.random.Generator) -> np.ndarray:
-    """``n`` shared starts (n, 3) uniform over the initially safe box of ``runway``: |px| < B, py 100-250 m, theta +-30."""
-    from airsim.runway_specs import runway as runway_spec
-
-    B = runway_spec(runway).half_width_m
-    return rng.uniform([-B, 100.0, -30.0], [B, 250.0, 30.0], size=(n, 3))
-
-
-def trajectory_errors(
-    model: str | Path, runway: str, condition: str, starts: np.ndarray, horizon: float, workers: int = 0
-) -> tuple[Any, float]:
-    """The saved controller's closed loop from ``starts`` (n, 3) and its mean |CTE error| [m] along the paths.
-
-    More starts than one chunk go to ``workers`` processes (``airsim.rollout_jobs.run_many``: the same
-    paths for any number of workers); fewer fly in this process, sparing the workers' start-up.
-    """
-    from airsim import rollout
-    from airsim.rollout_jobs import CHUNK, run_many
-    from airsim.taxinet import load
-
-    if workers and len(starts) > CHUNK:
-        traj = run_many(str(model), runway, condition, starts, horizon=horizon, workers=workers)
-    else:
-        traj = rollout.run(load(model), runway, condition, starts, horizon=horizon)
-    return traj, _error(traj)[0]
-
-
-def trajectory_comparison(
-    models: list[Path],
-    runways: tuple[str, ...],
-    conditions: tuple[str, ...],
-    n: int,
-    seed: int,
-    horizon: float,
-    workers: int = 0,
-) -> dict[tuple[str, str], list[tuple[Any, float]]]:
-    """Every model from the same ``n`` starts per runway (drawn with ``seed + 7``), per condition:
-    (runway, condition) -> [(trajectories, mean |CTE error| [m]) per model, in ``models`` order]."""
-    rng = np.random.default_rng(seed + 7)
-    out: dict[tuple[str, str], list[tuple[Any, float]]] = {}
-    for rw in runways:
-        starts = trajectory_starts(rw, n, rng)
-        for c in conditions:
-            out[(rw, c)] = [trajectory_errors(m, rw, c, starts, horizon, workers) for m in models]
-    return out
-
-
-def _trajectory_table(
-    res: StageResult,
-    cfg: RetrainStageConfig,
-    ctx: Context,
-    samples: PolicySamples,
-    old: Path,
-    news: list[Path],
-) -> dict[tuple[str, str], tuple[float, list[float]]]:
-    """Original and retrained controllers from the same starts on the training and the test runway.
-
-    The table shows the first seed's controller (failures, mean |CTE error|, paths); returns, per
-    (runway, condition), the original's error [m] and every seed's, for the table over seeds.
-    """
-    flown = trajectory_comparison(
-        [old, *news],
-        (samples.domain.runway, cfg.test_runway),
-        cfg.conditions,
-        cfg.trajectories,
-        cfg.seed,
-        samples.domain.horizon_s,
-        cfg.workers,
-    )
-    traj_rows = []
-    errors: dict[tuple[str, str], tuple[float, list[float]]] = {}
-    for (rw, c), runs in flown.items():
-        (t0, e0), (t1, e1) = runs[0], runs[1]
-        change = 100 * (e1 - e0) / e0 if e0 > 0 else float("nan")
-        failed = [int(t0.failed.sum()), round(e0, 2), int(t1.failed.sum()), round(e1, 2)]
-        traj_rows.append([rw, c, cfg.trajectories, *failed, round(change, 1)])
-        res.metrics[f"trajectory_cte_error_change_pct[{rw}][{c}]"] = round(change, 1)
-        errors[(rw, c)] = (e0, [e for _, e in runs[1:]])
+def _failures_table(
+    res: StageResult, cfg: RetrainStageConfig, ctx: Context, flown: dict[tuple[str, str], list[Any]]
+) -> None:
+    """Closed-loop failures of the original and the first seed's retrained controller from the same starts, with
+    the paths on the last mined condition, into ``res`` (every seed's failures go to the table over seeds)."""
+    rows = []
+    for (rw, c), trajs in flown.items():
+        t0, t1 = trajs[0], trajs[1]
+        rows.append([rw, c, cfg.trajectories, int(t0.failed.sum()), int(t1.failed.sum())])
         if c == cfg.conditions[-1]:
             for name, traj in (("original", t0), ("retrained", t1)):
                 fig = top_view_png(traj, ctx.stage_dir / f"paths_{rw}_{name}.png")
@@ -341,22 +337,11 @@ def _trajectory_table(
                 )
     res.tables.append(
         (
-            "closed loop from the same starts, original against retrained (the first seed): failures and mean "
-            "|CTE error| along the trajectories (paper: -10% prediction error on a test runway)",
-            [
-                "runway",
-                "condition",
-                "starts",
-                "failed (original)",
-                "CTE error (original) [m]",
-                "failed (retrained)",
-                "CTE error (retrained) [m]",
-                "error change %",
-            ],
-            traj_rows,
+            "closed loop from the same starts, original against retrained (the first seed): failures",
+            ["runway", "condition", "starts", "failed (original)", "failed (retrained)"],
+            rows,
         )
     )
-    return errors
 
 
 def seed_models(stage_dir: Path, cfg: RetrainStageConfig) -> list[tuple[int, int, Path]]:
@@ -385,29 +370,32 @@ def _spread(values: list[float]) -> str:
 def _seeds_table(
     res: StageResult,
     cfg: RetrainStageConfig,
-    old_tube: Tube,
+    baselines: dict[int, Tube],
     runs: list[_Retrained],
     conds: list[str],
-    errors: dict[tuple[str, str], tuple[float, list[float]]],
+    frames: dict[tuple[str, str], FrameErrors],
+    flown: dict[tuple[str, str], list[Any]],
 ) -> None:
-    """Over the seeds, per round: the tube's change on mined and unmined conditions (forgetting) and the |CTE
-    error| change, against the original controller. ``errors`` lists the retrained controllers in ``runs`` order."""
+    """Over the seeds, per round: the tube's change against the same seed's baseline NRT, on mined and unmined
+    conditions (forgetting); each network's prediction error on the same frames against the original's; and the
+    closed-loop failures. ``frames`` and ``flown`` list the original first, then the controllers of ``runs``."""
     rows: list[list[Any]] = []
     for k in sorted({r.round for r in runs}):
         mine = [i for i, r in enumerate(runs) if r.round == k]
         tag = "" if k == 1 else f"_round{k}"
         label = f"round {k}: " if len({r.round for r in runs}) > 1 else ""
         for c in conds:
-            vb = old_tube.volume_safe_start(c)
+            vbs = [baselines[runs[i].seed].volume_safe_start(c) for i in mine]
             changes = [
-                100 * (runs[i].tube.volume_safe_start(c) - vb) / vb if vb > 0 else float("nan") for i in mine
+                100 * (runs[i].tube.volume_safe_start(c) - vb) / vb if vb > 0 else float("nan")
+                for i, vb in zip(mine, vbs, strict=True)
             ]
             rows.append(
                 [
-                    f"{label}tube volume (safe starts)",
+                    f"{label}tube volume (safe starts), against the same seed's NRT of the original",
                     c,
                     "mined" if c in cfg.conditions else "unmined",
-                    round(100 * vb, 2),
+                    _mean_std(100 * np.asarray(vbs)),
                     _spread(changes),
                 ]
             )
@@ -415,29 +403,60 @@ def _seeds_table(
             res.metrics[f"tube_change_pct_std{tag}[{c}]"] = (
                 round(float(np.std(changes, ddof=1)), 1) if len(changes) > 1 else 0.0
             )
-        for (rw, c), (e0, es) in errors.items():
-            changes = [100 * (es[i] - e0) / e0 if e0 > 0 else float("nan") for i in mine]
+            if k == 1:
+                res.metrics[f"baseline_tube_safe_start_pct_mean[{c}]"] = round(100 * float(np.mean(vbs)), 2)
+        for (rw, c), fe in frames.items():
+            e0 = fe.cte_m[0]
+            changes = [100 * (fe.cte_m[1 + i] - e0) / e0 if e0 > 0 else float("nan") for i in mine]
             where = "test runway" if rw == cfg.test_runway else "training runway"
             rows.append(
                 [
-                    f"{label}|CTE error| along {cfg.trajectories} trajectories",
+                    f"{label}|CTE error| [m] on the frames of {fe.trajectories} true-state trajectories "
+                    f"({fe.frames} frames)",
                     f"{rw} {c}",
                     where,
-                    round(e0, 2),
+                    round(e0, 3),
                     _spread(changes),
                 ]
             )
-            res.metrics[f"cte_error_change_pct_mean{tag}[{rw}][{c}]"] = round(float(np.mean(changes)), 1)
+            res.metrics[f"prediction_error_cte_m[original]{tag}[{rw}][{c}]"] = round(e0, 3)
+            res.metrics[f"prediction_error_change_pct_mean{tag}[{rw}][{c}]"] = round(
+                float(np.mean(changes)), 1
+            )
+            res.metrics[f"prediction_error_change_pct_std{tag}[{rw}][{c}]"] = (
+                round(float(np.std(changes, ddof=1)), 1) if len(changes) > 1 else 0.0
+            )
+        for (rw, c), trajs in flown.items():
+            f0 = int(trajs[0].failed.sum())
+            fails = [int(trajs[1 + i].failed.sum()) for i in mine]
+            rows.append(
+                [
+                    f"{label}closed-loop failures of {len(trajs[0].failed)} shared starts",
+                    f"{rw} {c}",
+                    "test runway" if rw == cfg.test_runway else "training runway",
+                    f0,
+                    ", ".join(map(str, fails)),
+                ]
+            )
+            res.metrics[f"failures[original]{tag}[{rw}][{c}]"] = f0
+            res.metrics[f"failures_retrained_mean{tag}[{rw}][{c}]"] = round(float(np.mean(fails)), 1)
     seeds = sorted({r.seed for r in runs})
     res.tables.append(
         (
-            f"retraining over {len(seeds)} seeds ({', '.join(map(str, seeds))}: mined states, fine-tuning, NRT): "
-            "change in % against the original, mean ± sample std (min to max); unmined conditions and the test "
-            "runway show forgetting (paper, one run: tube -20%, KATL prediction error -10% over 125 trajectories)",
-            ["measure", "where", "", "original", "change % over seeds"],
+            f"retraining over {len(seeds)} seeds ({', '.join(map(str, seeds))}: mined sample, fine-tuning's "
+            "shuffle, NRT; the original's NRT retrained with each seed): change in % against the original, mean ± "
+            "sample std (min to max); prediction error on the same frames for every network; unmined conditions "
+            "and the test runway show forgetting (paper, one run: tube -20%, KATL prediction error -10% over 125 "
+            "trajectories)",
+            ["measure", "where", "", "original", "change % over seeds (failures: per seed)"],
             rows,
         )
     )
+
+
+def _mean_std(v: np.ndarray) -> str:
+    """``mean ± std`` of per-seed values, or the one value."""
+    return f"{v[0]:.2f}" if len(v) == 1 else f"{v.mean():.2f} ± {v.std(ddof=1):.2f}"
 
 
 def _rel(path: Path, ctx: Context) -> str:
