@@ -17,7 +17,6 @@ step and per-aircraft flags; ``Trajectories.speeds`` and ``.flags`` record them 
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -26,7 +25,7 @@ from typing import Any
 import numpy as np
 from rich.progress import Progress
 
-from airsim import dynamics, environment, runway_specs
+from airsim import dynamics, environment, rollout_budget, runway_specs
 from airsim.environment import Condition
 from airsim.errors import InputError, MissingInput
 from airsim.provenance import read_json
@@ -226,11 +225,7 @@ def run(
     spec = runway if isinstance(runway, RunwaySpec) else runway_specs.runway(runway)
     c = environment.condition(condition)
     x0 = as_states(states)
-    if not (horizon > 0 and math.isfinite(horizon)):
-        raise InputError(f"`horizon` must be a finite number of seconds > 0; got {horizon}.")
-    if not dt > 0:
-        raise InputError(f"`dt` must be > 0 s; got {dt}.")
-    steps = math.ceil(horizon / dt - 1e-9)
+    steps = rollout_budget.horizon_steps(horizon, dt)  # at most MAX_HORIZON_S
     v0 = _speeds(
         getattr(policy, "speed_mps", dynamics.SPEED_MPS) if speed_mps is None else speed_mps, len(x0)
     )
@@ -246,6 +241,12 @@ def run(
         sensor = Sensor(spec, resolution=resolution)
     B = spec.half_width_m
     frame_size = sensor.resolution if keep_frames and needs_images and sensor is not None else None
+    try:  # the record is allocated whole: one line naming the limit, not numpy's MemoryError
+        rollout_budget.check_record(len(x0), steps, frame_size, records_speed)
+    except InputError:
+        if own and sensor is not None:
+            sensor.close()
+        raise
     tr = _empty(x0, v0, steps, dt, frame_size, records_speed, spec.name, environment.name_of(c))
     tr.meta["policy"] = getattr(policy, "__name__", type(policy).__name__)
     tr.alive[:, 0] = ~np.asarray(dynamics.failed(x0, B))

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from airsim import rollout
+from airsim import rollout, rollout_budget
 from airsim.errors import InputError, MissingInput
 from airsim.rollout import Trajectories
 
@@ -84,8 +84,10 @@ def run_many(
     """Roll out ``policy`` from every state, in chunks of CHUNK aircraft on ``workers`` processes."""
     from airsim.executors import make_executor
 
-    make_policy(policy, seed)  # fail fast on a bad name, in this process
     states = np.asarray(states, np.float64)
+    steps = rollout_budget.horizon_steps(horizon)  # at most MAX_HORIZON_S, before anything starts
+    rollout_budget.check_record(len(states), steps, tuple(resolution) if keep_frames else None)  # type: ignore[arg-type]
+    make_policy(policy, seed)  # fail fast on a bad name, in this process
     items = [
         (i, policy, runway, condition, states[s : s + CHUNK], horizon, tuple(resolution), keep_frames, seed)
         for i, s in enumerate(range(0, len(states), CHUNK))
