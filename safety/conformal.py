@@ -5,7 +5,8 @@ is ``s_i = 1 - sigma(I_i)``. With ``k = ceil((n + 1)(1 - alpha))`` and ``qhat`` 
 smallest ``s_i``, the detector flags ``sigma(I) >= 1 - qhat``; a fresh failure from the same
 distribution is then flagged with probability at least ``1 - alpha`` (the calibration points
 and the new one are exchangeable). Conditional on the calibration set, that recall is
-distributed as ``Beta(k, n + 1 - k)``: the reference the repeated-split test compares with.
+distributed as ``Beta(k, n + 1 - k)``: the reference a held-out test of failures kept out of
+calibration (``held_out_recall``) is judged by.
 When ``k > n`` no threshold can promise the recall and we refuse: never a threshold returned silently.
 """
 
@@ -20,7 +21,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from airsim.errors import InputError
-from reachability.stats import beta_quantile, betainc
+from reachability.stats import beta_quantile, betainc, clopper_pearson
 
 log = logging.getLogger(__name__)
 DEFAULT_ALPHA = (
@@ -120,10 +121,16 @@ def qhat_curve(failure_scores: np.ndarray, alphas: np.ndarray) -> np.ndarray:
     return out
 
 
-def recall_over_splits(
+def rank_spread_over_halvings(
     failure_scores: np.ndarray, alpha: float, n_cal: int, repeats: int = 1000, seed: int = 0
 ) -> np.ndarray:
-    """Recall (repeats,) on the held-out failures of ``repeats`` random splits with ``n_cal`` for calibration."""
+    """The spread of the calibration ranks: recall (repeats,) on the rest of one fixed pool after
+    ``repeats`` random re-splits with ``n_cal`` for calibration.
+
+    Only the scores' ranks enter, so any pool of distinct scores gives the same figures (its Beta
+    reference): a check of the rank arithmetic, not of the guarantee. The guarantee is tested on
+    failures kept out of calibration (``held_out_recall``).
+    """
     s = np.asarray(failure_scores, np.float64).ravel()
     if not 1 <= n_cal < len(s):
         raise InputError(f"`n_cal` must be in [1, {len(s) - 1}] (leaving failures to test); got {n_cal}.")
@@ -134,6 +141,44 @@ def recall_over_splits(
         th = calibrate(s[perm[:n_cal]], alpha).threshold
         out[r] = float((s[perm[n_cal:]] >= th).mean())
     return out
+
+
+@dataclass(frozen=True)
+class HeldOutRecall:
+    """Recall of a threshold on ``n`` held-out failures, its two-sided Clopper-Pearson interval, and
+    ``p_low``: the chance, were the held-out failures exchangeable with the calibration ones, of a recall
+    this low or lower (the beta-binomial of ``Beta(k, n_cal + 1 - k)`` over ``n``)."""
+
+    n: int
+    flagged: int
+    recall: float
+    interval: tuple[float, float]
+    p_low: float
+    confidence: float
+
+    def holds(self, alpha: float) -> bool:
+        """Whether the interval reaches the promised recall ``1 - alpha`` (the guarantee is not refuted)."""
+        return self.interval[1] >= 1.0 - alpha
+
+
+def held_out_recall(
+    threshold: Threshold, held_out_scores: np.ndarray, confidence: float = 0.95
+) -> HeldOutRecall:
+    """The guarantee tested where it can fail: ``threshold`` on failures ``held_out_scores`` (m,) kept out of its
+    calibration (other states of the same runways and conditions)."""
+    s = np.asarray(held_out_scores, np.float64).ravel()
+    if len(s) == 0:
+        raise InputError("`held_out_scores` must hold at least one held-out failure; got none.")
+    hit = int((s >= threshold.threshold).sum())
+    ref = BetaReference.of(threshold.n, threshold.alpha, held_out=len(s))
+    return HeldOutRecall(
+        n=len(s),
+        flagged=hit,
+        recall=hit / len(s),
+        interval=clopper_pearson(hit, len(s), confidence),
+        p_low=ref.cdf(hit / len(s)),
+        confidence=confidence,
+    )
 
 
 @dataclass(frozen=True)

@@ -3,8 +3,11 @@
 Three splits, each a resumable image dataset (``airsim.datasets``) with its labels beside it:
 
 * ``train``: the runways and conditions the detector learns from;
-* ``calib``: fresh states of the same runways and conditions; only its failures are used,
-  as the in-distribution failure-only calibration set of the conformal threshold;
+* ``calib``: fresh states of the same runways and conditions, each state rendered under one
+  condition (so its rows are exchangeable, as the conformal guarantee assumes); only its
+  on-runway failures are used: a share ``held_out`` of its states is kept out of calibration,
+  and their failures test the guarantee (recall at alpha) in distribution; the rest's failures
+  are the failure-only calibration set of the conformal threshold;
 * ``test``: the held-out time of day on every runway, some never seen in training.
 
 The default split mirrors the paper (train KMWH, KATL, PAEI at morning and night, clear and
@@ -43,7 +46,8 @@ TEST_CONDITIONS = ("evening-clear", "evening-overcast")
 
 
 class SplitSpec(BaseModel):
-    """One split: runways x conditions, ``n`` uniform states per runway (every condition renders them)."""
+    """One split: runways x conditions, ``n`` uniform states per runway (every condition renders them; in
+    ``calib``, each condition its own ``n``)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -68,6 +72,12 @@ class FDDataConfig(BaseModel):
     )
     store_size: tuple[int, int] | None = Field(
         None, description="(width, height) frames are area-resized to on disk (None: as rendered)"
+    )
+    held_out: float = Field(
+        0.25,
+        ge=0,
+        lt=1,
+        description="share of the calib split's states kept out of calibration: their failures test the guarantee",
     )
     seed: int = Field(0, ge=0)
 
@@ -164,7 +174,8 @@ def build_fd_data(
         dcfg = DatasetConfig(
             runways=sp.runways,
             conditions=sp.conditions,
-            states=StatesSpec(mode="uniform", n=sp.n, px_extent=config.states),
+            # calib: every state rendered once (under one condition), so calibration rows are exchangeable
+            states=StatesSpec(mode="uniform", n=sp.n, px_extent=config.states, per_condition=name == "calib"),
             resolution=config.resolution,
             store_size=config.store_size,
             seed=config.seed + i,
@@ -221,7 +232,8 @@ class Split:
         return np.abs(ds.state[:, 0].astype(np.float64)) < half
 
     def failures(self, on_runway: bool = True) -> np.ndarray:
-        """Rows labelled as failures (on the runway only, by default: the calibration set)."""
+        """Rows labelled as failures (on the runway only, by default; ``FDData.calibration_rows`` cuts the calib
+        split's into the calibration set and the held-out test)."""
         mask = self.labels == 1
         return np.flatnonzero(mask & self.on_runway if on_runway else mask)
 
@@ -270,6 +282,28 @@ class FDData:
         return Split(
             name, Dataset(self.path / name), self._arrays[f"{name}_label"], self._arrays[f"{name}_value"]
         )
+
+    def calibration_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The calib split's on-runway failures cut by state: (calibration rows, held-out rows), ``held_out``
+        of the states (data written before the field existed: none) kept out of calibration."""
+        cfg = self.manifest["config"]
+        return held_out_split(self.split("calib"), float(cfg.get("held_out", 0.0)), int(cfg.get("seed", 0)))
+
+
+def held_out_split(split: Split, share: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``split``'s on-runway failures (rows) cut into calibration and held-out ones, disjoint in states:
+    a random ``share`` of the distinct (runway, state) pairs, and every row of them, is held out."""
+    if not 0.0 <= share < 1.0:
+        raise InputError(f"`held_out` must be in [0, 1); got {share}.")
+    ds = split.dataset
+    key = np.column_stack([ds.runway_index.astype(np.float64), ds.state.astype(np.float64)])  # (N, 4)
+    _, state_id = np.unique(key, axis=0, return_inverse=True)
+    state_id = state_id.ravel()
+    n_states = int(state_id.max()) + 1 if len(state_id) else 0
+    held_states = np.random.default_rng(seed).permutation(n_states)[: round(share * n_states)]
+    held = np.isin(state_id, held_states)  # (N,)
+    rows = split.failures()
+    return rows[~held[rows]], rows[held[rows]]
 
 
 def dataset_inputs(

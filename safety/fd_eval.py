@@ -1,13 +1,15 @@
 """The paper's Table I and its companions: a detector's recall and accuracy on held-out conditions.
 
 For every runway x cloud of the test split, on the runway (``|px| < B``: the frames a rollout
-shows): recall and accuracy without conformal prediction (flag ``sigma >= 0.5``), with the
-offline threshold (calibrated on in-distribution failures), and with online re-calibration (the
-in-distribution failures plus a random half of the group's own failures, privileged test
-samples). All three columns score the same rows: the group less its privileged samples.
+shows): recall, accuracy and false alarms, as the paper defines them, without conformal
+prediction (flag ``sigma >= 0.5``) and with the offline threshold (calibrated on in-distribution
+failures), both over the whole group; and with online re-calibration (the in-distribution
+failures plus a random half of the group's own failures, privileged test samples), over the
+group less those privileged samples (a sample that chose the threshold is never scored by it).
 Beside them: the false-alarm rate, AUROC and AUPR over the on-runway test frames (and over all
-frames where the data hold frames off the runway), and recall over repeated random calibration
-splits against the ``Beta(k, n + 1 - k)`` reference.
+frames where the data hold frames off the runway); the guarantee tested on in-distribution
+failures kept out of calibration (recall with its Clopper-Pearson interval); and the spread of
+the calibration ranks over random halvings against the ``Beta(k, n + 1 - k)`` reference.
 """
 
 from __future__ import annotations
@@ -17,7 +19,15 @@ from typing import Any
 
 import numpy as np
 
-from safety.conformal import BetaReference, Threshold, TooFewFailures, calibrate, recall_over_splits
+from reachability.stats import clopper_pearson_lower
+from safety.conformal import (
+    BetaReference,
+    Threshold,
+    TooFewFailures,
+    calibrate,
+    held_out_recall,
+    rank_spread_over_halvings,
+)
 from safety.detector import DEFAULT_THRESHOLD
 from safety.metrics import aupr, auroc, rates
 
@@ -83,7 +93,8 @@ def online_threshold(
     seed: int = 0,
 ) -> tuple[Threshold | None, np.ndarray]:
     """Re-calibrate on the in-distribution failures plus a random ``share`` of the group's own failures
-    (privileged test samples); returns the threshold and the mask of the group's rows left to score."""
+    (privileged test samples); returns the threshold and the mask of the group's rows it may score
+    (all but the privileged ones)."""
     fail = np.flatnonzero(labels == 1)
     rng = np.random.default_rng(seed)
     priv = rng.permutation(fail)[: round(len(fail) * share)]
@@ -93,6 +104,13 @@ def online_threshold(
         return calibrate(np.concatenate([calib_failure_scores, scores[priv]]), alpha), keep
     except (TooFewFailures, ValueError):
         return None, keep
+
+
+def _recall_lower(flags: np.ndarray, labels: np.ndarray, confidence: float = 0.95) -> float:
+    """One-sided Clopper-Pearson lower bound on recall from the failures scored (nan without failures)."""
+    y = np.asarray(labels).astype(bool)
+    n = int(y.sum())
+    return clopper_pearson_lower(int(np.asarray(flags)[y].sum()), n, confidence) if n else float("nan")
 
 
 def _nan_rates() -> dict[str, float]:
@@ -106,23 +124,24 @@ def table_one(
     calib_failure_scores: np.ndarray,
     alpha: float,
     *,
+    held_out_failure_scores: np.ndarray | None = None,
     all_rows: np.ndarray | None = None,
     online_share: float = 0.5,
     seed: int = 0,
     repeats: int = 500,
 ) -> TableOne:
     """Table I of scores ``sigma`` on the test ``groups`` (on-runway rows), offline threshold from
-    ``calib_failure_scores``; every column of a row is scored on the same rows (those online
-    re-calibration leaves). ``all_rows``: the test rows off the runway too, summarised beside."""
+    ``calib_failure_scores``: the no-CP and offline columns score the whole group, the online column the
+    group less its privileged samples. ``held_out_failure_scores``: in-distribution failures kept out of
+    calibration, on which the guarantee is tested. ``all_rows``: the test rows off the runway too."""
     offline = calibrate(calib_failure_scores, alpha)
     out = TableOne(alpha=alpha, offline=offline)
     for gi, (runway, cond, rows) in enumerate(groups):
         s, y = test_scores[rows], test_labels[rows]
         th, keep = online_threshold(s, y, calib_failure_scores, alpha, share=online_share, seed=seed + gi)
-        s, y = s[keep], y[keep]
-        no = rates(s >= DEFAULT_THRESHOLD, y)
+        no = rates(s >= DEFAULT_THRESHOLD, y)  # the whole group
         off = rates(s >= offline.threshold, y)
-        on = rates(s >= th.threshold, y) if th else _nan_rates()
+        on = rates(s[keep] >= th.threshold, y[keep]) if th else _nan_rates()  # less the privileged
         out.rows.append(
             {
                 "runway": runway,
@@ -135,12 +154,21 @@ def table_one(
                 "accuracy_offline": off["accuracy"],
                 "recall_online": on["recall"],
                 "accuracy_online": on["accuracy"],
+                "false_alarm_nocp": no["false_alarm"],
                 "false_alarm_offline": off["false_alarm"],
+                "false_alarm_online": on["false_alarm"],
                 # the group's ranking, free of any threshold (undefined with one class only)
                 "auroc": auroc(s, y) if 0 < y.sum() < len(y) else float("nan"),
                 "online_n": th.n if th else 0,
                 "online_qhat": th.qhat if th else float("nan"),
                 "privileged": int((~keep).sum()),
+                "online_images": int(keep.sum()),
+                "online_failures": int(y[keep].sum()),
+                # one-sided 95% lower bounds on recall, from the failures each column actually scored
+                "recall_offline_lower95": _recall_lower(s >= offline.threshold, y),
+                "recall_online_lower95": _recall_lower(s[keep] >= th.threshold, y[keep])
+                if th
+                else float("nan"),
             }
         )
     on_rows = np.concatenate([g[2] for g in groups]) if groups else np.arange(0)
@@ -176,26 +204,43 @@ def table_one(
             all_frames_false_alarm_offline=every["false_alarm"],
             all_frames_auroc=auroc(s_all, y_all),
         )
-    n_cal = len(calib_failure_scores) // 2
-    try:
-        rec = recall_over_splits(calib_failure_scores, alpha, n_cal, repeats=repeats, seed=seed)
-        ref = BetaReference.of(n_cal, alpha, held_out=len(calib_failure_scores) - n_cal)
+    if held_out_failure_scores is not None and len(held_out_failure_scores):
+        held = held_out_recall(offline, held_out_failure_scores)
         summary.update(
-            split_n_cal=n_cal,
-            split_repeats=repeats,
-            split_recall_mean=float(rec.mean()),
-            split_recall_q05=float(np.quantile(rec, 0.05)),
-            split_recall_q95=float(np.quantile(rec, 0.95)),
-            split_share_below_target=float((rec < 1 - alpha).mean()),
-            reference_share_below_target=ref.cdf(1 - alpha - 1e-12),
-            beta_mean=ref.mean,
-            beta_q05=ref.quantile(0.05),
-            beta_q95=ref.quantile(0.95),
+            held_out_n=held.n,
+            held_out_flagged=held.flagged,
+            held_out_recall=held.recall,
+            held_out_recall_lo95=held.interval[0],
+            held_out_recall_hi95=held.interval[1],
+            held_out_p_low=held.p_low,
+            held_out_holds=held.holds(alpha),
         )
-    except (TooFewFailures, ValueError) as err:
-        summary["split_note"] = str(err)
+    summary.update(_rank_spread(calib_failure_scores, alpha, repeats, seed))
     out.summary = summary
     return out
+
+
+def _rank_spread(calib_failure_scores: np.ndarray, alpha: float, repeats: int, seed: int) -> dict[str, Any]:
+    """The spread of the calibration ranks over random halvings of the calibration failures, beside its
+    Beta reference: ranks only, so a check of the rank arithmetic, not of the guarantee."""
+    n_cal = len(calib_failure_scores) // 2
+    try:
+        rec = rank_spread_over_halvings(calib_failure_scores, alpha, n_cal, repeats=repeats, seed=seed)
+        ref = BetaReference.of(n_cal, alpha, held_out=len(calib_failure_scores) - n_cal)
+    except (TooFewFailures, ValueError) as err:
+        return {"rank_spread_note": str(err)}
+    return {
+        "rank_spread_n_cal": n_cal,
+        "rank_spread_repeats": repeats,
+        "rank_spread_mean": float(rec.mean()),
+        "rank_spread_q05": float(np.quantile(rec, 0.05)),
+        "rank_spread_q95": float(np.quantile(rec, 0.95)),
+        "rank_spread_share_below_target": float((rec < 1 - alpha).mean()),
+        "reference_share_below_target": ref.cdf(1 - alpha - 1e-12),
+        "beta_mean": ref.mean,
+        "beta_q05": ref.quantile(0.05),
+        "beta_q95": ref.quantile(0.95),
+    }
 
 
 def calibrated_comparison(

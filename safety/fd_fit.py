@@ -1,5 +1,5 @@
 """Fit a failure detector to failure-detector data: train on the ``train`` split, calibrate on the
-``calib`` split's on-runway failures, and score a whole split batch by batch."""
+``calib`` split's on-runway failures (less those of its held-out states), and score a whole split batch by batch."""
 
 from __future__ import annotations
 
@@ -32,28 +32,40 @@ def train_fd(
 def calibrate_fd(
     detector: str | Path, data: str | Path, alpha: float = DEFAULT_ALPHA
 ) -> tuple[Path, Threshold]:
-    """Calibrate a saved detector on the data's ``calib`` failures at ``alpha`` and rewrite its card."""
+    """Calibrate a saved detector on the data's ``calib`` failures (on the runway, less the held-out states')
+    at ``alpha`` and rewrite its card."""
     det = FailureDetector.load(detector)
     d = FDData(data)
     ca = d.split("calib")
-    rows = ca.failures()  # on the runway: the failures a rollout can show
+    rows, held = d.calibration_rows()  # on the runway: the failures a rollout can show
     th = calibrate(score_rows(det.score, ca.dataset, rows), alpha)
     det = det.calibrated(th)
-    det.card["calibration_data"] = {"path": str(Path(data).resolve()), "digest": d.digest, "split": "calib"}
+    det.card["calibration_data"] = {
+        "path": str(Path(data).resolve()),
+        "digest": d.digest,
+        "split": "calib",
+        "failures": len(rows),
+        "held_out_failures": len(held),
+    }
     return det.save(detector), th
 
 
 @dataclass
 class Scores:
-    """Detector scores of the on-runway calibration failures and of every test row."""
+    """Detector scores of the on-runway calibration failures, of the held-out in-distribution failures
+    (other states of the calib split) and of every test row."""
 
     calib_failures: np.ndarray
     test: np.ndarray
+    held_out_failures: np.ndarray
 
 
 def score_data(det: FailureDetector, d: FDData) -> Scores:
+    """The detector's scores of the calibration failures, the held-out failures and the test split."""
     ca, te = d.split("calib"), d.split("test")
+    rows, held = d.calibration_rows()
     return Scores(  # batch by batch: the images never all sit in memory
-        score_rows(det.score, ca.dataset, ca.failures()),
+        score_rows(det.score, ca.dataset, rows),
         score_rows(det.score, te.dataset, np.arange(len(te.dataset))),
+        score_rows(det.score, ca.dataset, held),
     )

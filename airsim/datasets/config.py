@@ -1,7 +1,8 @@
 """What a rendered dataset is: runways x conditions x states at one resolution, cut into units.
 
 Rows are ordered runway-major, then condition, then state; every condition of a runway
-renders the same states. A unit is one zarr chunk of consecutive rows (it may span two
+renders the same states, or (``StatesSpec.per_condition``) each condition its own, so that
+every state is rendered once (exchangeable rows: a conformal calibration set). A unit is one zarr chunk of consecutive rows (it may span two
 conditions): it is rendered, written and recorded as done as a whole.
 """
 
@@ -49,6 +50,10 @@ class StatesSpec(BaseModel):
     px_extent: Literal["domain", "runway"] = Field(
         "domain", description="cross-track range: the domain |px| <= X, or the runway |px| < B (on it)"
     )
+    per_condition: bool = Field(
+        False,
+        description="uniform only: each condition renders its own n states (every state once), not the same n",
+    )
 
     @field_validator("grid")
     @classmethod
@@ -66,6 +71,8 @@ class StatesSpec(BaseModel):
     def _file_given(self) -> StatesSpec:
         if self.mode == "file" and not self.file:
             raise InputError("`states` file mode needs a path; got none")
+        if self.per_condition and self.mode != "uniform":
+            raise InputError(f"`per_condition` states must be drawn uniformly; got mode {self.mode!r}.")
         return self
 
 
@@ -208,7 +215,7 @@ class Plan:
 
     @cached_property
     def states(self) -> list[np.ndarray]:
-        """States (n, 3) float32 per runway."""
+        """States (n, 3) float32 per runway ((conditions * n, 3), condition-major, when ``per_condition``)."""
         st, out = self.config.states, []
         seeds = np.random.SeedSequence(self.config.seed).spawn(len(self.specs))
         for spec, ss in zip(self.specs, seeds, strict=True):
@@ -217,7 +224,8 @@ class Plan:
             lo = np.array([-X, st.py_range_m[0], st.theta_range_deg[0]])
             hi = np.array([X, st.py_range_m[1], st.theta_range_deg[1]])
             if st.mode == "uniform":
-                s = np.random.default_rng(ss).uniform(lo, hi, size=(st.n, 3))
+                k = len(self.config.conditions) if st.per_condition else 1
+                s = np.random.default_rng(ss).uniform(lo, hi, size=(k * st.n, 3))
             elif st.mode == "grid":
                 axes = [np.linspace(a, b, k) for a, b, k in zip(lo, hi, st.grid, strict=True)]
                 s = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -228,7 +236,9 @@ class Plan:
 
     @property
     def n_states(self) -> int:
-        return len(self.states[0])
+        """States each condition of a runway renders."""
+        k = len(self.config.conditions) if self.config.states.per_condition else 1
+        return len(self.states[0]) // k
 
     @property
     def n_rows(self) -> int:
@@ -240,10 +250,12 @@ class Plan:
         return [Unit(k, s0, min(s0 + size, self.n_rows)) for k, s0 in enumerate(range(0, self.n_rows, size))]
 
     def rows(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(runway index, condition index, state index) of rows [start, stop)."""
+        """(runway index, condition index, index into the runway's ``states``) of rows [start, stop)."""
         i = np.arange(start, stop)
         block, state = np.divmod(i, self.n_states)
         rw, cond = np.divmod(block, len(self.config.conditions))
+        if self.config.states.per_condition:
+            state = state + cond * self.n_states  # each condition its own block of states
         return rw, cond, state
 
     def warn_outside_domain(self) -> None:
@@ -292,4 +304,6 @@ def _config_identity(config: DatasetConfig) -> dict[str, Any]:
         dump.pop("store_size", None)
     if dump["states"].get("px_extent") == "domain":
         dump["states"].pop("px_extent")
+    if not dump["states"].get("per_condition"):
+        dump["states"].pop("per_condition", None)
     return dump

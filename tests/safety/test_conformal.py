@@ -1,4 +1,4 @@
-"""Conformal calibration: the rule against brute force, recall over splits against Beta, refusal."""
+"""Conformal calibration: the rule against brute force, the rank spread against Beta, the held-out test, refusal."""
 
 from __future__ import annotations
 
@@ -12,9 +12,10 @@ from safety.conformal import (
     TooFewFailures,
     calibrate,
     failures_needed,
+    held_out_recall,
     qhat_curve,
     rank,
-    recall_over_splits,
+    rank_spread_over_halvings,
 )
 
 
@@ -58,11 +59,11 @@ def test_non_finite_scores_are_a_clear_error() -> None:
         calibrate(np.array([0.1, np.nan, 0.3]), 0.5)
 
 
-def test_recall_over_random_splits_follows_the_beta_reference() -> None:
-    """Empirical recall over splits of synthetic failure scores: mean and spread within the reference."""
+def test_rank_spread_over_halvings_follows_the_beta_reference() -> None:
+    """Empirical recall over re-splits of synthetic failure scores: mean and spread within the reference."""
     scores = np.random.default_rng(3).beta(5, 2, 400)
     n_cal, alpha = 200, 0.1
-    rec = recall_over_splits(scores, alpha, n_cal, repeats=3000, seed=1)
+    rec = rank_spread_over_halvings(scores, alpha, n_cal, repeats=3000, seed=1)
     ref = BetaReference.of(n_cal, alpha, held_out=len(scores) - n_cal)
     assert rec.mean() >= 1 - alpha - 0.005  # the guarantee, on average over calibration sets
     assert abs(rec.mean() - ref.mean) < 0.004
@@ -83,3 +84,28 @@ def test_qhat_curve_is_nan_where_alpha_needs_more_failures_and_falls_with_alpha(
     q = qhat_curve(s, alphas)
     assert np.isnan(q[:2]).all() and np.isfinite(q[2:]).all()
     assert (np.diff(q[2:]) <= 0).all()
+
+
+def test_rank_spread_depends_only_on_ranks_but_held_out_recall_sees_a_shift() -> None:
+    """Held-out failures scored below the calibration ones fail the held-out test; the halvings cannot see it."""
+    rng = np.random.default_rng(4)
+    cal, alpha = rng.beta(50, 1, 400), 0.1
+    spread = rank_spread_over_halvings(cal, alpha, 200, repeats=200, seed=0)
+    # any monotone map of the pool (here a uniform-like one) gives the very same figures: ranks only
+    np.testing.assert_array_equal(spread, rank_spread_over_halvings(cal**50, alpha, 200, repeats=200, seed=0))
+    th = calibrate(cal, alpha)
+    fresh = rng.beta(50, 1, 400)
+    same = held_out_recall(th, fresh)
+    assert same.holds(alpha) and same.p_low > 0.01 and same.n == 400
+    shifted = held_out_recall(th, fresh - 0.05)  # other failures, scored lower: the guarantee broken
+    assert shifted.recall < 1 - alpha and not shifted.holds(alpha) and shifted.p_low < 1e-3
+    lo, hi = shifted.interval
+    assert lo <= shifted.recall <= hi < 1 - alpha
+
+
+def test_held_out_recall_interval_is_clopper_pearson_of_the_counts() -> None:
+    th = calibrate(np.linspace(0.01, 1.0, 100), 0.1)
+    res = held_out_recall(th, np.r_[np.full(9, 0.99), 0.0])  # 9 of 10 flagged
+    assert (res.flagged, res.n, res.recall) == (9, 10, 0.9)
+    # the published two-sided 95% Clopper-Pearson interval of 9 of 10: 0.5550-0.9975
+    assert res.interval == pytest.approx((0.5550, 0.9975), abs=1e-4)

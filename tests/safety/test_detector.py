@@ -61,7 +61,7 @@ def test_calibrated_detector_round_trips_with_its_threshold(
     assert det.flag(ca.dataset[rows].images).sum() >= th.k
 
 
-def test_table_one_scores_every_column_on_the_same_rows_and_recalibrates_on_both_sets() -> None:
+def test_table_one_scores_the_whole_group_and_the_online_column_without_its_privileged_rows() -> None:
     rng = np.random.default_rng(0)
     labels = (rng.random(900) < 0.2).astype(np.int8)
     scores = np.clip(0.35 * labels + rng.beta(2, 5, 900), 0, 1)  # failures score higher, with overlap
@@ -73,14 +73,14 @@ def test_table_one_scores_every_column_on_the_same_rows_and_recalibrates_on_both
     assert t1.summary["test_images"] == 800 and t1.summary["all_frames_images"] == 900  # the rest apart
     for gi, (r, (_, _, rows)) in enumerate(zip(t1.rows, groups, strict=True)):
         th, keep = online_threshold(scores[rows], labels[rows], calib, 0.1, seed=gi)
-        s, y = scores[rows][keep], labels[rows][keep]
-        assert r["images"] == len(y) == len(rows) - r["privileged"] and r["privileged"] > 0
-        assert (labels[rows][~keep] == 1).all()  # only failures are privileged
+        s, y = scores[rows], labels[rows]
+        assert r["images"] == len(rows) and r["online_images"] == len(rows) - r["privileged"] > 0
+        assert (labels[rows][~keep] == 1).all() and r["privileged"] > 0  # only failures are privileged
         assert r["online_n"] == 120 + r["privileged"]  # the in-distribution set plus privileged samples
-        assert r["recall_nocp"] == rates(s >= 0.5, y)["recall"]
+        assert r["recall_nocp"] == rates(s >= 0.5, y)["recall"]  # the whole group
         assert r["accuracy_offline"] == rates(s >= t1.offline.threshold, y)["accuracy"]
-        assert th is not None and r["accuracy_online"] == rates(s >= th.threshold, y)["accuracy"]
-        assert r["auroc"] == auroc(s, y) and 0.6 < r["auroc"] < 1  # each group's own ranking, same rows
+        assert th is not None and r["accuracy_online"] == rates(s[keep] >= th.threshold, y[keep])["accuracy"]
+        assert r["auroc"] == auroc(s, y) and 0.6 < r["auroc"] < 1  # each group's own ranking
     assert t1.summary["mean_recall_offline"] == pytest.approx(np.mean([r["recall_offline"] for r in t1.rows]))
     with pytest.raises(TooFewFailures, match="calibration failures"):
         table_one(scores, labels, groups, calib[:5], 0.1)

@@ -23,7 +23,7 @@ import torch
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
 from reachability import ConditionTable, Domain, Tube
 from reachability.value_net import Architecture, Normalisation, SineLayer, ValueNet
-from safety.fd_data import label_rows, load_tubes
+from safety.fd_data import FDData, label_rows, load_tubes
 
 RUNWAYS = ("KMWH", "KSFO")  # B = 10 m, X = 15 m on both
 CONDITIONS = ("morning-clear", "night-overcast")  # the dataset's order
@@ -123,3 +123,29 @@ def test_a_mix_up_would_change_many_labels(tiny_dataset: Dataset, mix_up: str) -
     right = _expected(tiny_dataset, _own)
     assert 0.2 < right.mean() < 0.8  # both labels present
     assert (right != _expected(tiny_dataset, MIX_UPS[mix_up])).mean() >= 0.1
+
+
+def _state_keys(ds: Dataset) -> np.ndarray:
+    """(runway index, px, py, theta) of every row (N, 4): equal rows are one state rendered twice."""
+    return np.column_stack([ds.runway_index.astype(np.float64), ds.state.astype(np.float64)])
+
+
+def test_each_calibration_state_is_rendered_under_one_condition(fd_data: FDData) -> None:
+    """Calibration rows are exchangeable: no state repeats across conditions (the training split's do)."""
+    tr, ca = fd_data.split("train").dataset, fd_data.split("calib").dataset
+    assert len(np.unique(_state_keys(tr), axis=0)) == len(tr) // len(
+        tr.conditions
+    )  # shared across conditions
+    assert len(np.unique(_state_keys(ca), axis=0)) == len(ca)  # every state once
+    n = fd_data.manifest["config"]["calib"]["n"]
+    assert np.bincount(ca.condition_index).tolist() == [n] * len(ca.conditions)  # n fresh states each
+
+
+def test_held_out_calibration_failures_share_no_state_with_the_calibration_set(fd_data: FDData) -> None:
+    """A quarter of the calibration states is kept out: their failures test the guarantee, apart in states."""
+    ca = fd_data.split("calib")
+    cal, held = fd_data.calibration_rows()
+    assert len(cal) and len(held) and len(cal) + len(held) == len(ca.failures())
+    keys = _state_keys(ca.dataset)
+    assert not {tuple(k) for k in keys[cal]} & {tuple(k) for k in keys[held]}
+    assert 0.1 < len(held) / (len(cal) + len(held)) < 0.4  # about the 25% share of the states

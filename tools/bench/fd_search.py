@@ -47,7 +47,7 @@ def _evaluate(det: Any, d: Any, alpha: float) -> dict[str, float]:
     from safety.fd_eval import table_one
 
     ca, te = d.split("calib"), d.split("test")
-    cal = score_rows(det.score, ca.dataset, ca.failures())
+    cal = score_rows(det.score, ca.dataset, d.calibration_rows()[0])  # the held-out states' failures apart
     rows = np.flatnonzero(te.on_runway)
     test = np.full(len(te.labels), np.nan)
     test[rows] = score_rows(det.score, te.dataset, rows)

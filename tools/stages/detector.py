@@ -46,6 +46,12 @@ class DetectorStageConfig(BaseModel):
     online_share: float = Field(
         0.5, gt=0, lt=1, description="share of a test group's failures given to online re-calibration"
     )
+    held_out: float = Field(
+        FDDataConfig().held_out,
+        ge=0,
+        lt=1,
+        description="share of the calibration states kept out of calibration: their failures test the guarantee",
+    )
     epochs: int = Field(8, ge=1)
     seed: int = 0
     ensemble: bool = Field(True, description="fit the 5-controller ensemble baseline")
@@ -72,6 +78,7 @@ def run_detector(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
         test=cfg.test,
         states=cfg.states,
         store_size=cfg.store_size,
+        held_out=cfg.held_out,
         seed=cfg.seed,
     )
     data = build_fd_data(tubes, ctx.stage_dir / "data", data_cfg, workers=cfg.workers, overwrite=True)
@@ -152,6 +159,7 @@ def evaluate_fd(
         te.groups(),
         sc.calib_failures,
         alpha,
+        held_out_failure_scores=sc.held_out_failures,
         all_rows=every,
         online_share=online_share,
         seed=seed,
@@ -180,14 +188,23 @@ def _summary_metrics(res: StageResult, s: dict[str, Any], alpha: float, score_s:
         false_alarm_offline_cp=round(s["false_alarm_offline"], 4),
         auroc=round(s["auroc"], 4),
         aupr=round(s["aupr"], 4),
-        score_ms_per_image=round(1e3 * score_s / max(len(sc.test) + len(sc.calib_failures), 1), 3),
+        score_ms_per_image=round(
+            1e3 * score_s / max(len(sc.test) + len(sc.calib_failures) + len(sc.held_out_failures), 1), 3
+        ),
     )
     for k in RATES:
         res.metrics[f"mean_{k}"] = round(s[f"mean_{k}"], 4)
+    for k in ("held_out_n", "held_out_flagged", "held_out_holds"):
+        if k in s:
+            res.metrics[k] = s[k]
     for k in (
-        "split_recall_mean",
-        "split_recall_q05",
-        "split_recall_q95",
+        "held_out_recall",
+        "held_out_recall_lo95",
+        "held_out_recall_hi95",
+        "held_out_p_low",
+        "rank_spread_mean",
+        "rank_spread_q05",
+        "rank_spread_q95",
         "beta_q05",
         "beta_q95",
         "all_frames_recall_offline",
@@ -199,32 +216,79 @@ def _summary_metrics(res: StageResult, s: dict[str, Any], alpha: float, score_s:
 
 
 def _table_one_tables(res: StageResult, t1: TableOne, alpha: float) -> None:
-    """Table I, and (where measured) recall over random calibration splits against its Beta reference."""
+    """Table I, the guarantee on the held-out in-distribution failures, and the calibration ranks' spread."""
     s = t1.summary
     res.tables.append(
         (
             f"Table I: recall and accuracy at the held-out time of day, on-runway frames (alpha = {alpha:g}; "
             f"offline qhat = {s['qhat']:.4f} from n = {s['calibration_n']} in-distribution failures, "
-            f"k = {s['calibration_k']}; online: those plus half of each group's failures; every column "
-            "scores the rest of the group)",
+            f"k = {s['calibration_k']}); no CP and offline CP score the whole group; online CP re-calibrates "
+            "on those failures plus half of the group's (privileged samples) and scores the group less them",
             list(t1.COLUMNS),
             [*t1.table(), _mean_row(t1)],
         )
     )
     res.tables.append(_beside_paper(t1))
-    if "split_recall_mean" in s:
+    res.tables.append(
+        (
+            "recall's one-sided 95% Clopper-Pearson lower bound per group, from the failures each column scored "
+            "(offline: the whole group's; online: those left after the privileged half)",
+            [
+                "runway",
+                "condition",
+                "offline failures",
+                "offline lower 95%",
+                "online failures",
+                "online lower 95%",
+            ],
+            [
+                [
+                    r["runway"],
+                    r["condition"],
+                    r["failures"],
+                    _round(r["recall_offline_lower95"]),
+                    r["online_failures"],
+                    _round(r["recall_online_lower95"]),
+                ]
+                for r in t1.rows
+            ],
+        )
+    )
+    if "held_out_n" in s:
         res.tables.append(
             (
-                f"recall over {s['split_repeats']} random calibration splits of the in-distribution failures "
-                f"(n_cal = {s['split_n_cal']}) against the Beta(k, n+1-k) reference, widened for the finite held-out set",
+                f"the guarantee in distribution: the offline threshold on {s['held_out_n']} on-runway failures of "
+                "calibration states kept out of calibration (same runways and conditions, other states); "
+                "two-sided 95% Clopper-Pearson interval; p: the chance of a recall this low were they "
+                "exchangeable with the calibration failures",
+                ["target", "flagged", "recall", "95% CI", "p (recall this low)", "holds"],
+                [
+                    [
+                        round(1 - alpha, 4),
+                        f"{s['held_out_flagged']}/{s['held_out_n']}",
+                        round(s["held_out_recall"], 4),
+                        f"[{s['held_out_recall_lo95']:.4f}, {s['held_out_recall_hi95']:.4f}]",
+                        round(s["held_out_p_low"], 4),
+                        "yes" if s["held_out_holds"] else "no",
+                    ]
+                ],
+            )
+        )
+    if "rank_spread_mean" in s:
+        res.tables.append(
+            (
+                f"the spread of the calibration ranks (not a test of the guarantee: ranks only, any scores give "
+                f"it): recall over {s['rank_spread_repeats']} random halvings of the calibration failures "
+                f"(n_cal = {s['rank_spread_n_cal']}) against the Beta(k, n+1-k) reference, widened for the "
+                "finite other half",
                 ["", "mean", "5%", "95%", "share below 1 - alpha"],
                 [
                     [
                         "measured",
-                        round(s["split_recall_mean"], 4),
-                        round(s["split_recall_q05"], 4),
-                        round(s["split_recall_q95"], 4),
-                        round(s["split_share_below_target"], 4),
+                        round(s["rank_spread_mean"], 4),
+                        round(s["rank_spread_q05"], 4),
+                        round(s["rank_spread_q95"], 4),
+                        round(s["rank_spread_share_below_target"], 4),
                     ],
                     [
                         "reference",
@@ -236,6 +300,10 @@ def _table_one_tables(res: StageResult, t1: TableOne, alpha: float) -> None:
                 ],
             )
         )
+
+
+def _round(v: float) -> float:
+    return round(v, 4) if np.isfinite(v) else v
 
 
 def _mean_row(t1: TableOne) -> list[Any]:
@@ -350,7 +418,7 @@ def _baselines(
 
     ctrl = load(controller)
     ca, te = d.split("calib"), d.split("test")
-    cal_rows = ca.failures()
+    cal_rows = d.calibration_rows()[0]  # the detector's calibration failures (held-out states apart)
     te_rows = np.flatnonzero(te.on_runway)  # the frames Table I scores
     est_cal = score_rows(ctrl.estimate, ca.dataset, cal_rows)  # (n, 2) estimates, batch by batch
     est_te = score_rows(ctrl.estimate, te.dataset, te_rows)
