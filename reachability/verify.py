@@ -4,8 +4,10 @@ Per condition ``d``, ``n`` states are drawn and the real closed loop is run from
 (``airsim.rollout.run``: a vision policy renders every control step). By default
 (``sampling="safe-start"``) the starts are uniform over the initially safe part of the
 paper's domain, ``|px| < B``, ``py`` in ``Domain.scored_py_range_m`` ([100, 250] m), ``theta`` in
-its range: the truth a tube is judged by. ``"domain"`` draws over the whole box, and
-``"tube-safe"`` from the tube's safe set ``{V > 0}``. With ``A = {V <= 0}`` the tube and ``F``
+its range: the truth a tube is judged by. ``"domain"`` draws over the whole cross-track box
+``|px| <= X``, and ``"tube-safe"`` from the tube's safe set ``{V > 0}``; every sampling keeps
+``py`` in the scored range (the tube's domain runs to 300 m only so that those starts' rollouts
+stay inside it). With ``A = {V <= 0}`` the tube and ``F``
 the states whose rollout left the runway, over the initially safe starts::
 
     IoU               = |A & F| / |A | F|               (the tube against the failed starts)
@@ -242,15 +244,23 @@ def rescore(tube: ReachableSet, ver: Verification) -> Verification:
     )
 
 
+def scored_box(tube: ReachableSet) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) (3,) of the domain with ``py`` cut to the scored range: where rollouts start."""
+    d = tube.domain
+    lo, hi = d.lower.copy(), d.upper.copy()
+    lo[1], hi[1] = d.scored_py_range_m
+    return lo, hi
+
+
 def _draw(
     tube: ReachableSet, condition: str, n: int, rng: np.random.Generator, tries: int = 100
 ) -> np.ndarray:
-    """``n`` states (n, 3) uniform over the tube's safe set ``{V > 0}`` (rejection from the domain)."""
-    d = tube.domain
+    """``n`` states (n, 3) uniform over the tube's safe set ``{V > 0}`` (rejection from the scored box)."""
+    lo, hi = scored_box(tube)
     kept: list[np.ndarray] = []
     got = 0
     for _ in range(tries):
-        x = rng.uniform(d.lower, d.upper, size=(max(4 * n, 1024), 3))
+        x = rng.uniform(lo, hi, size=(max(4 * n, 1024), 3))
         kept.append(x[tube.value(x, condition) > 0.0])
         got += len(kept[-1])
         if got >= n:
@@ -277,8 +287,9 @@ def describe_starts(tube: ReachableSet, sampling: Sampling) -> str:
     if sampling == "safe-start":
         return f"uniform over |px| < {d.half_width_m:g} m, py in [{y0:g}, {y1:g}] m, theta in [{t0:g}, {t1:g}] deg"
     if sampling == "domain":
-        return f"uniform over the domain ({d.describe()})"
-    return "uniform over the tube's safe set {V > 0}"
+        X = d.domain_half_width_m
+        return f"uniform over |px| <= {X:g} m, py in [{y0:g}, {y1:g}] m, theta in [{t0:g}, {t1:g}] deg"
+    return f"uniform over the tube's safe set {{V > 0}} with py in [{y0:g}, {y1:g}] m"
 
 
 def starts(
@@ -288,7 +299,7 @@ def starts(
     if sampling == "tube-safe":
         return _draw(tube, condition, n, rng)
     if sampling == "domain":
-        return rng.uniform(tube.domain.lower, tube.domain.upper, (n, 3))
+        return rng.uniform(*scored_box(tube), (n, 3))
     return safe_starts(tube, n, rng)
 
 

@@ -93,6 +93,18 @@ def test_tube_safe_sampling_starts_every_rollout_where_the_tube_says_safe(grid: 
     assert c.false_safe == 0 and c.false_safe_upper < 0.02  # 150 tube-safe starts: the 2% bound is reachable
 
 
+@pytest.mark.parametrize("sampling", ["tube-safe", "domain"])
+def test_every_sampling_starts_rollouts_on_the_scored_down_track_range(grid: GridBRT, sampling: str) -> None:
+    """The tube's domain runs to py = 300 m; calibration and verification starts stay in the scored [100, 250]."""
+    assert grid.domain.py_range_m[1] > 250
+    result = verify(
+        grid, TrueStateController(), conditions=["morning-clear"], n=300, seed=1, sampling=sampling
+    )  # type: ignore[arg-type]
+    py = result.states["morning-clear"][:, 1]
+    assert py.min() >= 100 and py.max() <= 250 and py.max() > 240  # the whole scored range, no further
+    assert "py in [100, 250] m" in result.meta["starts"]
+
+
 def test_tube_safe_sampling_of_a_tube_with_no_safe_state_is_an_error() -> None:
     from reachability import grid_brt, sample_state_policy
     from tests.reachability.test_grid import Constant
