@@ -98,39 +98,59 @@ def _detector(m: dict[str, Any]) -> list[Row]:
     return rows
 
 
+def _mean_over(m: dict[str, Any], keys: tuple[str, ...]) -> tuple[list[float], int] | None:
+    """The mean of each ``key[condition]`` over the conditions every key has, and their count (None: none)."""
+    by = [_by_condition(m, k) for k in keys]
+    common = [c for c in by[0] if all(c in b for b in by)]
+    if not common:
+        return None
+    return [sum(float(b[c]) for c in common) / len(common) for b in by], len(common)
+
+
 def _mitigation(m: dict[str, Any]) -> list[Row]:
-    vbc = _by_condition(m, "vbc_tube_volume_pct")
+    """Each pipeline's tube against the VBC's, calibrated (the headline), the raw NRTs beside; the measured rate.
+
+    A tube's figure is the calibrated one, chosen and checked by rollouts; a pipeline whose tube (or the
+    VBC's) was not calibrated has no row."""
     rows = []
     for key, name, paper in (
-        ("speed_tube_volume_pct", "speed fallback, speed a 4th state", "14.83% vs 25.75% (-42%)"),
-        ("pipeline_tube_volume_pct", "GPS fallback", "'significant' (figure only)"),
+        ("speed_tube", "speed fallback, speed a 4th state", "14.83% vs 25.75% (-42%)"),
+        ("pipeline_tube", "GPS fallback", "'significant' (figure only)"),
     ):
-        pipe = _by_condition(m, key)
-        common = [c for c in vbc if c in pipe]
-        if common:
-            a = sum(vbc[c] for c in common) / len(common)
-            b = sum(pipe[c] for c in common) / len(common)
-            change = 100 * (b - a) / a if a else float("nan")
-            rows.append(
-                (
-                    f"tube of the safety pipeline ({name}) against the VBC's, % of the domain, mean of "
-                    f"{len(common)} conditions",
-                    f"{b:.1f}% vs {a:.1f}% ({change:+.0f}%)",
-                    paper,
-                )
+        cal = _mean_over(m, ("vbc_tube_calibrated_safe_start_pct", f"{key}_calibrated_safe_start_pct"))
+        if cal is None:
+            continue
+        (a, b), n = cal
+        text = f"calibrated {b:.1f}% vs {a:.1f}% ({_pct_change(a, b)})"
+        raw = _mean_over(m, ("vbc_tube_safe_start_pct", f"{key}_safe_start_pct"))
+        if raw is not None:
+            (ra, rb), _ = raw
+            text += f"; raw NRTs {rb:.1f}% vs {ra:.1f}% ({_pct_change(ra, rb)})"
+        rows.append(
+            (
+                f"tube of the safety pipeline ({name}) against the VBC's, % of the safe starts, mean of "
+                f"{n} conditions (each tube at the level its rollouts chose and checked)",
+                text,
+                paper,
             )
+        )
     if "rate_ratio" in m:
         rows.append(
-            ("control rate of the pipeline / the VBC's", f"{m['rate_ratio']:.2f}x", "0.76x (25 / 33 Hz)")
+            (
+                "control rate of the pipeline / the VBC's, measured closed loop (render + decide, one aircraft)",
+                f"{m['rate_ratio']:.2f}x",
+                "0.76x (25 / 33 Hz)",
+            )
         )
     return rows
 
 
+def _pct_change(a: float, b: float) -> str:
+    return f"{100 * (b - a) / a:+.0f}%" if a else "n/a"
+
+
 def _retrain(m: dict[str, Any]) -> list[Row]:
-    before, after = (
-        _by_condition(m, "tube_safe_start_pct_before"),
-        _by_condition(m, "tube_safe_start_pct_after"),
-    )
+    """The tube's change against the same seeds' baselines, and the prediction error on common frames."""
     rows = []
     means, stds = _by_condition(m, "tube_change_pct_mean"), _by_condition(m, "tube_change_pct_std")
     if means:
@@ -138,20 +158,25 @@ def _retrain(m: dict[str, Any]) -> list[Row]:
         parts = [f"{c} {v:+.0f}% ± {stds.get(c, 0.0):.0f}" for c, v in means.items()]
         rows.append(
             (
-                f"tube change after retraining, % of safe starts, mean ± std over {n} seeds",
+                f"tube change after retraining (NRTs at level 0), % of safe starts, mean ± std over {n} seeds, "
+                "each against the original's NRT of the same seed",
                 "; ".join(parts),
                 "-20% tube volume",
             )
         )
-    elif before and after:
-        parts = [f"{c} {before[c]:.1f}% -> {after[c]:.1f}%" for c in before if c in after]
-        rows.append(("tube after one retraining, % of safe starts", "; ".join(parts), "-20% tube volume"))
-    mean_katl = {k: v for k, v in m.items() if k.startswith("cte_error_change_pct_mean[KATL]")}
-    katl = mean_katl or {k: v for k, v in m.items() if k.startswith("trajectory_cte_error_change_pct[KATL]")}
+    prefix = "prediction_error_change_pct_mean[KATL]["
+    katl = {k[len(prefix) : -1]: v for k, v in m.items() if k.startswith(prefix)}
     if katl:
-        ours = ", ".join(f"{k.rsplit('[', 1)[-1][:-1]} {v:+.0f}%" for k, v in katl.items())
-        over = f", mean over {m.get('seeds')} seeds" if mean_katl else ""
-        rows.append((f"prediction error along trajectories on the unseen KATL{over}", ours, "-10%"))
+        sd = "prediction_error_change_pct_std[KATL]["
+        ours = ", ".join(f"{c} {v:+.0f}% ± {m.get(sd + c + ']', 0.0):.0f}" for c, v in katl.items())
+        rows.append(
+            (
+                f"prediction error on the unseen KATL, the same frames for every network (true-state paths), "
+                f"mean ± std over {m.get('seeds')} seeds",
+                ours,
+                "-10%",
+            )
+        )
     return rows
 
 

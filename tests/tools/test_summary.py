@@ -67,32 +67,76 @@ def test_the_papers_table_i_rows_are_found_by_runway_and_evening_condition() -> 
     assert all(abs(x - p) <= 0.1 for x, p in zip(means, TABLE_I_MEAN, strict=True))
 
 
+def test_the_speed_pipelines_headline_reads_the_calibrated_tubes_with_the_raw_beside() -> None:
+    mit = {  # the night numbers of the issue: the raw speed NRT 68.7%, calibrated 79.9%, of the safe starts
+        "vbc_tube_safe_start_pct[night-clear]": 92.6,
+        "vbc_tube_calibrated_safe_start_pct[night-clear]": 92.6,
+        "speed_tube_safe_start_pct[night-clear]": 68.7,
+        "speed_tube_calibrated_safe_start_pct[night-clear]": 79.9,
+        "speed_tube_volume_pct[night-clear]": 40.0,  # % of the whole domain, raw: the old headline's input
+        "vbc_tube_volume_pct[night-clear]": 60.0,
+        "pipeline_tube_safe_start_pct[night-clear]": 4.9,  # the GPS tube was not calibrated: no row
+        "rate_ratio": 0.7,
+    }
+    rows = _rows(summary_markdown({"mitigation": StageResult(metrics=mit)}))
+    speed = next(r for f, r in rows.items() if "speed fallback" in f)
+    assert speed[2] == "calibrated 79.9% vs 92.6% (-14%); raw NRTs 68.7% vs 92.6% (-26%)"
+    assert speed[3] == "14.83% vs 25.75% (-42%)"
+    assert not [f for f in rows if "GPS fallback" in f]
+    rate = next(r for f, r in rows.items() if f.startswith("control rate"))
+    assert "measured closed loop" in rate[1] and rate[2] == "0.70x"
+    del mit["vbc_tube_calibrated_safe_start_pct[night-clear]"]  # an uncalibrated VBC tube: no tube figure
+    assert not [f for f in _rows(summary_markdown({"mitigation": StageResult(metrics=mit)})) if "tube" in f]
+
+
 def test_mitigation_and_retraining_headlines_are_means_beside_the_papers() -> None:
     mit = {
-        "vbc_tube_volume_pct[night-clear]": 60.0,
-        "vbc_tube_volume_pct[morning-clear]": 20.0,
-        "speed_tube_volume_pct[night-clear]": 30.0,
-        "speed_tube_volume_pct[morning-clear]": 20.0,
-        "pipeline_tube_volume_pct[night-clear]": 20.0,
+        "vbc_tube_calibrated_safe_start_pct[night-clear]": 60.0,
+        "vbc_tube_calibrated_safe_start_pct[morning-clear]": 20.0,
+        "speed_tube_calibrated_safe_start_pct[night-clear]": 30.0,
+        "speed_tube_calibrated_safe_start_pct[morning-clear]": 20.0,
+        "pipeline_tube_calibrated_safe_start_pct[night-clear]": 20.0,
         "rate_ratio": 0.81,
     }
     ret = {
         "seeds": 3,
         "tube_change_pct_mean[night-clear]": -30.0,
         "tube_change_pct_std[night-clear]": 12.0,
-        "trajectory_cte_error_change_pct[KATL][night-clear]": -8.0,  # the first seed's
-        "cte_error_change_pct_mean[KATL][night-clear]": -13.0,  # the mean over the seeds
+        "prediction_error_change_pct_mean[KATL][night-clear]": -13.0,  # the mean over the seeds, same frames
+        "prediction_error_change_pct_std[KATL][night-clear]": 4.0,
     }
     rows = _rows(
         summary_markdown({"mitigation": StageResult(metrics=mit), "retrain": StageResult(metrics=ret)})
     )
     speed = next(r for f, r in rows.items() if "speed fallback" in f)
-    assert (
-        speed[2] == "25.0% vs 40.0% (-38%)" and speed[3] == "14.83% vs 25.75% (-42%)"
-    )  # means over 2 conditions
+    assert speed[2] == "calibrated 25.0% vs 40.0% (-38%)"  # means over 2 conditions
     gps = next(r for f, r in rows.items() if "GPS fallback" in f)
-    assert gps[2] == "20.0% vs 60.0% (-67%)"  # only the condition both have
-    seeds = next(r for f, r in rows.items() if "over 3 seeds" in f)
+    assert gps[2] == "calibrated 20.0% vs 60.0% (-67%)"  # only the condition both have
+    seeds = next(r for f, r in rows.items() if "over 3 seeds" in f and f.startswith("tube change"))
     assert seeds[2] == "night-clear -30% ± 12" and seeds[3] == "-20% tube volume"
-    katl = next(r for f, r in rows.items() if "KATL, mean over 3 seeds" in f)
-    assert katl[2] == "night-clear -13%"
+    katl = next(r for f, r in rows.items() if "KATL, the same frames" in f)
+    assert katl[2] == "night-clear -13% ± 4"
+
+
+def test_the_mitigation_stages_paper_table_quotes_the_calibrated_tubes_first() -> None:
+    from tools.stages.mitigation import _paper_table
+
+    m = {
+        "vbc_tube_safe_start_pct[night-clear]": 92.6,
+        "vbc_tube_calibrated_safe_start_pct[night-clear]": 92.6,
+        "speed_tube_safe_start_pct[night-clear]": 68.7,
+        "speed_tube_calibrated_safe_start_pct[night-clear]": 79.9,
+        "pipeline_tube_safe_start_pct[night-clear]": 4.9,
+        "vbc_hz": 33.0,
+        "pipeline_hz": 23.1,
+        "rate_ratio": 0.7,
+    }
+    res = StageResult(metrics=m)
+    _paper_table(res, ["night-clear"])
+    rows = {r[0]: r[2] for r in res.tables[0][2]}
+    assert (
+        rows["tube volume, VBC -> speed pipeline"]
+        == "calibrated 92.6% -> 79.9% (-14%); raw NRTs 92.6% -> 68.7% (-26%)"
+    )
+    assert rows["tube volume, VBC -> GPS pipeline"].startswith("not calibrated; raw NRTs 92.6% -> 4.9%")
+    assert rows["control rate, VBC -> pipeline (measured closed loop)"] == "33.0 -> 23.1 Hz (0.7x)"

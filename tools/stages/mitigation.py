@@ -14,7 +14,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -32,6 +32,7 @@ if TYPE_CHECKING:
     from airsim import Sensor
     from airsim.datasets import Dataset
     from reachability import PolicySamples, SpeedFlowBRT, SpeedPolicy, SpeedTube, Tube, Verification
+    from reachability.sets import ReachableSet
     from reachability.stochastic_gps import StochasticGPSBRT
     from reachability.verify import Calibration
     from safety.detector import FailureDetector
@@ -46,6 +47,12 @@ class MitigationStageConfig(BaseModel):
     iterations: int | None = Field(None, ge=1, description="its Adam steps (default: the VBC tube's)")
     lr: float | None = Field(None, gt=0, description="its learning rate (default: the VBC tube's)")
     verify_n: int = Field(40, ge=1, description="pipeline rollouts per condition checking its tube")
+    calibrate_n: int = Field(
+        0,
+        ge=0,
+        description="M: tube-safe GPS-pipeline rollouts per condition choosing its tube's level, then verify_n "
+        "fresh ones from {V > level} checking it (0: no calibration; the summary then has no GPS tube row)",
+    )
     rollouts_n: int = Field(40, ge=1, description="starts shared by the VBC and both pipelines")
     rate_frames: int = Field(150, ge=10, description="control steps per timing of the control rate")
     decel_mps2: float = Field(
@@ -73,10 +80,12 @@ def run_mitigation(cfg: MitigationStageConfig, ctx: Context) -> StageResult:
         ctx.artifact("tube", "tube"),
         ctx.artifact("policy", "samples").parent,
         ctx.stage_dir,
+        vbc_levels=_vbc_levels(ctx),
         iterations=cfg.iterations,
         hidden=cfg.hidden,
         lr=cfg.lr,
         verify_n=cfg.verify_n,
+        calibrate_n=cfg.calibrate_n,
         rollouts_n=cfg.rollouts_n,
         seed=cfg.seed,
         rate_frames=cfg.rate_frames,
@@ -91,36 +100,11 @@ def run_mitigation(cfg: MitigationStageConfig, ctx: Context) -> StageResult:
     return res
 
 
-def control_rate(
-    controller: Any, detector: Any, runway: str, condition: str, frames: int = 150, repeats: int = 3
-) -> dict[str, float]:
-    """Closed-loop steps per second of one aircraft (render + decide) for the VBC and the pipeline, interleaved."""
-    import torch
-
-    from airsim import Sensor, rollout
-    from safety.pipeline import SafetyPipeline
-
-    pipe = SafetyPipeline(controller, detector, fallback("gps"))
-    start = np.array([[1.0, SLICE_PY_M, 2.0]])
-    horizon = frames * 0.1
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    sensor = Sensor(runway)
-    hz: dict[str, list[float]] = {"vbc": [], "pipeline": []}
-    try:
-        rollout.run(controller, runway, condition, start, horizon=0.5, sensor=sensor)  # warm up
-        for r in range(repeats):
-            order = (("vbc", controller), ("pipeline", pipe))
-            for name, pol in order if r % 2 == 0 else order[::-1]:
-                t0 = time.perf_counter()
-                traj = rollout.run(pol, runway, condition, start, horizon=horizon, sensor=sensor)
-                steps = int(traj.alive[0, :-1].sum())
-                hz[name].append(steps / (time.perf_counter() - t0))
-    finally:
-        sensor.close()
-        torch.set_num_threads(before)
-    vbc, pipeline = float(np.median(hz["vbc"])), float(np.median(hz["pipeline"]))
-    return {"vbc_hz": vbc, "pipeline_hz": pipeline, "ratio": pipeline / vbc}
+def _vbc_levels(ctx: Context) -> dict[str, float] | None:
+    """The VBC tube's calibrated levels [m] per condition, as the tube stage chose them (None: it calibrated none)."""
+    m = ctx.upstream["tube"].metrics
+    levels = {k[len("level_m[") : -1]: float(v) for k, v in m.items() if k.startswith("level_m[")}
+    return levels or None
 
 
 def evaluate_pipeline(
@@ -131,10 +115,12 @@ def evaluate_pipeline(
     out: str | Path,
     *,
     conditions: Sequence[str] | None = None,
+    vbc_levels: Mapping[str, float] | None = None,
     iterations: int | None = None,
     hidden: int | None = None,
     lr: float | None = None,
     verify_n: int = 40,
+    calibrate_n: int = 0,
     rollouts_n: int = 40,
     seed: int = 0,
     rate_frames: int = 150,
@@ -148,7 +134,10 @@ def evaluate_pipeline(
     ``samples_dir`` is a policy-samples folder of the VBC (``OUT/samples`` beside ``OUT/images``,
     as ``workbench policy sample`` writes it); ``vbc_tube`` the VBC's tube of those samples. The
     pipeline's NRT is trained as the VBC's was (its card), but for the ``iterations``, ``hidden``
-    and ``lr`` given, so that the two tubes differ by the policy only.
+    and ``lr`` given, so that the two tubes differ by the policy only. ``vbc_levels`` are the VBC tube's
+    calibrated levels (the tube stage's); ``calibrate_n`` > 0 calibrates the GPS pipeline's tube as well
+    (that many tube-safe rollouts choose its level, ``verify_n`` fresh ones check it). Every tube's figure
+    is reported raw and, where calibrated, at its checked level beside it.
     """
 
     from airsim import Sensor
@@ -157,6 +146,7 @@ def evaluate_pipeline(
     from reachability import PolicyField, PolicySamples, SpeedPolicy, Tube, verify
     from reachability.speed import flag_field
     from reachability.stochastic_gps import StochasticGPSBRT
+    from reachability.verify import calibrate_and_verify
     from safety.detector import FailureDetector
     from safety.pipeline import SafetyPipeline, sample_flags
 
@@ -180,6 +170,12 @@ def evaluate_pipeline(
     with Sensor(runway) as sensor:
         gps = SafetyPipeline(ctrl, det, fallback("gps", seed))
         ver = verify(ptube, gps, conditions=conds, n=verify_n, seed=seed, sensor=sensor)
+        gcal = None
+        if calibrate_n:
+            gcal = calibrate_and_verify(
+                ptube, gps, conds, calibrate_n, verify_n, seed=seed + 3, sensor=sensor
+            )
+            gcal.verified_by.save(out / "pipeline_verification")
         flagged = psamples.config.get("n_flagged", 0)
         res.metrics.update(
             pipeline_tube_train_seconds=round(train_s, 1),
@@ -187,7 +183,8 @@ def evaluate_pipeline(
             samples=len(psamples),
             threshold=round(det.threshold, 4),
         )
-        _tube_table(res, base, ptube, ver, samples, psamples, conds)
+        vbc_cal = base.at_level(dict(vbc_levels)) if vbc_levels else None
+        _tube_table(res, base, ptube, ver, samples, psamples, conds, vbc_cal, gcal)
         flags = sample_flags(samples, images, det)  # (N,) the detector on the VBC's sample renders
         _gps_union_table(
             res,
@@ -209,6 +206,7 @@ def evaluate_pipeline(
             sp, base, speed, out, conds, speed_calibrate_n, speed_verify_n, nrt, sensor
         )
         _speed_table(res, base, ptube, stube, sref, scal, speed_calibrate_n, conds)
+        _calibrated_table(res, conds)
         _slices_figure(res, base, ptube, stube, conds, out)
 
         # rollouts from the same starts: the VBC, the GPS pipeline, the speed pipeline
@@ -352,6 +350,9 @@ def _speed_table(
             ]
         )
         res.metrics[f"speed_tube_volume_pct[{c}]"] = round(100 * stube.volume(c), 2)
+        res.metrics[f"speed_tube_safe_start_pct[{c}]"] = round(100 * vs, 2)
+        if m:  # a level chosen by rollouts: the calibrated tube, checked by fresh ones
+            res.metrics[f"speed_tube_calibrated_safe_start_pct[{c}]"] = round(100 * vc, 2)
         res.metrics[f"speed_tube_checked_volume_pct[{c}]"] = round(100 * cal.tube.volume(c), 2)
         res.metrics[f"speed_level_m[{c}]"] = round(cal.levels[c], 3)
         res.metrics[f"speed_reference_volume_pct[{c}]"] = round(100 * sref.volume(c), 2)
@@ -390,37 +391,34 @@ def _speed_table(
 
 
 def _paper_table(res: StageResult, conds: list[str]) -> None:
-    """The paper's mitigation figures beside ours (tube volumes over every condition here, control rates), into ``res``."""
+    """The paper's mitigation figures beside ours (tube volumes over every condition here, calibrated where the
+    stage calibrated them with the raw NRT's beside; control rates, measured), into ``res``."""
     m = res.metrics
 
-    def mean(key: str) -> float:
-        return round(float(np.mean([m[f"{key}[{c}]"] for c in conds])), 2)
+    def mean(key: str) -> float | None:
+        vals = [m.get(f"{key}[{c}]") for c in conds]
+        return None if any(v is None for v in vals) else round(float(np.mean(vals)), 2)
 
-    vbc, speed, gps = (
-        mean("vbc_tube_volume_pct"),
-        mean("speed_tube_volume_pct"),
-        mean("pipeline_tube_volume_pct"),
-    )
+    def pair(pipe: str) -> str:
+        vbc, p = mean("vbc_tube_safe_start_pct"), mean(f"{pipe}_safe_start_pct")
+        text = f"raw NRTs {vbc}% -> {p}% ({_change(vbc, p)})"
+        vc, pc = mean("vbc_tube_calibrated_safe_start_pct"), mean(f"{pipe}_calibrated_safe_start_pct")
+        if vc is not None and pc is not None:
+            return f"calibrated {vc}% -> {pc}% ({_change(vc, pc)}); {text}"
+        return f"not calibrated; {text}"
+
     rows = [
+        ["tube volume, VBC -> speed pipeline", "25.75% -> 14.83% (-42%)", pair("speed_tube")],
+        ["tube volume, VBC -> GPS pipeline", "'significant' (figure only)", pair("pipeline_tube")],
         [
-            "tube volume, VBC -> speed pipeline",
-            "25.75% -> 14.83% (-42%)",
-            f"{vbc}% -> {speed}% ({_change(vbc, speed)})",
-        ],
-        [
-            "tube volume, VBC -> GPS pipeline",
-            "'significant' (figure only)",
-            f"{vbc}% -> {gps}% ({_change(vbc, gps)})",
-        ],
-        [
-            "control rate, VBC -> pipeline",
+            "control rate, VBC -> pipeline (measured closed loop)",
             "33 -> 25 Hz (0.76x)",
             f"{m['vbc_hz']} -> {m['pipeline_hz']} Hz ({m['rate_ratio']}x)",
         ],
     ]
     res.tables.append(
         (
-            f"mitigation beside the paper (volumes in % of the whole domain |px| <= X, py 100-250 m, the mean over "
+            f"mitigation beside the paper (volumes in % of the safe starts |px| < B, py 100-250 m, the mean over "
             f"{', '.join(conds)}; the paper's domain and conditions are its own)",
             ["", "paper", "ours"],
             rows,
@@ -428,8 +426,8 @@ def _paper_table(res: StageResult, conds: list[str]) -> None:
     )
 
 
-def _change(a: float, b: float) -> str:
-    return f"{100 * (b - a) / a:+.0f}%" if a > 0 else "n/a"
+def _change(a: float | None, b: float | None) -> str:
+    return f"{100 * (b - a) / a:+.0f}%" if a and b is not None else "n/a"
 
 
 def _train_pipeline_tube(
@@ -465,8 +463,11 @@ def _tube_table(
     samples: PolicySamples,
     psamples: PolicySamples,
     conds: list[str],
+    vbc_cal: ReachableSet | None = None,
+    gcal: Calibration | None = None,
 ) -> None:
-    """Per condition, the VBC's tube against the pipeline's (volumes, fallback share, rollout check) into ``res``."""
+    """Per condition, the VBC's tube against the pipeline's (volumes, fallback share, rollout check) into ``res``;
+    with their calibrated tubes (``vbc_cal``: the tube stage's levels; ``gcal``: the GPS pipeline's), those too."""
     rows = []
     for c in conds:
         vb, vp = base.volume_safe_start(c), ptube.volume_safe_start(c)
@@ -488,10 +489,25 @@ def _tube_table(
         )
         res.metrics[f"vbc_tube_volume_pct[{c}]"] = round(100 * base.volume(c), 2)
         res.metrics[f"pipeline_tube_volume_pct[{c}]"] = round(100 * ptube.volume(c), 2)
+        res.metrics[f"vbc_tube_safe_start_pct[{c}]"] = round(100 * vb, 2)
+        res.metrics[f"pipeline_tube_safe_start_pct[{c}]"] = round(100 * vp, 2)
+        if vbc_cal is not None:
+            res.metrics[f"vbc_tube_calibrated_safe_start_pct[{c}]"] = round(
+                100 * vbc_cal.volume_safe_start(c), 2
+            )
+        if gcal is not None:
+            k = gcal.verified_by.checks[c]
+            res.metrics[f"pipeline_level_m[{c}]"] = round(gcal.levels[c], 3)
+            res.metrics[f"pipeline_tube_calibrated_safe_start_pct[{c}]"] = round(
+                100 * gcal.tube.volume_safe_start(c), 2
+            )
+            res.metrics[f"pipeline_calibrated_false_safe[{c}]"] = f"{k.false_safe}/{k.n}"
+            res.metrics[f"pipeline_calibrated_false_safe_upper95[{c}]"] = round(k.false_safe_upper, 4)
     res.tables.append(
         (
-            "tube of the VBC against the tube of the pipeline with the GPS fallback (volumes in % of the "
-            "domain and of the safe starts |px| < B; the pipeline tube verified by rollouts of the pipeline)",
+            "tube of the VBC against the tube of the pipeline with the GPS fallback, both NRTs at level 0 (volumes "
+            "in % of the domain and of the safe starts |px| < B; the pipeline tube verified by rollouts of the "
+            "pipeline; the calibrated tubes are in the table 'every tube raw and calibrated')",
             [
                 "condition",
                 "VBC volume",
@@ -503,6 +519,34 @@ def _tube_table(
                 "rollouts",
                 "false-safe",
                 "upper 95%",
+            ],
+            rows,
+        )
+    )
+
+
+def _calibrated_table(res: StageResult, conds: list[str]) -> None:
+    """Per condition, every tube of the stage raw (NRT at level 0) and calibrated (at its checked level), in % of
+    the safe starts, from the metrics the tables wrote, into ``res``; '-' where a tube was not calibrated."""
+    m = res.metrics
+    rows = []
+    for c in conds:
+        row: list[Any] = [c]
+        for key in ("vbc_tube", "pipeline_tube", "speed_tube"):
+            row += [m.get(f"{key}_safe_start_pct[{c}]"), m.get(f"{key}_calibrated_safe_start_pct[{c}]", "-")]
+        rows.append(row)
+    res.tables.append(
+        (
+            "every tube raw (the NRT at level 0) and calibrated (at the level its own tube-safe rollouts chose, "
+            "checked by fresh ones), in % of the safe starts |px| < B: the calibrated figure is the headline",
+            [
+                "condition",
+                "VBC raw",
+                "VBC calibrated",
+                "GPS pipeline raw",
+                "GPS pipeline calibrated",
+                "speed pipeline raw",
+                "speed pipeline calibrated",
             ],
             rows,
         )
@@ -593,7 +637,7 @@ def _saved_paths(
             traj = rollout.run(
                 pol, sensor.scene.runway.name, show, x0, horizon=base.domain.horizon_s, sensor=sensor
             )
-            traj.save(out / f"paths_{name}")
+            traj.save(out / f"paths_{name}", overwrite=True)  # the stage's own folder
             fig = top_view_png(traj, out / f"paths_{name}.png", color_by=color)
             res.figures.append(
                 (f"{show}: {name.replace('_', ' ')} from starts in the VBC tube only (Fig. 10g-h)", str(fig))
@@ -608,6 +652,8 @@ def _control_rate_table(
     res: StageResult, ctrl: Any, det: FailureDetector, runway: str, condition: str, frames: int
 ) -> None:
     """The control rate [steps/s] of the VBC and of the pipeline, timed side by side, into ``res``."""
+    from safety.pipeline import control_rate
+
     rate = control_rate(ctrl, det, runway, condition, frames=frames)
     res.metrics.update(
         vbc_hz=round(rate["vbc_hz"], 1),
