@@ -15,6 +15,7 @@ from rich.console import Console
 from rich.table import Table
 
 from airsim.errors import MissingInput
+from airsim.provenance import sha256_file
 
 RESULTS = Path(os.environ.get("WORKBENCH_BENCH_OUT", "runs/bench"))
 
@@ -51,6 +52,26 @@ def trained_controller() -> Path:
             "or set WORKBENCH_CONTROLLER."
         )
     return model
+
+
+WEIGHTS_STAMP = "controller.sha256"  # in a cache folder: the digest of the weights it was made from
+
+
+def weights_digest(model: Path) -> str:
+    """SHA-256 of a controller's weights file (``NAME.pt``): a path can be retrained in place, its bytes not."""
+    return sha256_file(Path(model).with_suffix(".pt"))
+
+
+def made_from(folder: Path, model: Path) -> bool:
+    """Whether the cache ``folder`` (rollouts, samples, a tube) was made from ``model``'s current weights."""
+    stamp = Path(folder) / WEIGHTS_STAMP
+    return stamp.is_file() and stamp.read_text().strip() == weights_digest(model)
+
+
+def stamp_weights(folder: Path, model: Path) -> None:
+    """Record in ``folder`` the digest of the weights its contents were made from (``made_from`` reads it)."""
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    (Path(folder) / WEIGHTS_STAMP).write_text(weights_digest(model) + "\n")
 
 
 def study_stage(run: Path, stage: str) -> dict[str, Any]:

@@ -108,6 +108,7 @@ def _tubes(model: Path, root: Path, quick: bool, clock: _Clock) -> list[Path]:
     from reachability import PolicySamples, TrainConfig, train
     from reachability.vision_samples import sample_policy
     from safety.fd_data import ALL_RUNWAYS
+    from tools.bench.common import made_from, stamp_weights
 
     grid = (11, 3, 11) if quick else (31, 21, 31)
     cfg = TrainConfig(iterations=300) if quick else TrainConfig()
@@ -116,12 +117,14 @@ def _tubes(model: Path, root: Path, quick: bool, clock: _Clock) -> list[Path]:
         pol, tube = root / "policy" / r, root / "tubes" / r
         out.append(tube)
         card = tube / "card.json"
-        if card.is_file() and json.loads(card.read_text())["training"]["config"] == asdict(cfg):
+        same = card.is_file() and json.loads(card.read_text())["training"]["config"] == asdict(cfg)
+        if same and made_from(tube, model):  # keyed on the controller's weights, not its path
             continue
-        if not (pol / "samples" / "samples.npz").is_file():
+        if not ((pol / "samples" / "samples.npz").is_file() and made_from(pol, model)):
             with clock.step(f"policy_sampling_s[{r}]"):
                 sample_policy(str(model), r, list(CONDITIONS), pol, grid=grid, workers=2)
                 shutil.rmtree(pol / "images")  # the samples keep what the NRT needs
+                stamp_weights(pol, model)
         threads = torch.get_num_threads()
         torch.set_num_threads(2)
         try:
@@ -134,9 +137,17 @@ def _tubes(model: Path, root: Path, quick: bool, clock: _Clock) -> list[Path]:
                     stale="restart",
                     progress=False,
                 )
+            stamp_weights(tube, model)
         finally:
             torch.set_num_threads(threads)
     return out
+
+
+def _trained_on(det_path: Path) -> str | None:
+    """The digest of the data a saved detector was trained on (None when its card does not say)."""
+    from safety.detector import FailureDetector
+
+    return FailureDetector.load(det_path).card.get("training_data", {}).get("digest")  # type: ignore[no-any-return]
 
 
 def _data_config(quick: bool) -> Any:
@@ -174,7 +185,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     with clock.step("fd_data_s"):
         data = build_fd_data(tubes, root / "data", _data_config(quick), workers=2)
     det_path = root / "detector" / "detector.pt"
-    if not det_path.is_file():
+    if not det_path.is_file() or _trained_on(det_path) != data.digest:  # labels of other tubes: train again
         with clock.step("fd_training_s", resumes=False):
             train_fd(data.path, det_path, FDTrainConfig())
     _, th = calibrate_fd(det_path, data.path, DEFAULT_ALPHA)

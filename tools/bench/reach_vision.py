@@ -18,7 +18,7 @@ sampling's exact reference and against the rollouts (``reach_vision_cost``).
 Needs a trained controller: ``runs/controller/controller/model`` (from
 ``workbench study studies/controller.toml``) or ``WORKBENCH_CONTROLLER=PATH``. Renders and the
 truth rollouts are kept in ``runs/bench/reach_vision/`` and reused by the next run of the
-same controller.
+same controller weights (keyed on their SHA-256, not on the path).
 """
 
 from __future__ import annotations
@@ -49,17 +49,19 @@ WORKERS = 2
 
 def truth_rollouts(tube: Any, model: Path, n: int, folder: Path) -> Any:
     """The truth rollouts of ``model`` (n per condition, seed 0) scored against ``tube``: loaded from
-    ``folder`` when a run of the same controller and n left them there, else rolled out and saved."""
+    ``folder`` when a run of the same weights (by hash) and n left them there, else rolled out and saved."""
     from reachability import verify
     from reachability.verify import Verification
+    from tools.bench.common import made_from, stamp_weights
 
     doc = folder / "verification.json"
-    if doc.exists():
+    if doc.exists() and made_from(folder, model):
         meta = json.loads(doc.read_text()).get("meta", {})
-        if meta.get("policy") == str(model) and meta.get("n_per_condition") == n:
+        if meta.get("n_per_condition") == n:
             return Verification.load(folder, tube)
     ver = verify(tube, str(model), conditions=list(CONDITIONS), n=n, seed=0, workers=WORKERS)
     ver.save(folder)
+    stamp_weights(folder, model)
     return ver
 
 
@@ -71,7 +73,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     from reachability import TrainConfig, flow_brt, grid_brt, train
     from reachability.verify import rescore
     from reachability.vision_samples import sample_policy
-    from tools.bench.common import RESULTS, report, trained_controller
+    from tools.bench.common import RESULTS, report, stamp_weights, trained_controller
     from tools.truth import HEADERS, truth_rows
 
     model = trained_controller()
@@ -94,6 +96,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             progress=False,
         )
         sample_s = time.perf_counter() - t
+        stamp_weights(work / "x".join(map(str, g)), model)  # reach_vision_calibrated reuses these samples
         t = time.perf_counter()
         nrt = train(samples, train_config, progress=False)
         train_s = time.perf_counter() - t
@@ -138,6 +141,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     residual_s = time.perf_counter() - t
     if not quick:  # reach_vision_calibrated calibrates this NRT
         best["nrt"].save(work / NRT_DIR)
+        stamp_weights(work / NRT_DIR, model)
     truth = truth_rollouts(best["nrt"], model, n_truth, work / f"truth-n{n_truth}")
     tubes = {
         "exact reference": best["exact"],

@@ -3,7 +3,8 @@
 deepreach-verification's step on ``reach_vision``'s densest NRT (KMWH, six conditions,
 31 x 21 x 31 policy samples, the CPU default training; reused from
 ``runs/bench/reach_vision/nrt-31x21x31`` when ``reach_vision`` left it there with the same
-config, else trained; its policy samples too, when they are of the same controller): 300 rollouts per condition from the tube's safe set (seed 1) choose
+config and controller weights, else trained; its policy samples too, when they are of the same
+weights: every cache is keyed on the weights' SHA-256, not on the controller's path): 300 rollouts per condition from the tube's safe set (seed 1) choose
 each condition's level (``calibrated_levels``), and ``N_FRESH`` (600) fresh ones (seed 2) from
 the calibrated tube's safe set ``{V > level}`` give its false-safe rate with a one-sided 95%
 Clopper-Pearson bound (600 without a failure: 0.50%; two: 1.05%; five: 1.75%). A fresh draw
@@ -34,7 +35,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     from reachability import PolicySamples, TrainConfig, Tube, flow_brt, train
     from reachability.verify import calibrate_and_verify
     from reachability.vision_samples import sample_policy
-    from tools.bench.common import RESULTS, report, trained_controller
+    from tools.bench.common import RESULTS, made_from, report, stamp_weights, trained_controller
 
     model = trained_controller()
     grid = GRIDS[0] if quick else GRIDS[-1]
@@ -43,22 +44,22 @@ def run(quick: bool = False) -> dict[str, Any]:
     work = RESULTS / "reach_vision"
     torch.set_num_threads(2)
     folder = work / "x".join(map(str, grid))
-    mine = (folder / "samples").is_dir() and PolicySamples.load(folder / "samples").config.get(
-        "policy"
-    ) == str(model)
-    if mine:
-        samples = PolicySamples.load(folder / "samples")  # reach_vision's, of this controller
+    if (folder / "samples").is_dir() and made_from(folder, model):
+        samples = PolicySamples.load(folder / "samples")  # reach_vision's, of these weights
     else:
         samples = sample_policy(
             str(model), RUNWAY, list(CONDITIONS), folder, grid=grid, workers=2, progress=False
         )
+        stamp_weights(folder, model)
     saved = work / NRT_DIR
-    nrt = Tube.load(saved) if (saved / "card.json").exists() and not quick else None
+    ours = (saved / "card.json").exists() and made_from(saved, model) and not quick
+    nrt = Tube.load(saved) if ours else None
     reused = nrt is not None and nrt.card["training"]["config"] == asdict(cfg)
     if nrt is None or not reused:
         nrt = train(samples, cfg, progress=False)
         if not quick:
             nrt.save(saved)  # the next run reuses it
+            stamp_weights(saved, model)
     exact = flow_brt(samples)
     ctrl = load(model)
     t = time.perf_counter()
@@ -72,12 +73,10 @@ def run(quick: bool = False) -> dict[str, Any]:
     rollout_s = time.perf_counter() - t
     truth_dir = work / f"truth-n{N_TRUTH}"
     truth = None
-    if not quick and (truth_dir / "verification.json").exists():
+    if not quick and (truth_dir / "verification.json").exists() and made_from(truth_dir, model):
         from reachability.verify import Verification
 
-        truth = Verification.load(truth_dir, tube)  # reach_vision's rollouts, of the same controller
-        if truth.meta.get("policy") != str(model):
-            truth = None
+        truth = Verification.load(truth_dir, tube)  # reach_vision's rollouts, of the same weights
     rows = []
     for c in CONDITIONS:
         raw, h = cal.checks[c], fresh.checks[c]
