@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from reachability import TrainConfig, train
+from reachability.speed_nrt import SpeedTube
 from reachability.vision_samples import sample_policy
 from safety.detector import FDTrainConfig
 from safety.fd_data import FDData
@@ -55,8 +57,16 @@ def test_safety_eval_writes_the_pipeline_tube_rollouts_and_control_rate(
         assert 0 <= metrics[f"speed_tube_volume_pct[{c}]"] <= 100
         assert 0 <= metrics[f"speed_reference_volume_pct[{c}]"] <= 100
         assert metrics[f"speed_false_safe[{c}]"].endswith("/4")  # 4 fresh rollouts from {V > level}
-        assert metrics[f"speed_level_m[{c}]"] >= 0  # chosen by 3 tube-safe rollouts: the tube only grows
         assert metrics[f"speed_tube_checked_volume_pct[{c}]"] >= metrics[f"speed_tube_volume_pct[{c}]"]
+    stube = SpeedTube.load(out / "speed_tube")
+    doc = json.loads((out / "speed_verification" / "verification.json").read_text())
+    with np.load(out / "speed_verification" / "rollouts.npz") as z:
+        fresh = {c: (z[f"states_{i}"], z[f"failed_{i}"]) for i, c in enumerate(doc["condition_order"])}
+    for c in CONDITIONS:  # the 4 fresh starts: on the scored py range, above the reported level, counted
+        x, failed = fresh[c]
+        assert len(x) == 4 and (x[:, 1] >= 100).all() and (x[:, 1] <= 250).all()
+        assert (stube.value(x, c) > metrics[f"speed_level_m[{c}]"] - 5e-4).all()
+        assert metrics[f"speed_false_safe[{c}]"] == f"{int(failed.sum())}/4"
     card = json.loads((out / "speed_tube" / "card.json").read_text())
     assert card["schema"] == "speed-tube/1" and card["training"]["decel_mps2"] == 1.0
     assert (out / "speed_verification").is_dir()
