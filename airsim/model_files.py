@@ -5,10 +5,13 @@ Every saved model of the workbench (controllers, failure detectors, SCOD sketche
 writes and reads through these functions, so every one refuses the same things in one line:
 a missing file, a damaged card, another schema, a card without (or with another) weights
 hash, a file that is not a tensor dict, weights of another architecture, unknown arguments.
+Writing follows the output rule (``airsim.outputs``): an existing model is replaced only with
+``overwrite=True``, and never a file that is not a saved model.
 """
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -17,6 +20,7 @@ from typing import Any, TypeVar
 import torch
 
 from airsim.errors import InputError, MissingInput
+from airsim.outputs import OutputRefused, claim_file
 from airsim.provenance import read_json, sha256_file, write_json_atomic
 
 T = TypeVar("T")
@@ -38,9 +42,44 @@ def write_weights(path: Path, tensors: Mapping[str, torch.Tensor]) -> str:
     return sha256_file(path)
 
 
-def write_pair(path: str | Path, tensors: Mapping[str, torch.Tensor], card: dict[str, Any]) -> Path:
-    """Write ``NAME.pt`` and ``NAME.json`` (``card`` plus ``weights`` and ``weights_sha256``); returns the ``.pt``."""
-    weights, card_path = pair_paths(path)
+def claim_pair(
+    path: str | Path, *, overwrite: bool = False, option: str = "path", schema: str | None = None
+) -> tuple[Path, Path]:
+    """(weights, card) of the model ``path`` after checking both may be written (``claim_file``); writes nothing.
+
+    An existing model is replaced only with ``overwrite``, and only if it is a saved model (its
+    card names ``schema``, or any schema when None): a file of the user's is never replaced.
+    """
+    p = Path(path).expanduser()
+    if p.is_dir() or p.name in ("", ".", ".."):
+        raise OutputRefused(
+            f"`{option}` must name a model (NAME writes NAME.pt and NAME.json); {str(path)!r} is a folder."
+        )
+    weights, card_path = pair_paths(p)
+    for f in (weights, card_path):
+        claim_file(f, overwrite=overwrite, option=option)
+    if weights.exists() or card_path.exists():  # overwrite: only a saved model goes
+        try:
+            found = json.loads(card_path.read_bytes()).get("schema") if card_path.is_file() else None
+        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+            found = None
+        if not isinstance(found, str) or (schema is not None and found != schema):
+            what = f"a {found} model" if isinstance(found, str) else "no saved model"
+            raise OutputRefused(
+                f"`{option}` {path} must be a saved {schema or 'model'} to be replaced; {weights.name}/"
+                f"{card_path.name} hold {what}, so they are kept (choose another {option})."
+            )
+    return weights, card_path
+
+
+def write_pair(
+    path: str | Path, tensors: Mapping[str, torch.Tensor], card: dict[str, Any], *, overwrite: bool = False
+) -> Path:
+    """Write ``NAME.pt`` and ``NAME.json`` (``card`` plus ``weights`` and ``weights_sha256``); returns the ``.pt``.
+
+    An existing model at ``path`` is replaced only with ``overwrite`` (``claim_pair``).
+    """
+    weights, card_path = claim_pair(path, overwrite=overwrite, schema=card.get("schema"))
     digest = write_weights(weights, tensors)
     write_json_atomic(card_path, {**card, "weights": weights.name, "weights_sha256": digest})
     return weights

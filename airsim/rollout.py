@@ -16,7 +16,7 @@ step and per-aircraft flags; ``Trajectories.speeds`` and ``.flags`` record them 
 
 from __future__ import annotations
 
-import json
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -28,7 +28,8 @@ from rich.progress import Progress
 from airsim import dynamics, environment, rollout_budget, runway_specs
 from airsim.environment import Condition
 from airsim.errors import InputError, MissingInput
-from airsim.provenance import read_json
+from airsim.outputs import claim_output
+from airsim.provenance import read_json, write_json_atomic
 from airsim.runway_specs import RunwaySpec
 from airsim.sensor import Sensor, as_states
 
@@ -36,6 +37,7 @@ Policy = Callable[[Any, Any], np.ndarray]  # (states (N, 3) or None, images (N, 
 SCHEMA = "trajectories/1"
 _ARRAYS = ("times", "states", "controls", "estimates", "alive", "failure_time", "failed", "speed_mps")
 _OPTIONAL = ("frames", "speeds", "flags")  # saved when present; files without them still load
+_FILES = ("arrays.npz", ".*.tmp*")  # what ``save`` writes before its manifest (a killed save leaves them)
 
 
 @dataclass
@@ -94,13 +96,21 @@ class Trajectories:
         return finite.shape[1] - 1 - np.argmax(finite[:, ::-1], axis=1)
 
     # -- storage ----------------------------------------------------------------------------
-    def save(self, directory: str | Path) -> Path:
-        """Write ``arrays.npz`` and ``manifest.json`` into ``directory``; returns the directory."""
+    def save(self, directory: str | Path, *, overwrite: bool = False) -> Path:
+        """Write ``arrays.npz`` and ``manifest.json`` into ``directory``; returns the directory.
+
+        ``directory`` follows the output rule (``airsim.outputs.claim_output``): new, empty, or
+        earlier trajectories, which are replaced only with ``overwrite=True``; a dataset, the
+        working directory or a folder of other files is refused before anything is written.
+        """
+        claim_output(directory, SCHEMA.split("/")[0], option="directory", allowed=_FILES, overwrite=overwrite)
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         arrays = {name: getattr(self, name) for name in _ARRAYS}
         arrays.update({name: getattr(self, name) for name in _OPTIONAL if getattr(self, name) is not None})
-        np.savez_compressed(d / "arrays.npz", **arrays)  # type: ignore[arg-type]
+        tmp = d / f".arrays.{os.getpid()}.tmp.npz"
+        np.savez_compressed(tmp, **arrays)  # type: ignore[arg-type]
+        os.replace(tmp, d / "arrays.npz")
         manifest = {
             "schema": SCHEMA,
             "runway": self.runway,
@@ -113,7 +123,7 @@ class Trajectories:
             "arrays": {k: [list(v.shape), str(v.dtype)] for k, v in arrays.items()},
             "meta": self.meta,
         }
-        (d / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+        write_json_atomic(d / "manifest.json", manifest)
         return d
 
     @classmethod

@@ -190,7 +190,8 @@ class FailureDetector:
             "threshold": self.threshold,
             "code_version": self.card.get("code_version") or code_version(),
         }
-        return model_files.write_pair(path, self.model.state_dict(), card)
+        # replaces an earlier detector (calibration rewrites its own); a file of the user's is kept
+        return model_files.write_pair(path, self.model.state_dict(), card, overwrite=True)
 
     @classmethod
     def load(cls, path: str | Path) -> FailureDetector:

@@ -123,7 +123,7 @@ class Ensemble:
         d.mkdir(parents=True, exist_ok=True)
         names = [f"member_{i}" for i in range(len(self.members))]
         for name, net in zip(names, self.members, strict=True):
-            save(net, d / name)
+            save(net, d / name, overwrite=True)  # the baselines' cache of their own members
         card = {
             **self.card,
             "schema": SCHEMA,

@@ -30,10 +30,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from airsim import model_files
 from airsim.datasets import Dataset
 from airsim.errors import InputError
 from airsim.runway_specs import runway as runway_spec
 from airsim.taxinet import TaxiNetwork, load, save
+from airsim.taxinet.storage import SCHEMA
 from airsim.taxinet.training import TrainConfig, split_indices, train
 from airsim.taxinet.training_set import (
     Part,
@@ -199,10 +201,12 @@ def retrain(
     ``controller`` was trained by ``train_from_dataset`` or ``retrain``; ``tube`` is its tube on one of
     its training runways. Mined images go to ``mined_dir`` (default ``OUT.mined/``), rendered at
     ``resolution`` (default the training data's); ``epochs`` overrides the recipe's; ``fine_tune``
-    starts from the parent's weights (the paper), else from fresh ones.
+    starts from the parent's weights (the paper), else from fresh ones. ``overwrite`` replaces mined
+    renders of other states and a controller already at ``out``.
     """
     if _stem(out).resolve() == _stem(controller).resolve():
         raise InputError(f"`out` must differ from the controller retrained; got {out} for both.")
+    model_files.claim_pair(out, overwrite=overwrite, option="out", schema=SCHEMA)  # before any work
     parent_ctrl = load(controller)  # checks the weights against the card
     parent = parent_ctrl.card
     parts = training_parts(parent)
@@ -259,5 +263,5 @@ def retrain(
 
     init = parent_ctrl.model.cpu() if fine_tune else None
     model, card = _train_with_card(parts, cfg, parent, rnd, earlier, progress, init)
-    path = save(model, out, card=card)
+    path = save(model, out, card=card, overwrite=overwrite)
     return path, json.loads(path.with_suffix(".json").read_text())  # as written, with the weights' hash

@@ -222,8 +222,8 @@ class SCOD:
             **self.info,
         }
         return model_files.write_pair(
-            path, {"eigenvalues": self.eigenvalues, "eigenvectors": self.eigenvectors}, card
-        )
+            path, {"eigenvalues": self.eigenvalues, "eigenvectors": self.eigenvectors}, card, overwrite=True
+        )  # the baselines' cache of their own sketch; a file of the user's is kept
 
     @classmethod
     def load(cls, path: str | Path, model: nn.Module | VisionController) -> SCOD:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import cv2
@@ -9,6 +10,8 @@ import numpy as np
 
 import airsim
 from airsim.environment import conditions
+from airsim.errors import InputError
+from airsim.outputs import claim_file
 
 # (label, state): centred, left of the centreline, right of it, turned left
 PREVIEW_STATES: tuple[tuple[str, tuple[float, float, float]], ...] = (
@@ -30,9 +33,15 @@ def preview_sheet(
     out: Path,
     resolution: tuple[int, int] = (360, 200),
     camera: airsim.CameraConfig | None = None,
+    *,
+    overwrite: bool = False,
+    option: str = "out",
 ) -> Path:
-    """Render ``runway`` under the six conditions at the preview states and write one labelled PNG."""
-    out = Path(out)
+    """Render ``runway`` under the six conditions at the preview states and write one labelled PNG.
+
+    An existing file at ``out`` is replaced only with ``overwrite`` (``airsim.outputs.claim_file``).
+    """
+    out = claim_file(out, overwrite=overwrite, option=option, suffixes=(".png",))
     camera = (camera or airsim.CameraConfig()).model_copy(update={"resolution": tuple(resolution)})
     with airsim.Sensor(runway, camera=camera) as sensor:
         rows = []
@@ -44,5 +53,8 @@ def preview_sheet(
             rows.append(np.concatenate([np.pad(t, ((0, 2), (0, 2), (0, 0))) for t in tiles], axis=1))
     sheet = np.concatenate(rows, axis=0)
     out.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp.png")
+    if not cv2.imwrite(str(tmp), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
+        raise InputError(f"`{option}` {out} could not be written (PNG encoder).")
+    os.replace(tmp, out)
     return out

@@ -18,10 +18,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from airsim import model_files
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec
 from airsim.errors import InputError
+from airsim.outputs import claim_file
 from airsim.taxinet.networks import architecture
-from airsim.taxinet.storage import load, save
+from airsim.taxinet.storage import SCHEMA, load, save
 from airsim.taxinet.training import TrainConfig, split_indices, train
 from airsim.taxinet.training_set import dataset_features, group_errors
 
@@ -59,11 +61,14 @@ def train_from_dataset(
     conditions: list[str] | None = None,
     threads: int | None = None,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> tuple[Path, dict[str, Any]]:
     """Train a controller on a rendered dataset (optionally only its rows of ``conditions``).
 
     The card holds the recipe, the data's digest, and validation error per runway and condition.
+    A controller already at ``out`` is replaced only with ``overwrite`` (checked before training).
     """
+    model_files.claim_pair(out, overwrite=overwrite, option="out", schema=SCHEMA)
     ds = Dataset(data)
     if not ds.complete:
         raise InputError(
@@ -96,7 +101,7 @@ def train_from_dataset(
         "metrics": {k: v for k, v in metrics.items() if k != "config"},
         "val_per_condition": group_errors(ds, rows[np.sort(val)], pred[np.argsort(val)]),
     }
-    path = save(model, out, card=card)
+    path = save(model, out, card=card, overwrite=overwrite)
     return path, card
 
 
@@ -150,6 +155,7 @@ def error_map_png(ds: Dataset, pred: np.ndarray, out: str | Path) -> Path:
         ax.axis("off")
     fig.colorbar(sc, ax=axes, label="|CTE error| [m]", shrink=0.8)
     out = Path(out)
+    claim_file(out, overwrite=True, option="figure", suffixes=(".png",))  # a folder or a bad suffix: one line
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)

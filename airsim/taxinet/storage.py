@@ -45,11 +45,18 @@ def _jsonable(value: Any) -> Any:
     )
 
 
-def save(model: TaxiNetwork | VisionController, path: str | Path, card: dict[str, Any] | None = None) -> Path:
+def save(
+    model: TaxiNetwork | VisionController,
+    path: str | Path,
+    card: dict[str, Any] | None = None,
+    *,
+    overwrite: bool = False,
+) -> Path:
     """Write ``model``'s weights (``.pt``) and card (``.json``) at ``path``; returns the ``.pt`` path.
 
     ``card`` adds entries (e.g. ``{"metrics": {...}, "resolution": [360, 200]}``); the keys in
-    ``RESERVED`` are written by this function and may not be given.
+    ``RESERVED`` are written by this function and may not be given. A controller already at
+    ``path`` is replaced only with ``overwrite=True`` (``airsim.model_files.claim_pair``).
     """
     net = model.model if isinstance(model, VisionController) else model
     if not isinstance(net, TaxiNetwork):
@@ -73,7 +80,7 @@ def save(model: TaxiNetwork | VisionController, path: str | Path, card: dict[str
         },
         **json.loads(json.dumps(extra, default=_jsonable)),
     }
-    return model_files.write_pair(path, net.state_dict(), full)
+    return model_files.write_pair(path, net.state_dict(), full, overwrite=overwrite)
 
 
 def load(path: str | Path, device: str | torch.device = "cpu") -> VisionController:

@@ -112,7 +112,7 @@ def _controller_cost(data: Path, out: Path, device: str = "cpu") -> tuple[float,
 
     def fit(epochs: int) -> None:
         cfg = replace(recipe("cnn", epochs=epochs), device=device)
-        train_from_dataset(data, out / f"c{epochs}", cfg, progress=False)
+        train_from_dataset(data, out / f"c{epochs}", cfg, progress=False, overwrite=True)  # a timing scratch
 
     return _per_image_epoch(fit, N_RENDER)
 

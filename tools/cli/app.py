@@ -62,8 +62,17 @@ def _on_sigterm(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt()
 
 
+RESUME = "interrupted; run the same command again to resume."
+_on_interrupt: list[str] = []  # what a command that cannot resume says instead (``cannot_resume``)
+
+
+def cannot_resume(line: str) -> None:
+    """Say ``line`` instead of the resume hint if this command is interrupted: for work that cannot resume."""
+    _on_interrupt.append(line)
+
+
 def _interrupted() -> NoReturn:
-    print("interrupted; run the same command again to resume.", file=sys.stderr, flush=True)
+    print(_on_interrupt[-1] if _on_interrupt else RESUME, file=sys.stderr, flush=True)
     sys.exit(128 + signal.SIGTERM if signal.SIGTERM in _signals else INTERRUPTED)
 
 
@@ -122,6 +131,7 @@ def main() -> None:
     """Run the app, turning user mistakes into one line and exit code 2, and SIGTERM into Ctrl-C."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     signal.signal(signal.SIGTERM, _on_sigterm)
+    _on_interrupt.clear()
     user_errors = _user_errors()
     usage_errors = _usage_errors()
     try:

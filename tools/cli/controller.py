@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from tools.cli.app import UserError, app, console
+from tools.cli.app import UserError, app, cannot_resume, console
 
 controller_app = typer.Typer(no_args_is_help=True, help="Train and evaluate TaxiNet controllers.")
 app.add_typer(controller_app, name="controller")
@@ -45,15 +45,25 @@ def controller_train(
         None, "--conditions", help="train only on these conditions of the dataset"
     ),
     device: str = typer.Option("cpu", "--device", help="cpu | cuda (where one is present)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace a controller already at --out"),
 ) -> None:
-    """MSE + Adam training of a controller on a rendered dataset; validation error per condition in the card."""
+    """MSE + Adam training of a controller on a rendered dataset; validation error per condition in the card.
+
+    Training does not resume: an interrupted run saves nothing, and the same command starts it over.
+    """
     from dataclasses import replace
 
+    from airsim.model_files import claim_pair
     from airsim.taxinet.recipe import recipe, train_from_dataset
+    from airsim.taxinet.storage import SCHEMA
 
+    claim_pair(out, overwrite=overwrite, option="--out", schema=SCHEMA)  # before any work
     cfg = replace(recipe(arch, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr), device=device)
     conds = [c.strip() for c in conditions.split(",")] if conditions else None
-    path, card = train_from_dataset(data, out, cfg, conditions=conds)
+    cannot_resume(
+        f"interrupted; nothing was saved to {out}: training cannot resume, so the same command starts it over."
+    )
+    path, card = train_from_dataset(data, out, cfg, conditions=conds, overwrite=overwrite)
     _error_table("validation error", card["val_per_condition"])
     console.print(f"controller: {path}")
 
@@ -73,12 +83,19 @@ def _error_table(title: str, rows: list[dict]) -> None:  # type: ignore[type-arg
 def controller_eval(
     model: Path = typer.Argument(..., help="saved controller (OUT of controller train)"),
     data: Path = typer.Option(..., "--data", help="rendered dataset to evaluate on"),
-    png: Path = typer.Option(None, "--png", help="figure of |CTE error| over the state space"),
+    png: Path = typer.Option(
+        None, "--png", help="figure of |CTE error| over the state space (default MODEL-errors.png)"
+    ),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --png file"),
 ) -> None:
     """Prediction error (CTE, HE) per runway and condition, as a table and a PNG."""
+    from airsim.outputs import claim_file
     from airsim.taxinet.recipe import evaluate_on_dataset
 
-    res = evaluate_on_dataset(model, data, figure=png or Path(str(model) + "-errors.png"))
+    figure = claim_file(
+        png or Path(str(model) + "-errors.png"), overwrite=overwrite, option="--png", suffixes=(".png",)
+    )
+    res = evaluate_on_dataset(model, data, figure=figure)
     _error_table(f"prediction error of {model}", res["per_condition"])
     console.print(f"figure: {res['figure']}")
 
@@ -97,6 +114,7 @@ def rollout_cmd(
     workers: int = typer.Option(0, "--workers", help="worker processes (0 = this process)"),
     resolution: str = typer.Option("360x200", "--resolution"),
     frames: bool = typer.Option(False, "--frames", help="keep the camera frames"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace trajectories already in --out"),
 ) -> None:
     """Closed-loop rollouts with vision in the loop; saves trajectories and a top view PNG."""
     import numpy as np
@@ -107,7 +125,7 @@ def rollout_cmd(
     from airsim.rollout_jobs import parse_start, run_many
     from airsim.runway_specs import runway as get_runway
 
-    claim_output(out, "trajectories")
+    claim_output(out, "trajectories", overwrite=overwrite)
     given = [x is not None for x in (start, states, n)]
     if sum(given) != 1:
         raise UserError("rollout needs exactly one of --from px,py,theta, --states FILE or --n N.")
@@ -139,7 +157,7 @@ def rollout_cmd(
         keep_frames=frames,
         seed=seed,
     )
-    traj.save(out)  # claimed above: new, empty, or earlier trajectories (replaced)
+    traj.save(out, overwrite=overwrite)  # claimed above: new, empty, or earlier trajectories (--overwrite)
     from tools.figures import top_view_png
 
     png = top_view_png(traj, Path(out) / "top_view.png")
@@ -167,11 +185,17 @@ def controller_retrain(
     from_scratch: bool = typer.Option(
         False, "--from-scratch", help="fresh weights (default: fine-tune the controller's, as the paper)"
     ),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace mined renders of other states"),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", help="replace mined renders of other states and a controller already at --out"
+    ),
 ) -> None:
     """Incremental training: mine failure states from the tube, render and label them, fine-tune on the augmented set."""
     from airsim.environment import parse_list
+    from airsim.model_files import claim_pair
+    from airsim.taxinet.storage import SCHEMA
     from safety.retrain import retrain
+
+    claim_pair(out, overwrite=overwrite, option="--out", schema=SCHEMA)  # before any work
 
     path, card = retrain(
         controller,

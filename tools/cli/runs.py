@@ -37,6 +37,7 @@ def view(
     target: Path = typer.Argument(..., help="a trajectories folder, a run folder or an .rrd"),
     out: Path = typer.Option(None, "--out", help="where to write the .rrd"),
     spawn: bool = typer.Option(False, "--spawn", help="open the rerun viewer (needs a display)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
 ) -> None:
     """Write a rerun recording (and open the viewer where a display exists).
 
@@ -44,9 +45,12 @@ def view(
     paths in state space, every trajectory set with its frames, flags and speeds), a trajectories
     folder, a tube folder (slices and the tube surface), or an .rrd.
     """
+    from airsim.outputs import claim_file
     from tools.rerun_log import view as rr_view
 
     target = Path(target)
+    if out is not None and Path(out).resolve() != target.resolve():  # the .rrd itself is only shown
+        out = claim_file(out, overwrite=overwrite, option="--out", suffixes=(".rrd",))
     if target.is_dir() and (target / "card.json").exists():  # a tube
         from tools.rerun_log.tube_folder import tube_recording
 
@@ -59,8 +63,6 @@ def view(
             raise UserError(
                 f"{target} is not a study run (no */stage.json), a trajectories folder or a tube folder."
             )
-        if out is not None and Path(out).suffix != ".rrd":
-            raise UserError(f"`--out` must end in .rrd; got {str(out)!r}.")
         path = study_recording(target, out)
         rr_view(path, spawn=spawn)
         console.print(f"recording: {path}")

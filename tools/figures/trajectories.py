@@ -12,7 +12,7 @@ from airsim import runway_specs
 from airsim.errors import InputError
 from airsim.rollout import Trajectories
 from airsim.runway_specs import RunwaySpec
-from tools.figures.common import _plt, _save
+from tools.figures.common import _plt, _save, figure_path
 
 
 def top_view_png(
@@ -80,7 +80,7 @@ def top_view_png(
     )
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    out = Path(path)
+    out = figure_path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
     return out

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from airsim.errors import MissingInput
+from airsim.outputs import claim_file
 
 TRAJECTORIES_RRD = "trajectories.rrd"
 """File name of the recording written beside saved trajectories when no ``out`` is given."""
@@ -42,6 +43,7 @@ def recording_of(
         if out is None or Path(out).resolve() == p.resolve():
             return p
         dest = Path(out)
+        claim_file(dest, overwrite=True, option="out", suffixes=(".rrd",))  # the caller claimed a user's name
         dest.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(p, dest)
         return dest

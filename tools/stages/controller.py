@@ -33,7 +33,9 @@ def run_controller(cfg: ControllerStageConfig, ctx: Context) -> StageResult:
 
     data = ctx.artifact("render", "dataset")
     tc = recipe(cfg.arch, seed=cfg.seed, epochs=cfg.epochs, batch_size=cfg.batch_size, lr=cfg.lr)
-    path, card = train_from_dataset(data, ctx.stage_dir / "model", tc, conditions=list(cfg.train_conditions))
+    path, card = train_from_dataset(
+        data, ctx.stage_dir / "model", tc, conditions=list(cfg.train_conditions), overwrite=True
+    )  # the stage's own folder: a rerun replaces its model
     ev = evaluate_on_dataset(path, data, figure=ctx.stage_dir / "errors.png")
     res = StageResult(artifacts={"model": str(path.relative_to(ctx.run_dir))})
     m = card["metrics"]

@@ -49,7 +49,7 @@ def run_rollouts(cfg: RolloutStageConfig, ctx: Context) -> StageResult:
             seed=cfg.seed,
         )
         out = ctx.stage_dir / cond
-        traj.save(out)
+        traj.save(out, overwrite=True)  # the stage's own folder: a rerun replaces it
         png = top_view_png(traj, out / "top_view.png")
         from tools.rerun_log import recording_of
 
