@@ -20,6 +20,8 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from airsim.provenance import write_json_atomic
+from tools import artifacts
 from tools.costs import StageMeter, size_text
 from tools.report import StageResult, result_markdown
 from tools.stages import stages
@@ -45,6 +47,12 @@ def load_study(path: str | Path) -> Study:
         raw = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise StudyError(f"study file {path} does not exist.") from None
+    except IsADirectoryError:
+        raise StudyError(f"the study file must be a TOML file; got the folder {path}.") from None
+    except UnicodeDecodeError:
+        raise StudyError(f"the study file must be TOML text; {path} is not text (UTF-8).") from None
+    except OSError as err:
+        raise StudyError(f"study file {path} cannot be read: {err.strerror or err}.") from None
     except tomllib.TOMLDecodeError as err:
         raise StudyError(f"study file {path}: {err}.") from None
     registry = stages()
@@ -52,6 +60,8 @@ def load_study(path: str | Path) -> Study:
     description = raw.pop("description", "")
     if not isinstance(name, str) or not name.replace("-", "").replace("_", "").isalnum():
         raise StudyError(f"`name` must be letters, digits, '-' or '_'; got {name!r}.")
+    if not isinstance(description, str):
+        raise StudyError(f"{path.name} `description` must be a string; got {description!r}.")
     unknown = [k for k in raw if k not in registry]
     if unknown:
         raise StudyError(f"unknown stage {unknown[0]!r} in {path.name}; valid stages: {', '.join(registry)}.")
@@ -60,6 +70,10 @@ def load_study(path: str | Path) -> Study:
     for sname, st in registry.items():
         if sname not in raw:
             continue
+        if not isinstance(raw[sname], dict):
+            raise StudyError(
+                f"{path.name} `{sname}` must be a table ([{sname}] with its settings below); got {raw[sname]!r}."
+            )
         table = dict(raw[sname])
         sweep = table.pop("sweep", None)
         variants: list[tuple[str, dict[str, Any]]] = [("", table)]
@@ -154,10 +168,10 @@ def run_study(
                 raise StudyError(
                     f"`{flag}` must name a stage of {study.path.name} ({', '.join(study.configs)}); got {n!r}."
                 )
-    run_dir = Path(runs) / study.name
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir = _claim_run_dir(Path(runs), study)
     results: dict[str, StageResult] = {}
     keys: dict[str, str] = {}
+    outputs: dict[str, str] = {}  # stage -> digest of its artifacts' records (what its dependents read)
     ran, skipped = [], []
     forced = set(force or [])
     for sname, cfg in study.configs.items():
@@ -167,30 +181,46 @@ def run_study(
         keys[sname] = key
         sdir = run_dir / sname
         record = sdir / "stage.json"
-        prev = json.loads(record.read_text()) if record.exists() else None
+        prev, unreadable = artifacts.read_record(record)
         upstream_forced = any(n in forced for n in st.needs)
         if upstream_forced:
             forced.add(sname)  # a forced stage's dependents rerun too
-        fresh = (
-            prev is not None
-            and prev.get("key") == key
-            and prev.get("status") == "done"
-            and sname not in forced
-        )
+        done = prev is not None and prev.get("status") == "done"
         if only and sname not in only:
-            if prev is None or prev.get("status") != "done":
+            why = unreadable or (None if done else "it is not done")
+            if why is None and prev is not None:
+                why = artifacts.stale(run_dir, sdir, prev)
+            if why or prev is None:
                 raise StudyError(
-                    f"`--only {','.join(only)}` needs stage `{sname}` done first; run the study without --only."
+                    f"`--only {','.join(only)}` needs stage `{sname}` done and whole ({why}); "
+                    "run the study without --only."
                 )
-            assert prev is not None
             results[sname] = StageResult.from_json(prev["result"])
+            hashes = prev.get(artifacts.RECORD_KEY)
+            if hashes is None:  # recorded before the checks
+                hashes = artifacts.record_artifacts(run_dir, prev["result"].get("artifacts", {}))
+            outputs[sname] = artifacts.digest(hashes)
             continue
-        if fresh:
-            assert prev is not None
-            console.print(f"[dim]{sname}: unchanged, skipped[/dim]")
-            results[sname] = StageResult.from_json(prev["result"])
-            skipped.append(sname)
-            continue
+        why = unreadable
+        if why is None and done and prev is not None and prev.get("key") == key and sname not in forced:
+            why = artifacts.stale(run_dir, sdir, prev) or artifacts.changed_input(
+                prev, st.needs, outputs, ran
+            )
+            if why is None:
+                console.print(f"[dim]{sname}: unchanged, skipped[/dim]")
+                if artifacts.RECORD_KEY not in prev or "inputs" not in prev:  # recorded before the checks
+                    prev.setdefault(
+                        artifacts.RECORD_KEY,
+                        artifacts.record_artifacts(run_dir, prev["result"].get("artifacts", {})),
+                    )
+                    prev.setdefault("inputs", {n: outputs[n] for n in st.needs})
+                    write_json_atomic(record, prev)
+                results[sname] = StageResult.from_json(prev["result"])
+                outputs[sname] = artifacts.digest(prev[artifacts.RECORD_KEY])
+                skipped.append(sname)
+                continue
+        if why:
+            console.print(f"[yellow]{sname}[/yellow]: {why}; running it again")
         sdir.mkdir(parents=True, exist_ok=True)
         console.print(f"[bold]{sname}[/bold]: {st.doc}")
         upstream = {n: results[n] for n in results}
@@ -201,16 +231,42 @@ def run_study(
                 res = st.run(cfg, Context(run_dir, sdir, upstream))
         for k, v in meter.metrics().items():
             res.metrics.setdefault(k, v)
-        from airsim.provenance import write_json_atomic
-
+        hashes = artifacts.record_artifacts(run_dir, res.artifacts)
         write_json_atomic(
             record,
-            {"key": key, "status": "done", "config": cfg.model_dump(mode="json"), "result": res.to_json()},
+            {
+                "key": key,
+                "status": "done",
+                "config": cfg.model_dump(mode="json"),
+                "result": res.to_json(),
+                artifacts.RECORD_KEY: hashes,
+                "inputs": {n: outputs[n] for n in st.needs},
+            },
         )
         results[sname] = res
+        outputs[sname] = artifacts.digest(hashes)
         ran.append(sname)
     report, metrics = _write_report(study, run_dir, results)
     return StudyRun(run_dir, report, metrics, ran, skipped)
+
+
+def _claim_run_dir(runs: Path, study: Study) -> Path:
+    """``runs/<study>``, created; a file where it or a stage's folder goes is refused before anything runs."""
+    run_dir = runs / study.name
+    for p in (run_dir, *run_dir.parents):
+        if p.exists() and not p.is_dir():
+            what = "`--runs`" if p == runs else f"{p}"
+            raise StudyError(f"{what} must be a folder (where run folders go); {p} is a file.")
+    for sname in study.configs:
+        if (run_dir / sname).exists() and not (run_dir / sname).is_dir():
+            raise StudyError(
+                f"{run_dir / sname} must be the `{sname}` stage's folder; it is a file (move it away)."
+            )
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise StudyError(f"`--runs` {runs} must be a writable folder: {err.strerror or err}.") from None
+    return run_dir
 
 
 def _run_sweep(

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -173,3 +174,191 @@ def test_a_malformed_sweep_is_one_clear_error(tmp_path: Path) -> None:
     text = TWO_STAGES.replace("workers = 0\n", "workers = 0\nsweep = { seed = 3 }\n")
     with pytest.raises(StudyError, match=r"\[render.sweep\] must name one parameter with a list"):
         load_study(_write(tmp_path, text))
+
+
+# --- what a skip verifies, and study-file mistakes ----------------------------------------------
+WITH_CONTROLLER = (
+    TWO_STAGES + '\n[controller]\narch = "tiny"\nepochs = 1\ntrain_conditions = ["morning-clear"]\n'
+)
+
+
+def _snapshot(folder: Path, skip: tuple[str, ...] = ()) -> dict[str, bytes]:
+    """Every file below ``folder`` (but ``skip``) -> its bytes."""
+    return {
+        str(p.relative_to(folder)): p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and not any(str(p.relative_to(folder)).startswith(s) for s in skip)
+    }
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A finished run of preview, render and controller (copied by each test that damages it)."""
+    base = tmp_path_factory.mktemp("finished")
+    run_study(_write(base, WITH_CONTROLLER), runs=base / "runs")
+    return base
+
+
+def _copy(finished: Path, tmp_path: Path) -> tuple[Path, Path]:
+    import shutil
+
+    shutil.copytree(finished / "runs", tmp_path / "runs")
+    return _write(tmp_path, WITH_CONTROLLER), tmp_path / "runs" / "tiny"
+
+
+def _rerun(path: Path, capsys: pytest.CaptureFixture[str]) -> tuple[list[str], list[str], str]:
+    capsys.readouterr()
+    res = run_study(path, runs=path.parent / "runs")
+    return res.ran, res.skipped, capsys.readouterr().out
+
+
+@pytest.mark.parametrize("old_record", [False, True], ids=["hashes recorded", "recorded before hashes"])
+def test_a_stage_whose_model_is_missing_runs_again_saying_why(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], old_record: bool
+) -> None:
+    path, run = _copy(finished, tmp_path)
+    if old_record:  # a stage.json written before artifacts were hashed: the files must still be there
+        for rec in run.glob("*/stage.json"):
+            body = json.loads(rec.read_text())
+            body.pop("artifact_hashes")
+            body.pop("inputs")
+            rec.write_text(json.dumps(body))
+    render_before = _snapshot(run / "render", skip=("stage.json", "dataset/run.json"))
+    (run / "controller" / "model.pt").unlink()
+    ran, skipped, out = _rerun(path, capsys)
+    assert ran == ["controller"] and skipped == ["preview", "render"], out
+    assert "controller: model.pt is missing; running it again" in " ".join(out.split())
+    assert (run / "controller" / "model.pt").is_file()
+    assert _snapshot(run / "render", skip=("stage.json", "dataset/run.json")) == render_before
+    assert _rerun(path, capsys)[0] == []  # whole again: and now every record holds the hashes
+    assert all("artifact_hashes" in json.loads(r.read_text()) for r in run.glob("*/stage.json"))
+
+
+def test_a_changed_model_runs_its_stage_again(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path, run = _copy(finished, tmp_path)
+    pt = run / "controller" / "model.pt"
+    data = bytearray(pt.read_bytes())
+    data[-40] ^= 0xFF
+    pt.write_bytes(bytes(data))
+    ran, _, out = _rerun(path, capsys)
+    assert ran == ["controller"] and "model.pt changed after the stage wrote it" in out
+
+
+def test_a_deleted_chunk_of_a_stage_dataset_runs_the_stage_again_and_restores_it(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path, run = _copy(finished, tmp_path)
+    chunk = run / "render" / "dataset" / "images" / "c" / "1" / "0" / "0" / "0"
+    before = chunk.read_bytes()
+    controller_before = _snapshot(run / "controller")
+    chunk.unlink()
+    ran, skipped, out = _rerun(path, capsys)
+    assert "render: dataset/images/c/1/0/0/0 is missing or cut short; running it again" in " ".join(
+        out.split()
+    )
+    assert ran == ["render"] and skipped == [
+        "preview",
+        "controller",
+    ]  # the same rows again: its input is unchanged
+    assert chunk.read_bytes() == before and _snapshot(run / "controller") == controller_before
+
+
+@pytest.mark.parametrize("damage", ["{ not json", "[]", "\x00\xff", '{"key": 3}'])
+def test_a_corrupt_stage_record_runs_that_stage_again(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], damage: str
+) -> None:
+    path, run = _copy(finished, tmp_path)
+    (run / "render" / "stage.json").write_text(damage)
+    ran, skipped, out = _rerun(path, capsys)
+    assert ran == ["render"] and skipped == ["preview", "controller"]  # it resumes: nothing to render
+    assert "render: stage.json" in out and "running it again" in out and "Traceback" not in out
+
+
+def _cli(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str]:
+    """The `workbench` CLI in this process: (exit code, stderr)."""
+    from tools.cli.app import commands, main
+
+    commands()
+    monkeypatch.setattr(sys, "argv", ["workbench", *args])
+    capsys.readouterr()
+    try:
+        main()
+        code = 0
+    except SystemExit as done:
+        code = int(done.code or 0)
+    return code, capsys.readouterr().err
+
+
+def _png(tmp: Path) -> list[str]:
+    import cv2
+    import numpy as np
+
+    cv2.imwrite(str(tmp / "KMWH.png"), np.zeros((4, 4, 3), np.uint8))
+    return [str(tmp / "KMWH.png"), "--runs", str(tmp / "runs")]
+
+
+def _table_of_wrong_shape(tmp: Path) -> list[str]:
+    return [str(_write(tmp, 'name = "tiny"\nrender = 3\n')), "--runs", str(tmp / "runs")]
+
+
+def _runs_is_a_file(tmp: Path) -> list[str]:
+    (tmp / "runs.txt").write_text("mine")
+    return [str(_write(tmp)), "--runs", str(tmp / "runs.txt")]
+
+
+def _a_file_where_a_stage_folder_goes(tmp: Path) -> list[str]:
+    (tmp / "runs" / "tiny").mkdir(parents=True)
+    (tmp / "runs" / "tiny" / "render").write_text("my notes")
+    return [str(_write(tmp)), "--runs", str(tmp / "runs")]
+
+
+def _a_folder_as_the_study_file(tmp: Path) -> list[str]:
+    (tmp / "study").mkdir()
+    return [str(tmp / "study"), "--runs", str(tmp / "runs")]
+
+
+@pytest.mark.parametrize(
+    ("make", "needles"),
+    [
+        (_table_of_wrong_shape, ["`render` must be a table", "got 3"]),
+        (_png, ["KMWH.png is not text"]),
+        (_runs_is_a_file, ["`--runs` must be a folder", "runs.txt is a file"]),
+        (_a_file_where_a_stage_folder_goes, ["render must be the `render` stage's folder; it is a file"]),
+        (_a_folder_as_the_study_file, ["must be a TOML file; got the folder"]),
+    ],
+    ids=[
+        "table of wrong shape",
+        "png as study file",
+        "runs is a file",
+        "file as stage folder",
+        "folder as file",
+    ],
+)
+def test_a_study_mistake_is_one_line_exit_2_and_touches_nothing(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    make: Callable[[Path], list[str]],
+    needles: list[str],
+) -> None:
+    args = make(tmp_path)
+    before = _snapshot(tmp_path)
+    code, err = _cli(monkeypatch, capsys, "study", *args)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    assert _snapshot(tmp_path) == before and not (tmp_path / "runs" / "tiny" / "preview").exists()
+
+
+def test_only_refuses_to_build_on_a_stage_that_is_no_longer_whole(finished: Path, tmp_path: Path) -> None:
+    path, run = _copy(finished, tmp_path)
+    (run / "render" / "dataset" / "images" / "c" / "0" / "0" / "0" / "0").unlink()
+    before = _snapshot(run)
+    with pytest.raises(
+        StudyError, match=r"needs stage `render` done and whole \(dataset/images/c/0/0/0/0 is"
+    ):
+        run_study(path, runs=tmp_path / "runs", only=["controller"])
+    assert _snapshot(run) == before
