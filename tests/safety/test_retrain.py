@@ -259,6 +259,7 @@ def test_controller_retrain_command(base: Path, tube_dir: Path, first: tuple[Pat
         str(tube_dir),
         "--out",
         str(out),
+        "--overwrite",
         "--share",
         "1.5",
     )
