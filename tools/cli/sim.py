@@ -66,7 +66,9 @@ def render(
     executor: str = typer.Option("local", "--executor", help="local | ray"),
     address: str = typer.Option(None, "--address", help="Ray cluster address (--executor ray)"),
     unit_size: int = typer.Option(64, "--unit-size", help="images per work unit (= per zarr chunk)"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="replace a different dataset in --out"),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", help="replace a different dataset in --out (with --preview: an existing sheet)"
+    ),
     preview: str = typer.Option(None, "--preview", help="instead: one labelled PNG sheet of this runway"),
     exposure: str = typer.Option(
         "auto", "--exposure", help="auto (metered, tone curve) | fixed (gain 1, linear)"
@@ -86,7 +88,9 @@ def render(
     imaging = Imaging(exposure=exposure, noise=noise)  # type: ignore[arg-type]
     lights = AircraftLights(taxi=taxi_light, landing=landing_light)  # type: ignore[arg-type]
     if preview is not None:
-        _render_preview(preview, out, CameraConfig(resolution=size, imaging=imaging, lights=lights))
+        _render_preview(
+            preview, out, CameraConfig(resolution=size, imaging=imaging, lights=lights), overwrite
+        )
         return
     config = _dataset_config(runway, conditions, states, n, grid, size, seed, out, workers, unit_size)
     config = config.model_copy(update={"imaging": imaging, "lights": lights})
@@ -98,7 +102,7 @@ def render(
     _print_summary(out, summary)
 
 
-def _render_preview(preview: str, out: Path | None, camera: CameraConfig) -> None:
+def _render_preview(preview: str, out: Path | None, camera: CameraConfig, overwrite: bool = False) -> None:
     """Write the labelled PNG sheet of runway ``preview`` into the folder ``out`` (default runs/preview)."""
     from airsim.runway_specs import runway as get_runway
     from tools.preview import preview_sheet
@@ -107,7 +111,10 @@ def _render_preview(preview: str, out: Path | None, camera: CameraConfig) -> Non
     folder = Path(out or "runs/preview")
     if folder.exists() and not folder.is_dir():
         raise UserError(f"`--out` of --preview must be a folder for {spec.name}.png; {folder} is a file.")
-    path = preview_sheet(preview, folder / f"{spec.name}.png", camera.resolution, camera=camera)
+    sheet = folder / f"{spec.name}.png"
+    path = preview_sheet(
+        preview, sheet, camera.resolution, camera=camera, overwrite=overwrite, option="--out"
+    )
     console.print(f"preview sheet: {path}")
 
 
