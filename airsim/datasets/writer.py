@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 import os
-import shutil
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +26,7 @@ from airsim.datasets import store
 from airsim.datasets.config import SCHEMA_VERSION, DatasetConfig, Plan
 from airsim.environment import PARAMETERS
 from airsim.errors import InputError, MissingInput
-from airsim.outputs import claim_output
+from airsim.outputs import claim_output, remove_written
 from airsim.provenance import code_version, write_json_atomic
 
 log = logging.getLogger(__name__)
@@ -122,14 +122,17 @@ def _create(root: Path, plan: Plan) -> None:
     write_json_atomic(root / store.MANIFEST, manifest)
 
 
+# A file inside a dataset's folders that the workbench wrote: a zarr array's metadata and chunks (and
+# zarr's writes in progress), a done-marker (and ours in progress). Anything else is a user's.
+_OWN_FILE = re.compile(
+    r"[a-z_]+/(?:zarr\.json|c(?:/\d+)+|(?:zarr|c(?:/\d+)+)\.[0-9a-f]+\.partial)"
+    r"|done/(?:\d+\.json|\.\d+\.json\.\d+\.tmp)"
+)
+
+
 def _replace(out: Path) -> None:
-    """Remove the dataset in ``out``: only the entries a dataset has, never other files beside them."""
-    for name in store.ENTRIES:
-        p = out / name
-        if p.is_dir():
-            shutil.rmtree(p)
-        elif p.exists():
-            p.unlink()
+    """Remove the dataset in ``out``: only the files a dataset writes, never a user's beside or inside them."""
+    remove_written(out, store.ENTRIES, lambda rel: _OWN_FILE.fullmatch(rel) is not None)
     for pattern in (".fault-*", "*.partial", ".*.tmp"):  # test faults, writes a kill left behind
         for p in out.glob(pattern):
             p.unlink()
