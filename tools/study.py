@@ -172,7 +172,8 @@ def run_study(
     results: dict[str, StageResult] = {}
     keys: dict[str, str] = {}
     outputs: dict[str, str] = {}  # stage -> digest of its artifacts' records (what its dependents read)
-    ran, skipped = [], []
+    ran: list[str] = []
+    skipped: list[str] = []
     forced = set(force or [])
     for sname, cfg in study.configs.items():
         st = registry[sname]
