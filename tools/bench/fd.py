@@ -9,7 +9,8 @@ The steps, each resumed from ``runs/bench/fd/`` when the run is stopped and star
    runway (|px| < B), rendered at 360 x 200 and stored at 180 x 100;
 3. the detector, its conformal threshold at alpha = 0.005, Table I beside the paper's, and the
    baselines at equal recall on the same on-runway frames;
-4. latency: render, VBC and detector per frame on one core, and the pipeline's rate beside the VBC's.
+4. latency: render, VBC and detector per frame on one core; the pipeline's rate beside the VBC's measured on
+   the closed loop (``safety.pipeline.control_rate``), the one from summed latencies kept only as an estimate.
 
 Needs ``runs/controller/controller/model`` (``workbench study studies/controller.toml``) or
 ``WORKBENCH_CONTROLLER=PATH``. ``--quick``: a smoke run (small grid, 300 NRT steps, 1/100 of the data, 1/10 of the calibration split).
@@ -97,7 +98,11 @@ def _latency(det: Any, ctrl: Any) -> dict[str, float]:
         sensor.close()
     step = out["render_ms"] + out["vbc_ms"]
     out["detector_share_of_step"] = out["detector_ms"] / (step + out["detector_ms"])
-    out["rate_ratio"] = step / (step + out["detector_ms"])  # the pipeline's control rate / the VBC's
+    out["summed_rate_ratio"] = step / (step + out["detector_ms"])  # an estimate from summed latencies only
+    from safety.pipeline import control_rate
+
+    loop = control_rate(ctrl, det, "KMWH", "evening-clear")  # the closed loop, measured: the figure reported
+    out.update(loop_vbc_hz=loop["vbc_hz"], loop_pipeline_hz=loop["pipeline_hz"], rate_ratio=loop["ratio"])
     return out
 
 
@@ -220,7 +225,8 @@ def run(quick: bool = False) -> dict[str, Any]:
         ["detector latency [ms / frame, 1 core]", round(lat["detector_ms"], 3)],
         ["VBC latency [ms / frame]", round(lat["vbc_ms"], 3)],
         ["render [ms / frame]", round(lat["render_ms"], 3)],
-        ["pipeline rate / VBC rate", round(lat["rate_ratio"], 3)],
+        ["pipeline rate / VBC rate, measured closed loop", round(lat["rate_ratio"], 3)],
+        ["(the same from summed latencies, an estimate)", round(lat["summed_rate_ratio"], 3)],
         ["AUROC (test, on runway)", res.metrics["auroc"]],
         ["AUROC, mean over the runway x cloud groups", table[2][-1][-1]],
         ["recall offline CP (test, on runway)", res.metrics["recall_offline_cp"]],

@@ -161,9 +161,14 @@ def stage_costs(study: dict[str, Any], unit: dict[str, float]) -> list[list[Any]
     fd_train = len(det.train.runways) * len(det.train.conditions) * det.train.n
     tube_rollouts = conds * (tube.verify_n + tube.calibrate_n + (tube.calibrate_verify_n or tube.calibrate_n))
     mit_rollouts = conds * (mit.verify_n + mit.speed_calibrate_n + mit.speed_verify_n + 3 * mit.rollouts_n)
+    mit_rollouts += (
+        conds * (mit.calibrate_n + mit.verify_n) if mit.calibrate_n else 0
+    )  # the GPS tube's calibration
     fits = ret.repeats * ret.rounds
     mined = fits * len(ret.conditions) * ret.n
+    baselines = ret.repeats - 1  # the original's NRT with every seed but the tube stage's own
     traj = 2 * len(ret.conditions) * (1 + fits) * ret.trajectories + conds * ret.verify_n
+    traj += 2 * len(ret.conditions) * ret.error_trajectories  # true-state paths: the common frames
     loop = steps / unit["loop_steps_per_s"]  # seconds per trajectory
     rows = [
         ["render", f"{images:,} images", images / unit["render_ips"], "measured rate x count"],
@@ -210,11 +215,11 @@ def stage_costs(study: dict[str, Any], unit: dict[str, float]) -> list[list[Any]
         ],
         [
             "retrain: mined renders, fine-tuning, policy samples, NRTs",
-            f"{fits} fits: {mined:,} renders, {fits} x {epochs} epochs, {fits} x {main_grid:,} grid frames, {fits} NRTs",
+            f"{fits} fits: {mined:,} renders, {fits} x {epochs} epochs, {fits} x {main_grid:,} grid frames, {fits + baselines} NRTs (with {baselines} of the original)",
             mined / unit["render_ips"]
             + fits * (n_ctrl / (1 - ret.share)) * epochs * unit["controller_s_per_image_epoch"]
             + fits * main_grid * unit["controller_s_per_image"]  # the parent's grid renders, read again
-            + fits * nrt,
+            + (fits + baselines) * nrt,
             "measured units x count",
         ],
         [
