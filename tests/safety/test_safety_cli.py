@@ -46,6 +46,7 @@ def test_safety_eval_writes_the_pipeline_tube_rollouts_and_control_rate(
         "safety", "eval", "--fd", str(det), "--controller", str(tiny_controller), "--tube", str(tube),
         "--samples", str(policy), "--out", str(out), "--iterations", "40",
         "--verify-n", "2", "--n", "3", "--rate-frames", "20", "--speed-verify-n", "4", "--speed-calibrate-n", "3", "--decel", "1.0", "--gps-draws", "1",
+        "--calibrate-n", "2",
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     metrics = json.loads((out / "metrics.json").read_text())
@@ -76,3 +77,13 @@ def test_safety_eval_writes_the_pipeline_tube_rollouts_and_control_rate(
     report = (out / "report.md").read_text()
     assert "control rate" in report and "pipeline_slices.png" in report
     assert "25.75% -> 14.83% (-42%)" in report and "speed exact ref." in report  # the paper beside ours
+    # the GPS tube calibrated too: 2 tube-safe rollouts chose its level, 2 fresh ones checked it
+    for c in CONDITIONS:
+        assert metrics[f"pipeline_calibrated_false_safe[{c}]"].endswith("/2")
+        calibrated = metrics[f"pipeline_tube_calibrated_safe_start_pct[{c}]"]
+        assert calibrated >= metrics[f"pipeline_tube_safe_start_pct[{c}]"]
+        assert (
+            metrics[f"speed_tube_calibrated_safe_start_pct[{c}]"]
+            >= metrics[f"speed_tube_safe_start_pct[{c}]"]
+        )
+    assert "every tube raw and calibrated" in report and "not calibrated; raw NRTs" in report  # no VBC levels

@@ -32,6 +32,12 @@ def safety_eval(
     ),
     iterations: int = typer.Option(1000, "--iterations", help="NRT steps of the pipeline tube"),
     verify_n: int = typer.Option(40, "--verify-n", help="pipeline rollouts per condition checking its tube"),
+    calibrate_n: int = typer.Option(
+        0,
+        "--calibrate-n",
+        help="tube-safe GPS-pipeline rollouts per condition choosing its tube's level, then --verify-n fresh "
+        "ones checking it (0: not calibrated)",
+    ),
     n: int = typer.Option(40, "--n", help="starts shared by the VBC and both pipelines"),
     seed: int = typer.Option(0, "--seed"),
     rate_frames: int = typer.Option(
@@ -58,7 +64,16 @@ def safety_eval(
     from tools.stages.mitigation import evaluate_pipeline
 
     claim_output(
-        out, "report", allowed=(*REPORT_FILES, "pipeline_samples", "pipeline_tube", "speed_*", "paths_*")
+        out,
+        "report",
+        allowed=(
+            *REPORT_FILES,
+            "pipeline_samples",
+            "pipeline_tube",
+            "pipeline_verification",
+            "speed_*",
+            "paths_*",
+        ),
     )
     res = evaluate_pipeline(
         controller,
@@ -68,6 +83,7 @@ def safety_eval(
         out,
         iterations=iterations,
         verify_n=verify_n,
+        calibrate_n=calibrate_n,
         rollouts_n=n,
         seed=seed,
         rate_frames=rate_frames,
