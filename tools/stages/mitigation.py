@@ -396,8 +396,9 @@ def _paper_table(res: StageResult, conds: list[str]) -> None:
     m = res.metrics
 
     def mean(key: str) -> float | None:
-        vals = [m.get(f"{key}[{c}]") for c in conds]
-        return None if any(v is None for v in vals) else round(float(np.mean(vals)), 2)
+        if any(f"{key}[{c}]" not in m for c in conds):
+            return None
+        return round(float(np.mean([float(m[f"{key}[{c}]"]) for c in conds])), 2)
 
     def pair(pipe: str) -> str:
         vbc, p = mean("vbc_tube_safe_start_pct"), mean(f"{pipe}_safe_start_pct")
