@@ -30,7 +30,8 @@ def run_preview(cfg: PreviewConfig, ctx: Context) -> StageResult:
 
     res = StageResult()
     for name in cfg.runways:
-        path = preview_sheet(name, ctx.stage_dir / f"{name}.png", cfg.resolution)
+        # the stage owns its folder: a rerun replaces its own sheets
+        path = preview_sheet(name, ctx.stage_dir / f"{name}.png", cfg.resolution, overwrite=True)
         res.figures.append((f"{name}: six conditions at four states", str(path.relative_to(ctx.run_dir))))
     res.metrics["runways"] = len(cfg.runways)
     camera = CameraConfig(resolution=cfg.resolution)
