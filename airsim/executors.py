@@ -10,18 +10,20 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any, Protocol
+from typing import Any, NoReturn, Protocol
 
 from airsim.errors import InputError, MissingExtra, WorkbenchError
 
 log = logging.getLogger(__name__)
 
 MAX_ATTEMPTS = 2  # first try and one retry
+STOP_GRACE_S = 5.0  # how long an interrupted pool's workers get to leave before they are killed
 Fn = Callable[[Any], Any]
 OnResult = Callable[[Any, Any], None]
 Split = Callable[[Any], list[Any]]  # a multi-part item -> its unfinished parts, each an item
@@ -83,15 +85,25 @@ class LocalPool:
         return ProcessPoolExecutor(
             max_workers=self.workers,
             mp_context=mp.get_context("spawn"),
-            initializer=watch_parent,
+            initializer=worker_setup,
             initargs=(os.getpid(),),
         )
 
     @staticmethod
-    def _stop(pool: ProcessPoolExecutor) -> None:
-        """End the pool now: kill its workers (finished units are on disk; a unit in flight is redone)."""
-        for proc in list(getattr(pool, "_processes", {}).values()):
-            proc.kill()
+    def _stop(pool: ProcessPoolExecutor, grace_s: float = STOP_GRACE_S) -> None:
+        """End the pool now (finished units are on disk; a unit in flight is redone).
+
+        Each worker is asked to leave (SIGTERM: it runs multiprocessing's exit finalizers, which
+        release the semaphores it registered, then exits); one still there after ``grace_s`` is killed.
+        """
+        procs = list(getattr(pool, "_processes", {}).values())
+        for proc in procs:
+            proc.terminate()
+        deadline = time.monotonic() + grace_s
+        for proc in procs:
+            proc.join(max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
         pool.shutdown(wait=True, cancel_futures=True)
 
     def run(self, fn: Fn, items: Iterable[Any], on_result: OnResult, split: Split | None = None) -> None:
@@ -167,8 +179,31 @@ def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
         ) from None
 
 
+def leave(code: int) -> NoReturn:
+    """End this worker now, cleanly: multiprocessing's exit finalizers run first, then ``os._exit``.
+
+    The finalizers unregister the semaphores this process made (numcodecs' blosc makes one on its
+    first chunk) from the resource tracker, which otherwise warns of "leaked semaphore objects"
+    after an interrupted run; nothing else of the worker's (its unit in flight) is waited for.
+    """
+    from multiprocessing import util
+
+    try:
+        # the priority-0 finalizers: each SemLock's unlink and unregister
+        util._run_finalizers(0)  # type: ignore[attr-defined]
+    finally:
+        os._exit(code)
+
+
+def worker_setup(parent_pid: int) -> None:
+    """Worker initializer: Ctrl-C is the driver's to handle, SIGTERM leaves cleanly, and an orphan exits."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the driver stops the pool (Ctrl-C reaches the whole group)
+    signal.signal(signal.SIGTERM, lambda signum, frame: leave(128 + signum))
+    watch_parent(parent_pid)
+
+
 def watch_parent(parent_pid: int, period_s: float = 0.5) -> None:
-    """Worker initializer: exit as soon as the process that started this worker is gone.
+    """Exit as soon as the process that started this worker is gone.
 
     A killed ``workbench`` (``kill -9``) cannot stop its workers; each notices within
     ``period_s`` that it has been re-parented and ends itself, so none renders on as an orphan.
@@ -178,7 +213,7 @@ def watch_parent(parent_pid: int, period_s: float = 0.5) -> None:
         while True:
             time.sleep(period_s)
             if os.getppid() != parent_pid:
-                os._exit(0)
+                leave(0)
 
     threading.Thread(target=watch, name="watch-parent", daemon=True).start()
 

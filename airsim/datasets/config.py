@@ -126,6 +126,13 @@ class DatasetConfig(BaseModel):
             )
         return v
 
+    @model_validator(mode="after")
+    def _unit_fits_a_chunk(self) -> DatasetConfig:
+        from airsim.datasets.limits import check_chunk
+
+        check_chunk(self.unit_size, *self.stored_size)  # before anything renders: the codec's limit
+        return self
+
     @property
     def stored_size(self) -> tuple[int, int]:
         """(width, height) of the stored images."""

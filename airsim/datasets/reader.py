@@ -14,10 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import zarr
 
-from airsim.datasets import store
-from airsim.errors import InputError, MissingInput
+from airsim.datasets import layout, store
+from airsim.errors import InputError
 
 SLICE_CHUNKS = 8  # chunks per slice read: 512 frames, ~110 MB at 360 x 200, bound the memory of a sparse read
 
@@ -42,22 +41,35 @@ class Dataset:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        manifest = store.read_manifest(self.path)
-        if manifest is None:
-            raise MissingInput(f"{self.path} holds no dataset (no {store.MANIFEST}).")
-        self.manifest = manifest
-        self.group = zarr.open_group(str(self.path), mode="r")
-        self.images: Any = store.array(self.group, "images")
+        self.manifest = store.load_manifest(self.path)  # another kind of folder: one line naming it
+        self.group, arrays = layout.open_arrays(self.path)  # a damaged layout: one line naming the fix
+        self.images: Any = arrays[layout.IMAGES]
         # the small per-row arrays are read once (12 bytes a row for the states)
-        self.state = np.asarray(store.array(self.group, "state")[:])
-        self.condition = np.asarray(store.array(self.group, "condition")[:])
-        self.runway_index = np.asarray(store.array(self.group, "runway_index")[:])
-        self.condition_index = np.asarray(store.array(self.group, "condition_index")[:])
+        self.state, self.condition, self.runway_index, self.condition_index = (
+            self._row_array(arrays[name], name) for name in layout.ROW_ARRAYS
+        )
         attrs: dict[str, Any] = dict(self.group.attrs)
+        missing = [k for k in layout.GROUP_ATTRS if k not in attrs]
+        if missing:
+            raise InputError(
+                f"dataset {self.path} is damaged: its zarr.json lacks {', '.join(missing)}; run "
+                f"`workbench dataset check {self.path} --repair`, then the same render command again."
+            )
         self.runways: list[str] = list(attrs["runways"])
         self.conditions: list[str] = list(attrs["conditions"])
         self.condition_parameters: list[str] = list(attrs["condition_parameters"])
         self.chunk_rows = int(self.images.chunks[0])
+
+    def _row_array(self, arr: Any, name: str) -> np.ndarray:
+        """All rows of a per-row array; a chunk that fails to decode is an error naming the fix."""
+        values, ok = layout.read_rows(arr)
+        if not ok.all():
+            raise InputError(
+                f"dataset {self.path}: its {name} array cannot be read (the chunk from row {int(np.argmin(ok))} "
+                "does not decode); "
+                f"run `workbench dataset check {self.path} --repair`, then the same render command again."
+            )
+        return values
 
     def __len__(self) -> int:
         return int(self.images.shape[0])

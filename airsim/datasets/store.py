@@ -2,9 +2,11 @@
 
 ```
 DIR/zarr.json, images/, state/, condition/, runway_index/, condition_index/   (zarr v3)
-DIR/manifest.json      schema, config, code version, seeds, input hashes (deterministic)
-DIR/done/<unit>.json   written atomically after the unit's chunk: its content digest (CRC32C a row)
+DIR/manifest.json      schema, config, code version, seeds, input hashes, and the store's random id
+DIR/done/<unit>.json   written atomically after the unit's chunk: its content digests (CRC32C a row,
+                       and one of the unit's rows of each other per-row array)
 DIR/run.json           timings of the last run that rendered (not part of the dataset's identity)
+DIR/writer.lock        the single writer's OS lock (``airsim.datasets.lock``)
 ```
 """
 
@@ -18,7 +20,8 @@ from typing import Any
 import google_crc32c
 import numpy as np
 
-from airsim.errors import InputError
+from airsim.errors import InputError, MissingInput
+from airsim.outputs import artifact_kind
 from airsim.provenance import read_json
 
 MANIFEST = "manifest.json"
@@ -31,6 +34,26 @@ def read_manifest(root: Path) -> dict[str, Any] | None:
     if not p.is_file():
         return None
     return read_json(p, "dataset manifest")
+
+
+def load_manifest(root: Path) -> dict[str, Any]:
+    """The manifest of the image dataset in ``root``: an error naming what the folder holds otherwise."""
+    manifest = read_manifest(root)
+    if manifest is None:
+        raise MissingInput(f"{root} holds no dataset (no {MANIFEST}).")
+    if manifest.get("kind") != "image-dataset":
+        found = artifact_kind(root) or "an artifact of another kind"
+        raise InputError(f"{root} holds {found}, not an image dataset (`workbench render` writes those).")
+    return manifest
+
+
+def store_id(root: Path) -> str | None:
+    """The identity of the store in ``root`` (``""`` for stores made before it existed); None where it is gone."""
+    try:
+        manifest = read_manifest(root)
+    except InputError:  # being replaced, or damaged: not the store a writer started on
+        return None
+    return None if manifest is None else str(manifest.get("store_id", ""))
 
 
 # What a dataset folder holds (all of it written by the workbench): what `--overwrite` may remove.
@@ -84,6 +107,11 @@ def unit_crc(images: np.ndarray, state: np.ndarray) -> str:
     return "".join(f"{c:08x}" for c in crcs)
 
 
+def rows_crc(values: np.ndarray) -> str:
+    """The CRC32C (hex) of one unit's rows of a per-row array, as its marker's ``crc32c_arrays`` records it."""
+    return f"{google_crc32c.value(np.ascontiguousarray(values).reshape(-1).view(np.uint8).data):08x}"
+
+
 DIGESTS = {"crc32c": unit_crc, "sha256": unit_hash}  # a marker's key -> how its digest is computed
 
 
@@ -134,14 +162,6 @@ def sweep_partials(root: Path) -> int:
     for p in (Path(root) / DONE).glob(".*.tmp") if (Path(root) / DONE).exists() else []:
         p.unlink(missing_ok=True)
     return n
-
-
-def array(group: Any, name: str) -> Any:
-    """A zarr array of a group (typed ``Any``: zarr's stubs return Array | Group)."""
-    arr = group[name]
-    if not hasattr(arr, "shape"):
-        raise InputError(f"dataset entry {name!r} must be an array; got a group.")
-    return arr
 
 
 def size_on_disk(root: Path) -> int:

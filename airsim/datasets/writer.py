@@ -1,5 +1,8 @@
 """``render_dataset``: render a dataset unit by unit into zarr, resumably, on a local pool or Ray.
 
+One writer at a time: the driver holds the store's lock (``lock.writer_lock``) for the whole run,
+and a worker writes a unit only into the store it started on (its ``store_id``).
+
 Each unit (one zarr chunk of rows) is rendered by a worker that keeps one sensor per runway
 for the whole run, written as whole chunks (zarr writes a chunk to ``.partial`` and renames
 it), then recorded as done by an atomic marker holding its content digest (a CRC32C a row). A killed run
@@ -20,12 +23,10 @@ from typing import Any
 import cv2
 import numpy as np
 import zarr
-from zarr.codecs import BloscCodec
 
-from airsim.datasets import store
+from airsim.datasets import integrity, layout, limits, lock, store
 from airsim.datasets.config import SCHEMA_VERSION, DatasetConfig, Plan
-from airsim.environment import PARAMETERS
-from airsim.errors import InputError, MissingInput
+from airsim.errors import InputError
 from airsim.outputs import claim_output, remove_written
 from airsim.provenance import code_version, write_json_atomic
 
@@ -46,6 +47,7 @@ class RenderSummary:
     units_done_before: int
     seconds: float
     size_bytes: int
+    restored: tuple[str, ...] = ()  # metadata files and per-row chunks written again from the config
 
     @property
     def rate(self) -> float:
@@ -67,46 +69,18 @@ def _differences(old: dict[str, Any], new: dict[str, Any]) -> str:
     return "; ".join(diffs[:4]) + (" ..." if len(diffs) > 4 else "")
 
 
-# blosc lz4 on bit-planes: 2-3x faster to write than zstd level 1 and smaller by day (the sensor's noise
-# lives in the low bits; the high bit-planes compress); level 1 encodes a 360 x 200 frame in 0.2 ms by
-# day against level 5's 0.3, to the same size (1.59x against 1.60x); `tools/bench/datasets.py`
-# measures the rate
-IMAGE_CODEC = BloscCodec(cname="lz4", clevel=1, shuffle="bitshuffle", typesize=1)
 # every unit's chunk is written, even an all-black one (its marker records the chunk file), and
 # zarr's scan for chunks equal to the fill value, ~1 ms a 360 x 200 frame, is skipped
 WRITE_CONFIG: Any = {"write_empty_chunks": True}
+Job = tuple[int, str, tuple[int, ...], str]  # (key, store folder, unit indices, store id)
 
 
-def _create(root: Path, plan: Plan) -> None:
+def _create(root: Path, plan: Plan) -> str:
+    """Make a new store in ``root``: its layout, its done folder, then (last) its manifest; returns its id.
+
+    A creation that fails (a full disk, an interrupt) removes what it wrote: no half-made store stays.
+    """
     cfg = plan.config
-    w, h = cfg.stored_size
-    n, size = plan.n_rows, cfg.unit_size
-    group = zarr.open_group(str(root), mode="a")  # never mode "w": it empties the whole folder
-    group.create_array(
-        "images", shape=(n, h, w, 3), chunks=(size, h, w, 3), dtype="uint8", compressors=[IMAGE_CODEC]
-    )
-    rw, cond, st = plan.rows(0, n)
-    states = np.stack(plan.states)[rw, st]  # (n, 3)
-    table = plan.condition_table()
-    params = np.array([table[c] for c in cfg.conditions], np.float32)[cond]  # (n, k)
-    for name, arr in (
-        ("state", states.astype(np.float32)),
-        ("condition", params),
-        ("runway_index", rw.astype(np.int16)),
-        ("condition_index", cond.astype(np.int16)),
-    ):
-        a = group.create_array(
-            name, shape=arr.shape, chunks=(min(n, 1 << 16), *arr.shape[1:]), dtype=arr.dtype
-        )
-        a[:] = arr
-    group.attrs.update(
-        {
-            "runways": [s.name for s in plan.specs],
-            "conditions": list(cfg.conditions),
-            "condition_parameters": list(PARAMETERS),
-            "condition_table": table,
-        }
-    )
     manifest = {
         "kind": "image-dataset",
         "schema_version": SCHEMA_VERSION,
@@ -115,11 +89,21 @@ def _create(root: Path, plan: Plan) -> None:
         "config": plan.config.model_dump(mode="json"),
         "seeds": {"states": cfg.seed},
         "code_version": code_version(),
-        "rows": n,
+        "rows": plan.n_rows,
         "units": len(plan.units),
+        "store_id": lock.new_store_id(),
     }
-    (root / store.DONE).mkdir(parents=True, exist_ok=True)
-    write_json_atomic(root / store.MANIFEST, manifest)
+    try:
+        layout.create(root, plan)
+        (root / store.DONE).mkdir(parents=True, exist_ok=True)
+        write_json_atomic(root / store.MANIFEST, manifest)
+    except BaseException:
+        try:
+            _replace(root)
+        except (OSError, InputError) as err:  # the error that stopped the creation is the one to say
+            log.warning("could not remove the half-made store in %s: %s", root, err)
+        raise
+    return str(manifest["store_id"])
 
 
 # A file inside a dataset's folders that the workbench wrote: a zarr array's metadata and chunks (and
@@ -138,17 +122,16 @@ def _replace(out: Path) -> None:
             p.unlink()
 
 
-def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[Plan, dict[int, str]]:
-    """Validate ``out`` against ``config``: create the store, or return the units already done.
+def prepare(plan: Plan, out: Path, overwrite: bool = False) -> tuple[dict[int, str], str, list[str]]:
+    """Create the store in ``out`` (claimed and locked by the caller), or find where a resume starts.
 
-    ``out`` must be new, empty or a dataset (``claim_output``); ``overwrite`` replaces only a
-    dataset of another config. Done units whose chunk file is missing or has changed size are
-    un-marked here, so the run renders them again.
+    Returns the units already done, the store's id, and what was written again from the config.
+    ``overwrite`` replaces only a dataset of another config. On a resume, metadata and per-row
+    chunks that no longer match the config are written again (``integrity.restore``); when the
+    images' metadata was, every unit is verified against its marker before it counts as done;
+    done units whose chunk file is missing or has changed size are un-marked. The run renders
+    every unit not done.
     """
-    plan = Plan(config)
-    plan.warn_outside_domain()
-    # a store killed while it was created (zarr's own .partial files, our .tmp ones) is created again
-    out = claim_output(out, "image-dataset", allowed=(*store.ENTRIES, "*.partial", ".*.tmp"))
     manifest = store.read_manifest(out)
     if manifest is not None and manifest.get("digest") != plan.digest():
         if not overwrite:
@@ -158,19 +141,23 @@ def prepare(config: DatasetConfig, out: Path, overwrite: bool = False) -> tuple[
             )
         manifest = None  # replaced below
     if manifest is None:
-        out.mkdir(parents=True, exist_ok=True)
         _replace(out)  # an old dataset, or what a killed creation left (claim_output: only dataset entries)
-        _create(out, plan)
-        return plan, {}
+        return {}, _create(out, plan), []
     swept = store.sweep_partials(out)
     if swept:
         log.info("swept %d orphan .partial chunk files", swept)
+    restored = integrity.restore(out, plan)
+    for what in restored:
+        log.warning("%s: %s was damaged; written again from the config", out, what)
     records = store.done_records(out)
-    for index in store.damaged_on_disk(out, records):
+    bad = set(store.damaged_on_disk(out, records))
+    if layout.meta_file(layout.IMAGES) in restored:  # its chunks were kept: each must match its marker
+        bad |= set(integrity.damaged_units(out))
+    for index in sorted(bad & set(records)):
         log.warning("unit %d's chunk is missing or damaged; rendering it again", index)
         store.marker(out, index).unlink(missing_ok=True)
         del records[index]
-    return plan, store.digests(records)
+    return store.digests(records), str(manifest.get("store_id", "")), restored
 
 
 # --- the worker side ---------------------------------------------------------------------------
@@ -178,13 +165,12 @@ UNITS_PER_JOB = 4  # units handed to a worker at once (pipelined: render one whi
 _WORKER: dict[Any, Any] = {}  # per worker process: the open store, the plan, one sensor per runway
 
 
-def _worker_plan(root: str) -> tuple[Plan, Any]:
-    cached = _WORKER.get("root")
-    if cached != root:
-        manifest = store.read_manifest(Path(root))
-        assert manifest is not None, root
+def _worker_plan(root: str, ident: str) -> tuple[Plan, Any]:
+    if _WORKER.get("store") != (root, ident):
+        manifest = store.load_manifest(Path(root))
+        lock.check_same(str(manifest.get("store_id", "")), ident, Path(root))
         _WORKER.update(
-            root=root,
+            store=(root, ident),
             plan=Plan(DatasetConfig.model_validate(manifest["config"])),
             images=zarr.open_array(str(Path(root) / "images"), mode="r+").with_config(WRITE_CONFIG),
         )
@@ -236,20 +222,31 @@ def render_unit(plan: Plan, index: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _write_unit(
-    root: str, images: Any, plan: Plan, index: int, pixels: np.ndarray, states: np.ndarray
+    root: str, ident: str, images: Any, plan: Plan, index: int, pixels: np.ndarray, states: np.ndarray
 ) -> None:
-    """Write a unit's chunk, then (only then) its done-marker with the content hash."""
+    """Write a unit's chunk, then (only then) its done-marker with the digests of all its rows.
+
+    Only into the store this run started on: one deleted or replaced meanwhile is left alone.
+    """
     unit = plan.units[index]
+    lock.check_same(store.store_id(Path(root)), ident, Path(root))
     images[unit.start : unit.stop] = pixels
-    digest = store.unit_crc(pixels, states)
+    rows = layout.row_values(
+        plan, unit.start, unit.stop
+    )  # as the driver wrote them (the state's is in crc32c)
     size = store.chunk_file(Path(root), index).stat().st_size
     write_json_atomic(
         store.marker(Path(root), index),
-        {"crc32c": digest, "rows": [unit.start, unit.stop], "chunk_bytes": size},
+        {
+            "crc32c": store.unit_crc(pixels, states),
+            "crc32c_arrays": {n: store.rows_crc(rows[n]) for n in layout.ROW_ARRAYS if n != "state"},
+            "rows": [unit.start, unit.stop],
+            "chunk_bytes": size,
+        },
     )
 
 
-def render_job(item: tuple[int, str, tuple[int, ...]]) -> int:
+def render_job(item: Job) -> int:
     """Render and write the units of a job; returns how many rows it wrote.
 
     Each unit's chunk is compressed and written on a background thread while the next unit
@@ -258,8 +255,8 @@ def render_job(item: tuple[int, str, tuple[int, ...]]) -> int:
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    _, root, indices = item
-    plan, images = _worker_plan(root)
+    _, root, indices, ident = item
+    plan, images = _worker_plan(root, ident)
     done = store.done_units(Path(root))
     rows = 0
     with ThreadPoolExecutor(max_workers=1) as writer:
@@ -271,7 +268,7 @@ def render_job(item: tuple[int, str, tuple[int, ...]]) -> int:
             pixels, states = render_unit(plan, index)
             if pending is not None:
                 pending.result()
-            pending = writer.submit(_write_unit, root, images, plan, index, pixels, states)
+            pending = writer.submit(_write_unit, root, ident, images, plan, index, pixels, states)
             rows += len(pixels)
         if pending is not None:
             pending.result()
@@ -289,78 +286,109 @@ def render_dataset(
     overwrite: bool = False,
     progress: bool = True,
 ) -> RenderSummary:
-    """Render ``config`` into ``out`` (resuming whatever is already there); returns a summary."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    """Render ``config`` into ``out`` (resuming whatever is already there), as its one writer; returns a summary.
 
-    from airsim.executors import WorkerDied, WorkerDiedOn, make_executor
+    Raises ``lock.StoreBusy`` when another writer holds the store, ``lock.StoreReplaced`` when
+    the store is deleted or replaced while this run writes it, and ``limits.ResourceExhausted``
+    for a full disk or a file-size limit (the finished units are kept, and a rerun resumes).
+    """
+    from airsim.executors import make_executor
 
-    root = Path(out)
     # everything that can refuse comes first: the executor (and a Ray cluster's connection), the
-    # states, the output folder; only then may `overwrite` replace an old dataset
+    # states, the output folder, its lock; only then may `overwrite` replace an old dataset
     ex = make_executor(executor, workers=workers, address=address)
     ex.connect()
-    plan, done = prepare(config, root, overwrite=overwrite)
+    plan = Plan(config)
+    plan.warn_outside_domain()
+    # a store killed while it was created (zarr's own .partial files, our .tmp ones) is created again
+    root = claim_output(out, "image-dataset", allowed=(*store.ENTRIES, lock.LOCK, "*.partial", ".*.tmp"))
+    root.mkdir(parents=True, exist_ok=True)
+    with lock.writer_lock(root):
+        try:
+            done, ident, restored = prepare(plan, root, overwrite=overwrite)
+            seconds = _render(plan, root, ident, done, ex, workers, progress)
+        except OSError as err:
+            kept = f"{len(store.done_units(root))} of {len(plan.units)} units are done and kept"
+            limit = limits.resource_error(err, root, kept)
+            if limit is None:
+                raise
+            raise limit from None
+        now = store.done_units(root)
+        rendered = sum(u.stop - u.start for u in plan.units if u.index in now and u.index not in done)
+        if len(done) < len(plan.units):  # a run with nothing to do writes nothing
+            write_json_atomic(
+                root / "run.json",
+                {"rendered": rendered, "seconds": seconds, "workers": workers, "executor": executor},
+            )
+    return RenderSummary(
+        Path(out), plan.n_rows, rendered, len(done), seconds, store.size_on_disk(root), tuple(restored)
+    )
+
+
+def _render(
+    plan: Plan, root: Path, ident: str, done: dict[int, str], ex: Any, workers: int, progress: bool
+) -> float:
+    """Render every unit not ``done`` into the store ``ident`` at ``root`` on ``ex``; returns the seconds taken."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from airsim.executors import WorkerDied, WorkerDiedOn
+
     todo = [u for u in plan.units if u.index not in done]
     t0 = time.perf_counter()
+    if not todo:
+        return 0.0
+    per_job = max(1, min(UNITS_PER_JOB, len(todo) // max(1, 2 * workers)))
+    jobs: list[Job] = [
+        (todo[i].index, str(root), tuple(u.index for u in todo[i : i + per_job]), ident)
+        for i in range(0, len(todo), per_job)
+    ]
+    columns = (
+        TextColumn("[bold]render"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TimeRemainingColumn(),
+    )
     rendered = 0
-    if todo:
-        per_job = max(1, min(UNITS_PER_JOB, len(todo) // max(1, 2 * workers)))
-        jobs = [
-            (todo[i].index, str(root), tuple(u.index for u in todo[i : i + per_job]))
-            for i in range(0, len(todo), per_job)
-        ]
-        columns = (
-            TextColumn("[bold]render"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[rate]}"),
-            TimeRemainingColumn(),
+    with Progress(*columns, disable=not progress, transient=False) as bar:
+        task = bar.add_task(
+            "render", total=plan.n_rows, completed=plan.n_rows - sum(u.stop - u.start for u in todo), rate=""
         )
-        with Progress(*columns, disable=not progress, transient=False) as bar:
-            task = bar.add_task(
-                "render",
-                total=plan.n_rows,
-                completed=plan.n_rows - sum(u.stop - u.start for u in todo),
-                rate="",
-            )
 
-            def on_result(item: tuple[int, str, tuple[int, ...]], rows: int) -> None:
-                nonlocal rendered
-                rendered += rows
-                dt = time.perf_counter() - t0
-                bar.update(task, advance=rows, rate=f"{rendered / max(dt, 1e-9):.0f} img/s")
+        def on_result(item: Job, rows: int) -> None:
+            nonlocal rendered
+            rendered += rows
+            dt = time.perf_counter() - t0
+            bar.update(task, advance=rows, rate=f"{rendered / max(dt, 1e-9):.0f} img/s")
 
-            def split(job: tuple[int, str, tuple[int, ...]]) -> list[tuple[int, str, tuple[int, ...]]]:
-                finished = store.done_units(root)
-                return [(u, job[1], (u,)) for u in job[2] if u not in finished]
+        def split(job: Job) -> list[Job]:
+            finished = store.done_units(root)
+            return [(u, job[1], (u,), job[3]) for u in job[2] if u not in finished]
 
-            try:
-                ex.run(render_job, jobs, on_result, split=split)
-            except WorkerDiedOn as err:
-                finished = store.done_units(root)
-                lost = sorted(u for u in err.keys if u not in finished)
-                raise WorkerDied(
-                    f"a worker died twice while rendering unit(s) {', '.join(map(str, lost))}; "
-                    f"{len(finished)} of {len(plan.units)} units are done and kept; run again to retry."
-                ) from None
-    seconds = time.perf_counter() - t0
-    now = store.done_units(root)
-    rendered = sum(u.stop - u.start for u in plan.units if u.index in now and u.index not in done)
-    summary = RenderSummary(root, plan.n_rows, rendered, len(done), seconds, store.size_on_disk(root))
-    if todo:  # a run with nothing to do writes nothing (a complete dataset may be read-only)
-        write_json_atomic(
-            root / "run.json",
-            {"rendered": rendered, "seconds": seconds, "workers": workers, "executor": executor},
-        )
-    return summary
+        try:
+            ex.run(render_job, jobs, on_result, split=split)
+        except WorkerDiedOn as err:
+            finished = store.done_units(root)
+            lost = sorted(u for u in err.keys if u not in finished)
+            raise WorkerDied(
+                f"a worker died twice while rendering unit(s) {', '.join(map(str, lost))}; "
+                f"{len(finished)} of {len(plan.units)} units are done and kept; run again to retry."
+            ) from None
+        except lock.StoreReplaced:
+            raise
+        except Exception:  # a write that failed because the store went away says so
+            gone = lock.replaced(store.store_id(root), ident, root)
+            if gone is None:
+                raise
+            raise gone from None
+    lock.check_same(store.store_id(root), ident, root)  # replaced after the last unit was handed out
+    return time.perf_counter() - t0
 
 
 def info(root: str | Path) -> dict[str, Any]:
     """What a dataset holds and how it was made."""
     root = Path(root)
-    manifest = store.read_manifest(root)
-    if manifest is None:
-        raise MissingInput(f"{root} holds no dataset (no {store.MANIFEST}).")
+    manifest = store.load_manifest(root)
     done = store.done_units(root)
     cfg = manifest["config"]
     return {

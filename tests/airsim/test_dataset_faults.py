@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import resource
 import shutil
 import signal
 import subprocess
@@ -223,6 +224,9 @@ def test_an_interrupt_says_how_to_resume_and_the_rerun_completes(tmp_path: Path,
         os.kill(proc.pid, sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == code and "interrupted; run the same command again to resume." in err, err
+    assert err.strip().splitlines()[-1] == "interrupted; run the same command again to resume.", (
+        err
+    )  # no leak warning
     time.sleep(1.0)
     assert _alive(workers) == []
     assert check(out)  # stopped mid-run
@@ -240,3 +244,141 @@ def test_a_store_killed_while_it_was_created_is_created_again(small: Path, tmp_p
     assert res.returncode == 0 and "rendered 48 of 48" in res.stdout, res.stdout + res.stderr
     assert check(ds) == [] and np.array_equal(images(ds), images(small))
     assert not list(ds.glob("*.partial"))
+
+
+def hashes(folder: Path, skip: tuple[str, ...] = ("run.json",)) -> dict[str, str]:
+    """Every file below ``folder`` but ``skip`` -> its content hash: what a repair must give back."""
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and p.name not in skip
+    }
+
+
+def one_line(res: subprocess.CompletedProcess[str] | tuple[int, str], needle: str) -> None:
+    """A refusal: exit 2 and one line on stderr holding ``needle``, no traceback."""
+    code, err = res if isinstance(res, tuple) else (res.returncode, res.stderr)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and needle in err, err
+
+
+def test_a_second_writer_is_refused_in_one_line_while_the_first_renders_on(tmp_path: Path) -> None:
+    out = tmp_path / "ds"
+    args = [a if a != "24" else "200" for a in SMALL]  # long enough to be still running
+    first, second = start(*args, "--out", str(out)), start(*args, "--out", str(out))  # two fresh renders
+    deadline = time.time() + 120
+    while first.poll() is None and second.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    refused, runner = (first, second) if first.poll() is not None else (second, first)
+    _, err = refused.communicate(timeout=60)
+    one_line((refused.returncode, err), "is being written by another process")
+    _wait_for_units(out, runner, 1)
+    os.kill(runner.pid, signal.SIGSTOP)  # the first writer holds the lock, mid-run
+    try:
+        before = snapshot(out)
+        other = [a if a != "2" else "7" for a in args]  # another seed: --overwrite would replace it
+        one_line(run(*other, "--out", str(out), "--overwrite"), "is being written by another process")
+        assert snapshot(out) == before
+    finally:
+        os.kill(runner.pid, signal.SIGCONT)
+    res, err = runner.communicate(timeout=300)
+    assert runner.returncode == 0 and "rendered" in res, err
+    assert check(out) == [] and json.loads((out / "manifest.json").read_text())["config"]["seed"] == 2
+
+
+def test_a_flipped_byte_in_the_state_array_is_found_and_repaired_value_for_value(
+    small: Path, tmp_path: Path
+) -> None:
+    ds = tmp_path / "ds"
+    shutil.copytree(small, ds)
+    chunk = ds / "state" / "c" / "0" / "0"  # the one chunk of the states, written at creation
+    raw = bytearray(chunk.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    chunk.write_bytes(bytes(raw))
+    res = run("dataset", "check", str(ds))
+    assert res.returncode == 1 and " state " in res.stdout, res.stdout
+    res = run("dataset", "check", str(ds), "--repair")
+    assert res.returncode == 1 and "wrote state rows 0-48 again" in res.stdout, res.stdout
+    res = run(*SMALL, "--out", str(ds))
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert check(ds) == [] and np.array_equal(Dataset(ds).state, Dataset(small).state)
+    assert hashes(ds) == hashes(small)  # every file as it was before the flip
+
+
+@pytest.mark.parametrize("fix", ["rerun", "overwrite", "repair"])
+def test_a_missing_array_metadata_is_damage_that_a_rerun_repairs_pixel_for_pixel(
+    small: Path, tmp_path: Path, fix: str
+) -> None:
+    ds = tmp_path / "ds"
+    shutil.copytree(small, ds)
+    (ds / "images" / "zarr.json").unlink()
+    res = run("dataset", "check", str(ds))
+    assert res.returncode == 1 and "images/zarr.json is missing" in res.stdout, res.stdout + res.stderr
+    if fix == "repair":
+        res = run("dataset", "check", str(ds), "--repair")
+        assert res.returncode == 1 and "wrote images/zarr.json again" in res.stdout, res.stdout + res.stderr
+    res = run(*SMALL, "--out", str(ds), *(["--overwrite"] if fix == "overwrite" else []))
+    assert res.returncode == 0, res.stdout + res.stderr
+    if fix != "repair":  # damaged, not complete: the render itself writes the metadata again
+        assert "nothing to do" not in res.stdout and "wrote images/zarr.json again" in res.stdout, res.stdout
+    assert check(ds) == [] and np.array_equal(images(ds), images(small))
+    assert hashes(ds) == hashes(small)
+
+
+def test_training_on_a_dataset_missing_its_metadata_is_one_line_naming_the_repair(
+    small: Path, tmp_path: Path
+) -> None:
+    ds = tmp_path / "ds"
+    shutil.copytree(small, ds)
+    (ds / "images" / "zarr.json").unlink()
+    before = snapshot(ds)
+    one_line(run("controller", "train", "--data", str(ds), "--out", str(tmp_path / "m")), "--repair")
+    assert snapshot(ds) == before and not (tmp_path / "m.pt").exists()
+
+
+def test_a_trajectories_folder_given_as_a_dataset_is_one_line(tmp_path: Path) -> None:
+    traj = tmp_path / "traj"
+    assert (
+        run("rollout", "--controller", "true", "--n", "2", "--horizon", "1", "--out", str(traj)).returncode
+        == 0
+    )
+    before = snapshot(traj)
+    for args in (
+        ["dataset", "check", str(traj)],
+        ["dataset", "check", str(traj), "--repair"],
+        ["dataset", "info", str(traj)],
+    ):
+        one_line(run(*args), "holds trajectories, not an image dataset")
+    from airsim.errors import InputError
+
+    with pytest.raises(InputError, match="holds trajectories, not an image dataset"):
+        Dataset(traj)
+    assert snapshot(traj) == before
+
+
+def _file_size_limit(limit: int) -> None:
+    _interruptible()
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+
+def test_a_file_size_limit_during_render_is_one_line_and_the_rerun_resumes(
+    small: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "ds"
+    args = list(SMALL)
+    args[args.index("--workers") + 1] = "1"  # the pool: the error comes back from a worker
+    res = subprocess.run(
+        [str(WORKBENCH), *args, "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300,
+        preexec_fn=lambda: _file_size_limit(16 << 10),  # 16 KiB: the manifest fits, an image chunk does not
+    )  # fmt: skip
+    one_line(res, "file-size limit (EFBIG")
+    assert "16.0 KiB" in res.stderr and "units are done and kept" in res.stderr
+    res = run(*SMALL, "--out", str(out))
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert check(out) == [] and np.array_equal(images(out), images(small))
+
+
+def test_a_unit_too_large_for_the_codec_is_refused_before_anything_is_written(tmp_path: Path) -> None:
+    out = tmp_path / "ds"
+    res = run("render", "--runway", "KMWH", "--n", "1", "--resolution", "4096x4096", "--out", str(out))
+    one_line(res, "use --unit-size 42 or less")
+    assert "2,147,483,631 bytes" in res.stderr and not out.exists()

@@ -329,3 +329,81 @@ def test_states_from_a_file_are_rendered_in_order(tmp_path: Path) -> None:
     render_dataset(cfg, tmp_path / "ds", workers=0, progress=False)
     d = Dataset(tmp_path / "ds")
     assert np.allclose(d.state, np.load(f)) and len(d) == 2
+
+
+def test_a_store_whose_lock_is_held_is_refused_before_anything_is_written(tmp_path: Path) -> None:
+    from airsim.datasets.lock import LOCK, StoreBusy, writer_lock
+
+    out = tmp_path / "ds"
+    out.mkdir()
+    # another writer holds it, as a second fresh render into the same folder meets the first
+    with writer_lock(out), pytest.raises(StoreBusy, match="is being written by another process"):
+        render_dataset(TINY, out, workers=0, progress=False)
+    assert [p.name for p in out.iterdir()] == [LOCK]
+    render_dataset(TINY, out, workers=0, progress=False)  # the lock went with its holder
+    assert check(out) == []
+
+
+def test_a_render_whose_store_is_replaced_under_it_says_so_and_writes_nothing_into_the_new_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import shutil
+
+    from airsim.datasets import store, writer
+    from airsim.datasets.lock import StoreReplaced
+
+    out, other = tmp_path / "ds", TINY.model_copy(update={"seed": 4})
+    real = writer.render_unit
+    calls = []
+
+    def replaced_after_the_first_unit(plan: object, index: int) -> object:
+        calls.append(index)
+        if len(calls) == 2:  # another process deletes the folder and renders another dataset into it
+            while not store.marker(out, 0).exists():  # once unit 0 is written (on the writer's thread)
+                time.sleep(0.01)
+            shutil.rmtree(out)
+            monkeypatch.setattr(writer, "render_unit", real)
+            render_dataset(other, out, workers=0, progress=False)
+        return real(plan, index)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(writer, "render_unit", replaced_after_the_first_unit)
+    with pytest.raises(StoreReplaced, match="deleted or replaced by another process"):
+        render_dataset(TINY, out, workers=0, progress=False)
+    assert check(out) == [] and Dataset(out).manifest["config"]["seed"] == 4  # the new store, untouched
+    (tmp_path / "ref").mkdir()
+    render_dataset(other, tmp_path / "ref" / "ds", workers=0, progress=False)
+    _assert_same(out, tmp_path / "ref" / "ds")
+
+
+def test_a_full_disk_is_one_error_naming_it_and_the_rerun_resumes(
+    reference: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import errno
+
+    from airsim.datasets import writer
+    from airsim.datasets.limits import ResourceExhausted
+
+    real, written = writer.write_json_atomic, []
+
+    def full_after_three_markers(path: Path, obj: object) -> None:
+        if "done" in Path(path).parts:
+            if len(written) == 3:
+                raise OSError(errno.ENOSPC, "No space left on device", str(path))
+            written.append(path)
+        real(path, obj)
+
+    monkeypatch.setattr(writer, "write_json_atomic", full_after_three_markers)
+    out = tmp_path / "ds"
+    with pytest.raises(
+        ResourceExhausted, match=r"is full \(ENOSPC.*; 3 of 10 units are done and kept; free space"
+    ):
+        render_dataset(TINY, out, workers=0, progress=False)
+    monkeypatch.setattr(writer, "write_json_atomic", real)
+    assert render_dataset(TINY, out, workers=0, progress=False).units_done_before == 3
+    _assert_same(out, reference)
+
+
+def test_a_unit_must_fit_one_chunk_of_the_codec() -> None:
+    with pytest.raises(ValueError, match=r"got 64 x 4096x4096x3 = 3,221,225,472 bytes: use --unit-size 42"):
+        DatasetConfig(resolution=(4096, 4096))
+    DatasetConfig(resolution=(4096, 4096), unit_size=42)  # 2,113,929,216 bytes: fits

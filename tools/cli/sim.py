@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import typer
 from rich.table import Table
 
-from tools.cli.app import UserError, app, console
+from tools.cli.app import MARKUP, UserError, app, console
 
 if TYPE_CHECKING:
     from airsim.camera import CameraConfig
@@ -165,6 +165,14 @@ def _dataset_config(
 
 def _print_summary(out: Path, summary: RenderSummary) -> None:
     """Say what the render did: nothing (the dataset was complete), or how much, how fast and how big."""
+    if summary.restored:
+        console.print(
+            f"{out}: was damaged; wrote {', '.join(summary.restored)} again from the config "
+            "(every unit it touched was verified against its marker)."
+        )
+    if summary.rendered == 0 and summary.restored:
+        console.print(f"{out}: repaired, complete, {summary.rows} images.")
+        return
     if summary.rendered == 0:
         console.print(
             f"{out}: complete, {summary.rows} images; nothing to do "
@@ -186,7 +194,7 @@ def parse_counts(text: str) -> tuple[int, int, int]:
     return a, b, c
 
 
-dataset_app = typer.Typer(no_args_is_help=True, help="Inspect rendered datasets.")
+dataset_app = typer.Typer(no_args_is_help=True, rich_markup_mode=MARKUP, help="Inspect rendered datasets.")
 app.add_typer(dataset_app, name="dataset")
 
 
@@ -210,7 +218,7 @@ def dataset_check(
 ) -> None:
     """Every unit present, counts right, hashes matching; exit 1 with a report if not."""
     from airsim.datasets.integrity import check
-    from airsim.datasets.integrity import repair as repair_units
+    from airsim.datasets.integrity import repair as repair_store
 
     problems = check(path)
     if problems:
@@ -218,7 +226,10 @@ def dataset_check(
             console.print(f"[red]problem[/red]: {p}")
         console.print(f"{path}: {len(problems)} problem(s)")
         if repair:
-            units = repair_units(path)
+            done = repair_store(path)
+            if done.restored:
+                console.print(f"{path}: wrote {', '.join(done.restored)} again from the config.")
+            units = done.unmarked
             console.print(
                 f"{path}: un-marked {len(units)} unit(s) ({', '.join(map(str, units)) or 'none'}); "
                 "run the same `workbench render` command again to render exactly those."
