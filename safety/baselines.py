@@ -41,11 +41,19 @@ def fit_baselines(
     scod: bool = True,
     scod_k: int = 20,
     seed: int = 0,
+    overwrite: bool = False,
+    option: str = "out",
 ) -> dict[str, Any]:
-    """``{"ensemble": Ensemble, "scod": SCOD}`` (those asked for) of ``controller``, fitted or loaded from ``out``."""
+    """``{"ensemble": Ensemble, "scod": SCOD}`` (those asked for) of ``controller``, fitted or loaded from ``out``.
+
+    Baselines cached for another controller or other settings are replaced only with
+    ``overwrite``, checked before any fitting (``option`` names ``out`` in the refusal).
+    """
+    from airsim.model_files import claim_pair
     from airsim.taxinet import load
     from airsim.taxinet.training_set import dataset_features
-    from safety.ensemble import Ensemble, train_ensemble
+    from safety.ensemble import Ensemble, claim_ensemble, train_ensemble
+    from safety.scod import SCHEMA as SCOD_SCHEMA
     from safety.scod import SCOD
 
     ctrl = load(controller)
@@ -62,11 +70,17 @@ def fit_baselines(
     found: dict[str, Any] = {}
     if not (ensemble or scod):
         return found
+    fit_ensemble = ensemble and (fresh or not (out / "ensemble" / "ensemble.json").exists())
+    fit_scod = scod and (fresh or not (out / "scod.pt").exists())
+    if fit_ensemble:  # before any work: an earlier fit is replaced only on request
+        claim_ensemble(out / "ensemble", 5, overwrite=overwrite, option=option)
+    if fit_scod:
+        claim_pair(out / "scod", overwrite=overwrite, option=option, schema=SCOD_SCHEMA)
     ds, rows = _training_rows(ctrl.card)
     arch = ctrl.arch.name
     feats: np.ndarray | None = None
     if ensemble:
-        if not fresh and (out / "ensemble" / "ensemble.json").exists():
+        if not fit_ensemble:
             found["ensemble"] = Ensemble.load(out / "ensemble")
         else:
             feats = dataset_features(ds, arch, rows=rows)
@@ -76,16 +90,16 @@ def fit_baselines(
                 feats, targets, n=5, arch=arch, seeds=seeds, epochs=ensemble_epochs, progress=True
             )
             ens = Ensemble(members, card={"controller": str(controller), "seeds": seeds, "rows": len(rows)})
-            ens.save(out / "ensemble")
+            ens.save(out / "ensemble", overwrite=overwrite)
             found["ensemble"] = ens
     if scod:
-        if not fresh and (out / "scod.pt").exists():
+        if not fit_scod:
             found["scod"] = SCOD.load(out / "scod", ctrl)
         else:
             pick = np.sort(np.random.default_rng(seed).permutation(rows)[:SCOD_FIT_IMAGES])
             f = dataset_features(ds, arch, rows=pick)
             found["scod"] = SCOD(ctrl, k=scod_k, seed=seed).fit(f)
-            found["scod"].save(out / "scod")
+            found["scod"].save(out / "scod", overwrite=overwrite)
     stamp.write_text(json.dumps(key))
     return found
 

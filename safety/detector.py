@@ -179,8 +179,12 @@ class FailureDetector:
         return FailureDetector(self.model, self.card, calibration, self.batch_size)
 
     # -- storage ----------------------------------------------------------------------------
-    def save(self, path: str | Path) -> Path:
-        """Write ``NAME.pt`` and ``NAME.json`` at ``path`` (``NAME`` or ``NAME.pt``); returns the ``.pt`` path."""
+    def save(self, path: str | Path, *, overwrite: bool = False) -> Path:
+        """Write ``NAME.pt`` and ``NAME.json`` at ``path`` (``NAME`` or ``NAME.pt``); returns the ``.pt`` path.
+
+        An existing detector is replaced only with ``overwrite`` (the output rule), and a file that
+        is not a saved detector never.
+        """
         card = {
             **self.card,
             "schema": SCHEMA,
@@ -190,8 +194,7 @@ class FailureDetector:
             "threshold": self.threshold,
             "code_version": self.card.get("code_version") or code_version(),
         }
-        # replaces an earlier detector (calibration rewrites its own); a file of the user's is kept
-        return model_files.write_pair(path, self.model.state_dict(), card, overwrite=True)
+        return model_files.write_pair(path, self.model.state_dict(), card, overwrite=overwrite)
 
     @classmethod
     def load(cls, path: str | Path) -> FailureDetector:

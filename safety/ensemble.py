@@ -27,9 +27,12 @@ import numpy as np
 import torch
 
 from airsim.errors import InputError, MissingInput
-from airsim.provenance import read_json
+from airsim.model_files import claim_pair
+from airsim.outputs import OutputRefused, claim_output, overwrite_hint
+from airsim.provenance import read_json, write_json_atomic
 from airsim.taxinet.networks import TaxiNetwork
 from airsim.taxinet.recipe import recipe
+from airsim.taxinet.storage import SCHEMA as CONTROLLER_SCHEMA
 from airsim.taxinet.storage import load, save
 from airsim.taxinet.training import features_of, train
 
@@ -67,6 +70,44 @@ def train_ensemble(
         model, _ = train(feats, targets, **asdict(cfg), threads=threads, progress=progress)
         members.append(model)
     return members
+
+
+def member_names(n: int) -> list[str]:
+    """The file stems of an ensemble's ``n`` members: ``member_0`` ... ``member_{n-1}``."""
+    return [f"member_{i}" for i in range(n)]
+
+
+def claim_ensemble(
+    directory: str | Path, n: int, *, overwrite: bool = False, option: str = "directory"
+) -> Path:
+    """Check that an ensemble of ``n`` members may be saved in ``directory``; returns it resolved. Writes nothing.
+
+    The output rule (``airsim.outputs``): a new or empty folder, or one holding only an ensemble's
+    files; an ensemble already there is replaced only with ``overwrite``, and a file that is not
+    one of its saved members or its card never.
+    """
+    d = claim_output(
+        directory, "safety-ensemble", option=option, allowed=("member_*.pt", "member_*.json", CARD)
+    )
+    card = d / CARD
+    if card.exists():
+        try:
+            found = json.loads(card.read_bytes()).get("schema") if card.is_file() else None
+        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+            found = None
+        if found != SCHEMA:
+            raise OutputRefused(
+                f"`{option}` {directory} holds a {CARD} that is not a saved ensemble's card; it is kept "
+                f"(choose another {option})."
+            )
+        if not overwrite:
+            raise OutputRefused(
+                f"`{option}` {directory} already holds an ensemble; pass {overwrite_hint(option)} to replace it, "
+                f"or choose another {option} (nothing was written)."
+            )
+    for name in member_names(n):
+        claim_pair(d / name, overwrite=overwrite, option=option, schema=CONTROLLER_SCHEMA)
+    return d
 
 
 class Ensemble:
@@ -117,13 +158,16 @@ class Ensemble:
         y = self.predict(inputs)  # (M, N, 2)
         return (y.var(axis=0) / self.scale**2).mean(axis=1)  # (N, 2) -> (N,)
 
-    def save(self, directory: str | Path) -> Path:
-        """Write each member as ``member_I.pt``/``.json`` and the ensemble's card ``ensemble.json``; returns the card."""
-        d = Path(directory)
+    def save(self, directory: str | Path, *, overwrite: bool = False) -> Path:
+        """Write each member as ``member_I.pt``/``.json`` and the ensemble's card ``ensemble.json``; returns the card.
+
+        An ensemble already in ``directory`` is replaced only with ``overwrite`` (``claim_ensemble``).
+        """
+        d = claim_ensemble(directory, len(self.members), overwrite=overwrite)
         d.mkdir(parents=True, exist_ok=True)
-        names = [f"member_{i}" for i in range(len(self.members))]
+        names = member_names(len(self.members))
         for name, net in zip(names, self.members, strict=True):
-            save(net, d / name, overwrite=True)  # the baselines' cache of their own members
+            save(net, d / name, overwrite=overwrite)
         card = {
             **self.card,
             "schema": SCHEMA,
@@ -132,7 +176,7 @@ class Ensemble:
             "score": "mean over (CTE, HE) of Var_m[y_m] / (mean_m out_std_m)^2, ddof=0",
         }
         path = d / CARD
-        path.write_text(json.dumps(card, indent=2) + "\n")
+        write_json_atomic(path, card)
         return path
 
     @classmethod

@@ -8,16 +8,27 @@ from pathlib import Path
 
 import numpy as np
 
+from airsim.model_files import claim_pair
 from safety.baselines import score_rows
 from safety.conformal import DEFAULT_ALPHA, Threshold, calibrate
-from safety.detector import FailureDetector, FDTrainConfig, train_detector
+from safety.detector import SCHEMA, FailureDetector, FDTrainConfig, train_detector
 from safety.fd_data import FDData, dataset_inputs
 
 
 def train_fd(
-    data: str | Path, out: str | Path, config: FDTrainConfig = FDTrainConfig()
+    data: str | Path,
+    out: str | Path,
+    config: FDTrainConfig = FDTrainConfig(),
+    *,
+    overwrite: bool = False,
+    option: str = "out",
 ) -> tuple[Path, FailureDetector]:
-    """Train a detector on the data's ``train`` split; saved uncalibrated (flags at sigma >= 0.5)."""
+    """Train a detector on the data's ``train`` split; saved uncalibrated (flags at sigma >= 0.5).
+
+    A detector already at ``out`` is replaced only with ``overwrite``, checked before training
+    (``option`` names ``out`` in the refusal: ``--out`` on the command line).
+    """
+    claim_pair(out, overwrite=overwrite, option=option, schema=SCHEMA)
     d = FDData(data)
     tr = d.split("train")
     x = dataset_inputs(tr.dataset, size=config.input_size)
@@ -26,14 +37,14 @@ def train_fd(
         training_data={"path": str(Path(data).resolve()), "digest": d.digest},
         tubes=d.manifest["tubes"],
     )
-    return det.save(out), det
+    return det.save(out, overwrite=overwrite), det
 
 
 def calibrate_fd(
     detector: str | Path, data: str | Path, alpha: float = DEFAULT_ALPHA
 ) -> tuple[Path, Threshold]:
     """Calibrate a saved detector on the data's ``calib`` failures (on the runway, less the held-out states')
-    at ``alpha`` and rewrite its card."""
+    at ``alpha`` and rewrite its card (calibration updates the detector it is given: its weights stay as they were)."""
     det = FailureDetector.load(detector)
     d = FDData(data)
     ca = d.split("calib")
@@ -47,7 +58,9 @@ def calibrate_fd(
         "failures": len(rows),
         "held_out_failures": len(held),
     }
-    return det.save(detector), th
+    return det.save(
+        detector, overwrite=True
+    ), th  # the detector just loaded: a saved detector, not a user's file
 
 
 @dataclass

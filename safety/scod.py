@@ -202,8 +202,11 @@ class SCOD:
             h.update(p.detach().cpu().contiguous().numpy().tobytes())
         return h.hexdigest()
 
-    def save(self, path: str | Path) -> Path:
-        """Write the sketch as ``NAME.pt`` (a dict of tensors) beside ``NAME.json`` (its card); returns the ``.pt``."""
+    def save(self, path: str | Path, *, overwrite: bool = False) -> Path:
+        """Write the sketch as ``NAME.pt`` (a dict of tensors) beside ``NAME.json`` (its card); returns the ``.pt``.
+
+        An existing sketch is replaced only with ``overwrite``, and a file that is not a saved sketch never.
+        """
         if self.eigenvalues is None or self.eigenvectors is None or self.input_shape is None:
             raise RuntimeError("SCOD must be fit before saving; call fit(inputs) first.")
         card = {
@@ -222,8 +225,11 @@ class SCOD:
             **self.info,
         }
         return model_files.write_pair(
-            path, {"eigenvalues": self.eigenvalues, "eigenvectors": self.eigenvectors}, card, overwrite=True
-        )  # the baselines' cache of their own sketch; a file of the user's is kept
+            path,
+            {"eigenvalues": self.eigenvalues, "eigenvectors": self.eigenvectors},
+            card,
+            overwrite=overwrite,
+        )
 
     @classmethod
     def load(cls, path: str | Path, model: nn.Module | VisionController) -> SCOD:

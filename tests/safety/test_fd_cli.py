@@ -3,8 +3,16 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
+import numpy as np
+import pytest
+import torch
+
+from safety.detector import FailureDetector, FDTrainConfig
+from safety.fd_data import FDData
+from safety.fd_fit import train_fd
 from tests.cli_run import cli
 
 
@@ -40,3 +48,144 @@ def test_fd_split_of_the_wrong_form_is_one_line(tube_dir: Path, tmp_path: Path) 
     res = cli("fd", "dataset", "--tubes", str(tube_dir), "--out", str(tmp_path / "d"), "--train", "KMWH:100")
     assert res.returncode == 2
     assert "a split must be RUNWAYS:CONDITIONS:N" in res.stderr
+
+
+# --- the output rule for detectors and the baselines' models (issue 31): in-process CLI calls --------
+def _snapshot(folder: Path) -> dict[str, str]:
+    """Every file below ``folder`` -> its content hash."""
+    import hashlib
+
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+def _workbench(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: str
+) -> tuple[int, str, str]:
+    """(exit code, stdout, stderr) of ``workbench ARGS`` run in this process, as the console script runs it."""
+    from tools.cli import main
+
+    monkeypatch.setattr(sys, "argv", ["workbench", *args])
+    capsys.readouterr()
+    try:
+        main()
+        rc = 0
+    except SystemExit as err:
+        rc = err.code if isinstance(err.code, int) else (0 if err.code is None else 1)
+    out, err_text = capsys.readouterr()
+    return rc, out, err_text
+
+
+def _one_line(rc: int, err: str, *needles: str) -> None:
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == 2 and len(lines) == 1 and "Traceback" not in err, (rc, err)
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+
+
+def _no_training(*args: object, **kwargs: object) -> None:
+    raise AssertionError("training started before the output was checked")
+
+
+def test_fd_train_over_a_detector_refuses_before_training_and_replaces_it_only_with_overwrite(
+    fd_data: FDData, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    train_fd(fd_data.path, tmp_path / "fd", FDTrainConfig(epochs=1))
+    before = _snapshot(tmp_path)
+    with monkeypatch.context() as m:
+        m.setattr("safety.fd_fit.train_detector", _no_training)
+        rc, _, err = _workbench(
+            m,
+            capsys,
+            "fd",
+            "train",
+            "--data",
+            str(fd_data.path),
+            "--out",
+            str(tmp_path / "fd"),
+            "--epochs",
+            "1",
+        )
+    _one_line(rc, err, "fd.pt exists; pass --overwrite")
+    assert _snapshot(tmp_path) == before  # the earlier detector, byte for byte
+    rc, out, err = _workbench(
+        monkeypatch, capsys, "fd", "train", "--data", str(fd_data.path), "--out", str(tmp_path / "fd"),
+        "--epochs", "1", "--seed", "1", "--overwrite",
+    )  # fmt: skip
+    assert rc == 0 and "trained on" in out, err
+    after = _snapshot(tmp_path)
+    assert after.keys() == before.keys() and after["fd.pt"] != before["fd.pt"]
+    assert FailureDetector.load(tmp_path / "fd").card["training"]["config"]["seed"] == 1
+
+
+def test_a_detector_scod_sketch_or_ensemble_saved_over_one_is_refused_and_kept(tmp_path: Path) -> None:
+    from airsim.outputs import OutputRefused
+    from airsim.taxinet import VisionController, build, tiny_features
+    from safety.detector import FDNet
+    from safety.ensemble import Ensemble
+    from safety.scod import SCOD
+
+    torch.manual_seed(0)
+    det = FailureDetector(FDNet())
+    det.save(tmp_path / "fd")
+    feats = tiny_features(np.random.default_rng(0).integers(0, 256, (8, 200, 360, 3), dtype=np.uint8))
+    scod = SCOD(VisionController(build("tiny")), k=2, oversample=2).fit(feats)
+    scod.save(tmp_path / "scod")
+    ens = Ensemble([build("tiny"), build("tiny")])
+    ens.save(tmp_path / "ens")
+    before = _snapshot(tmp_path)
+    for save, name in ((det.save, "fd"), (scod.save, "scod"), (ens.save, "ens")):
+        with pytest.raises(OutputRefused, match=r"pass overwrite=True to replace it"):
+            save(tmp_path / name)
+    assert _snapshot(tmp_path) == before
+    (tmp_path / "mine.json").write_text("{}")  # a user's file: kept even with overwrite=True
+    with pytest.raises(OutputRefused, match="must be a saved failure-detector/1 to be replaced"):
+        det.save(tmp_path / "mine", overwrite=True)
+    torch.manual_seed(1)
+    other = FailureDetector(FDNet())
+    other.save(tmp_path / "fd", overwrite=True)
+    Ensemble([build("tiny"), build("tiny")]).save(tmp_path / "ens", overwrite=True)
+    after = _snapshot(tmp_path)
+    assert after["fd.pt"] != before["fd.pt"] and after["ens/member_0.pt"] != before["ens/member_0.pt"]
+
+
+def test_baselines_fitted_for_other_settings_are_replaced_only_with_overwrite(
+    tiny_controller: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from airsim.outputs import OutputRefused
+    from safety.baselines import fit_baselines
+
+    out = tmp_path / "baselines"
+    fit_baselines(tiny_controller, out, ensemble=False, scod_k=3)
+    before = _snapshot(out)
+    fit_baselines(tiny_controller, out, ensemble=False, scod_k=3)  # the same settings: loaded, not refitted
+    assert _snapshot(out) == before
+    with monkeypatch.context() as m:
+        m.setattr("safety.scod.SCOD.fit", _no_training)
+        with pytest.raises(OutputRefused, match=r"`--out` .*scod.pt exists; pass --overwrite"):
+            fit_baselines(tiny_controller, out, ensemble=False, scod_k=4, option="--out")
+    assert _snapshot(out) == before
+    found = fit_baselines(tiny_controller, out, ensemble=False, scod_k=4, overwrite=True)
+    assert found["scod"].k == 4 and _snapshot(out)["scod.pt"] != before["scod.pt"]
+
+
+def test_fd_eval_label_map_of_a_runway_the_data_lacks_is_refused_before_the_baselines(
+    fd_data: FDData,
+    tiny_controller: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    det = tmp_path / "fd"
+    train_fd(fd_data.path, det, FDTrainConfig(epochs=1))
+    with monkeypatch.context() as m:
+        m.setattr("safety.baselines.fit_baselines", _no_training)
+        rc, _, err = _workbench(
+            m, capsys, "fd", "eval", str(det), "--data", str(fd_data.path), "--out", str(tmp_path / "eval"),
+            "--controller", str(tiny_controller), "--scod", "--label-map", "KATL:evening-clear",
+        )  # fmt: skip
+    _one_line(rc, err, "--label-map runway must have a tube in the data (KMWH); got 'KATL'")
+    assert not (tmp_path / "eval" / "baselines").exists()

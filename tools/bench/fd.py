@@ -192,10 +192,10 @@ def run(quick: bool = False) -> dict[str, Any]:
     det_path = root / "detector" / "detector.pt"
     if not det_path.is_file() or _trained_on(det_path) != data.digest:  # labels of other tubes: train again
         with clock.step("fd_training_s", resumes=False):
-            train_fd(data.path, det_path, FDTrainConfig())
+            train_fd(data.path, det_path, FDTrainConfig(), overwrite=True)  # the benchmark's own folder
     _, th = calibrate_fd(det_path, data.path, DEFAULT_ALPHA)
     with clock.step("baselines_fit_s"):
-        base = fit_baselines(model, root / "baselines", ensemble_epochs=5 if quick else None)
+        base = fit_baselines(model, root / "baselines", ensemble_epochs=5 if quick else None, overwrite=True)
     timings = clock.timings
     res = evaluate_fd(
         det_path,

@@ -41,6 +41,21 @@ def _states(text: str) -> str:
     return text
 
 
+def _label_map_place(data: Path, runway: str, cond: str) -> str:
+    """``cond`` after checking, before any work, that it is a condition and that the data has a tube of ``runway``."""
+    from airsim.environment import condition
+    from safety.fd_data import FDData
+
+    tubes = FDData(data).manifest["tubes"]
+    if runway not in tubes:
+        raise UserError(
+            f"--label-map runway must have a tube in the data ({', '.join(tubes)}); got {runway!r} "
+            f"(nothing was trained)."
+        )
+    condition(cond)  # an unknown name lists the valid ones
+    return cond
+
+
 @fd_app.command("dataset")
 def fd_dataset(
     tubes: list[Path] = typer.Option(..., "--tubes", help="tube folders, one per runway (repeat the option)"),
@@ -112,13 +127,14 @@ def fd_train(
     lr: float = typer.Option(1e-3, "--lr"),
     seed: int = typer.Option(0, "--seed"),
     device: str = typer.Option("cpu", "--device", help="cpu | cuda (where one is present)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace a detector already at --out"),
 ) -> None:
     """Train the compact CNN detector on the train split (cross-entropy, Adam)."""
     from safety.detector import FDTrainConfig
     from safety.fd_fit import train_fd
 
     cfg = FDTrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, device=device)
-    path, det = train_fd(data, out, cfg)
+    path, det = train_fd(data, out, cfg, overwrite=overwrite, option="--out")  # refuses before training
     m = det.card["training"]
     console.print(
         f"trained on {m['n_train']} images ({100 * m['failure_share']:.0f}% failures) in {m['seconds']:.0f} s; "
@@ -163,6 +179,9 @@ def fd_eval(
     label_map: str = typer.Option(
         None, "--label-map", help="RUNWAY:CONDITION of the label maps (needs --controller)"
     ),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", help="replace baselines in OUT/baselines fitted for another controller"
+    ),
 ) -> None:
     """Table I (recall and accuracy without CP, offline CP, online CP), qhat-alpha, ROC, galleries, baselines."""
 
@@ -186,7 +205,13 @@ def fd_eval(
             raise UserError(
                 f"--label-map must be RUNWAY:CONDITION, e.g. KMWH:evening-clear; got {label_map!r}."
             )
-        where = (parts[0], parts[1])
-    base = fit_baselines(controller, out / "baselines", ensemble=ensemble, scod=scod) if controller else None
+        where = (parts[0], _label_map_place(data, parts[0], parts[1]))
+    base = (
+        fit_baselines(
+            controller, out / "baselines", ensemble=ensemble, scod=scod, overwrite=overwrite, option="--out"
+        )
+        if controller
+        else None
+    )
     res = evaluate_fd(detector, data, out, a, controller=controller, baselines=base, label_map=where)
     show_result(res, out, "failure detector", "detector")

@@ -84,7 +84,10 @@ def run_detector(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
     )
     data = build_fd_data(tubes, ctx.stage_dir / "data", data_cfg, workers=cfg.workers, overwrite=True)
     path, det = train_fd(
-        data.path, ctx.stage_dir / "detector", FDTrainConfig(epochs=cfg.epochs, seed=cfg.seed)
+        data.path,
+        ctx.stage_dir / "detector",
+        FDTrainConfig(epochs=cfg.epochs, seed=cfg.seed),
+        overwrite=True,  # the stage owns its folder: a rerun replaces its own detector
     )
     _, th = calibrate_fd(path, data.path, cfg.alpha)
     controller = ctx.artifact("controller", "model")
@@ -96,6 +99,7 @@ def run_detector(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
         scod=cfg.scod,
         scod_k=cfg.scod_k,
         seed=cfg.seed,
+        overwrite=True,  # the stage's own cache
     )
     res = evaluate_fd(
         path,
