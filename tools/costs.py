@@ -1,4 +1,4 @@
-"""What a stage cost: wall time, the peak memory of the process and its workers, and its disk.
+"""What a stage cost (wall time, the peak memory of the process and its workers, its disk) and on what machine.
 
 The study runner wraps every stage in a ``StageMeter``, so each report lists its stages' costs
 (the README quotes them for the quickstart and the CPU-sized paper study). Memory is the
@@ -13,6 +13,7 @@ import threading
 import time
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import psutil
 
@@ -83,3 +84,10 @@ class StageMeter:
 def size_text(mb: float) -> str:
     """``'312 MB'`` or ``'4.21 GB'``."""
     return f"{mb:.0f} MB" if mb < 1000 else f"{mb / 1000:.2f} GB"
+
+
+def machine() -> dict[str, Any]:
+    """Where a run ran, recorded beside its costs: CPU model, CPU count, memory, Python and platform."""
+    from tools.bench.common import machine as bench_machine
+
+    return {**bench_machine(), "memory_gb": round(psutil.virtual_memory().total / 1e9, 1)}

@@ -14,7 +14,6 @@ import json
 import logging
 import tomllib
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -346,24 +345,24 @@ def _duration(seconds: float) -> str:
 
 
 def _write_report(study: Study, run_dir: Path, results: dict[str, StageResult]) -> tuple[Path, Path]:
-    from airsim.provenance import code_version, write_json_atomic
-    from tools.bench.common import machine
+    from airsim.provenance import write_json_atomic
+    from tools.results import RUN_KEY, machine_text, run_record
     from tools.summary import summary_markdown
 
-    m = machine()
+    rec = run_record(study.name, study.description, list(results))  # metrics.json's record of the run
     lines = [f"# Study `{study.name}`", ""]
     if study.description:
         lines += [study.description, ""]
     lines += [
-        f"- written {datetime.now(UTC).isoformat(timespec='seconds')} by runway-workbench {code_version()}",
-        f"- machine: {m['cpu']}, {m['cpus']} CPUs, Python {m['python']}",
+        f"- written {rec['written']} by runway-workbench {rec['workbench']}",
+        f"- commit: {rec['commit'] or 'not a checkout'}; machine: {machine_text(rec['machine'])}",
         f"- study file: `{study.path}`",
         f"- recording of the whole study: `workbench view {run_dir}` writes `{run_dir / 'study.rrd'}`",
         "",
     ]
     lines += summary_markdown(results)
     lines += costs_markdown(results)
-    all_metrics: dict[str, Any] = {}
+    all_metrics: dict[str, Any] = {RUN_KEY: rec}
     for sname, res in results.items():
         cfg = study.configs[sname]
         lines += [

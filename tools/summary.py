@@ -8,6 +8,7 @@ not run, or a metric it did not report, leaves its row out. The paper's figures 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from tools.report import StageResult
@@ -180,22 +181,81 @@ def _retrain(m: dict[str, Any]) -> list[Row]:
     return rows
 
 
-HEADLINES: dict[str, Callable[[dict[str, Any]], list[Row]]] = {
-    "controller": _controller,
-    "rollouts": _rollouts,
-    "tube": _tube,
-    "detector": _detector,
-    "mitigation": _mitigation,
-    "retrain": _retrain,
+@dataclass(frozen=True)
+class Headline:
+    """One stage's headline rows, and every metric they read with an example of its value.
+
+    ``[c]`` in a metric's name stands for any condition (``truth_iou[night-clear]``). The list is
+    what a reader of the headlines must cover (`workbench results`); its test builds a metrics
+    dict from the examples: every headline must make rows from it, and each metric must change them.
+    """
+
+    rows: Callable[[dict[str, Any]], list[Row]]
+    reads: dict[str, Any]
+
+
+HEADLINES: dict[str, Headline] = {
+    "controller": Headline(
+        _controller,
+        {
+            "val_cte_rmse_m": 1.8,
+            "val_he_rmse_deg": 2.9,
+            "constant_predictor_cte_m": 4.1,
+            "constant_predictor_he_deg": 5.2,
+        },
+    ),
+    "rollouts": Headline(_rollouts, {"vision_failure_rate[c]": 0.25, "true_state_failure_rate": 0.05}),
+    "tube": Headline(
+        _tube,
+        {"truth_iou[c]": 0.93, "truth_false_safe_upper95[c]": 0.018, "truth_false_safe[c]": "7/796"},
+    ),
+    "detector": Headline(
+        _detector,
+        {
+            **{
+                f"mean_{what}_{key}": 0.9
+                for what in ("recall", "accuracy")
+                for key in ("nocp", "offline", "online")
+            },
+            "auroc": 0.96,
+            "alpha": 0.005,
+            "qhat": 0.9,
+        },
+    ),
+    "mitigation": Headline(
+        _mitigation,
+        {
+            f"{tube}_{kind}safe_start_pct[c]": 60.0 if tube == "vbc_tube" else 40.0
+            for tube in ("vbc_tube", "speed_tube", "pipeline_tube")
+            for kind in ("", "calibrated_")
+        }
+        | {"rate_ratio": 0.76},
+    ),
+    "retrain": Headline(
+        _retrain,
+        {
+            "seeds": 3,
+            "tube_change_pct_mean[c]": -20.0,
+            "tube_change_pct_std[c]": 6.0,
+            "prediction_error_change_pct_mean[KATL][c]": -10.0,
+            "prediction_error_change_pct_std[KATL][c]": 3.0,
+        },
+    ),
 }
+
+
+def headline_rows(results: dict[str, StageResult]) -> list[tuple[str, str, str, str]]:
+    """Every stage's headline rows in run order: (stage, finding, ours, paper)."""
+    rows: list[tuple[str, str, str, str]] = []
+    for stage, headline in HEADLINES.items():
+        if stage in results:
+            rows += [(stage, *r) for r in headline.rows(results[stage].metrics)]
+    return rows
 
 
 def summary_markdown(results: dict[str, StageResult]) -> list[str]:
     """Markdown lines of the summary: one table of headlines (ours beside the paper's), then the figures."""
-    rows: list[tuple[str, str, str, str]] = []
-    for stage, fn in HEADLINES.items():
-        if stage in results:
-            rows += [(stage, *r) for r in fn(results[stage].metrics)]
+    rows = headline_rows(results)
     lines = ["## Summary", ""]
     if rows:
         lines += ["| stage | finding | ours | paper |", "|---|---|---|---|"]

@@ -1,4 +1,4 @@
-"""Commands over runs: study (batch studies) and view (rerun recordings)."""
+"""Commands over runs: study (batch studies), results (the results page of a run) and view (rerun recordings)."""
 
 from __future__ import annotations
 
@@ -30,6 +30,53 @@ def study(
     )
     console.print(f"report: {res.report}")
     console.print(f"metrics: {res.metrics}")
+
+
+@app.command()
+def results(
+    run: Path = typer.Argument(..., help="a finished study run folder, e.g. runs/quickstart"),
+    out: Path = typer.Option(None, "--out", help="write the results page here, e.g. docs/results.md"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --out file"),
+    readme_table: bool = typer.Option(
+        False, "--readme-table", help="print the README's short headline table instead of the page"
+    ),
+    into: Path = typer.Option(
+        None, "--into", help="put the headline table between the results markers of this file, e.g. README.md"
+    ),
+    link: str = typer.Option(
+        "docs/results.md",
+        "--link",
+        help="the results page as the table's links name it (from the --into file)",
+    ),
+) -> None:
+    """Write a finished study run's results page (date, commit, machine, headlines, costs, every stage) from its metrics.json.
+
+    With --into, the README's short headline table replaces what lies between
+    `<!-- results:begin -->` and `<!-- results:end -->` in that file; nothing else in it changes.
+    Without --out or --into, the page (or with --readme-table, the table) is printed.
+    """
+    from airsim.outputs import claim_file
+    from tools.results import (
+        check_markers,
+        load_run,
+        replace_between_markers,
+        results_markdown,
+        write_results,
+    )
+    from tools.results import readme_table as headline_table
+
+    loaded = load_run(run)  # every input checked before anything is written
+    if out is not None:
+        claim_file(out, overwrite=overwrite, option="--out", suffixes=(".md",))
+    if into is not None:
+        check_markers(into)
+    if out is not None:
+        again = f"workbench results {run} --out {out} --overwrite"  # the page says how to regenerate it
+        console.print(f"results: {write_results(loaded, out, overwrite=overwrite, command=again)}")
+    if into is not None:
+        console.print(f"headline table: {replace_between_markers(into, headline_table(loaded, link))}")
+    if out is None and into is None:
+        print("\n".join(headline_table(loaded, link)) if readme_table else results_markdown(loaded))
 
 
 @app.command()
