@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test tour bench clean
 
 venv: $(VENV)/.installed
 
@@ -26,6 +26,9 @@ test: venv
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 	$(BIN)/pytest
+
+tour: venv
+	$(BIN)/python -m tools.tour  # docs/cli.md's CLI tour as written (tiny sizes), in a scratch folder; stops at a failure
 
 bench: venv
 	$(BIN)/python -m tools.bench
