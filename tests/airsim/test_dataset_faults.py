@@ -1,5 +1,6 @@
 """Nothing lost: overwrite safety, damaged units repaired by a rerun, workers that die with their parent,
-interrupts that say how to resume, and reruns that write nothing. Through the real console script."""
+interrupts that say how to resume, and reruns that write nothing. Kills, signals and limits go to the real
+console script; the rest runs its ``main`` in this process."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ import pytest
 from airsim.datasets import Dataset
 from airsim.datasets.integrity import check
 from airsim.datasets.store import chunk_file
+from tests.cli_run import cli_here
 
 ROOT = Path(__file__).resolve().parents[2]
 WORKBENCH = Path(sys.executable).parent / "workbench"
@@ -30,7 +32,8 @@ LONG = ["render", "--runway", "KMWH", "--conditions", "morning-clear", "--n", "3
 
 
 def run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(WORKBENCH), *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+    """`workbench ARGS` in this process (``tests.cli_run``); what is about the process itself uses ``start``."""
+    return cli_here(*args, cwd=cwd)
 
 
 def _interruptible() -> None:

@@ -9,11 +9,18 @@ from pathlib import Path
 
 import cv2
 
+from tests.cli_run import cli_here
+
 WORKBENCH = [sys.executable, "-m", "tools.cli"]
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def run(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+def run(
+    *args: str, env: dict[str, str] | None = None, process: bool = False
+) -> subprocess.CompletedProcess[str]:
+    """`workbench ARGS` in this process; a real ``python -m tools.cli`` with ``process`` or an ``env`` (read at import)."""
+    if not process and env is None:
+        return cli_here(*args)
     return subprocess.run(
         [*WORKBENCH, *args],
         capture_output=True,
@@ -25,7 +32,7 @@ def run(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedPr
 
 
 def test_scenes_lists_runways_and_conditions() -> None:
-    res = run("scenes")
+    res = run("scenes", process=True)  # the entry point itself
     assert res.returncode == 0, res.stderr
     for name in ("KMWH", "KATL", "PAEI", "KEWR", "KSFO", "morning-clear", "night-overcast"):
         assert name in res.stdout

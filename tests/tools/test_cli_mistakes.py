@@ -1,4 +1,8 @@
-"""User mistakes through the real `workbench` console script: one line naming the value, exit 2, nothing written."""
+"""User mistakes through the `workbench` command: one line naming the value, exit 2, nothing written.
+
+Run by its own ``main`` in this process (``tests.cli_run``); the console script itself starts for the help and one
+mistake.
+"""
 
 from __future__ import annotations
 
@@ -16,12 +20,16 @@ import torch
 
 from airsim.taxinet import storage
 from airsim.taxinet.networks import build
+from tests.cli_run import cli_here
 
 ROOT = Path(__file__).resolve().parents[2]
 WORKBENCH = Path(sys.executable).parent / "workbench"  # the console script pip installed
 
 
-def workbench(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+def workbench(*args: str, cwd: Path = ROOT, process: bool = False) -> subprocess.CompletedProcess[str]:
+    """`workbench ARGS` in this process, or with ``process=True`` through the console script pip installed."""
+    if not process:
+        return cli_here(*args, cwd=cwd)
     assert WORKBENCH.exists(), f"the console script {WORKBENCH} is missing: run `make venv`"
     return subprocess.run(
         [str(WORKBENCH), *args],
@@ -205,7 +213,10 @@ def test_a_user_mistake_is_one_line_and_exit_2(
     cwd = tmp_path / "cwd"
     cwd.mkdir()
     (cwd / "keep.txt").write_text("mine")
-    res = workbench(*(a.format(tmp=tmp_path, f=f) for a in args), cwd=cwd if "." in args else ROOT)
+    process = args == MISTAKES[0][2]  # one mistake through the console script: its own process says it too
+    res = workbench(
+        *(a.format(tmp=tmp_path, f=f) for a in args), cwd=cwd if "." in args else ROOT, process=process
+    )
     one_line(res, *needles)
     after = snapshot(tmp_path)
     assert after == {**before, "cwd/keep.txt": after["cwd/keep.txt"]}  # nothing written or lost
@@ -213,7 +224,7 @@ def test_a_user_mistake_is_one_line_and_exit_2(
 
 
 def test_workbench_alone_prints_its_help_without_a_traceback() -> None:
-    res = workbench()
+    res = workbench(process=True)  # the entry point itself
     assert res.returncode == 0 and "Traceback" not in res.stderr + res.stdout
     assert "render" in res.stdout and "study" in res.stdout
 
