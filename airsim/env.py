@@ -36,7 +36,12 @@ safe states ``|px| < B``, ``py`` in [100, 250] m, ``theta`` in [-30, 30] deg: th
 draws of a seed are the ``n`` starts of the rollouts stage with that seed.
 
 ``GymTaxiEnv`` (this module's attribute, built on first use; needs ``gymnasium``) wraps the
-same core as a ``gymnasium.Env``: ``reset(seed=, options={"condition": ..., "start": ...})``.
+same core as a ``gymnasium.Env``: ``reset(seed=, options={"condition": ..., "start": ...})``,
+its random starts drawn from the gym's seeded ``np_random``, and ``render_mode="rgb_array"``
+(``render()`` is the wing-camera image of the current state). Importing this module registers
+it as ``"RunwayTaxi-v0"`` where gymnasium is installed (gymnasium >= 1.0 reads no plugin entry
+points), so ``gymnasium.make("airsim.env:RunwayTaxi-v0", ...)`` works without an import first,
+and ``gymnasium.make("RunwayTaxi-v0", ...)`` after ``import airsim.env``.
 """
 
 from __future__ import annotations
@@ -110,9 +115,12 @@ class TaxiEnv(dm_env.Environment):
         *,
         condition: str | Condition | None = None,
         start: Start | Literal["random"] | None = None,
-        seed: int | None = None,
+        seed: int | np.random.Generator | None = None,
     ) -> None:
-        """Set what the next ``reset`` uses (None leaves a setting as it is; ``start="random"`` draws again)."""
+        """Set what the next ``reset`` uses (None leaves a setting as it is; ``start="random"`` draws again).
+
+        ``seed`` reseeds the random starts; a ``numpy`` Generator is drawn from as it is (the gym's ``np_random``).
+        """
         if condition is not None:
             self._condition = environment.condition(condition)
         if isinstance(start, str) and start == "random":
@@ -279,6 +287,21 @@ def _sensor_for(
     return Sensor(spec, resolution=resolution), True
 
 
+GYM_ID = "RunwayTaxi-v0"  # the Gymnasium id of GymTaxiEnv
+RENDER_MODES = ("rgb_array",)
+
+
+def register_gym() -> bool:
+    """Register ``GymTaxiEnv`` as ``GYM_ID`` in gymnasium's registry (once); False where gymnasium is absent."""
+    try:
+        import gymnasium
+    except ImportError:
+        return False
+    if GYM_ID not in gymnasium.registry:
+        gymnasium.register(id=GYM_ID, entry_point="airsim.env:GymTaxiEnv")
+    return True
+
+
 def __getattr__(name: str) -> Any:
     """``GymTaxiEnv`` on first use: only the adapter needs gymnasium, an optional dependency."""
     if name == "GymTaxiEnv":
@@ -310,10 +333,23 @@ def _gym_taxi_env() -> type[Any]:
     class GymTaxiEnv(gymnasium.Env[dict[str, Any], np.ndarray]):
         """``TaxiEnv(**kwargs)`` as a ``gymnasium.Env``; ``reset(options=)`` takes ``condition`` and ``start``."""
 
-        metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 (gymnasium's own convention)
+        # gymnasium's own convention: a class attribute; one frame per control period
+        metadata: dict[str, Any] = {  # noqa: RUF012
+            "render_modes": list(RENDER_MODES),
+            "render_fps": round(1 / dynamics.CONTROL_PERIOD_S),
+        }
 
-        def __init__(self, **kwargs: Any) -> None:
+        def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+            if render_mode is not None and render_mode not in RENDER_MODES:
+                raise InputError(
+                    f"`render_mode` must be one of {', '.join(RENDER_MODES)} or None; got {render_mode!r}."
+                )
+            self.render_mode = render_mode
             self.core = TaxiEnv(**kwargs)
+            self._camera: Sensor | None = None  # renders for `render` when the observation has no image
+            if render_mode == "rgb_array" and self.core.sensor is None:
+                self._camera = Sensor(self.core.runway, resolution=kwargs.get("resolution"))
+            self._frame: np.ndarray | None = None  # the current state's image, once rendered
             self.observation_space = spaces.Dict(
                 {k: _gym_space(s) for k, s in self.core.observation_spec().items()}
             )
@@ -328,8 +364,8 @@ def _gym_taxi_env() -> type[Any]:
             unknown = sorted(set(opts) - {"condition", "start"})
             if unknown:
                 raise InputError(f"`options` may hold 'condition' and 'start'; got {unknown[0]!r}.")
-            self.core.configure(seed=seed, **opts)
-            return self.core.reset().observation, self._info()
+            self.core.configure(seed=self.np_random, **opts)  # random starts come from the gym's generator
+            return self._observed(self.core.reset()), self._info()
 
         def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
             """One control period: ``(observation, reward, terminated, truncated, info)``."""
@@ -338,12 +374,35 @@ def _gym_taxi_env() -> type[Any]:
                 raise InputError("`step` must follow `reset`; the episode has ended or not begun.")
             ts = self.core.step(action)
             terminated = ts.last() and ts.discount == 0.0
-            return ts.observation, float(ts.reward), terminated, ts.last() and not terminated, self._info()
+            obs = self._observed(ts)
+            return obs, float(ts.reward), terminated, ts.last() and not terminated, self._info()
+
+        def render(self) -> np.ndarray | None:  # type: ignore[override]
+            """With ``render_mode="rgb_array"``: the wing-camera image (H, W, 3) uint8 of the current state."""
+            if self.render_mode is None:
+                return None
+            self.core.check_open("render")
+            if self._frame is None:
+                camera = self._camera or self.core.sensor
+                assert camera is not None, "rgb_array rendering has a sensor"
+                self._frame = camera.render_batch(self.core.state[None], self.core.condition)[0]
+            return self._frame.copy()
 
         def close(self) -> None:
             self.core.close()
+            if self._camera is not None:
+                self._camera.close()
+                self._camera = None
+
+        def _observed(self, ts: dm_env.TimeStep) -> dict[str, np.ndarray]:
+            """The observation of a time step; its image, where it has one, is also the frame `render` returns."""
+            self._frame = ts.observation.get("image")
+            return ts.observation  # type: ignore[no-any-return]
 
         def _info(self) -> dict[str, Any]:
             return {"state": self.core.state.copy(), "step": self.core.step_count}
 
     return GymTaxiEnv
+
+
+register_gym()  # gymnasium's convention for third-party ids: `import airsim.env`, then make it

@@ -313,3 +313,48 @@ class TestTheEnvironmentKeepsTheDmEnvContract(test_utils.EnvironmentTestMixin, a
     def make_action_sequence(self) -> Iterator[np.ndarray]:
         for k in range(70):  # 3 s = 30 steps: at least two episodes end, by the horizon or off the runway
             yield np.array([MAX_YAW_RATE if k % 2 else -MAX_YAW_RATE])
+
+
+@pytest.mark.filterwarnings("ignore:.*Box observation space m:UserWarning")  # the state is unbounded
+def test_gymnasium_makes_the_registered_id_and_renders_the_camera_as_rgb_array() -> None:
+    gymnasium = pytest.importorskip("gymnasium")
+    from gymnasium.utils.env_checker import check_env
+
+    import airsim.env  # noqa: F401  (registers the id)
+
+    env = gymnasium.make("RunwayTaxi-v0", render_mode="rgb_array", resolution=RES, observe_state=True)
+    assert env.metadata["render_modes"] == ["rgb_array"] and env.render_mode == "rgb_array"
+    obs, _ = env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (36, 64, 3) and frame.dtype == np.uint8 and (frame == obs["image"]).all()
+    obs, *_ = env.step(np.zeros(1))
+    assert (env.render() == obs["image"]).all()  # the frame follows the state
+    with airsim.Sensor("KMWH", resolution=RES) as s:  # the image of the state the env is in
+        assert (env.render() == s.render_batch(obs["state"][None], "morning-clear")[0]).all()
+    env.close()
+    states_only = gymnasium.make("airsim.env:RunwayTaxi-v0", render_mode="rgb_array", resolution=RES,
+                                 observe_image=False, observe_state=True)  # fmt: skip
+    check_env(states_only.unwrapped)  # the render check included
+    states_only.reset(seed=0)
+    assert states_only.render().shape == (36, 64, 3)
+    states_only.close()
+    with pytest.raises(InputError, match="`render_mode` must be one of rgb_array"):
+        airsim.env.GymTaxiEnv(render_mode="ansi", observe_image=False, observe_state=True)
+
+
+def test_the_gym_draws_its_starts_from_its_seeded_np_random() -> None:
+    pytest.importorskip("gymnasium")
+
+    env = airsim.env.GymTaxiEnv(observe_image=False, observe_state=True)
+    first = env.reset(seed=3)[0]["state"]
+    again = env.reset(seed=3)[0]["state"]
+    then = env.reset()[0]["state"]  # no seed: the same generator, drawn further
+    assert first.tolist() == again.tolist() and then.tolist() != first.tolist()
+    expected = np.random.default_rng(3)  # gymnasium seeds np_random with numpy's default generator
+    assert isinstance(env.np_random, np.random.Generator)
+    assert first.tolist() == expected.uniform([-B, 100, -30], [B, 250, 30]).tolist()
+    other = airsim.env.GymTaxiEnv(observe_image=False, observe_state=True)
+    assert other.reset(seed=3)[0]["state"].tolist() == first.tolist()  # reproducible across instances
+    env.np_random = np.random.default_rng(99)  # gymnasium's documented way to hand an env its generator
+    drawn = env.reset()[0]["state"]
+    assert drawn.tolist() == np.random.default_rng(99).uniform([-B, 100, -30], [B, 250, 30]).tolist()

@@ -1,4 +1,4 @@
-"""The `workbench` command as a user runs it: real subprocesses, exit codes and one-line errors."""
+"""The `workbench` command as a user runs it: real subprocesses (the entry point), then its logic in this process."""
 
 from __future__ import annotations
 
@@ -8,8 +8,10 @@ import sys
 from pathlib import Path
 
 import cv2
+import pytest
 
 from tests.cli_run import cli_here
+from tests.tools.test_cli_mistakes import one_line_here, workbench_here
 
 WORKBENCH = [sys.executable, "-m", "tools.cli"]
 ROOT = Path(__file__).resolve().parents[2]
@@ -81,3 +83,81 @@ def test_malformed_runway_file_is_one_line(tmp_path: Path) -> None:
 
 def test_unusable_gl_backend_is_one_line_naming_the_choices() -> None:
     _one_line_error(run("scenes", env={"MUJOCO_GL": "vulkan"}), "MUJOCO_GL", "egl, osmesa", "'vulkan'")
+
+
+# --- in this process: no 4 s start-up a case --------------------------------------------------------
+def test_version_prints_the_installed_version_and_exits_0(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from importlib.metadata import version
+
+    code, out, _ = workbench_here(capsys, monkeypatch, "--version")
+    assert code == 0 and out.strip() == f"runway-workbench {version('runway-workbench')}"
+
+
+def test_a_shipped_study_is_found_by_name_and_a_dry_run_lists_its_stages(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    code, out, err = workbench_here(capsys, monkeypatch, "study", "quickstart", "--dry-run", cwd=tmp_path)
+    assert code == 0, err
+    assert "studies/quickstart.toml" in out and " 1. preview:" in out and "retrain:" in out
+    assert not any(tmp_path.iterdir())  # a dry run writes nothing
+    by_path = workbench_here(capsys, monkeypatch, "study", "studies/quickstart.toml", "--dry-run")
+    assert by_path[0] == 0 and by_path[1].splitlines()[1:] == out.splitlines()[1:]  # the path still works
+
+
+def test_an_unknown_study_name_lists_the_shipped_ones(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    code, _, err = workbench_here(capsys, monkeypatch, "study", "quikstart")
+    one_line_here(code, err, "'quikstart'", "quickstart", "paper-cpu")
+
+
+@pytest.mark.parametrize(
+    ("args", "named"),
+    [
+        # each is refused before any file is read: the paths need not exist
+        (("safety", "eval", "--verify-n", "0"), "`--verify-n` must be >= 1; got 0"),
+        (("safety", "eval", "--decel", "-1"), "`--decel` must be > 0"),
+        (("reach", "verify", "NO-TUBE", "--controller", "true", "--sampling", "everywhere"), "`--sampling`"),
+        (("reach", "verify", "NO-TUBE", "--controller", "true", "--n", "0"), "`--n` must be >= 1"),
+        (
+            ("controller", "retrain", "--controller", "NO-CTRL", "--tube", "NO-TUBE", "--share", "1.5"),
+            "`--share` must be in (0, 1); got 1.5",
+        ),
+    ],
+)
+def test_an_option_out_of_range_is_refused_before_any_work(
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    tmp_path: Path,
+    args: tuple[str, ...],
+    named: str,
+) -> None:
+    required = {
+        "safety": ["--fd", "F", "--controller", "C", "--tube", "T", "--samples", "S", "--out", "out"],
+        "controller": ["--out", "out"],
+    }.get(args[0], [])
+    code, _, err = workbench_here(capsys, monkeypatch, *args, *required, cwd=tmp_path)
+    one_line_here(code, err, named)
+    assert not any(tmp_path.iterdir())  # nothing written
+
+
+def test_a_save_folder_that_is_a_file_is_refused_before_any_rollout(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    (tmp_path / "kept").write_text("the user's own file")
+    code, _, err = workbench_here(
+        capsys,
+        monkeypatch,
+        "reach",
+        "verify",
+        "NO-TUBE",
+        "--controller",
+        "true",
+        "--save",
+        "kept",
+        cwd=tmp_path,
+    )
+    one_line_here(code, err, "`--save`", "is a file")
+    assert (tmp_path / "kept").read_text() == "the user's own file"

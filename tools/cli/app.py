@@ -6,9 +6,11 @@ a traceback means a bug.
 
 from __future__ import annotations
 
+import importlib
 import logging
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -17,10 +19,81 @@ from rich.console import Console
 
 from airsim.errors import InputError, WorkbenchError
 
+MARKUP = None  # help text is plain: a unit in brackets ("[m/s^2]") is shown, not taken for rich markup
 app = typer.Typer(
-    add_completion=False, no_args_is_help=True, help="Runway workbench: safety of vision-based controllers."
+    add_completion=False,
+    no_args_is_help=True,
+    rich_markup_mode=MARKUP,
+    help="Runway workbench: safety of vision-based controllers.",
 )
 console = Console(soft_wrap=True)  # long paths stay on one line
+PACKAGE = "runway-workbench"  # the distribution's name (pyproject.toml)
+
+
+def version() -> str:
+    """The installed distribution's version (importlib.metadata), or "unknown" outside an install."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
+    try:
+        return dist_version(PACKAGE)
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        console.print(f"{PACKAGE} {version()}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _options(
+    show_version: bool = typer.Option(
+        False, "--version", is_eager=True, callback=_show_version, help="print the version and exit"
+    ),
+) -> None:
+    """The options before any command (`--version`)."""
+
+
+class Default:
+    """An option's default read from the module that owns it, only when needed (a run or a help page).
+
+    Click calls a callable default when an option is left out; typer's help shows ``str()`` of it:
+    the value (``0.005``), never the constant's name, without importing torch at start-up.
+    """
+
+    def __init__(self, module: str, name: str) -> None:
+        self.module, self.name = module, name
+
+    def __call__(self) -> Any:
+        return getattr(importlib.import_module(self.module), self.name)
+
+    def __str__(self) -> str:
+        return str(self())
+
+    def __repr__(self) -> str:
+        return f"Default({self.module}.{self.name})"
+
+
+class Chosen:
+    """A default another option chooses (a preset, an architecture): None when parsed, each choice's value in help.
+
+    ``values`` returns ``{choice: value}``, called only for a help page; the command fills the
+    option left out (None) from the choice it was given.
+    """
+
+    def __init__(self, option: str, values: Callable[[], dict[str, Any]]) -> None:
+        self.option, self.values = option, values
+
+    def __call__(self) -> None:
+        return None
+
+    def __str__(self) -> str:
+        shown = ", ".join(
+            f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in self.values().items()
+        )
+        return f"by {self.option}: {shown}"
 
 
 class UserError(InputError):
@@ -97,6 +170,13 @@ def show_result(res: Any, out: Path, title: str, section: str) -> Path:
         console.print(table)
     console.print(f"report: {report}")
     return report
+
+
+def at_least(**bounds: tuple[float, float]) -> None:
+    """Refuse, before any work, an option below its bound: ``at_least(verify_n=(value, 1))`` -> "`--verify-n` must be >= 1; got 0."."""
+    for name, (value, low) in bounds.items():
+        if value < low:
+            raise UserError(f"`--{name.replace('_', '-')}` must be >= {low:g}; got {value:g}.")
 
 
 def validation_line(err: BaseException) -> str:

@@ -7,10 +7,23 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from tools.cli.app import UserError, app, cannot_resume, console
+from tools.cli.app import MARKUP, Chosen, UserError, app, at_least, cannot_resume, console
 
-controller_app = typer.Typer(no_args_is_help=True, help="Train and evaluate TaxiNet controllers.")
+controller_app = typer.Typer(
+    no_args_is_help=True, rich_markup_mode=MARKUP, help="Train and evaluate TaxiNet controllers."
+)
 app.add_typer(controller_app, name="controller")
+
+
+def _arch(field: str) -> Chosen:
+    """The default of a `controller train` option: the training value ``field`` of the chosen `--arch`."""
+
+    def values() -> dict[str, object]:
+        from airsim.taxinet.networks import ARCHITECTURES
+
+        return {name: a.training[field] for name, a in ARCHITECTURES.items()}
+
+    return Chosen("--arch", values)
 
 
 @controller_app.command("archs")
@@ -36,11 +49,9 @@ def controller_train(
     out: Path = typer.Option(..., "--out", help="model path (writes OUT.pt and OUT.json)"),
     arch: str = typer.Option("cnn", "--arch", help="cnn (default) | tiny (TinyTaxiNet)"),
     seed: int = typer.Option(0, "--seed", help="weights, split and batch order"),
-    epochs: int = typer.Option(
-        None, "--epochs", help="default: the architecture's (workbench controller archs)"
-    ),
-    batch_size: int = typer.Option(None, "--batch-size", help="default: the architecture's"),
-    lr: float = typer.Option(None, "--lr", help="default: the architecture's"),
+    epochs: int = typer.Option(_arch("epochs"), "--epochs", help="(workbench controller archs)"),
+    batch_size: int = typer.Option(_arch("batch_size"), "--batch-size"),
+    lr: float = typer.Option(_arch("lr"), "--lr"),
     conditions: str = typer.Option(
         None, "--conditions", help="train only on these conditions of the dataset"
     ),
@@ -196,6 +207,9 @@ def controller_retrain(
     from safety.retrain import retrain
 
     claim_pair(out, overwrite=overwrite, option="--out", schema=SCHEMA)  # before any work
+    at_least(n=(n, 1), workers=(workers, 0), **({"epochs": (epochs, 1)} if epochs is not None else {}))
+    if not 0 < share < 1:  # the training set is built after the mined images are rendered
+        raise UserError(f"`--share` must be in (0, 1); got {share:g}.")
 
     path, card = retrain(
         controller,

@@ -7,10 +7,12 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from tools.cli.app import REPORT_FILES, UserError, app, console, show_result
+from tools.cli.app import MARKUP, REPORT_FILES, Chosen, Default, UserError, app, console, show_result
 
 fd_app = typer.Typer(
-    no_args_is_help=True, help="Failure detector: data from tubes, training, conformal calibration."
+    no_args_is_help=True,
+    rich_markup_mode=MARKUP,
+    help="Failure detector: data from tubes, training, conformal calibration.",
 )
 app.add_typer(fd_app, name="fd")
 app.add_typer(fd_app, name="detector", help="The same commands as `fd` (the detector stage's noun).")
@@ -33,6 +35,21 @@ def _split(text: str | None, default: object) -> object:
     except ValueError:
         raise UserError(f"the N of a split must be an integer; got {parts[2]!r} in {text!r}.") from None
     return SplitSpec(runways=tuple(parts[0].split(",")), conditions=tuple(parse_list(parts[1])), n=n)
+
+
+def _sizes(split: str) -> Chosen:
+    """The default of a split option of `fd dataset`: the split of FDDataConfig, or of PAPER_SIZES with --paper."""
+
+    def values() -> dict[str, object]:
+        from safety.fd_data import PAPER_SIZES, FDDataConfig
+
+        shown = {}
+        for name, cfg in (("no", FDDataConfig()), ("yes", PAPER_SIZES)):
+            s = cfg.split(split)
+            shown[name] = f"{','.join(s.runways)}:{','.join(s.conditions)}:{s.n}"
+        return shown
+
+    return Chosen("--paper", values)
 
 
 def _states(text: str) -> str:
@@ -60,15 +77,11 @@ def _label_map_place(data: Path, runway: str, cond: str) -> str:
 def fd_dataset(
     tubes: list[Path] = typer.Option(..., "--tubes", help="tube folders, one per runway (repeat the option)"),
     out: Path = typer.Option(..., "--out", help="folder: OUT/train, OUT/calib, OUT/test, labels.npz"),
-    train: str = typer.Option(
-        None, "--train", help="RUNWAYS:CONDITIONS:N (default: KMWH,KATL,PAEI at morning and night, 700)"
-    ),
+    train: str = typer.Option(_sizes("train"), "--train", help="RUNWAYS:CONDITIONS:N"),
     calib: str = typer.Option(
-        None, "--calib", help="RUNWAYS:CONDITIONS:N (default: as train, 250; failures are used)"
+        _sizes("calib"), "--calib", help="RUNWAYS:CONDITIONS:N (its failures calibrate)"
     ),
-    test: str = typer.Option(
-        None, "--test", help="RUNWAYS:CONDITIONS:N (default: all five runways at evening, 300)"
-    ),
+    test: str = typer.Option(_sizes("test"), "--test", help="RUNWAYS:CONDITIONS:N"),
     paper: bool = typer.Option(False, "--paper", help="the paper's sizes (240K / 40K / 120K images)"),
     resolution: str = typer.Option("360x200", "--resolution"),
     states: str = typer.Option(
@@ -149,16 +162,15 @@ def fd_calibrate(
         ..., "--data", help="folder written by `workbench fd dataset` (its calib split)"
     ),
     alpha: float = typer.Option(
-        None,
+        Default("safety.conformal", "DEFAULT_ALPHA"),
         "--alpha",
-        help="target miss rate: recall >= 1 - alpha (default: safety.conformal.DEFAULT_ALPHA)",
+        help="target miss rate: recall >= 1 - alpha (the paper's)",
     ),
 ) -> None:
     """Set the conformal threshold from the calibration failures; refuse when they are too few for alpha."""
-    from safety.conformal import DEFAULT_ALPHA
     from safety.fd_fit import calibrate_fd
 
-    path, th = calibrate_fd(detector, data, DEFAULT_ALPHA if alpha is None else alpha)
+    path, th = calibrate_fd(detector, data, alpha)
     console.print(
         f"alpha {th.alpha:g}: n = {th.n} failures, k = {th.k}, qhat = {th.qhat:.4f}, "
         f"flag when sigma >= {th.threshold:.4f}: {path.with_suffix('.json')}"

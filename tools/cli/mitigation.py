@@ -6,10 +6,12 @@ from pathlib import Path
 
 import typer
 
-from tools.cli.app import REPORT_FILES, app, show_result
+from tools.cli.app import MARKUP, REPORT_FILES, UserError, app, at_least, show_result
 
 safety_app = typer.Typer(
-    no_args_is_help=True, help="The safety pipeline: detector + fallback against the VBC."
+    no_args_is_help=True,
+    rich_markup_mode=MARKUP,
+    help="The safety pipeline: detector + fallback against the VBC.",
 )
 app.add_typer(safety_app, name="safety")
 app.add_typer(
@@ -62,6 +64,19 @@ def safety_eval(
     with both fallbacks, control rates, the paper's figures beside ours."""
     from airsim.outputs import claim_output
     from tools.stages.mitigation import evaluate_pipeline
+
+    at_least(  # every count checked before the pipeline's tube is trained
+        iterations=(iterations, 1),
+        verify_n=(verify_n, 1),
+        calibrate_n=(calibrate_n, 0),
+        n=(n, 1),
+        rate_frames=(rate_frames, 1),
+        speed_verify_n=(speed_verify_n, 1),
+        speed_calibrate_n=(speed_calibrate_n, 0),
+        gps_draws=(gps_draws, 1),
+    )
+    if decel <= 0:
+        raise UserError(f"`--decel` must be > 0 m/s^2; got {decel:g}.")
 
     claim_output(
         out,

@@ -8,10 +8,12 @@ import typer
 from rich.table import Table
 
 from airsim.errors import InputError
-from tools.cli.app import app, console
+from tools.cli.app import MARKUP, Chosen, Default, app, at_least, console
 from tools.cli.sim import parse_counts
 
-policy_app = typer.Typer(no_args_is_help=True, help="Sample a policy for the reachability solvers.")
+policy_app = typer.Typer(
+    no_args_is_help=True, rich_markup_mode=MARKUP, help="Sample a policy for the reachability solvers."
+)
 app.add_typer(policy_app, name="policy")
 
 
@@ -52,7 +54,22 @@ def policy_sample(
     )
 
 
-reach_app = typer.Typer(no_args_is_help=True, help="Neural reachable tubes: train, slice, volume, verify.")
+def _preset(field: str) -> Chosen:
+    """The default of a `reach train` option: the value of ``field`` in the chosen `--preset`."""
+
+    def values() -> dict[str, object]:
+        from reachability.nrt_config import PRESETS, TrainConfig
+
+        return {name: getattr(TrainConfig.preset(name), field) for name in PRESETS}
+
+    return Chosen("--preset", values)
+
+
+reach_app = typer.Typer(
+    no_args_is_help=True,
+    rich_markup_mode=MARKUP,
+    help="Neural reachable tubes: train, slice, volume, verify.",
+)
 app.add_typer(reach_app, name="reach")
 
 
@@ -63,14 +80,16 @@ def reach_train(
     ),
     out: Path = typer.Option(..., "--out", help="tube folder (model.pt, card.json, checkpoints/)"),
     preset: str = typer.Option("cpu", "--preset", help="fast | cpu | paper: a named NRT scale (README)"),
-    hidden: int = typer.Option(None, "--hidden", help="units per layer (default: the preset's)"),
-    layers: int = typer.Option(None, "--layers", help="hidden layers (default: the preset's)"),
-    iterations: int = typer.Option(None, "--iterations", help="Adam steps (default: the preset's)"),
-    points: int = typer.Option(None, "--points", help="collocation points per step (default: the preset's)"),
+    hidden: int = typer.Option(_preset("hidden"), "--hidden", help="units per layer"),
+    layers: int = typer.Option(_preset("layers"), "--layers", help="hidden layers"),
+    iterations: int = typer.Option(_preset("iterations"), "--iterations", help="Adam steps"),
+    points: int = typer.Option(_preset("points"), "--points", help="collocation points per step"),
     supervise_points: int = typer.Option(
-        None, "--supervise", help="rollout-supervised points per step (0: HJB-VI residual only)"
+        _preset("supervise_points"),
+        "--supervise",
+        help="rollout-supervised points per step (0: HJB-VI residual only)",
     ),
-    lr: float = typer.Option(None, "--lr", help="Adam learning rate (default: the preset's)"),
+    lr: float = typer.Option(_preset("lr"), "--lr", help="Adam learning rate"),
     seed: int = typer.Option(0, "--seed"),
     device: str = typer.Option("cpu", "--device", help="cpu | cuda"),
     resume: bool = typer.Option(True, "--resume/--fresh", help="continue from the last checkpoint in --out"),
@@ -103,7 +122,9 @@ def reach_train(
 def reach_slice(
     tube: Path = typer.Argument(..., help="tube folder"),
     py: float = typer.Option(
-        None, "--py", help="down-track position of the slice [m] (default: 110, the paper's)"
+        Default("reachability.domain", "SLICE_PY_M"),
+        "--py",
+        help="down-track position of the slice [m] (the paper's)",
     ),
     condition: str = typer.Option(None, "--condition", help="a condition of the tube (default: all)"),
     png: Path = typer.Option(..., "--png"),
@@ -114,9 +135,7 @@ def reach_slice(
 
     t = Tube.load(tube)
     conds = [condition] if condition else list(t.table.names)
-    from reachability.domain import SLICE_PY_M
-
-    console.print(f"slice: {slices_png({'NRT': t}, conds, png, py=SLICE_PY_M if py is None else py)}")
+    console.print(f"slice: {slices_png({'NRT': t}, conds, png, py=py)}")
 
 
 @reach_app.command("volume")
@@ -198,20 +217,34 @@ def reach_verify(
 ) -> None:
     """Closed-loop rollouts (rendering every step) against the tube: IoU with the failed starts,
     false-safe and false-unsafe rates with 95% Clopper-Pearson intervals."""
+    from airsim.outputs import claim_output
     from airsim.rollout_jobs import make_policy
     from airsim.taxinet.controller import NAMED_POLICIES
     from reachability import PolicySamples, ReachableSet, Tube, calibrated_levels, flow_brt, verify
-    from reachability.verify import Verification, rescore
+    from reachability.verify import SAMPLINGS, Verification, rescore
     from tools.truth import COMPACT_HEADERS, compact_row, title
 
     if calibrate < 0:
         raise InputError(f"`--calibrate` must be >= 0 rollouts per condition; got {calibrate}.")
+    at_least(n=(n, 1), workers=(workers, 0))  # every input checked before the first rollout
+    if sampling not in SAMPLINGS:
+        raise InputError(f"`--sampling` must be one of {', '.join(SAMPLINGS)}; got {sampling!r}.")
+    if save is not None:
+        claim_output(save, "verification", option="--save", allowed=("rollouts.npz", "verification.json"))
     t: ReachableSet = Tube.load(tube)
     others: dict[str, ReachableSet] = {}
     if samples is not None:
         others["exact"] = flow_brt(PolicySamples.load(samples))
     for p in also:
         others[p.name] = Tube.load(p)
+    for key, o in others.items():  # scored after the rollouts: checked before them
+        if o.domain.runway != t.domain.runway:
+            raise InputError(
+                f"`--also`/`--samples` {key} must be of the tube's runway {t.domain.runway!r}; "
+                f"got {o.domain.runway!r}."
+            )
+        for c in t.table.names:
+            o.table.index(c)  # one line listing its conditions if it lacks one of the tube's
     policy = make_policy(controller, seed)
     runner = policy if controller in NAMED_POLICIES else controller  # a saved controller runs on workers
     level = dict.fromkeys(t.table.names, 0.0)

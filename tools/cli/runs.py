@@ -7,11 +7,15 @@ from pathlib import Path
 import typer
 
 from tools.cli.app import UserError, app, console
+from tools.study_files import names as study_names
+from tools.study_files import study_file
 
 
 @app.command()
 def study(
-    file: Path = typer.Argument(..., help="study file (TOML), e.g. studies/quickstart.toml"),
+    file: str = typer.Argument(
+        ..., help=f"a shipped study ({', '.join(study_names())}) or a study file (TOML) of your own"
+    ),
     only: str = typer.Option(
         None, "--only", help="run only these stages (comma list); the others must be done"
     ),
@@ -19,17 +23,38 @@ def study(
         None, "--force", help="rerun these stages (comma list) and what depends on them"
     ),
     runs: Path = typer.Option(Path("runs"), "--runs", help="where run folders go"),
+    dry_run: bool = typer.Option(
+        False, "--dry-run", help="check the study and list its stages in run order; run nothing"
+    ),
 ) -> None:
-    """Run a study file's stages in order into runs/<study>/, skipping unchanged stages."""
+    """Run a study's stages in order into runs/<study>/, skipping unchanged stages."""
     from tools.study import run_study
 
+    path = study_file(file)
+    if dry_run:
+        _list_stages(path)
+        return
     split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None  # noqa: E731
-    res = run_study(file, runs=runs, only=split(only), force=split(force))
+    res = run_study(path, runs=runs, only=split(only), force=split(force))
     console.print(
         f"ran: {', '.join(res.ran) or 'nothing'}; skipped (unchanged): {', '.join(res.skipped) or 'nothing'}"
     )
     console.print(f"report: {res.report}")
     console.print(f"metrics: {res.metrics}")
+
+
+def _list_stages(path: Path) -> None:
+    """Print a study's stages in run order (a swept stage with its variants), after validating the file."""
+    from tools.stages import stages
+    from tools.study import load_study
+
+    st = load_study(path)
+    registry = stages()
+    console.print(f"study {st.name} ({path}): {len(st.configs)} stages")
+    for i, name in enumerate(st.configs, 1):
+        sweep = st.sweeps.get(name)
+        variants = f" (sweep: {', '.join(label for label, _ in sweep)})" if sweep else ""
+        console.print(f"{i:2d}. {name}: {registry[name].doc}{variants}")
 
 
 @app.command()

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import typer
 from rich.table import Table
 
-from tools.cli.app import UserError, app, console
+from tools.cli.app import MARKUP, UserError, app, console
 
 if TYPE_CHECKING:
     from airsim.camera import CameraConfig
@@ -194,7 +194,7 @@ def parse_counts(text: str) -> tuple[int, int, int]:
     return a, b, c
 
 
-dataset_app = typer.Typer(no_args_is_help=True, help="Inspect rendered datasets.")
+dataset_app = typer.Typer(no_args_is_help=True, rich_markup_mode=MARKUP, help="Inspect rendered datasets.")
 app.add_typer(dataset_app, name="dataset")
 
 
