@@ -43,7 +43,7 @@ def _sizes(split: str) -> Chosen:
     def values() -> dict[str, object]:
         from safety.fd_data import PAPER_SIZES, FDDataConfig
 
-        shown = {}
+        shown: dict[str, object] = {}
         for name, cfg in (("no", FDDataConfig()), ("yes", PAPER_SIZES)):
             s = cfg.split(split)
             shown[name] = f"{','.join(s.runways)}:{','.join(s.conditions)}:{s.n}"
