@@ -18,8 +18,16 @@ from reachability.value_net import Architecture, Normalisation, ValueNet
 from tests.reachability.conftest import CONDITIONS, GRID_SHAPE, SMALL, Biased
 from tests.reachability.test_grid import _two_policies
 
+# a pool of 16,384 supervised trajectories, not the default 131,072 (~5 s a training on one core)
+POOL = 16_384
 TINY = dataclasses.replace(
-    SMALL, hidden=32, iterations=60, points=1024, supervise_points=1024, checkpoint_every=20
+    SMALL,
+    hidden=32,
+    iterations=60,
+    points=1024,
+    supervise_points=1024,
+    supervise_pool=POOL,
+    checkpoint_every=20,
 )
 
 
@@ -197,7 +205,9 @@ def test_resuming_from_a_checkpoint_of_other_samples_is_an_error_or_a_fresh_star
     samples: PolicySamples, tmp_path: Path
 ) -> None:
     """A checkpoint only resumes the run of the same policy samples; a changed policy never reuses it."""
-    cfg = TrainConfig(hidden=16, layers=2, iterations=20, points=256, checkpoint_every=10)
+    cfg = TrainConfig(
+        hidden=16, layers=2, iterations=20, points=256, supervise_pool=POOL, checkpoint_every=10
+    )
     train(samples, cfg, out=tmp_path, progress=False)
     other = PolicySamples(**{**samples.__dict__, "u": -samples.u})
     with pytest.raises(ValueError, match="was trained on other policy samples"):
@@ -214,7 +224,9 @@ def test_a_checkpoint_of_an_older_version_restarts_a_stage_rather_than_failing_i
     samples: PolicySamples, tmp_path: Path
 ) -> None:
     """A stage reruns when the code changed; a checkpoint whose config lacks a newer field must not stop it."""
-    cfg = TrainConfig(hidden=16, layers=2, iterations=20, points=256, checkpoint_every=10)
+    cfg = TrainConfig(
+        hidden=16, layers=2, iterations=20, points=256, supervise_pool=POOL, checkpoint_every=10
+    )
     train(samples, cfg, out=tmp_path, progress=False, stop_at=10)
     ckpt = tmp_path / "checkpoints" / "checkpoint-0000010.pt"
     state = torch.load(ckpt, weights_only=True)

@@ -60,7 +60,7 @@ def test_later_tubes_are_trained_as_the_tube_was_but_for_what_is_given() -> None
     from reachability.nrt_config import config_of
 
     samples = sample_state_policy(TrueStateController(), "KMWH", ["night-overcast"], grid=(5, 2, 5))
-    cfg = TrainConfig(hidden=16, layers=2, iterations=5, points=256, lr=2e-3)
+    cfg = TrainConfig(hidden=16, layers=2, iterations=5, points=256, supervise_pool=4096, lr=2e-3)
     tube = train(samples, cfg, progress=False)
     assert config_of(tube) == cfg
     assert config_of(tube, seed=3) == replace(cfg, seed=3)
