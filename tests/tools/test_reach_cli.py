@@ -86,7 +86,7 @@ def test_sample_train_slice_volume_verify(tmp_path: Path, monkeypatch: pytest.Mo
     res = cli(*verify, "--n", "5", "--sampling", "inside")
     assert (
         res.returncode != 0
-        and "`sampling` must be one of safe-start, domain, tube-safe; got 'inside'" in res.stderr
+        and "`--sampling` must be one of safe-start, domain, tube-safe; got 'inside'" in res.stderr
     )
     res = cli(*verify, "--n", "5", "--calibrate", "-1")
     assert (
