@@ -12,12 +12,14 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
+from rich.markup import escape
 
 from airsim.provenance import write_json_atomic
 from tools import artifacts
@@ -37,6 +39,7 @@ class Study:
     configs: dict[str, BaseModel]  # in run order; a swept stage's first variant
     path: Path
     sweeps: dict[str, list[tuple[str, BaseModel]]] = field(default_factory=dict)  # stage -> (label, config)
+    expected: dict[str, float] = field(default_factory=dict)  # stage -> the study file's `expected_s`
 
 
 def load_study(path: str | Path) -> Study:
@@ -66,6 +69,7 @@ def load_study(path: str | Path) -> Study:
         raise StudyError(f"unknown stage {unknown[0]!r} in {path.name}; valid stages: {', '.join(registry)}.")
     configs: dict[str, BaseModel] = {}
     sweeps: dict[str, list[tuple[str, BaseModel]]] = {}
+    expected: dict[str, float] = {}
     for sname, st in registry.items():
         if sname not in raw:
             continue
@@ -75,6 +79,11 @@ def load_study(path: str | Path) -> Study:
             )
         table = dict(raw[sname])
         sweep = table.pop("sweep", None)
+        guess = table.pop("expected_s", None)  # a stated estimate of the stage's seconds (progress only)
+        if guess is not None:
+            if isinstance(guess, bool) or not isinstance(guess, int | float) or guess <= 0:
+                raise StudyError(f"{path.name} [{sname}] `expected_s` must be seconds > 0; got {guess!r}.")
+            expected[sname] = float(guess)
         variants: list[tuple[str, dict[str, Any]]] = [("", table)]
         if sweep is not None:
             if (
@@ -110,7 +119,7 @@ def load_study(path: str | Path) -> Study:
             raise StudyError(f"stage `{sname}` needs the `{missing[0]}` stage in {path.name}.")
     if not configs:
         raise StudyError(f"{path.name} names no stage; valid stages: {', '.join(registry)}.")
-    return Study(name, description, configs, path, sweeps)
+    return Study(name, description, configs, path, sweeps, expected)
 
 
 def _warn_coerced(config: type[BaseModel], body: dict[str, Any], where: str) -> None:
@@ -174,7 +183,9 @@ def run_study(
     ran: list[str] = []
     skipped: list[str] = []
     forced = set(force or [])
-    for sname, cfg in study.configs.items():
+    started = time.perf_counter()
+    for k, (sname, cfg) in enumerate(study.configs.items(), start=1):
+        step = f"[{k}/{len(study.configs)}] {sname}"
         st = registry[sname]
         variants = study.sweeps.get(sname, [("", cfg)])
         key = _key(sname, variants, [keys[n] for n in st.needs])
@@ -207,7 +218,7 @@ def run_study(
                 prev, st.needs, outputs, ran
             )
             if why is None:
-                console.print(f"[dim]{sname}: unchanged, skipped[/dim]")
+                console.print(f"[dim]{escape(step)}: unchanged, skipped[/dim]")
                 if artifacts.RECORD_KEY not in prev or "inputs" not in prev:  # recorded before the checks
                     prev.setdefault(
                         artifacts.RECORD_KEY,
@@ -222,8 +233,9 @@ def run_study(
         if why:
             console.print(f"[yellow]{sname}[/yellow]: {why}; running it again")
         sdir.mkdir(parents=True, exist_ok=True)
-        console.print(f"[bold]{sname}[/bold]: {st.doc}")
+        console.print(f"[bold]{escape(step)}[/bold]: {st.doc} ({_expected(prev, study.expected.get(sname))})")
         upstream = {n: results[n] for n in results}
+        t0 = time.perf_counter()
         with StageMeter(sdir) as meter:
             if sname in study.sweeps:
                 res = _run_sweep(st, variants, run_dir, sdir, upstream, console)
@@ -246,8 +258,22 @@ def run_study(
         results[sname] = res
         outputs[sname] = artifacts.digest(hashes)
         ran.append(sname)
+        console.print(
+            f"{escape(step)} done in {_duration(time.perf_counter() - t0)} "
+            f"(the study so far: {_duration(time.perf_counter() - started)})"
+        )
     report, metrics = _write_report(study, run_dir, results)
     return StudyRun(run_dir, report, metrics, ran, skipped)
+
+
+def _expected(prev: dict[str, Any] | None, stated: float | None) -> str:
+    """How long a stage should take: its last run's recorded seconds, else the study file's estimate."""
+    seconds = ((prev or {}).get("result") or {}).get("metrics", {}).get("seconds")
+    if isinstance(seconds, int | float) and not isinstance(seconds, bool):
+        return f"expected ~{_duration(float(seconds))}, the last run's"
+    if stated is not None:
+        return f"expected ~{_duration(stated)}, the study file's estimate"
+    return "no estimate: neither an earlier run nor the study file times it"
 
 
 def _claim_run_dir(runs: Path, study: Study) -> Path:
@@ -266,7 +292,7 @@ def _claim_run_dir(runs: Path, study: Study) -> Path:
         run_dir.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise StudyError(f"`--runs` {runs} must be a writable folder: {err.strerror or err}.") from None
-    return run_dir
+    return run_dir.resolve()  # as the writers return their files (claim_file), so relative_to holds
 
 
 def _run_sweep(

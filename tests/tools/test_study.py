@@ -362,3 +362,29 @@ def test_only_refuses_to_build_on_a_stage_that_is_no_longer_whole(finished: Path
     ):
         run_study(path, runs=tmp_path / "runs", only=["controller"])
     assert _snapshot(run) == before
+
+
+def test_each_stage_prints_its_place_its_expected_time_and_its_elapsed_time(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = _write(tmp_path, TWO_STAGES.replace('runways = ["KSFO"]', 'runways = ["KSFO"]\nexpected_s = 5'))
+    run_study(path, runs=tmp_path / "runs")
+    first = " ".join(capsys.readouterr().out.split())  # rich wraps long lines
+    assert "[1/2] preview: Preview sheets" in first and "[2/2] render: Render the image dataset" in first
+    assert "(expected ~5 s, the study file's estimate)" in first  # no earlier run: the stated estimate
+    assert "(no estimate: neither an earlier run nor the study file times it)" in first  # render states none
+    assert "[1/2] preview done in " in first and "[2/2] render done in " in first
+    assert "(the study so far: " in first
+    run_study(path, runs=tmp_path / "runs", force=["render"])
+    again = " ".join(capsys.readouterr().out.split())
+    assert "[1/2] preview: unchanged, skipped" in again
+    assert "[2/2] render: Render the image dataset (resumes a partial one). (expected ~" in again
+    assert "the last run's)" in again and "[2/2] render done in " in again
+
+
+def test_a_stated_expected_time_must_be_seconds(tmp_path: Path) -> None:
+    path = _write(
+        tmp_path, TWO_STAGES.replace('runways = ["KSFO"]', 'runways = ["KSFO"]\nexpected_s = "soon"')
+    )
+    with pytest.raises(StudyError, match=r"\[preview\] `expected_s` must be seconds > 0; got 'soon'"):
+        load_study(path)
