@@ -234,7 +234,7 @@ def main() -> None:
         sys.exit(err.exit_code)
     except usage_errors as err:
         if type(err).__name__ == "NoArgsIsHelpError":  # `workbench` or a group alone: its help
-            err.show()  # type: ignore[attr-defined]
+            err.show(file=sys.stdout)  # type: ignore[attr-defined]  # help is output, as with --help
             sys.exit(0)
         print(_usage_line(err, sys.argv[1:]), file=sys.stderr)
         sys.exit(int(getattr(err, "exit_code", 2)) or 2)
