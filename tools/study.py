@@ -184,8 +184,8 @@ def run_study(
     skipped: list[str] = []
     forced = set(force or [])
     started = time.perf_counter()
-    for k, (sname, cfg) in enumerate(study.configs.items(), start=1):
-        step = f"[{k}/{len(study.configs)}] {sname}"
+    for place, (sname, cfg) in enumerate(study.configs.items(), start=1):
+        step = f"[{place}/{len(study.configs)}] {sname}"
         st = registry[sname]
         variants = study.sweeps.get(sname, [("", cfg)])
         key = _key(sname, variants, [keys[n] for n in st.needs])
