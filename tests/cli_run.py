@@ -21,6 +21,7 @@ import traceback
 import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 WORKBENCH = Path(sys.executable).parent / "workbench"  # the console script pip installed
@@ -137,3 +138,19 @@ def _as_a_process(argv: list[str], env: Mapping[str, str], cwd: Path) -> Iterato
             else:
                 os.environ[k] = v
         sys.argv = saved_argv
+
+
+def run_here(monkeypatch: Any, capsys: Any, *args: str) -> tuple[int, str, str]:
+    """(exit code, stdout, stderr) of ``workbench ARGS`` through the console entry point, in this process,
+    with pytest's own capture (``capsys``) and ``sys.argv`` patched (``monkeypatch``): the light form of ``cli``."""
+    from tools.cli import main
+
+    monkeypatch.setattr(sys, "argv", ["workbench", *args])
+    capsys.readouterr()
+    try:
+        main()
+        rc = 0
+    except SystemExit as err:
+        rc = err.code if isinstance(err.code, int) else (0 if err.code is None else 1)
+    out, err_text = capsys.readouterr()
+    return rc, out, err_text

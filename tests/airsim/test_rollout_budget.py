@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,23 +12,15 @@ from airsim.errors import InputError
 from airsim.rollout_budget import GIB, MAX_HORIZON_S, check_record, record_limit_bytes
 from airsim.rollout_jobs import run_many
 from airsim.taxinet import TrueStateController
+from tests.cli_run import run_here
 
 
 def _workbench(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: str
 ) -> tuple[int, str]:
     """Run the `workbench` CLI in this process: (exit code, stderr)."""
-    from tools.cli.app import commands, main
-
-    commands()
-    monkeypatch.setattr(sys, "argv", ["workbench", *args])
-    capsys.readouterr()
-    try:
-        main()
-        code = 0
-    except SystemExit as done:
-        code = int(done.code or 0)
-    return code, capsys.readouterr().err
+    rc, _, err = run_here(monkeypatch, capsys, *args)
+    return rc, err
 
 
 @pytest.mark.parametrize("horizon", ["1e9", "100000", "1000.5"])

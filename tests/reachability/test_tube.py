@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from reachability import GridBRT, ReachableSet, Tube
+from tests.cli_run import run_here
 from tests.reachability.conftest import CONDITIONS
 
 
@@ -128,19 +129,8 @@ def _workbench(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: str
 ) -> tuple[int, str]:
     """Run the `workbench` CLI in this process: (exit code, stderr)."""
-    import sys
-
-    from tools.cli.app import commands, main
-
-    commands()
-    monkeypatch.setattr(sys, "argv", ["workbench", *args])
-    capsys.readouterr()
-    try:
-        main()
-        code = 0
-    except SystemExit as done:
-        code = int(done.code or 0)
-    return code, capsys.readouterr().err
+    rc, _, err = run_here(monkeypatch, capsys, *args)
+    return rc, err
 
 
 def _snapshot(folder: Path) -> dict[str, bytes]:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,7 @@ import torch
 from safety.detector import FailureDetector, FDTrainConfig
 from safety.fd_data import FDData
 from safety.fd_fit import train_fd
-from tests.cli_run import cli
+from tests.cli_run import cli, run_here
 
 
 def test_fd_commands_build_train_calibrate_and_report(tube_dir: Path, tmp_path: Path) -> None:
@@ -66,17 +65,7 @@ def _workbench(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: str
 ) -> tuple[int, str, str]:
     """(exit code, stdout, stderr) of ``workbench ARGS`` run in this process, as the console script runs it."""
-    from tools.cli import main
-
-    monkeypatch.setattr(sys, "argv", ["workbench", *args])
-    capsys.readouterr()
-    try:
-        main()
-        rc = 0
-    except SystemExit as err:
-        rc = err.code if isinstance(err.code, int) else (0 if err.code is None else 1)
-    out, err_text = capsys.readouterr()
-    return rc, out, err_text
+    return run_here(monkeypatch, capsys, *args)
 
 
 def _one_line(rc: int, err: str, *needles: str) -> None:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.cli_run import run_here
 from tools.costs import disk_bytes
 from tools.study import StudyError, load_study, run_study
 
@@ -278,17 +279,8 @@ def test_a_corrupt_stage_record_runs_that_stage_again(
 
 def _cli(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str]:
     """The `workbench` CLI in this process: (exit code, stderr)."""
-    from tools.cli.app import commands, main
-
-    commands()
-    monkeypatch.setattr(sys, "argv", ["workbench", *args])
-    capsys.readouterr()
-    try:
-        main()
-        code = 0
-    except SystemExit as done:
-        code = int(done.code or 0)
-    return code, capsys.readouterr().err
+    rc, _, err = run_here(monkeypatch, capsys, *args)
+    return rc, err
 
 
 def _png(tmp: Path) -> list[str]:
