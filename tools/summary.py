@@ -96,6 +96,15 @@ def _detector(m: dict[str, Any]) -> list[Row]:
         rows.append(
             ("conformal threshold: alpha, qhat", f"{m.get('alpha')}, {m['qhat']}", f"{ALPHA}, {QHAT}")
         )
+    if "held_out_recall" in m:  # the guarantee, tested where it can fail: failures kept out of calibration
+        rows.append(
+            (
+                "the guarantee in distribution: recall on held-out failures (never calibrated on) [95% CI]",
+                f"{m['held_out_flagged']}/{m['held_out_n']}, {m['held_out_recall']:.3f} "
+                f"[{m['held_out_recall_lo95']:.3f}, {m['held_out_recall_hi95']:.3f}]",
+                f">= {1 - ALPHA:.3f} (target)",
+            )
+        )
     return rows
 
 
@@ -220,6 +229,11 @@ HEADLINES: dict[str, Headline] = {
             "auroc": 0.96,
             "alpha": 0.005,
             "qhat": 0.9,
+            "held_out_flagged": 369,
+            "held_out_n": 371,
+            "held_out_recall": 0.9946,
+            "held_out_recall_lo95": 0.9807,
+            "held_out_recall_hi95": 0.9993,
         },
     ),
     "mitigation": Headline(

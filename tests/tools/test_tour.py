@@ -54,7 +54,6 @@ def _readme_commands() -> list[str]:
     return [s.command for b in blocks for s in shell_commands(b) if s.command.startswith("workbench ")]
 
 
-@pytest.mark.xfail(reason="README being rewritten", strict=False)
 def test_every_workbench_command_of_the_readme_runs_in_the_tour() -> None:
     tour = {" ".join(s.command.split()) for s in tour_steps(DOC)}
     missing = [c for c in _readme_commands() if " ".join(c.split()) not in tour]
