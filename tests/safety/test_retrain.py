@@ -264,7 +264,7 @@ def test_controller_retrain_command(base: Path, tube_dir: Path, first: tuple[Pat
         "1.5",
     )
     assert res.returncode == 2
-    assert res.stderr.strip() == "error: `share` must be in (0, 1); got 1.5."
+    assert res.stderr.strip() == "error: `--share` must be in (0, 1); got 1.5."
 
 
 def test_fine_tuning_starts_from_the_parents_weights_and_keeps_its_normalisation(

@@ -116,7 +116,10 @@ def test_a_run_made_before_the_record_is_dated_from_its_report(tmp_path: Path) -
 
 def _readme_with_markers(tmp_path: Path, newline: str = "\n") -> tuple[Path, bytes, bytes]:
     """A copy of the README with the markers (and an old table) in it; the bytes before and after them."""
-    lines = (ROOT / "README.md").read_text().splitlines()
+    text = (ROOT / "README.md").read_text()
+    if BEGIN in text:  # the README's own table: left out, so the copy holds the markers once
+        text = text[: text.index(BEGIN)] + text[text.index(END) + len(END) :]
+    lines = text.splitlines()
     head = newline.join(lines[:20]) + newline + "Results:" + newline + BEGIN
     tail = END + newline + newline.join(lines[20:]) + newline
     path = tmp_path / "README.md"
