@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tools.costs import size_text
+
 
 @dataclass
 class StageResult:
@@ -76,3 +78,43 @@ def write_report(path: str | Path, title: str, results: dict[str, StageResult]) 
     out = Path(path)
     out.write_text("\n".join(lines))
     return out
+
+
+def costs_markdown(results: dict[str, StageResult]) -> list[str]:
+    """Markdown lines of the table of each stage's wall time, peak memory (with its workers) and disk."""
+    rows = [(s, r.metrics) for s, r in results.items() if "seconds" in r.metrics]
+    if not rows:
+        return []
+    lines = [
+        "## Cost of each stage",
+        "",
+        "Wall time, the peak resident memory of the runner and its workers, and the stage folder's disk;",
+        "a stage skipped as unchanged shows the run that made it.",
+        "",
+        "| stage | wall time | peak memory | disk |",
+        "|---|---|---|---|",
+    ]
+    for s, m in rows:
+        peak, disk = m.get("peak_rss_mb"), m.get("disk_mb")
+        lines.append(
+            f"| {s} | {duration_text(m['seconds'])} | {size_text(peak) if peak is not None else '-'} "
+            f"| {size_text(disk) if disk is not None else '-'} |"
+        )
+    total = sum(float(m["seconds"]) for _, m in rows)
+    peaks = [float(m["peak_rss_mb"]) for _, m in rows if "peak_rss_mb" in m]
+    disk_all = sum(float(m.get("disk_mb", 0.0)) for _, m in rows)
+    top = size_text(max(peaks)) if peaks else "-"
+    lines += [
+        f"| all (time and disk summed, memory the largest) | {duration_text(total)} | {top} | {size_text(disk_all)} |",
+        "",
+    ]
+    return lines
+
+
+def duration_text(seconds: float) -> str:
+    """``'42 s'``, ``'12.5 min'`` or ``'1.75 h'``."""
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.2f} h"

@@ -164,7 +164,7 @@ def _headline_table(rows: list[tuple[str, str, str, str]], link: str) -> list[st
 
 def results_markdown(run: Run, command: str = "") -> str:
     """The results page: the run's date, commit and machine, the headlines beside the paper's, costs, and a section per stage."""
-    from tools.study import costs_markdown
+    from tools.report import costs_markdown
 
     name = run.record.get("study", run.folder.name)
     lines = [f"# Results of the `{name}` study", ""]

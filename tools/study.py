@@ -23,8 +23,8 @@ from rich.markup import escape
 
 from airsim.provenance import write_json_atomic
 from tools import artifacts
-from tools.costs import StageMeter, size_text
-from tools.report import StageResult, result_markdown
+from tools.costs import StageMeter
+from tools.report import StageResult, costs_markdown, duration_text, result_markdown
 from tools.stages import stages
 from tools.stages.base import Context, Stage, StudyError
 
@@ -259,8 +259,8 @@ def run_study(
         outputs[sname] = artifacts.digest(hashes)
         ran.append(sname)
         console.print(
-            f"{escape(step)} done in {_duration(time.perf_counter() - t0)} "
-            f"(the study so far: {_duration(time.perf_counter() - started)})"
+            f"{escape(step)} done in {duration_text(time.perf_counter() - t0)} "
+            f"(the study so far: {duration_text(time.perf_counter() - started)})"
         )
     report, metrics = _write_report(study, run_dir, results)
     return StudyRun(run_dir, report, metrics, ran, skipped)
@@ -270,9 +270,9 @@ def _expected(prev: dict[str, Any] | None, stated: float | None) -> str:
     """How long a stage should take: its last run's recorded seconds, else the study file's estimate."""
     seconds = ((prev or {}).get("result") or {}).get("metrics", {}).get("seconds")
     if isinstance(seconds, int | float) and not isinstance(seconds, bool):
-        return f"expected ~{_duration(float(seconds))}, the last run's"
+        return f"expected ~{duration_text(float(seconds))}, the last run's"
     if stated is not None:
-        return f"expected ~{_duration(stated)}, the study file's estimate"
+        return f"expected ~{duration_text(stated)}, the study file's estimate"
     return "no estimate: neither an earlier run nor the study file times it"
 
 
@@ -328,46 +328,6 @@ def _run_sweep(
         first.figures += [(f"{title} ({label})", rel) for title, rel in r.figures]
     first.notes.insert(0, f"Swept: {', '.join(label for label, _ in variants)}.")
     return first
-
-
-def costs_markdown(results: dict[str, StageResult]) -> list[str]:
-    """Markdown lines of the table of each stage's wall time, peak memory (with its workers) and disk."""
-    rows = [(s, r.metrics) for s, r in results.items() if "seconds" in r.metrics]
-    if not rows:
-        return []
-    lines = [
-        "## Cost of each stage",
-        "",
-        "Wall time, the peak resident memory of the runner and its workers, and the stage folder's disk;",
-        "a stage skipped as unchanged shows the run that made it.",
-        "",
-        "| stage | wall time | peak memory | disk |",
-        "|---|---|---|---|",
-    ]
-    for s, m in rows:
-        peak, disk = m.get("peak_rss_mb"), m.get("disk_mb")
-        lines.append(
-            f"| {s} | {_duration(m['seconds'])} | {size_text(peak) if peak is not None else '-'} "
-            f"| {size_text(disk) if disk is not None else '-'} |"
-        )
-    total = sum(float(m["seconds"]) for _, m in rows)
-    peaks = [float(m["peak_rss_mb"]) for _, m in rows if "peak_rss_mb" in m]
-    disk_all = sum(float(m.get("disk_mb", 0.0)) for _, m in rows)
-    top = size_text(max(peaks)) if peaks else "-"
-    lines += [
-        f"| all (time and disk summed, memory the largest) | {_duration(total)} | {top} | {size_text(disk_all)} |",
-        "",
-    ]
-    return lines
-
-
-def _duration(seconds: float) -> str:
-    """``'42 s'``, ``'12.5 min'`` or ``'1.75 h'``."""
-    if seconds < 120:
-        return f"{seconds:.0f} s"
-    if seconds < 7200:
-        return f"{seconds / 60:.1f} min"
-    return f"{seconds / 3600:.2f} h"
 
 
 def _write_report(study: Study, run_dir: Path, results: dict[str, StageResult]) -> tuple[Path, Path]:
