@@ -89,6 +89,18 @@ def _field_digest(field: PolicyField) -> str:
     return h.hexdigest()[:16]
 
 
+def condition_box(
+    cfg: TrainConfig, policy: PolicySamples | PolicyField
+) -> tuple[tuple[float, float], ...] | None:
+    """The box the condition input is normalised over: the config's, else the samples' condition range, else None."""
+    if cfg.condition_range is not None:
+        return tuple((float(a), float(b)) for a, b in cfg.condition_range)
+    design = policy.config.get("condition_range") if isinstance(policy, PolicySamples) else None
+    if design:
+        return (tuple(design["hours"]), tuple(design["clouds"]))  # type: ignore[return-value]
+    return None
+
+
 def train(
     policy: PolicySamples | PolicyField,
     config: TrainConfig | None = None,
@@ -114,7 +126,8 @@ def train(
     domain, table = field.domain, field.table
     torch.manual_seed(cfg.seed)
     model = ValueNet(
-        replace(cfg.architecture, n_params=table.params.shape[1]), Normalisation.of(domain, table)
+        replace(cfg.architecture, n_params=table.params.shape[1]),
+        Normalisation.of(domain, table, condition_box(cfg, policy)),
     ).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -200,6 +213,7 @@ def _card(
         },
         "metrics": {**_final_losses(history), **residual_metrics(tube, field, seed=cfg.seed + 1)},
         "code_version": code_version(),
+        **({"condition_range": [list(b) for b in box]} if (box := condition_box(cfg, policy)) else {}),
     }
 
 

@@ -47,6 +47,9 @@ class TrainConfig:
     seed: int = 0  # weights and collocation points
     device: str = "cpu"  # "cpu", or "cuda" where one is present
     checkpoint_every: int = 500  # steps between checkpoints (with an output folder)
+    # the condition box ((h0, h1), (c0, c1)) the network's condition input is normalised over; None: the
+    # samples' condition range (a continuum's, reachability.condition_design), else the table's extremes
+    condition_range: tuple[tuple[float, float], ...] | None = None
 
     def __post_init__(self) -> None:
         for name in (

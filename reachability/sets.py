@@ -55,6 +55,10 @@ class ReachableSet(ABC):
         x = self.domain.check(states)
         return self._values(x, row)
 
+    def check_condition(self, condition: Condition) -> None:
+        """Raise a one-line InputError unless the tube answers for ``condition`` (here: a row of its table)."""
+        self.table.index(condition)
+
     def contains(self, states: Any, condition: Condition) -> np.ndarray:
         """Whether states (N, 3) lie in the tube, ``V <= 0`` (bool (N,)): they leave the runway within T."""
         return self.value(states, condition) <= 0.0

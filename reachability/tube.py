@@ -17,9 +17,11 @@ import numpy as np
 import torch
 
 from airsim import model_files
+from airsim.environment import ConditionError
 from airsim.errors import InputError
 from airsim.outputs import CARD
 from airsim.provenance import code_version, write_json_atomic
+from reachability.condition_design import condition_vector, inside
 from reachability.domain import ConditionTable, Domain
 from reachability.sets import Condition, ReachableSet
 from reachability.value_net import Architecture, Normalisation, ValueNet
@@ -50,22 +52,76 @@ class Tube(ReachableSet):
         self.domain = domain
         self.table = table
         self.card = dict(card or {})
+        self._anywhere = False
 
     def value(self, states: Any, condition: Condition, time_s: float | None = None) -> np.ndarray:
-        """``V(x, d, t)`` (N,) [m] of states (N, 3) at time to go ``time_s`` (default the horizon ``T``)."""
-        row = self.table.index(condition)
+        """``V(x, d, t)`` (N,) [m] of states (N, 3) at time to go ``time_s`` (default the horizon ``T``).
+
+        ``condition`` is one of the table's; a tube trained on a condition range (``continuous``)
+        also answers at any point of its box (``condition_box``): a name ``hour=H,cloud=C``, an
+        ``airsim.Condition`` or its vector.
+        """
+        p = self.parameters(condition)
         x = self.domain.check(states)
         T = self.domain.horizon_s
         t = T if time_s is None else float(time_s)
         if not 0.0 <= t <= T:
             raise InputError(f"`time_s` must be in [0, {T:g}] s; got {time_s}.")
-        return self._values(x, row, t)
+        return self._at(x, p, t)
+
+    @property
+    def continuous(self) -> bool:
+        """Whether the tube answers between its conditions: trained on a condition range, or made so by ``anywhere``."""
+        return bool(self.card.get("condition_range")) or getattr(self, "_anywhere", False)
+
+    def anywhere(self) -> Tube:
+        """This tube answering at any point of its condition box, also one trained at presets only
+        (its answers between them are the network's interpolation of a few points: check them by rollouts)."""
+        out = Tube(self.model, self.domain, self.table, self.card)
+        out._anywhere = True
+        return out
+
+    def condition_box(self) -> tuple[tuple[float, float], ...]:
+        """(lo, hi) per condition parameter: where the tube answers (the box its condition input spans)."""
+        lo, hi = self.table.params.min(0).astype(np.float64), self.table.params.max(0).astype(np.float64)
+        mid, half = np.asarray(self.model.norm.param_mid), np.asarray(self.model.norm.param_half)
+        spread = hi - lo > 1e-6  # a parameter equal in every condition stays at that value
+        lo, hi = np.where(spread, mid - half, lo), np.where(spread, mid + half, hi)
+        return tuple((float(a), float(b)) for a, b in zip(lo, hi, strict=True))
+
+    def check_condition(self, condition: Condition) -> None:
+        self.parameters(condition)
+
+    def parameters(self, condition: Condition) -> np.ndarray:
+        """The parameter vector (k,) float32 of a condition of the table or of a point inside ``condition_box``."""
+        try:
+            return self.table.params[self.table.index(condition)]  # type: ignore[no-any-return]
+        except ConditionError:
+            raise  # malformed text: one line naming what is accepted
+        except InputError:
+            if not self.continuous:
+                raise
+        vec = condition_vector(condition)
+        box = np.asarray(self.condition_box())  # (k, 2)
+        if inside(vec, box):
+            return vec.astype(np.float32)
+        where = ", ".join(
+            f"{n} {a:g}-{b:g}" for n, (a, b) in zip(self.table.parameter_names, box, strict=True)
+        )
+        raise InputError(
+            f"`condition` must be one of this tube's conditions ({', '.join(self.table.names)}) or a point "
+            f"'hour=H,cloud=C' inside its condition box ({where}); got {condition!r}."
+        )
+
+    def _values(self, states: np.ndarray, row: int, time_s: float | None = None) -> np.ndarray:
+        return self._at(states, self.table.params[row], time_s)
 
     @torch.no_grad()
-    def _values(self, states: np.ndarray, row: int, time_s: float | None = None) -> np.ndarray:
+    def _at(self, states: np.ndarray, params: np.ndarray, time_s: float | None = None) -> np.ndarray:
+        """V (N,) [m] at states (N, 3) float64 for condition parameters (k,), ``min(V_net, l(x))``."""
         device = next(self.model.parameters()).device
         t = self.domain.horizon_s if time_s is None else time_s
-        p = torch.from_numpy(self.table.params[row]).to(device)  # (k,)
+        p = torch.from_numpy(np.asarray(params, np.float32)).to(device)  # (k,)
         out = np.empty(len(states))
         for i in range(0, len(states), _CHUNK):
             x = torch.from_numpy(states[i : i + _CHUNK]).to(device=device, dtype=torch.float32)  # (B, 3)

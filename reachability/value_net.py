@@ -5,7 +5,7 @@ Inputs, each mapped to about [-1, 1] (time to [0, 1])::
     z = ( px / X,  (py - py_mid) / py_half,  (theta - th_mid) / th_half,  t / T,  (p - p_mid) / p_half )
 
 with ``p`` the condition parameters (sun_hour, cloud_cover) normalised over the tube's
-condition table. Hidden layers are ``h <- sin(omega0 (W h + b))`` with the SIREN
+condition table, or over the condition box of a continuum (``reachability.condition_design``). Hidden layers are ``h <- sin(omega0 (W h + b))`` with the SIREN
 initialisation (first layer ``U(-1/n, 1/n)``, later ones ``U(-sqrt(6/n)/omega0, +)``); the last
 layer is linear. Two forms of the value ``V(x, d, t)`` [m] (``t`` = time to go)::
 
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
@@ -74,8 +75,19 @@ class Normalisation:
     value_scale_m: float  # s
 
     @classmethod
-    def of(cls, domain: Domain, table: ConditionTable) -> Normalisation:
+    def of(
+        cls, domain: Domain, table: ConditionTable, box: Sequence[Sequence[float]] | None = None
+    ) -> Normalisation:
+        """The maps of ``domain``; the parameters over ``box`` ((lo, hi) per parameter), else the table's extremes."""
         lo, hi = table.params.astype(np.float64).min(0), table.params.astype(np.float64).max(0)
+        if box is not None:
+            b = np.asarray(box, np.float64)  # (k, 2)
+            if b.shape != (len(lo), 2) or (b[:, 0] > lo + 1e-6).any() or (b[:, 1] < hi - 1e-6).any():
+                raise InputError(
+                    f"`box` must be (lo, hi) for each of {len(lo)} parameters and hold every condition of the "
+                    f"table ({lo.tolist()} .. {hi.tolist()}); got {b.tolist()}."
+                )
+            lo, hi = b[:, 0], b[:, 1]
         half = np.where(hi - lo > 1e-6, (hi - lo) / 2, 1.0)
         (y0, y1), (t0, t1) = domain.py_range_m, domain.theta_range_deg
         return cls(

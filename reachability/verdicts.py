@@ -189,7 +189,7 @@ def score(
 ) -> Verification:
     """``tube`` scored on rollouts already run: states (n, 3) and outcomes (n,) per condition."""
     for c in states:
-        tube.table.index(c)  # unknown conditions fail here, by name
+        tube.check_condition(c)  # unknown conditions fail here, by name
     checks, values = {}, {}
     B = tube.domain.half_width_m
     for c, x in states.items():

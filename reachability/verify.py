@@ -118,7 +118,7 @@ def verify(
         raise InputError(f"`workers` must be >= 0 (0: in this process); got {workers}.")
     names = list(conditions) if conditions is not None else list(tube.table.names)
     for c in names:
-        tube.table.index(c)  # unknown conditions fail before any rollout
+        tube.check_condition(c)  # unknown conditions fail before any rollout
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
     states = {c: starts(tube, c, n, rng, sampling) for c in names}  # drawn in condition order, as before

@@ -20,6 +20,7 @@ import numpy as np
 
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
 from airsim.errors import InputError
+from reachability.condition_design import ConditionRange
 from reachability.domain import PY_RANGE_M, THETA_RANGE_DEG, Domain
 from reachability.samples import PolicySamples, grid_states, sample_state_policy
 
@@ -76,14 +77,25 @@ def sample_policy(
     address: str | None = None,
     progress: bool = True,
     overwrite: bool = False,
+    condition_range: ConditionRange | None = None,
 ) -> PolicySamples:
     """Samples of ``controller`` (``true``, ``gps`` or a saved TaxiNet) on a grid per condition, saved to ``OUT/samples``.
+
+    ``condition_range``: instead of ``conditions`` (pass none), the points of a seeded design over a
+    box of hours and clouds (``reachability.condition_design``), recorded in ``config["condition_range"]``.
 
     ``images``: which renders are kept in ``OUT/images`` (``none``, ``all``, or a count of grid
     states chosen with ``seed``). Work already done is resumed (blocks, or a kept dataset's units);
     ``overwrite`` replaces a kept dataset that belongs to another config.
     """
     out = Path(out)
+    if condition_range is not None:
+        if len(conditions):
+            raise InputError(
+                f"`conditions` must be empty with a condition range (its design names them); got {list(conditions)}."
+            )
+        conditions = condition_range.names()
+    design = {} if condition_range is None else {"condition_range": condition_range.to_json()}
     if min(grid) < 2:
         raise InputError(
             f"`grid` counts must all be >= 2 for policy samples; got {','.join(map(str, grid))}."
@@ -94,6 +106,7 @@ def sample_policy(
         samples = sample_state_policy(
             make_policy(str(controller)), runway, list(conditions), grid, py_range, theta_range
         )
+        samples.config.update(design)
         samples.save(out / "samples")
         return samples
     from airsim.taxinet import load
@@ -113,6 +126,7 @@ def sample_policy(
         if isinstance(kept, int):
             keep_subset(cfg, kept, seed, out, overwrite=overwrite, **run)  # type: ignore[arg-type]
             samples.config.update(images=str(out / "images"), images_kept=kept, images_seed=seed)
+    samples.config.update(design)
     samples.save(out / "samples")
     if kept != "all":
         from reachability.policy_blocks import PARTIAL

@@ -22,6 +22,11 @@ def policy_sample(
     controller: str = typer.Option(..., "--controller", help="true | gps | a saved controller path"),
     runway: str = typer.Option("KMWH", "--runway"),
     conditions: str = typer.Option("all", "--conditions", help="'all' or a comma list"),
+    condition_range: str = typer.Option(
+        None,
+        "--condition-range",
+        help="instead of --conditions: a seeded Sobol design over a box, 'hour=17-21,cloud=0-1,n=12,seed=0'",
+    ),
     grid: str = typer.Option("31,21,31", "--grid", help="grid counts along px,py,theta"),
     out: Path = typer.Option(..., "--out", help="folder: OUT/samples (and OUT/images: the renders kept)"),
     resolution: str = typer.Option("360x200", "--resolution"),
@@ -40,15 +45,18 @@ def policy_sample(
     from airsim.camera import parse_resolution
     from airsim.environment import parse_list
     from airsim.outputs import claim_output
+    from reachability.condition_design import parse_range
     from reachability.policy_blocks import PARTIAL
     from reachability.vision_samples import GALLERY_STATES, sample_policy
 
+    design = parse_range(condition_range) if condition_range else None
     claim_output(out, "policy samples folder", allowed=("images", "samples", PARTIAL, GALLERY_STATES))
     s = sample_policy(
         controller,
         runway,
-        parse_list(conditions),
+        [] if design else parse_list(conditions),
         out,
+        condition_range=design,
         grid=parse_counts(grid),
         resolution=parse_resolution(resolution),
         images=images,
@@ -135,7 +143,11 @@ def reach_slice(
         "--py",
         help="down-track position of the slice [m] (the paper's)",
     ),
-    condition: str = typer.Option(None, "--condition", help="a condition of the tube (default: all)"),
+    condition: str = typer.Option(
+        None,
+        "--condition",
+        help="a condition of the tube, or any point of its condition box 'hour=18.6,cloud=0.4' (default: all)",
+    ),
     png: Path = typer.Option(..., "--png"),
 ) -> None:
     """A PNG of V over (px, theta) at one py, per condition (red inside the tube)."""
@@ -143,6 +155,8 @@ def reach_slice(
     from tools.figures import slices_png
 
     t = Tube.load(tube)
+    if condition:
+        t.check_condition(condition)  # one line naming the tube's conditions and box
     conds = [condition] if condition else list(t.table.names)
     console.print(f"slice: {slices_png({'NRT': t}, conds, png, py=py)}")
 
