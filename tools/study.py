@@ -233,7 +233,9 @@ def run_study(
         if why:
             console.print(f"[yellow]{sname}[/yellow]: {why}; running it again")
         sdir.mkdir(parents=True, exist_ok=True)
-        console.print(f"[bold]{escape(step)}[/bold]: {st.doc} ({_expected(prev, study.expected.get(sname))})")
+        console.print(
+            f"[bold]{escape(step)}[/bold]: {st.doc} ({_expected(prev, study.expected.get(sname), st.expected_s)})"
+        )
         upstream = {n: results[n] for n in results}
         t0 = time.perf_counter()
         with StageMeter(sdir) as meter:
@@ -266,13 +268,17 @@ def run_study(
     return StudyRun(run_dir, report, metrics, ran, skipped)
 
 
-def _expected(prev: dict[str, Any] | None, stated: float | None) -> str:
-    """How long a stage should take: its last run's recorded seconds, else the study file's estimate."""
+def _expected(prev: dict[str, Any] | None, stated: float | None, quickstart_s: float | None = None) -> str:
+    """How long a stage should take: its last run's seconds, else the study file's estimate, else the stage's own.
+
+    The stage's own (``Stage.expected_s``) is its time at the quickstart's size on 2 cores."""
     seconds = ((prev or {}).get("result") or {}).get("metrics", {}).get("seconds")
     if isinstance(seconds, int | float) and not isinstance(seconds, bool):
         return f"expected ~{duration_text(float(seconds))}, the last run's"
     if stated is not None:
         return f"expected ~{duration_text(stated)}, the study file's estimate"
+    if quickstart_s is not None:
+        return f"~{duration_text(quickstart_s)} at the quickstart's size on 2 cores"
     return "no estimate: neither an earlier run nor the study file times it"
 
 

@@ -22,7 +22,9 @@ from tools.results import (
     run_record,
 )
 from tools.study import run_study
-from tools.summary import HEADLINES
+from tools.summary import headlines
+
+HEADLINES = headlines()  # the stage records' headlines, in run order
 
 ROOT = Path(__file__).resolve().parents[2]
 CONDITIONS = ("morning-clear", "night-clear")

@@ -1,24 +1,18 @@
-"""Run the benchmarks: ``python -m tools.bench [sensor ...] [--quick]``."""
+"""Run the benchmarks: ``python -m tools.bench [sensor ...] [--quick]``.
+
+A stage's benchmarks are listed on its record (``Stage.benches``, in run order); the ones that
+measure no single stage are ``ACROSS_STAGES``.
+"""
 
 from __future__ import annotations
 
 import argparse
 import importlib
 
-BENCHES = (
-    "sensor",
-    "datasets",
-    "controller",
-    "reach",
-    "reach_vision",
-    "reach_vision_calibrated",
-    "detector",
-    "detector_search",
-    "safety",
-    "mitigation",
-    "retrain",
-    "paper_scale",
-    "gpu",
+ACROSS_STAGES = (
+    "paper_scale",  # every stage of the paper study from unit costs timed here
+    "gpu",  # the unit costs on CUDA and EGL beside this machine's CPU
+    "ray_scaling",  # the executors: work units on a Ray cluster against the local pool
 )
 RENAMED = {
     "fd": "detector",
@@ -26,18 +20,26 @@ RENAMED = {
 }  # the old names, 2026-12-18: refused with the new one
 
 
+def benches() -> tuple[str, ...]:
+    """Every benchmark, in the order they run: the stages' (run order), then those across stages."""
+    from tools.stages import STAGES
+
+    return (*(b.module for s in STAGES for b in s.benches), *ACROSS_STAGES)
+
+
 def main(argv: list[str] | None = None) -> None:
+    names = benches()
     parser = argparse.ArgumentParser(prog="python -m tools.bench", description=__doc__)
     parser.add_argument(
-        "names", nargs="*", default=list(BENCHES), help=f"benchmarks to run: {', '.join(BENCHES)}"
+        "names", nargs="*", default=list(names), help=f"benchmarks to run: {', '.join(names)}"
     )
     parser.add_argument("--quick", action="store_true", help="fewer images per measurement")
     args = parser.parse_args(argv)
     for name in args.names:
         if name in RENAMED:
             parser.error(f"benchmark {name!r} is now {RENAMED[name]!r}")
-        if name not in BENCHES:
-            parser.error(f"unknown benchmark {name!r}; valid: {', '.join(BENCHES)}")
+        if name not in names:
+            parser.error(f"unknown benchmark {name!r}; valid: {', '.join(names)}")
         importlib.import_module(f"tools.bench.{name}").run(quick=args.quick)
 
 

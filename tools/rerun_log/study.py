@@ -34,20 +34,10 @@ if TYPE_CHECKING:
 
     from airsim.rollout import Trajectories
     from reachability import ReachableSet
+    from tools.stages.base import RecordedTube
 
 STUDY_RRD = "study.rrd"
-TUBE_RGB = {
-    "tube": (214, 39, 40),
-    "pipeline_tube": (255, 127, 14),
-    "speed_tube": (44, 160, 44),
-    "retrained_tube": (31, 119, 180),
-}
-TUBE_ARTIFACTS = {
-    ("tube", "tube"): "tube",
-    ("mitigation", "pipeline_tube"): "pipeline_tube",
-    ("mitigation", "speed_tube"): "speed_tube",  # the speed pipeline's, read at its 5 m/s start
-    ("retrain", "tube"): "retrained_tube",
-}
+UNLISTED_RGB = (128, 128, 128)  # a tube no stage record lists
 FRAME_SIZE = (180, 100)
 
 
@@ -97,16 +87,28 @@ def _load_tube(path: Path) -> ReachableSet:
     return SpeedTube.load(path) if schema == "speed-tube/1" else Tube.load(path)
 
 
+def _recorded() -> list[tuple[str, RecordedTube]]:
+    """(stage, tube) of every tube a stage record lists (``Stage.tubes``), in run order."""
+    from tools.stages import STAGES
+
+    return [(s.name, t) for s in STAGES for t in s.tubes]
+
+
+def tube_rgb(name: str) -> tuple[int, int, int]:
+    """The colour of the recorded tube ``name`` (grey for one no stage lists)."""
+    return next((t.rgb for _, t in _recorded() if t.name == name), UNLISTED_RGB)
+
+
 def find_tubes(run_dir: Path) -> dict[str, Path]:
     """The tubes the run's stages list as artifacts: name -> folder."""
     out = {}
-    for (stage, artifact), name in TUBE_ARTIFACTS.items():
+    for stage, tube in _recorded():
         f = run_dir / stage / "stage.json"
         if not f.is_file():
             continue
-        rel = json.loads(f.read_text()).get("result", {}).get("artifacts", {}).get(artifact)
+        rel = json.loads(f.read_text()).get("result", {}).get("artifacts", {}).get(tube.artifact)
         if rel and (run_dir / rel / CARD).is_file():
-            out[name] = run_dir / rel
+            out[tube.name] = run_dir / rel
     return out
 
 
@@ -152,7 +154,7 @@ def _log_tubes(
                     vertex_positions=verts,
                     triangle_indices=faces,
                     vertex_normals=vertex_normals(verts, faces) if len(faces) else None,
-                    albedo_factor=(*TUBE_RGB.get(name, (128, 128, 128)), 110),
+                    albedo_factor=(*tube_rgb(name), 110),
                     face_rendering="DoubleSided",
                 ),
                 static=True,

@@ -1,7 +1,9 @@
 """What a study stage is: its config schema, the stages it reads, and the function that runs it.
 
 A stage module defines ``STAGE = Stage(...)`` around a plain ``run_<stage>(config, ctx)``;
-``tools.stages.STAGES`` lists them in run order.
+``tools.stages.STAGES`` lists them in run order. The record is the one registry of what is known
+per stage: the summary reads its headline, the study recording its tubes, the progress line its
+expected time, and ``python -m tools.bench`` its benchmarks, so a new stage is added in one place.
 """
 
 from __future__ import annotations
@@ -9,12 +11,15 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel
 
 from airsim.errors import InputError
 from tools.report import StageResult
+
+if TYPE_CHECKING:
+    from tools.headlines import Headline
 
 
 class StudyError(InputError):
@@ -37,13 +42,38 @@ class Context:
 
 
 @dataclass(frozen=True)
+class RecordedTube:
+    """A tube a stage leaves as an artifact, drawn in the study recording under ``name`` in colour ``rgb``."""
+
+    artifact: str  # the stage's artifact name (its folder holds the tube's card)
+    name: str  # the tube's name in the recording (``state/<condition>/tube/<name>``)
+    rgb: tuple[int, int, int]
+
+
+@dataclass(frozen=True)
+class Bench:
+    """A benchmark that measures a stage at a larger size: ``python -m tools.bench <module>``."""
+
+    module: str  # a module of ``tools.bench`` with ``run(quick=False)``
+    size: str  # what it runs, in a line (its docstring has the detail)
+
+
+@dataclass(frozen=True)
 class Stage:
-    """A stage: its config schema, the stages it reads, and the function that runs it."""
+    """A stage: its config schema, the stages it reads, the function that runs it, and what else is known of it.
+
+    ``expected_s`` is its wall time at the quickstart's size on 2 cores: the progress line's
+    estimate where neither an earlier run nor the study file times it.
+    """
 
     name: str
     config: type[BaseModel]
     needs: tuple[str, ...]
     run: Callable[[Any, Context], StageResult]
+    expected_s: float | None = None
+    headline: Headline | None = None  # the rows the report's summary opens with (None: the stage has none)
+    tubes: tuple[RecordedTube, ...] = ()  # the tubes the study recording draws
+    benches: tuple[Bench, ...] = ()  # the benchmarks that measure it at a larger size
     doc: str = ""
 
     def __post_init__(self) -> None:

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from tools import headlines
 from tools.report import StageResult
-from tools.stages.base import Context, Stage
+from tools.stages.base import Bench, Context, Stage
 
 # the public TaxiNet dataset's conditions in our names (airsim.taxinet.recipe.TAXINET_CONDITIONS; a test
 # keeps the two equal): this module stays light to import, so the CLI starts fast
@@ -100,4 +101,12 @@ def run_controller(cfg: ControllerStageConfig, ctx: Context) -> StageResult:
     return res
 
 
-STAGE = Stage("controller", ControllerStageConfig, ("render",), run_controller)
+STAGE = Stage(
+    "controller",
+    ControllerStageConfig,
+    ("render",),
+    run_controller,
+    expected_s=26,
+    headline=headlines.CONTROLLER,
+    benches=(Bench("controller", "closed-loop steps/s beside the bare render rate; inference per image"),),
+)

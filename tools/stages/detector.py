@@ -8,8 +8,9 @@ from pathlib import Path
 from pydantic import Field
 
 from safety.detector.config import DetectorConfig
+from tools import headlines
 from tools.report import StageResult
-from tools.stages.base import Context, Stage
+from tools.stages.base import Bench, Context, Stage
 
 
 class DetectorStageConfig(DetectorConfig):
@@ -47,4 +48,18 @@ def run_detector(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
     return res
 
 
-STAGE = Stage("detector", DetectorStageConfig, ("tube", "controller"), run_detector)
+STAGE = Stage(
+    "detector",
+    DetectorStageConfig,
+    ("tube", "controller"),
+    run_detector,
+    expected_s=117,
+    headline=headlines.DETECTOR,
+    benches=(
+        Bench("detector", "the paper's sizes: 240K train / 40K calibration / 120K test images, Table I"),
+        Bench("detector_search", "detector variants on the `detector` benchmark's data, within the rate"),
+        Bench(
+            "detector_pretrained", "the compact detector against a pretrained EfficientNet-Lite0, at CPU size"
+        ),
+    ),
+)

@@ -16,8 +16,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from airsim.scene_elements import ELEMENTS
+from tools import headlines
 from tools.report import StageResult
-from tools.stages.base import Context, Stage, StudyError
+from tools.stages.base import Bench, Context, Stage, StudyError
 
 VISION_CAUSED = "vision_caused.json"  # the tube stage's file of vision-caused failures
 
@@ -177,4 +178,14 @@ def _gallery(att: Any, cfg: ExplainStageConfig, ctx: Context, res: StageResult, 
     )
 
 
-STAGE = Stage("explain", ExplainStageConfig, ("tube", "controller"), run_explain)
+STAGE = Stage(
+    "explain",
+    ExplainStageConfig,
+    ("tube", "controller"),
+    run_explain,
+    expected_s=7,
+    headline=headlines.EXPLAIN,
+    benches=(
+        Bench("day_failures", "the vision-caused day failures on all five runways, and what causes them"),
+    ),
+)

@@ -71,4 +71,4 @@ def run_preview(cfg: PreviewConfig, ctx: Context) -> StageResult:
     return res
 
 
-STAGE = Stage("preview", PreviewConfig, (), run_preview)
+STAGE = Stage("preview", PreviewConfig, (), run_preview, expected_s=11)

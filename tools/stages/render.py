@@ -10,7 +10,7 @@ from pydantic import Field
 
 from airsim.datasets import Dataset, DatasetConfig, render_dataset
 from tools.report import StageResult
-from tools.stages.base import Context, Stage
+from tools.stages.base import Bench, Context, Stage
 
 
 class RenderStageConfig(DatasetConfig):
@@ -68,4 +68,14 @@ def run_render(cfg: RenderStageConfig, ctx: Context) -> StageResult:
     return res
 
 
-STAGE = Stage("render", RenderStageConfig, (), run_render)
+STAGE = Stage(
+    "render",
+    RenderStageConfig,
+    (),
+    run_render,
+    expected_s=12,
+    benches=(
+        Bench("sensor", "images/s per condition and size, beside a bare renderer and two workers"),
+        Bench("datasets", "images/s end to end to zarr with 1 and 2 workers; peak memory against N"),
+    ),
+)

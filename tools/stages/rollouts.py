@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from tools import headlines
 from tools.figures.trajectories import top_view_png
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
@@ -95,4 +96,6 @@ def run_rollouts(cfg: RolloutStageConfig, ctx: Context) -> StageResult:
     return res
 
 
-STAGE = Stage("rollouts", RolloutStageConfig, ("controller",), run_rollouts)
+STAGE = Stage(
+    "rollouts", RolloutStageConfig, ("controller",), run_rollouts, expected_s=12, headline=headlines.ROLLOUTS
+)
