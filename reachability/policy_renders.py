@@ -27,7 +27,8 @@ class PolicyRenders:
     def __init__(self, samples: PolicySamples) -> None:
         if "render" not in samples.config:
             raise InputError(
-                "`samples` must carry the config that renders them (`config['render']`); got none."
+                "`samples` must keep their renders or the config that renders them (`config['render']`, "
+                "which `workbench policy sample` of a saved controller writes); got neither."
             )
         self.config = DatasetConfig.model_validate(samples.config["render"])
         self.plan = Plan(self.config)

@@ -17,11 +17,13 @@ from safety.mitigation.pipeline import (
     Detector,
     SafetyPipeline,
     flag_dataset,
+    flagged_samples,
     pipeline_samples,
     sample_flags,
     speed_policy,
 )
 from safety.mitigation.rate import ControlRate, control_rate
+from safety.mitigation.render_flags import DetectorScores, policy_flags
 from safety.mitigation.results import (
     FailureComparison,
     GPSTubeRow,
@@ -40,6 +42,7 @@ __all__ = [
     "UNION_CELLS",
     "ControlRate",
     "Detector",
+    "DetectorScores",
     "FailureComparison",
     "Fallback",
     "GPSFallback",
@@ -57,8 +60,10 @@ __all__ = [
     "evaluate_pipeline",
     "fallback",
     "flag_dataset",
+    "flagged_samples",
     "gps_tube_rows",
     "pipeline_samples",
+    "policy_flags",
     "sample_flags",
     "saved_paths",
     "shared_starts",

@@ -19,19 +19,17 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from airsim.errors import InputError
 from safety.mitigation.config import PipelineEvalConfig
 from safety.mitigation.failures import compare_failures, saved_paths, shared_starts
 from safety.mitigation.fallback import SpeedFallback, fallback
 from safety.mitigation.gps_tube import gps_tube_rows, train_gps_tube, union_rows
-from safety.mitigation.pipeline import SafetyPipeline, sample_flags
+from safety.mitigation.pipeline import SafetyPipeline
 from safety.mitigation.rate import control_rate
 from safety.mitigation.results import GPSTubeRow, PipelineEvaluation, SpeedTubes, UnionRow
 from safety.mitigation.speed_tube import speed_tubes, train_speed_tubes
 
 if TYPE_CHECKING:
     from airsim import Sensor
-    from airsim.datasets import Dataset
     from reachability import PolicySamples, SpeedTube, Tube
 
 POLICIES = ("VBC", "pipeline, GPS fallback", "pipeline, speed fallback")  # the rollouts' policies, in order
@@ -39,33 +37,33 @@ POLICIES = ("VBC", "pipeline, GPS fallback", "pipeline, speed fallback")  # the 
 
 @dataclass
 class _Inputs:
-    """What the evaluation reads: the VBC, the detector, the VBC's tube and its policy samples with their renders."""
+    """What the evaluation reads: the VBC, the detector, the VBC's tube, its policy samples and the flags on their renders."""
 
     controller: Any
     detector: Any
     base: Tube
     samples: PolicySamples
-    images: Dataset
+    flags: np.ndarray  # (N,) bool: the detector's flags on the samples' renders
+    images_digest: str  # the digest of those renders' dataset config
 
 
 def _load(
-    controller: str | Path, detector: str | Path, vbc_tube: str | Path, samples_dir: str | Path
+    controller: str | Path,
+    detector: str | Path,
+    vbc_tube: str | Path,
+    samples_dir: str | Path,
+    workers: int,
 ) -> _Inputs:
-    from airsim.datasets import Dataset
     from airsim.taxinet import load
     from reachability import PolicySamples, Tube
     from safety.detector import FailureDetector
+    from safety.mitigation.render_flags import policy_flags
 
     sdir = Path(samples_dir)
     samples = PolicySamples.load(sdir / "samples" if (sdir / "samples").is_dir() else sdir)
-    kept = sdir / "images" if (sdir / "images").is_dir() else samples.config.get("images")
-    if not kept:
-        raise InputError(
-            f"the policy samples at {sdir} must keep their renders (OUT/images): "
-            "sample them with `workbench policy sample --images all`."
-        )
-    images = Dataset(Path(kept))
-    return _Inputs(load(controller), FailureDetector.load(detector), Tube.load(vbc_tube), samples, images)
+    flags, digest = policy_flags(sdir, detector, workers=workers)  # renders not kept are rendered again
+    det = FailureDetector.load(detector)
+    return _Inputs(load(controller), det, Tube.load(vbc_tube), samples, flags, digest)
 
 
 def evaluate_pipeline(
@@ -78,11 +76,13 @@ def evaluate_pipeline(
     *,
     conditions: Sequence[str] | None = None,
     vbc_levels: Mapping[str, float] | None = None,
+    workers: int = 2,
 ) -> PipelineEvaluation:
     """Tubes, rollouts and the control rate of both pipelines against the VBC; files go into ``out``.
 
-    ``samples_dir`` is a policy-samples folder of the VBC (``OUT/samples`` beside ``OUT/images``, as
-    ``workbench policy sample`` writes it); ``vbc_tube`` the VBC's tube of those samples. The pipelines'
+    ``samples_dir`` is a policy-samples folder of the VBC (``OUT/samples``, as ``workbench policy
+    sample`` writes it): its renders are read from ``OUT/images`` where every one was kept, else
+    rendered again from the states on ``workers`` processes (the flags are the same bit for bit); ``vbc_tube`` the VBC's tube of those samples. The pipelines'
     NRTs are trained as the VBC's was (its card), but for the config's ``iterations``, ``hidden`` and
     ``lr``, so that the tubes differ by the policy only. ``vbc_levels`` are the VBC tube's calibrated
     levels (the tube stage's); ``calibrate_n`` > 0 calibrates the GPS pipeline's tube as well.
@@ -90,15 +90,19 @@ def evaluate_pipeline(
     from airsim import Sensor
 
     cfg = PipelineEvalConfig() if config is None else config
-    inp = _load(controller, detector, vbc_tube, samples_dir)  # every input read before anything is written
+    inp = _load(
+        controller, detector, vbc_tube, samples_dir, workers
+    )  # every input read before anything is written
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     conds = list(conditions or inp.samples.condition_names)
     runway = inp.samples.domain.runway
-    psamples, ptube, train_s = train_gps_tube(inp.samples, inp.images, inp.detector, inp.base, out, cfg)
+    psamples, ptube, train_s = train_gps_tube(
+        inp.samples, inp.flags, inp.images_digest, inp.detector, inp.base, out, cfg
+    )
     with Sensor(runway) as sensor:  # one renderer for every rollout (building one costs about a second)
         gps = SafetyPipeline(inp.controller, inp.detector, fallback("gps", cfg.seed))
-        flags = sample_flags(inp.samples, inp.images, inp.detector)  # (N,) on the VBC's sample renders
+        flags = inp.flags  # (N,) on the VBC's sample renders
         rows, union = _gps_figures(inp, flags, psamples, ptube, gps, conds, cfg, vbc_levels, out, sensor)
         speed = SafetyPipeline(inp.controller, inp.detector, SpeedFallback(decel_mps2=cfg.decel_mps2))
         stube, speed_rows = _speed_figures(inp, speed, flags, ptube, conds, cfg, out, sensor)

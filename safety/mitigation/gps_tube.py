@@ -12,13 +12,14 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from safety.mitigation.config import PipelineEvalConfig
 from safety.mitigation.fallback import GPSFallback
-from safety.mitigation.pipeline import Detector, pipeline_samples
+from safety.mitigation.pipeline import Detector, flagged_samples
 from safety.mitigation.results import GPSTubeRow, UnionRow
 
 if TYPE_CHECKING:
-    from airsim.datasets import Dataset
     from reachability import PolicySamples, Tube, Verification
     from reachability.sets import ReachableSet
     from reachability.stochastic_gps import StochasticGPSBRT
@@ -28,14 +29,22 @@ UNION_CELLS = (60, 6, 60)  # cells of the GPS union's volumes: K noisy runs per 
 
 
 def train_gps_tube(
-    samples: PolicySamples, images: Dataset, det: Detector, base: Tube, out: Path, cfg: PipelineEvalConfig
+    samples: PolicySamples,
+    flags: np.ndarray,
+    images_digest: str,
+    det: Detector,
+    base: Tube,
+    out: Path,
+    cfg: PipelineEvalConfig,
 ) -> tuple[PolicySamples, Tube, float]:
-    """The pipeline's samples (GPS fallback on flagged images) and its NRT, trained as the VBC's;
-    (samples, tube, seconds). Both are saved under ``out`` (``pipeline_samples``, ``pipeline_tube``)."""
+    """The pipeline's samples (GPS fallback where ``flags`` (N,), the detector's on the samples' renders, are set)
+    and its NRT, trained as the VBC's; (samples, tube, seconds). Both are saved under ``out``
+    (``pipeline_samples``, ``pipeline_tube``)."""
     from reachability import train
     from reachability.nrt_config import config_of
 
-    psamples = pipeline_samples(samples, images, det, GPSFallback(seed=cfg.seed))
+    threshold = getattr(det, "threshold", None)
+    psamples = flagged_samples(samples, flags, GPSFallback(seed=cfg.seed), images_digest, threshold)
     psamples.save(out / "pipeline_samples")
     t0 = time.perf_counter()
     nrt = config_of(base, seed=cfg.seed, hidden=cfg.hidden, iterations=cfg.iterations, lr=cfg.lr)

@@ -17,9 +17,12 @@ from airsim import dynamics
 from airsim.datasets import Dataset
 from airsim.errors import InputError
 from airsim.rollout import Action
+from reachability.policy_renders import PolicyRenders
 from reachability.samples import PolicySamples
 from reachability.speed import SpeedPolicy
 from safety.mitigation.fallback import Fallback, GPSFallback, SpeedFallback
+
+Renders = Dataset | PolicyRenders  # the renders of policy samples: kept, or rendered again when read
 
 
 class Detector(Protocol):
@@ -83,7 +86,7 @@ class SafetyPipeline:
         return self.act(states, images)[0]
 
 
-def flag_dataset(images: Dataset, detector: Detector, batch_size: int = 256) -> np.ndarray:
+def flag_dataset(images: Renders, detector: Detector, batch_size: int = 256) -> np.ndarray:
     """The detector's flags (N,) bool over a rendered dataset, in row order."""
     parts, rows = [], []
     for b in images.batches(batch_size):
@@ -95,7 +98,7 @@ def flag_dataset(images: Dataset, detector: Detector, batch_size: int = 256) -> 
 
 def pipeline_samples(
     vbc_samples: PolicySamples,
-    images: Dataset,
+    images: Renders,
     detector: Detector,
     fallback: GPSFallback | None = None,
     *,
@@ -104,22 +107,35 @@ def pipeline_samples(
     """The pipeline's policy samples: the VBC's, with ``u`` replaced by the GPS fallback's on flagged images.
 
     ``images`` are the renders the VBC samples were made from, in the same row order
-    (``reachability.vision_samples``: ``OUT/images`` beside ``OUT/samples``). The GPS noise is
-    drawn from ``fallback`` (default ``GPSFallback()``: std (1 m, 1 deg), seed 0), one (2,) draw
-    per sample in row order, for every row, so a row's noise does not depend on the threshold;
-    flagged rows also carry the GPS reading as their estimate. The result feeds
-    ``reachability.train`` and ``reachability.grid_brt`` unchanged: the pipeline's tube. The
-    speed fallback makes speed a fourth state: its policy is ``speed_policy``.
+    (``reachability.policy_renders.policy_images``: the kept ``OUT/images``, or the renders made
+    again from the states). The GPS noise is drawn from ``fallback`` (default ``GPSFallback()``:
+    std (1 m, 1 deg), seed 0), one (2,) draw per sample in row order, for every row, so a row's
+    noise does not depend on the threshold; flagged rows also carry the GPS reading as their
+    estimate. The result feeds ``reachability.train`` and ``reachability.grid_brt`` unchanged: the
+    pipeline's tube. The speed fallback makes speed a fourth state: its policy is ``speed_policy``.
     """
+    flags = sample_flags(vbc_samples, images, detector, batch_size)  # (N,)
+    threshold = getattr(detector, "threshold", None)
+    return flagged_samples(vbc_samples, flags, fallback, str(images.manifest.get("digest")), threshold)
+
+
+def flagged_samples(
+    vbc_samples: PolicySamples,
+    flags: np.ndarray,
+    fallback: GPSFallback | None,
+    images_digest: str,
+    detector_threshold: float | None,
+) -> PolicySamples:
+    """``pipeline_samples`` on the detector's ``flags`` (N,) bool already taken on the renders named by ``images_digest``."""
     fb = GPSFallback() if fallback is None else fallback
     if not isinstance(fb, GPSFallback):
         raise InputError(
             f"`fallback` must be a GPSFallback (the speed fallback adds a 4th state: "
             f"safety.mitigation.speed_policy); got {type(fb).__name__}."
         )
-    s = vbc_samples
-    flags = sample_flags(s, images, detector, batch_size)  # (N,)
-    n = len(s)
+    s, n = vbc_samples, len(vbc_samples)
+    if np.shape(flags) != (n,):
+        raise InputError(f"`flags` must hold one flag per sample ({n}); got shape {np.shape(flags)}.")
     u, est, _ = fb.respond(s.states, s.u, s.estimates, flags, np.full(n, dynamics.SPEED_MPS))
     return PolicySamples(
         states=s.states,
@@ -135,8 +151,8 @@ def pipeline_samples(
             "source": "pipeline_samples",
             "vbc": dict(s.config),
             "vbc_sha256": s.content_hash(),
-            "images_digest": images.manifest.get("digest"),
-            "detector_threshold": getattr(detector, "threshold", None),
+            "images_digest": images_digest,
+            "detector_threshold": detector_threshold,
             "fallback": {"kind": "gps", "std": fb.std.tolist(), "seed": fb.seed},
             "n_flagged": int(flags.sum()),
             "flagged_fraction": float(flags.mean()),
@@ -145,32 +161,18 @@ def pipeline_samples(
 
 
 def sample_flags(
-    vbc_samples: PolicySamples, images: Dataset, detector: Detector, batch_size: int = 256
+    vbc_samples: PolicySamples, images: Renders, detector: Detector, batch_size: int = 256
 ) -> np.ndarray:
     """The detector's flags (N,) on the renders of the VBC's policy samples, checked to be those renders in row order."""
-    s = vbc_samples
-    if len(images) != len(s):
-        raise InputError(f"`images` must hold one render per sample ({len(s)}); got {len(images)} rows.")
-    if list(images.conditions) != list(s.condition_names) or not np.array_equal(
-        images.condition_index, s.condition_index
-    ):
-        raise InputError(
-            f"`images` must have the samples' conditions {s.condition_names} in row order; "
-            f"got {list(images.conditions)}."
-        )
-    off = np.abs(np.asarray(images.state, np.float64) - s.states).max(axis=1) > 1e-3  # (N,)
-    if off.any():
-        row = int(np.argmax(off))
-        raise InputError(
-            f"`images` must be the samples' renders in the same row order; row {row} is state "
-            f"{np.asarray(images.state[row]).tolist()} but the sample is {s.states[row].tolist()}."
-        )
+    from safety.mitigation.render_flags import check_rows
+
+    check_rows(vbc_samples, images)
     return flag_dataset(images, detector, batch_size)
 
 
 def speed_policy(
     vbc_samples: PolicySamples,
-    images: Dataset,
+    images: Renders,
     detector: Detector,
     fallback: SpeedFallback | None = None,
     *,

@@ -11,6 +11,7 @@ on worker processes of one torch thread each (23 s one at two threads, 29 s at o
 
 from __future__ import annotations
 
+import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -82,15 +83,29 @@ def _nrt_config(cfg: RetrainingConfig, tube: Tube, seed: int) -> Any:
     return config_of(tube, seed=seed, hidden=cfg.hidden, iterations=cfg.iterations, lr=cfg.lr)
 
 
-def retrained_samples(model: Path, samples: PolicySamples, images: Path, out: Path) -> PolicySamples:
-    """The retrained controller's samples on the original's grid renders ``images``, saved to ``out/samples``."""
-    from reachability.vision_samples import samples_of_images
+def retrained_samples(
+    models: list[Path], samples: PolicySamples, images: Path | None, outs: list[Path], workers: int
+) -> list[PolicySamples]:
+    """The retrained controllers' samples at the original's states, each saved to ``out/samples``: on the grid
+    renders ``images`` (or the samples' kept ones) where given, else rendered again once for all of them."""
+    from airsim.datasets import DatasetConfig
+    from reachability.policy_blocks import Estimates, read_grid
+    from reachability.vision_samples import samples_of_estimates, samples_of_images
 
     assert samples.grid_shape is not None
-    d = samples.domain
-    new = samples_of_images(model, images, samples.grid_shape, d.py_range_m, d.theta_range_deg)
-    new.save(out / "samples")
-    return new
+    d, kept = samples.domain, images or samples.config.get("images")
+    if kept and Path(kept).is_dir() and samples.config.get("images_kept", "all") == "all":
+        grid = samples.grid_shape
+        news = [samples_of_images(m, kept, grid, d.py_range_m, d.theta_range_deg) for m in models]
+    else:
+        cfg = DatasetConfig.model_validate(samples.config["render"])
+        with tempfile.TemporaryDirectory(prefix="retrained-") as tmp:
+            readers = [Estimates(str(m)) for m in models]
+            ests, _ = read_grid(cfg, readers, tmp, workers=workers, progress=False, label="retrained")
+        news = [samples_of_estimates(m, cfg, e) for m, e in zip(models, ests, strict=True)]
+    for new, out in zip(news, outs, strict=True):
+        new.save(out / "samples")
+    return news
 
 
 def _retrain_once(
@@ -117,23 +132,27 @@ def _retrain_once(
 
 
 def retrain_seeds(
-    cfg: RetrainingConfig, controller: Path, tube_dir: Path, samples_dir: Path, images: Path, out: Path
+    cfg: RetrainingConfig, controller: Path, tube_dir: Path, samples_dir: Path, images: Path | None, out: Path
 ) -> tuple[list[Retrained], dict[int, Tube], float]:
     """Every seed's ``cfg.rounds`` retrainings (round k mines round k-1's tube) and the baselines over the seeds.
 
-    Round by round: each seed's mining and fine-tuning here, then that round's NRTs (with round 1 the
+    Round by round: each seed's mining and fine-tuning here, the round's controllers sampled at the
+    original's states (one render of them for all), then that round's NRTs (with round 1 the
     baselines' too) two at a time on the pool. Returns the runs (seed order within each round), the
-    baselines (seed -> tube) and the seconds the NRTs took."""
+    baselines (seed -> tube) and the seconds the NRTs took. ``images``: the original's grid renders
+    where kept (None: the samples' own record says; renders not kept are made again)."""
     tube, samples = Tube.load(tube_dir), PolicySamples.load(samples_dir)
     parents = {s: (controller, tube_dir) for s in cfg.seeds()}
     runs: list[Retrained] = []
     baselines, nrt_s = {}, 0.0
     for k in range(1, cfg.rounds + 1):
-        done = []
+        trained = []
         for s in cfg.seeds():
             where = round_dir(out, cfg, s, k)
-            model, card, secs = _retrain_once(cfg, *parents[s], s, where)
-            done.append((s, where, model, card, secs, retrained_samples(model, samples, images, where)))
+            trained.append((s, where, *_retrain_once(cfg, *parents[s], s, where)))
+        models, wheres = [t[2] for t in trained], [t[1] for t in trained]
+        news = retrained_samples(models, samples, images, wheres, cfg.workers)  # one render for the round
+        done = [(*t, new) for t, new in zip(trained, news, strict=True)]
         jobs = [(w / "samples", _nrt_config(cfg, tube, s), w / "nrt") for s, w, *_ in done]
         extra = _baseline_jobs(cfg, tube, samples_dir, out) if k == 1 else {}
         t0 = time.perf_counter()

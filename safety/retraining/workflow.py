@@ -2,7 +2,7 @@
 
 ```python
 cfg = RetrainingConfig(n=300, repeats=3)
-res = run_retraining(cfg, RetrainingInputs(controller, tube_dir, samples_dir, images_dir), "runs/retrain")
+res = run_retraining(cfg, RetrainingInputs(controller, tube_dir, samples_dir), "runs/retrain")
 res.tube_changes("night-clear", 1, calibrated=True)    # % per seed, against the same seed's baseline
 ```
 
@@ -27,12 +27,13 @@ from safety.retraining.seeds import retrain_seeds
 
 @dataclass(frozen=True)
 class RetrainingInputs:
-    """The original: its saved controller, its NRT, its policy samples and the grid renders they were taken on."""
+    """The original: its saved controller, its NRT, its policy samples and, where kept, the grid renders they were taken on
+    (None: the renders the samples kept, else made again from their states, bit for bit the same)."""
 
     controller: Path
     tube: Path
     samples: Path
-    images: Path
+    images: Path | None = None
 
 
 def run_retraining(cfg: RetrainingConfig, inputs: RetrainingInputs, out: str | Path) -> RetrainingResult:

@@ -30,11 +30,12 @@ def run_retrain(cfg: RetrainingConfig, ctx: Context) -> StageResult:
     from safety.retraining import run_retraining
 
     samples_dir = ctx.artifact("policy", "samples")
+    kept = samples_dir.parent / "images"  # the policy stage's renders, where it kept every one
     inputs = RetrainingInputs(
         controller=ctx.artifact("controller", "model"),
         tube=ctx.artifact("tube", "tube"),
         samples=samples_dir,
-        images=samples_dir.parent / "images",
+        images=kept if kept.is_dir() else None,
     )
     result = run_retraining(cfg, inputs, ctx.stage_dir)
     first = result.runs[0]  # the first seed's first round: the stage's controller, tube and figures

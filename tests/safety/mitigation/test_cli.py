@@ -161,7 +161,7 @@ def test_the_shared_starts_are_seeded_and_span_the_runway() -> None:
     assert (lo < [-9, 110, -27]).all() and (hi > [9, 240, 27]).all()  # the whole box, not a corner
 
 
-def test_policy_samples_without_their_renders_are_refused_naming_the_option_that_keeps_them(
+def test_policy_samples_with_no_renders_nor_their_render_config_are_refused_before_anything_is_written(
     tmp_path: Path,
 ) -> None:
     from airsim.errors import InputError
@@ -172,6 +172,6 @@ def test_policy_samples_without_their_renders_are_refused_naming_the_option_that
     sample_state_policy(TrueStateController(), "KMWH", ["morning-clear"], grid=(3, 2, 3)).save(
         tmp_path / "samples"
     )
-    with pytest.raises(InputError, match=r"must keep their renders .*`workbench policy sample --images all`"):
+    with pytest.raises(InputError, match=r"must keep their renders or the config that renders them"):
         evaluate_pipeline("NO-CTRL", "NO-FD", "NO-TUBE", tmp_path, tmp_path / "out")
     assert not (tmp_path / "out").exists()  # refused before anything is written
