@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from reachability.domain import SLICE_PY_M
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
+from tools.stages.tube_day import DayConfig, day_section
 from tools.stages.tube_vision import vision_section
 
 if TYPE_CHECKING:
@@ -77,6 +78,11 @@ class TubeStageConfig(BaseModel):
         "out under the other (the vision loop), for the paper's day-only and night-only failures and its Fig. 4",
     )
     fig4_frames: int = Field(5, ge=1, le=12, description="camera frames along each path of a Fig. 4 panel")
+    day: DayConfig | None = Field(
+        None,
+        description="the day sweep: from which hour the NRT's failure share passes a threshold, confirmed by "
+        "rollouts (day.json, day.png; off unless set)",
+    )
 
 
 def nrt_config(cfg: TubeStageConfig) -> TrainConfig:
@@ -156,6 +162,8 @@ def run_tube(cfg: TubeStageConfig, ctx: Context) -> StageResult:
     if calibration is not None:
         res.tables.append(calibration[:3])
     _figures(tube, ref, ctrl, samples.domain, conds, cfg, ctx, res)
+    if cfg.day is not None:
+        day_section(tube, ctrl, cfg.day, ctx, res)
     return res
 
 

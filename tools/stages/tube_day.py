@@ -1,0 +1,115 @@
+"""The tube stage's day section: from which hour does the controller fail? (``day.json``, ``day.png``).
+
+The shipped NRT is swept over the sun hour for a few cloud covers (``reachability.day``): the
+failure share of the safe starts, and the vision-caused share beside the true-state loop's
+tube. The first hour after ``scan_from_h`` where the failure share reaches ``threshold`` is the
+tube's answer; ``confirm_n`` vision-in-the-loop rollouts half an hour either side of it check
+it. A tube trained at presets answers between them by its network's interpolation
+(``Tube.anywhere``), so the sweep is kept inside the box its conditions span and the rollouts
+are what to trust.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from tools.report import StageResult
+from tools.stages.base import Context
+
+
+class DayConfig(BaseModel):
+    """The day sweep of the tube stage (off unless set)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    hours: tuple[float, float] = Field(
+        (6.0, 22.0), description="sun hours swept [h] (kept inside the tube's box)"
+    )
+    step_h: float = Field(0.25, gt=0, description="sweep step [h]")
+    clouds: tuple[float, ...] = Field((0.0, 0.9), description="cloud covers, one curve each")
+    threshold: float = Field(
+        0.10, gt=0, lt=1, description="failure share of the safe starts that counts as failing"
+    )
+    scan_from_h: float = Field(12.0, description="the crossing is the first one at or after this hour")
+    confirm_n: int = Field(
+        10, ge=0, description="rollouts half an hour either side of each crossing (0: none)"
+    )
+
+
+def _sweep_hours(cfg: DayConfig, box: tuple[tuple[float, float], ...]) -> np.ndarray:
+    lo, hi = max(cfg.hours[0], box[0][0]), min(cfg.hours[1], box[0][1])
+    return np.round(np.arange(lo, hi + 1e-9, cfg.step_h), 4)
+
+
+def day_section(tube: Any, ctrl: Any, cfg: DayConfig, ctx: Context, res: StageResult) -> None:
+    """Sweep the tube over the day, find the crossing hours, confirm them by rollouts; write day.json and day.png."""
+    from reachability.day import confirm_crossing, crossing_hour, day_curve, true_state_tube
+    from tools.figures.day import day_png
+
+    t0 = time.perf_counter()
+    anywhere = tube if tube.continuous else tube.anywhere()
+    box = anywhere.condition_box()
+    hours = _sweep_hours(cfg, box)
+    clouds = [min(max(c, box[1][0]), box[1][1]) for c in cfg.clouds]
+    curve = day_curve(anywhere, hours, clouds, true_state_tube(tube.domain.runway))
+    crossing = {c: crossing_hour(hours, curve.failure[c], cfg.threshold, cfg.scan_from_h) for c in clouds}
+    sweep_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    confirm = (
+        confirm_crossing(anywhere, ctrl, crossing, cfg.confirm_n, workers=0, hours_range=box[0])
+        if cfg.confirm_n
+        else []
+    )
+    doc: dict[str, Any] = {
+        "curve": curve.to_json(),
+        "threshold": cfg.threshold,
+        "scan_from_h": cfg.scan_from_h,
+        "crossing_hour": {f"{c:g}": h for c, h in crossing.items()},
+        "confirm": confirm,
+        "tube_trained_on": "a condition range"
+        if tube.continuous
+        else f"presets {', '.join(tube.conditions)}",
+        "condition_box": [list(b) for b in box],
+        "sweep_s": round(sweep_s, 2),
+        "confirm_s": round(time.perf_counter() - t1, 2),
+    }
+    (ctx.stage_dir / "day.json").write_text(json.dumps(doc, indent=2))
+    fig = day_png(
+        doc["curve"],
+        confirm,
+        ctx.stage_dir / "day.png",
+        threshold=cfg.threshold,
+        crossing=doc["crossing_hour"],
+        title=f"the shipped NRT over the day ({doc['tube_trained_on']}); points: rollouts either side of the crossing",
+    )
+    res.figures.append(
+        (
+            "the day as a curve: failure and vision-caused shares against the sun hour",
+            str(fig.relative_to(ctx.run_dir)),
+        )
+    )
+    rows = []
+    for c, h in crossing.items():
+        key = f"{c:g}"
+        res.metrics[f"day_crossing_hour[cloud={key}]"] = None if h is None else round(h, 2)
+        sides = [p for p in confirm if f"{p['cloud']:g}" == key]
+        checks = "; ".join(
+            f"{p['side']} ({p['hour']:g} h): {p['failed']}/{p['n_safe']} failed, CI {p['failed_ci95']}"
+            for p in sides
+        )
+        rows.append([key, "never" if h is None else f"{h:.2f} h", checks or "-"])
+    res.metrics["day_seconds"] = round(time.perf_counter() - t0, 1)
+    res.tables.append(
+        (
+            f"from which hour does it fail: the first hour after {cfg.scan_from_h:g} h where the NRT's failure share "
+            f"of the safe starts reaches {100 * cfg.threshold:g}% (swept every {cfg.step_h:g} h over "
+            f"{hours[0]:g}-{hours[-1]:g} h), and {cfg.confirm_n} vision-in-the-loop rollouts either side of it",
+            ["cloud", "crossing hour (tube)", "rollouts either side (failed of safe starts, 95% CI)"],
+            rows,
+        )
+    )
