@@ -49,6 +49,11 @@ class DetectorConfig(BaseModel):
         lt=1,
         description="share of the calibration states kept out of calibration: their failures test the guarantee",
     )
+    arch: Literal["compact", "effnet-lite0"] = Field(
+        _TRAIN.arch,
+        description='the detector network: "compact" (from scratch) or "effnet-lite0" (ImageNet EfficientNet-Lite0, '
+        "the [pretrained] extra), each at its recipe (DetectorTrainConfig.preset)",
+    )
     epochs: int = Field(_TRAIN.epochs, ge=1, description="training epochs of the detector")
     seed: int = Field(
         0, ge=0, description="seed of the splits' states, the training, the online split, galleries"
@@ -77,4 +82,4 @@ class DetectorConfig(BaseModel):
 
     def train_config(self) -> DetectorTrainConfig:
         """The training settings (the rest at ``DetectorTrainConfig``'s defaults)."""
-        return DetectorTrainConfig(epochs=self.epochs, seed=self.seed)
+        return DetectorTrainConfig.preset(self.arch, epochs=self.epochs, seed=self.seed)

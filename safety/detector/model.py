@@ -1,6 +1,7 @@
 """The failure detector: ``sigma(I) in [0, 1]`` of camera images, its flag at the conformal threshold, and its files.
 
-On disk: ``NAME.pt`` (the ``state_dict``) and ``NAME.json`` (the card: architecture, input
+On disk: ``NAME.pt`` (the ``state_dict``) and ``NAME.json`` (the card: architecture (``arch``: ``compact``,
+the default of cards that do not say, or ``effnet-lite0``) and its arguments, input
 size, training data digest, metrics, and the conformal threshold with ``n``, ``k``, ``qhat``
 once calibrated). It loads with ``torch.load(weights_only=True)``.
 """
@@ -12,11 +13,12 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 from airsim import model_files
 from airsim.provenance import code_version
 from safety.detector.conformal import Threshold
-from safety.detector.network import DetectorNet, detector_inputs
+from safety.detector.network import DetectorNet, architecture, detector_inputs
 
 SCHEMA = "failure-detector/1"
 DEFAULT_THRESHOLD = 0.5  # flagging level before calibration ("without CP": qhat = 0.5)
@@ -33,7 +35,7 @@ class FailureDetector:
 
     def __init__(
         self,
-        model: DetectorNet,
+        model: DetectorNet | nn.Module,
         card: dict[str, Any] | None = None,
         calibration: Threshold | None = None,
         batch_size: int = 256,
@@ -51,7 +53,8 @@ class FailureDetector:
     @property
     def input_size(self) -> tuple[int, int]:
         """(width, height) the frames are resized to."""
-        return self.model.input_size  # type: ignore[no-any-return]
+        size: tuple[int, int] = self.model.input_size  # type: ignore[assignment]  # both networks keep one
+        return size
 
     @torch.inference_mode()
     def score_inputs(self, inputs: np.ndarray) -> np.ndarray:
@@ -84,6 +87,7 @@ class FailureDetector:
         card = {
             **self.card,
             "schema": SCHEMA,
+            "arch": self.model.arch,
             "arch_kwargs": self.model.arch_kwargs,
             "input_size": list(self.input_size),
             "calibration": self.calibration.to_json() if self.calibration else None,
@@ -97,7 +101,7 @@ class FailureDetector:
         """Read a detector written by ``save`` (weights with ``weights_only=True``)."""
         card, state = model_files.read_pair(path, SCHEMA, "failure detector")
         pt, _ = model_files.pair_paths(path)
-        model = model_files.build(DetectorNet, card.get("arch_kwargs", {}), pt)
+        model = model_files.build(architecture(card.get("arch", "compact")), card.get("arch_kwargs", {}), pt)
         model_files.load_state(model, state, pt)
         cal = card.get("calibration")
         calibration = Threshold(alpha=cal["alpha"], n=cal["n"], k=cal["k"], qhat=cal["qhat"]) if cal else None
@@ -107,6 +111,7 @@ class FailureDetector:
             if k
             not in {
                 "schema",
+                "arch",
                 "arch_kwargs",
                 "input_size",
                 "calibration",

@@ -41,6 +41,8 @@ def detector_inputs(images: np.ndarray, size: tuple[int, int] = INPUT_SIZE) -> n
 class DetectorNet(nn.Module):
     """The detector's network: uint8 inputs (N, 3, 50, 90) -> failure logits (N,)."""
 
+    arch = "compact"
+
     def __init__(
         self,
         channels: Sequence[int] = (8, 16, 32, 32),
@@ -69,3 +71,13 @@ class DetectorNet(nn.Module):
         # pixels to about zero mean and unit spread: without it, small data and few epochs stall
         z = (x.float() / 255.0 - 0.5) * 4.0 if x.dtype == torch.uint8 else x
         return self.body(z).squeeze(-1)  # (N,)
+
+
+def architecture(name: str) -> type[nn.Module]:
+    """The detector network class of a card's ``arch``: ``compact`` (``DetectorNet``) or ``effnet-lite0``."""
+    from safety.detector.pretrained import PretrainedDetectorNet
+
+    found: dict[str, type[nn.Module]] = {c.arch: c for c in (DetectorNet, PretrainedDetectorNet)}
+    if name not in found:
+        raise InputError(f"`arch` must be one of {', '.join(found)}; got {name!r}.")
+    return found[name]

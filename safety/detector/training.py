@@ -1,12 +1,15 @@
 """Training the detector: Adam on binary cross-entropy over detector inputs, with optional augmentation and soft labels.
 
-Trained from scratch (no pretrained weights exist here); sizes for a 2-core CPU (~1 min on 8k images).
+Two architectures (``arch``): the compact CNN, trained from scratch (~1 min on 8k images on a 2-core
+CPU; the default), and ``effnet-lite0``, fine-tuned from ImageNet (the ``[pretrained]`` extra): its
+frozen part's features are computed once and only the later blocks trained (``PRETRAINED`` is the
+recipe measured for a 2-core CPU).
 """
 
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -18,6 +21,8 @@ from airsim.errors import InputError
 from airsim.torch_device import check_device, resolve_device
 from safety.detector.model import FailureDetector
 from safety.detector.network import INPUT_SIZE, DetectorNet
+from safety.detector.pretrained import ARCH as PRETRAINED_ARCH
+from safety.detector.pretrained import BLOCKS, PretrainedDetectorNet, TrainableTail, cache_features
 
 
 class DetectorTrainConfig(BaseModel):
@@ -25,6 +30,16 @@ class DetectorTrainConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
+    arch: Literal["compact", "effnet-lite0"] = Field(
+        "compact",
+        description='"compact": the small CNN from scratch; "effnet-lite0": EfficientNet-Lite0 fine-tuned from '
+        "ImageNet (the [pretrained] extra; PRETRAINED is its CPU recipe)",
+    )
+    frozen_blocks: int = Field(
+        0,
+        description="effnet-lite0: the stem and this many first MBConv blocks (of 16) kept at ImageNet's weights, "
+        "their features computed once",
+    )
     epochs: int = Field(8, description="passes over the training split")
     batch_size: int = Field(64, description="images per Adam step")
     lr: float = Field(1e-3, description="Adam's learning rate")
@@ -64,11 +79,32 @@ class DetectorTrainConfig(BaseModel):
             raise InputError(f"`val_fraction` must be in [0, 1); got {self.val_fraction}.")
         if self.soft_label_m < 0:
             raise InputError(f"`soft_label_m` must be >= 0 (metres of V); got {self.soft_label_m}.")
+        if not 0 <= self.frozen_blocks <= BLOCKS:
+            raise InputError(f"`frozen_blocks` must be in [0, {BLOCKS}]; got {self.frozen_blocks}.")
+        if self.arch == PRETRAINED_ARCH and self.augment:
+            raise InputError(
+                "`augment` must be false for arch effnet-lite0 (its features are cached); got true."
+            )
         if min(self.input_size) < 16 or not self.channels or min(self.channels) < 1:
             raise InputError(
                 f"`input_size` must be at least 16 x 16 and `channels` positive; got {self.input_size}, {self.channels}."
             )
         return self
+
+    @classmethod
+    def preset(cls, arch: str = "compact", **changes: Any) -> DetectorTrainConfig:
+        """The recipe of ``arch`` (``PRESETS``) with ``changes`` on top (a change of None keeps the recipe's)."""
+        if arch not in PRESETS:
+            raise InputError(f"`arch` must be one of {', '.join(PRESETS)}; got {arch!r}.")
+        return cls(**{**PRESETS[arch], **{k: v for k, v in changes.items() if v is not None}})
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "compact": {},  # the field defaults
+    # measured on a 2-core CPU (docs/pretrained_detector.md): 128 x 72 inputs (the frame's aspect), the stem and
+    # blocks 0-9 frozen (the first 80% of the forward time), blocks 10-15 and the logit trained
+    "effnet-lite0": {"arch": "effnet-lite0", "input_size": (128, 72), "frozen_blocks": 10, "lr": 1e-3},
+}
 
 
 def soft_targets(values: np.ndarray, tau_m: float) -> np.ndarray:
@@ -87,16 +123,50 @@ def augment_batch(x: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
     return z.clamp(0.0, 255.0)
 
 
+def _network_and_inputs(
+    x_all: np.ndarray, cfg: DetectorTrainConfig, progress: bool
+) -> tuple[nn.Module, nn.Module, torch.Tensor]:
+    """(the detector's network, the module training fits, its inputs): the compact CNN on the uint8 inputs, or
+    EfficientNet-Lite0's trainable tail on the frozen part's cached features."""
+    if cfg.arch == PRETRAINED_ARCH:
+        net = PretrainedDetectorNet.from_imagenet(cfg.input_size, cfg.frozen_blocks)
+        if progress:
+            print(f"caching the frozen features of {len(x_all)} inputs ({cfg.frozen_blocks} blocks)")
+        return net, TrainableTail(net), cache_features(net, x_all)  # (N, c, h', w') float32
+    model = DetectorNet(cfg.channels, cfg.hidden, cfg.input_size)
+    return model, model, torch.from_numpy(np.ascontiguousarray(x_all))  # (N, 3, h, w) uint8, no copy
+
+
+def _targets(
+    labels: np.ndarray, cfg: DetectorTrainConfig, values: np.ndarray | None, targets: np.ndarray | None
+) -> np.ndarray:
+    """What the network fits (N,): given ``targets``, else the soft labels of the tube ``values``, else the labels."""
+    if cfg.soft_label_m > 0 and (values is None or np.shape(values) != labels.shape):
+        raise InputError(
+            f"`soft_label_m` = {cfg.soft_label_m} needs the tube `values` ({len(labels)},); got none."
+        )
+    if targets is not None:
+        t = np.asarray(targets, np.float64)
+        if t.shape != labels.shape or not np.all((t >= 0) & (t <= 1)):
+            raise InputError(f"`targets` must be ({len(labels)},) in [0, 1]; got shape {t.shape}.")
+        return t
+    if cfg.soft_label_m > 0:
+        return soft_targets(np.asarray(values), cfg.soft_label_m)
+    return labels.astype(np.float64)
+
+
 def train_detector(
     inputs: np.ndarray,
     labels: np.ndarray,
     config: DetectorTrainConfig = DetectorTrainConfig(),
     *,
     values: np.ndarray | None = None,
+    targets: np.ndarray | None = None,
     progress: bool = True,
 ) -> tuple[FailureDetector, dict[str, Any]]:
     """Fit a detector to inputs (N, 3, h, w) uint8 (``detector_inputs`` at ``config.input_size``) and 0/1 labels
-    (N,); ``values`` (N,) are the tube values, needed for ``soft_label_m``. Returns it and metrics."""
+    (N,); ``values`` (N,) are the tube values, needed for ``soft_label_m``; ``targets`` (N,) in [0, 1], when given,
+    are fitted in place of the labels (a teacher's scores: ``safety.detector.distil``). Returns it and metrics."""
     x_all = np.asarray(inputs)
     y_all = np.asarray(labels)
     w, h = config.input_size
@@ -109,25 +179,17 @@ def train_detector(
     if len(np.unique(y_all)) < 2:
         raise InputError("`labels` must hold both classes (safe 0 and failure 1); got one class only.")
     cfg = config
-    if cfg.soft_label_m > 0 and (values is None or np.shape(values) != y_all.shape):
-        raise InputError(
-            f"`soft_label_m` = {cfg.soft_label_m} needs the tube `values` ({len(y_all)},); got none."
-        )
-    target = (
-        soft_targets(np.asarray(values), cfg.soft_label_m)
-        if cfg.soft_label_m > 0
-        else y_all.astype(np.float64)
-    )
+    target = _targets(y_all, cfg, values, targets)
     rng = np.random.default_rng(cfg.seed)
     perm = rng.permutation(len(x_all))
     n_val = round(len(x_all) * cfg.val_fraction)
     val, tr = perm[:n_val], perm[n_val:]
     torch.manual_seed(cfg.seed)
     device = resolve_device(cfg.device)
-    model = DetectorNet(cfg.channels, cfg.hidden, cfg.input_size).to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    net, fitted, x = _network_and_inputs(x_all, cfg, progress)
+    fitted.to(device)
+    opt = torch.optim.Adam([p for p in fitted.parameters() if p.requires_grad], lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
-    x = torch.from_numpy(np.ascontiguousarray(x_all))  # (N, 3, h, w) uint8, shared with x_all: no copy
     tr_rows = torch.from_numpy(tr)
     y_tr = torch.from_numpy(target[tr].astype(np.float32))  # (Ntr,)
     t0 = time.perf_counter()
@@ -135,7 +197,7 @@ def train_detector(
     loss_sum = 0.0
     with Progress(*columns, TimeElapsedColumn(), disable=not progress) as bar:
         task = bar.add_task("train detector", total=cfg.epochs)
-        model.train()
+        fitted.train()
         for _ in range(cfg.epochs):
             order = torch.randperm(len(tr), generator=gen)
             loss_sum = 0.0
@@ -145,7 +207,7 @@ def train_detector(
                 if cfg.augment:  # floats in [0, 255]: the network standardises them as it does uint8
                     xb = (augment_batch(xb, gen) / 255.0 - 0.5) * 4.0
                 loss = nn.functional.binary_cross_entropy_with_logits(
-                    model(xb.to(device)), y_tr[idx].to(device)
+                    fitted(xb.to(device)), y_tr[idx].to(device)
                 )
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
@@ -153,7 +215,7 @@ def train_detector(
                 loss_sum += loss.item() * len(idx)
             bar.update(task, description=f"train detector  loss {loss_sum / len(tr):.3f}")
             bar.advance(task)
-    det = FailureDetector(model.cpu().eval())
+    det = FailureDetector(net.cpu().eval())
     metrics: dict[str, Any] = {
         "n_train": len(tr),
         "n_val": n_val,
