@@ -16,6 +16,7 @@ import math
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from airsim import defaults
 from airsim.aircraft_lights import AircraftLights
 from airsim.errors import InputError
 from airsim.imaging import Imaging
@@ -36,7 +37,7 @@ class CameraConfig(BaseModel):
         0.0, ge=-45, le=45, description="rotation to the left of straight ahead [deg]"
     )
     fovy_deg: float = Field(45.0, gt=5, lt=150, description="vertical field of view [deg]")
-    resolution: tuple[int, int] = Field((360, 200), description="image (width, height) [px]")
+    resolution: tuple[int, int] = Field(defaults.RESOLUTION, description="image (width, height) [px]")
     imaging: Imaging = Field(Imaging(), description="exposure, tone curve and noise (airsim.imaging)")
     lights: AircraftLights = Field(
         AircraftLights(), description="the aircraft's lamps (airsim.aircraft_lights)"

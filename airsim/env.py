@@ -53,7 +53,7 @@ import dm_env
 import numpy as np
 from dm_env import specs
 
-from airsim import dynamics, environment, runway_specs
+from airsim import defaults, dynamics, environment, runway_specs
 from airsim.env_inputs import (
     Start,
     checked_action,
@@ -82,7 +82,7 @@ class TaxiEnv(dm_env.Environment):
 
     def __init__(
         self,
-        runway: str | RunwaySpec = "KMWH",
+        runway: str | RunwaySpec = defaults.RUNWAY,
         condition: str | Condition = "morning-clear",
         *,
         start: Start | None = None,

@@ -22,7 +22,7 @@ from collections.abc import Iterable
 import mujoco
 import numpy as np
 
-from airsim import gl, imaging, names, shadow
+from airsim import defaults, gl, imaging, names, shadow
 from airsim.camera import CameraConfig
 from airsim.environment import Condition, Lighting, condition, lighting
 from airsim.errors import InputError
@@ -75,7 +75,7 @@ class Sensor:
 
     def __init__(
         self,
-        runway_name: str | RunwaySpec = "KMWH",
+        runway_name: str | RunwaySpec = defaults.RUNWAY,
         resolution: tuple[int, int] | None = None,
         camera: CameraConfig | None = None,
         seed: int = 0,

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 import airsim
+from airsim import defaults
 from airsim.environment import conditions
 from airsim.errors import InputError
 from airsim.outputs import claim_file
@@ -31,7 +32,7 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
 def preview_sheet(
     runway: str,
     out: Path,
-    resolution: tuple[int, int] = (360, 200),
+    resolution: tuple[int, int] = defaults.RESOLUTION,
     camera: airsim.CameraConfig | None = None,
     *,
     overwrite: bool = False,

@@ -22,6 +22,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from airsim import defaults
 from airsim.aircraft_lights import AircraftLights
 from airsim.camera import CameraConfig
 from airsim.environment import PARAMETERS, condition
@@ -81,10 +82,12 @@ class DatasetConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    runways: tuple[str, ...] = Field(("KMWH",), min_length=1, description="runway names or spec paths")
+    runways: tuple[str, ...] = Field(
+        (defaults.RUNWAY,), min_length=1, description="runway names or spec paths"
+    )
     conditions: tuple[str, ...] = Field(("morning-clear",), min_length=1, description="condition names")
     states: StatesSpec = StatesSpec()
-    resolution: tuple[int, int] = Field((360, 200), description="image (width, height)")
+    resolution: tuple[int, int] = Field(defaults.RESOLUTION, description="image (width, height)")
     store_size: tuple[int, int] | None = Field(
         None,
         description="(width, height) the images are area-resized to before they are stored (None: as rendered)",

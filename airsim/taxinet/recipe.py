@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from airsim import model_files
+from airsim import defaults, model_files
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec
 from airsim.errors import InputError
 from airsim.outputs import claim_file
@@ -30,10 +30,10 @@ from airsim.taxinet.training_set import dataset_features, group_errors
 # the public TaxiNet dataset's conditions (morning, afternoon, overcast, night; KMWH) in our names
 TAXINET_CONDITIONS = ("morning-clear", "morning-overcast", "night-clear")
 DEFAULT_DATA = DatasetConfig(
-    runways=("KMWH",),
+    runways=(defaults.RUNWAY,),
     conditions=TAXINET_CONDITIONS,
     states=StatesSpec(mode="uniform", n=6000),
-    resolution=(360, 200),
+    resolution=defaults.RESOLUTION,
     seed=0,
     unit_size=64,
 )

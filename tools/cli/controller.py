@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
+from airsim import defaults
 from tools.cli.app import MARKUP, Chosen, UserError, app, at_least, cannot_resume, console
 
 controller_app = typer.Typer(
@@ -116,7 +117,7 @@ def controller_eval(
 @app.command("rollout")
 def rollout_cmd(
     controller: str = typer.Option(..., "--controller", help="true | gps | a saved controller path"),
-    runway: str = typer.Option("KMWH", "--runway"),
+    runway: str = typer.Option(defaults.RUNWAY, "--runway"),
     condition: str = typer.Option("morning-clear", "--condition"),
     start: str = typer.Option(None, "--from", help="one start px,py,theta"),
     states: Path = typer.Option(None, "--states", help=".npy/.csv of starts"),
@@ -125,7 +126,7 @@ def rollout_cmd(
     out: Path = typer.Option(..., "--out", help="trajectories folder"),
     seed: int = typer.Option(0, "--seed"),
     workers: int = typer.Option(0, "--workers", help="worker processes (0 = this process)"),
-    resolution: str = typer.Option("360x200", "--resolution"),
+    resolution: str = typer.Option(defaults.RESOLUTION_TEXT, "--resolution"),
     frames: bool = typer.Option(False, "--frames", help="keep the camera frames"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace trajectories already in --out"),
 ) -> None:
@@ -187,13 +188,13 @@ def controller_retrain(
     tube: Path = typer.Option(..., "--tube", help="the controller's tube (reach train)"),
     out: Path = typer.Option(..., "--out", help="new model path (writes OUT.pt and OUT.json)"),
     conditions: str = typer.Option(
-        "morning-clear,night-clear", "--conditions", help="conditions to mine failures in"
+        defaults.CONDITIONS_TEXT, "--conditions", help="conditions to mine failures in"
     ),
     n: int = typer.Option(1000, "--n", help="failure states mined per condition"),
     share: float = typer.Option(0.3, "--share", help="share of mined images in the new training set"),
     seed: int = typer.Option(0, "--seed", help="mining and upsampling"),
     epochs: int = typer.Option(None, "--epochs", help="default: the controller's recipe"),
-    workers: int = typer.Option(2, "--workers", help="render processes (0 = this process)"),
+    workers: int = typer.Option(defaults.WORKERS, "--workers", help="render processes (0 = this process)"),
     mined_dir: Path = typer.Option(None, "--mined-dir", help="where mined images go (default OUT.mined/)"),
     from_scratch: bool = typer.Option(
         False, "--from-scratch", help="fresh weights (default: fine-tune the controller's, as the paper)"

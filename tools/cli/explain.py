@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import typer
 
+from airsim import defaults
 from tools.cli.app import UserError, app, console
 
 
@@ -25,14 +26,14 @@ def parse_state(text: str) -> np.ndarray:
 @app.command("explain")
 def explain_command(
     controller: str = typer.Option(..., "--controller", help="saved controller (controller train)"),
-    runway: str = typer.Option("KMWH", "--runway", help="runway name or spec file"),
+    runway: str = typer.Option(defaults.RUNWAY, "--runway", help="runway name or spec file"),
     condition: str = typer.Option("night-clear", "--condition", help="e.g. morning-clear, night-overcast"),
     state: str = typer.Option(..., "--state", help="the start: px,py,theta (m, m, deg)"),
     elements: str = typer.Option(
         "all", "--elements", help="'all' or a comma list of scene elements to remove one at a time"
     ),
     horizon: float = typer.Option(10.0, "--horizon", help="closed-loop horizon [s]"),
-    resolution: str = typer.Option("360x200", "--resolution", help="camera image WxH"),
+    resolution: str = typer.Option(defaults.RESOLUTION_TEXT, "--resolution", help="camera image WxH"),
     out: Path = typer.Option(None, "--out", help="folder for report.md, metrics.json and the culprit frames"),
 ) -> None:
     """Rerun the closed loop from one start with one scene element removed at a time: which removals save it."""

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import typer
 from rich.table import Table
 
+from airsim import defaults
 from tools.cli.app import MARKUP, UserError, app, console
 
 if TYPE_CHECKING:
@@ -59,10 +60,10 @@ def render(
     ),
     n: int = typer.Option(1000, "--n", help="states per runway (uniform)"),
     grid: str = typer.Option("11,7,9", "--grid", help="grid counts along px,py,theta (--states grid)"),
-    resolution: str = typer.Option("360x200", "--resolution", help="image size WxH"),
+    resolution: str = typer.Option(defaults.RESOLUTION_TEXT, "--resolution", help="image size WxH"),
     seed: int = typer.Option(0, "--seed", help="seed of the state sampling"),
     out: Path = typer.Option(None, "--out", help="dataset folder (zarr); resumed if it holds this dataset"),
-    workers: int = typer.Option(2, "--workers", help="worker processes (0 = this process)"),
+    workers: int = typer.Option(defaults.WORKERS, "--workers", help="worker processes (0 = this process)"),
     executor: str = typer.Option("local", "--executor", help="local | ray"),
     address: str = typer.Option(None, "--address", help="Ray cluster address (--executor ray)"),
     unit_size: int = typer.Option(64, "--unit-size", help="images per work unit (= per zarr chunk)"),

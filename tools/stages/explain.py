@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from airsim import defaults
 from airsim.scene_elements import ELEMENTS
 from tools import headlines
 from tools.report import StageResult
@@ -33,7 +34,7 @@ class ExplainStageConfig(BaseModel):
     )
     elements: tuple[str, ...] = Field(ELEMENTS, min_length=1, description="airsim.scene_elements.ELEMENTS")
     horizon_s: float = Field(10.0, gt=0, description="the closed loop's horizon, as the tube's rollouts")
-    resolution: tuple[int, int] = Field((360, 200), description="as the tube's truth rollouts")
+    resolution: tuple[int, int] = Field(defaults.RESOLUTION, description="as the tube's truth rollouts")
     error_m: float = Field(
         2.0, gt=0, description="the gallery's frame: first CTE estimate error past this [m]"
     )

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from airsim import defaults
 from airsim.camera import CameraConfig
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
@@ -17,7 +18,7 @@ class PreviewConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     runways: tuple[str, ...] = Field(("KMWH", "KATL", "PAEI", "KEWR", "KSFO"), min_length=1)
-    resolution: tuple[int, int] = (360, 200)
+    resolution: tuple[int, int] = defaults.RESOLUTION
     dusk_sweep: bool = Field(True, description="the first runway from 17 to 21 h, clear and overcast")
     statistics_n: int = Field(
         24, ge=0, description="states per condition for the image statistics (0 = none)"

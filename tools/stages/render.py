@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 from pydantic import Field
 
+from airsim import defaults
 from airsim.datasets import Dataset, DatasetConfig, render_dataset
 from tools.report import StageResult
 from tools.stages.base import Bench, Context, Stage
@@ -16,7 +17,7 @@ from tools.stages.base import Bench, Context, Stage
 class RenderStageConfig(DatasetConfig):
     """A dataset config plus how many worker processes render it."""
 
-    workers: int = Field(2, ge=0, description="worker processes (0 = in the study's process)")
+    workers: int = Field(defaults.WORKERS, ge=0, description="worker processes (0 = in the study's process)")
 
 
 def contact_sheet(ds: Dataset, out: Path, per_condition: int = 4) -> Path:

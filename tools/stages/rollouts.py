@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from airsim import defaults
 from tools import headlines
 from tools.figures.trajectories import top_view_png
 from tools.report import StageResult
@@ -16,15 +17,15 @@ class RolloutStageConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    runway: str = "KMWH"
-    conditions: tuple[str, ...] = Field(("morning-clear", "night-clear"), min_length=1)
+    runway: str = defaults.RUNWAY
+    conditions: tuple[str, ...] = Field(defaults.CONDITIONS, min_length=1)
     n: int = Field(
         40, ge=1, description="starts per condition, uniform over the initially safe states |px| < B"
     )
     horizon_s: float = Field(10.0, gt=0)
     seed: int = 0
-    workers: int = Field(2, ge=0)
-    resolution: tuple[int, int] = (360, 200)
+    workers: int = Field(defaults.WORKERS, ge=0)
+    resolution: tuple[int, int] = defaults.RESOLUTION
 
 
 def run_rollouts(cfg: RolloutStageConfig, ctx: Context) -> StageResult:
