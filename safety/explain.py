@@ -44,6 +44,8 @@ class StartExplanation:
     failed: bool  # the default closed loop left the runway within the horizon
     failed_without: dict[str, bool]  # element -> the loop without it left the runway
     error_step: int | None  # first control step where |CTE estimate - px| > error_m (None: never)
+    error_state: tuple[float, float, float] | None = None  # the true state at error_step
+    error_estimate: tuple[float, float] | None = None  # the network's (CTE [m], HE [deg]) there
 
     @property
     def saved_by(self) -> tuple[str, ...]:
@@ -118,6 +120,8 @@ class Attribution:
                     "failed_without": s.failed_without,
                     "saved_by": list(s.saved_by),
                     "error_step": s.error_step,
+                    "error_state": s.error_state,
+                    "error_estimate": s.error_estimate,
                 }
                 for s in self.starts
             ],
@@ -143,6 +147,17 @@ def error_step(tr: rollout.Trajectories, i: int, error_m: float) -> int | None:
     err = np.abs(tr.estimates[i, :, 0] - tr.states[i, :, 0])  # (T,), NaN where not asked
     over = np.flatnonzero(np.nan_to_num(err, nan=0.0) > error_m)
     return int(over[0]) if len(over) else None
+
+
+def _at_error(tr: rollout.Trajectories, i: int, step: int | None) -> dict[str, Any]:
+    """``error_state`` and ``error_estimate`` of aircraft ``i`` at its error step (empty when there is none)."""
+    if step is None:
+        return {}
+    x, est = tr.states[i, step], tr.estimates[i, step]
+    return {
+        "error_state": (float(x[0]), float(x[1]), float(x[2])),
+        "error_estimate": (float(est[0]), float(est[1])),
+    }
 
 
 def _camera_absent(sensor: Sensor, element: str) -> bool:
@@ -206,6 +221,7 @@ def explain(
             failed=bool(tr.failed[i]),
             failed_without=failed_without[i],
             error_step=steps.get(i),
+            **_at_error(tr, i, steps.get(i)),
         )
         for i, x in enumerate(x0)
     ]
