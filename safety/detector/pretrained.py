@@ -4,8 +4,9 @@ As the paper's detector (an ImageNet EfficientNet-B0 fine-tuned with cross-entro
 CPU size: the whole camera frame area-resized to ``input_size`` (``detector_inputs``), standardised
 as ImageNet's Lite0 inputs, through the stem and 16 MBConv blocks, pooled to 1280 features and one
 linear logit. The stem and the first ``frozen_blocks`` blocks keep their ImageNet weights: training
-computes their features once per image (``frozen_features``) and fits only the later blocks and
-the logit (``TrainableTail``), which is what makes fine-tuning fit a 2-core CPU.
+computes their features once per image (``frozen_features``) and fits only the later blocks, the 1x1
+head and the logit (``TrainableTail``), which is what makes fine-tuning fit a 2-core CPU (the CPU
+recipe, ``DetectorTrainConfig.preset("effnet-lite0")``, freezes all 16 blocks: measured best).
 """
 
 from __future__ import annotations

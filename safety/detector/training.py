@@ -102,8 +102,9 @@ class DetectorTrainConfig(BaseModel):
 PRESETS: dict[str, dict[str, Any]] = {
     "compact": {},  # the field defaults
     # measured on a 2-core CPU (docs/pretrained_detector.md): 128 x 72 inputs (the frame's aspect), the stem and
-    # blocks 0-9 frozen (the first 80% of the forward time), blocks 10-15 and the logit trained
-    "effnet-lite0": {"arch": "effnet-lite0", "input_size": (128, 72), "frozen_blocks": 10, "lr": 1e-3},
+    # all 16 blocks frozen, the 1x1 head (320 -> 1280) and the logit trained: fewer frozen blocks fitted the training
+    # conditions and lost the evening (AUROC 0.50 with 10 frozen, 0.68 with 13, 0.79 with 16)
+    "effnet-lite0": {"arch": "effnet-lite0", "input_size": (128, 72), "frozen_blocks": 16, "lr": 1e-3},
 }
 
 

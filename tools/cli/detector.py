@@ -189,6 +189,9 @@ def detector_dataset(
 def detector_train(
     data: Path = typer.Option(..., "--data", help="folder written by `workbench detector dataset`"),
     out: Path = typer.Option(..., "--out", help="detector path NAME (writes NAME.pt and NAME.json)"),
+    arch: str = typer.Option(
+        _train("arch"), "--arch", help="compact | effnet-lite0 (ImageNet-pretrained: the [pretrained] extra)"
+    ),
     epochs: int = typer.Option(_train("epochs"), "--epochs"),
     batch_size: int = typer.Option(_train("batch_size"), "--batch-size"),
     lr: float = typer.Option(_train("lr"), "--lr"),
@@ -196,11 +199,13 @@ def detector_train(
     device: str = typer.Option(_train("device"), "--device", help="cpu | cuda (where one is present)"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace a detector already at --out"),
 ) -> None:
-    """Train the compact CNN detector on the train split (cross-entropy, Adam)."""
+    """Train the detector (the compact CNN, or --arch effnet-lite0) on the train split (cross-entropy, Adam)."""
     from safety.detector.fit import train_from_data
     from safety.detector.training import DetectorTrainConfig
 
-    cfg = DetectorTrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, device=device)
+    cfg = DetectorTrainConfig.preset(
+        arch, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, device=device
+    )
     path, det = train_from_data(
         data, out, cfg, overwrite=overwrite, option="--out"
     )  # refuses before training
