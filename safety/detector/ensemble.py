@@ -30,6 +30,7 @@ from airsim.errors import InputError, MissingInput
 from airsim.model_files import claim_pair
 from airsim.outputs import OutputRefused, claim_output, overwrite_hint
 from airsim.provenance import read_json, write_json_atomic
+from airsim.taxinet.joint_training import train_together
 from airsim.taxinet.networks import TaxiNetwork
 from airsim.taxinet.recipe import recipe
 from airsim.taxinet.storage import SCHEMA as CONTROLLER_SCHEMA
@@ -52,11 +53,14 @@ def train_ensemble(
     *,
     threads: int | None = None,
     progress: bool = False,
+    together: bool = True,
 ) -> list[TaxiNetwork]:
     """``n`` controllers trained with ``airsim.taxinet.train`` on the same data, one per seed (default ``0..n-1``).
 
     ``inputs`` are images (N, H, W, 3) uint8 or ``arch`` features, ``targets`` (N, 2) (CTE [m],
     HE [deg]); unset ``epochs``, ``batch_size``, ``lr`` take the architecture's recipe defaults.
+    ``together`` trains the members side by side (``airsim.taxinet.joint_training``), equal to one
+    after another up to rounding.
     """
     if n < 1:
         raise InputError(f"`n` must be >= 1; got {n}.")
@@ -64,12 +68,12 @@ def train_ensemble(
     if len(seeds) != n or len(set(seeds)) != n:
         raise InputError(f"`seeds` must be {n} distinct integers, one per member; got {seeds}.")
     feats = features_of(inputs, arch)  # (N, *feature_shape), computed once for all members
-    members = []
-    for seed in seeds:
-        cfg = recipe(arch, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr)
-        model, _ = train(feats, targets, **asdict(cfg), threads=threads, progress=progress)
-        members.append(model)
-    return members
+    cfgs = [recipe(arch, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr) for seed in seeds]
+    if together:  # one vmapped step for all members: the same recipe and seeds, ~2x faster on a CPU
+        return [
+            model for model, _ in train_together(feats, targets, cfgs, threads=threads, progress=progress)
+        ]
+    return [train(feats, targets, **asdict(c), threads=threads, progress=progress)[0] for c in cfgs]
 
 
 def member_names(n: int) -> list[str]:

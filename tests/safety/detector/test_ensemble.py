@@ -62,9 +62,12 @@ def test_train_ensemble_gives_one_member_per_seed(
     w = [_weights(m) for m in members]
     assert all(not torch.equal(w[i], w[j]) for i in range(5) for j in range(i + 1, 5))
     again, _ = train(*data, arch="tiny", seed=3, epochs=EPOCHS, batch_size=BATCH, progress=False)
-    assert torch.equal(w[3], _weights(again))  # member i is the controller of seed i
+    assert torch.allclose(w[3], _weights(again), atol=1e-3)  # member i is the controller of seed i (to rounding)
     other = train_ensemble(*data, n=2, arch="tiny", seeds=(10, 3), epochs=EPOCHS, batch_size=BATCH)
-    assert torch.equal(_weights(other[1]), w[3]) and not torch.equal(_weights(other[0]), w[0])
+    assert torch.allclose(_weights(other[1]), w[3], atol=1e-3)
+    assert not torch.allclose(_weights(other[0]), w[0], atol=1e-2)
+    apart = train_ensemble(*data, n=2, arch="tiny", seeds=(10, 3), epochs=EPOCHS, batch_size=BATCH, together=False)
+    assert torch.equal(_weights(apart[1]), _weights(again))  # one after another: bit for bit the controller
     assert (Ensemble(members).variance(data[0]) > 0).all()
 
 
