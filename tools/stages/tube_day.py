@@ -55,7 +55,7 @@ def day_section(tube: Any, ctrl: Any, cfg: DayConfig, ctx: Context, res: StageRe
     anywhere = tube if tube.continuous else tube.anywhere()
     box = anywhere.condition_box()
     hours = _sweep_hours(cfg, box)
-    clouds = [min(max(c, box[1][0]), box[1][1]) for c in cfg.clouds]
+    clouds = [round(min(max(c, box[1][0]), box[1][1]), 4) for c in cfg.clouds]
     curve = day_curve(anywhere, hours, clouds, true_state_tube(tube.domain.runway))
     crossing = {c: crossing_hour(hours, curve.failure[c], cfg.threshold, cfg.scan_from_h) for c in clouds}
     sweep_s = time.perf_counter() - t0
@@ -97,19 +97,41 @@ def day_section(tube: Any, ctrl: Any, cfg: DayConfig, ctx: Context, res: StageRe
     for c, h in crossing.items():
         key = f"{c:g}"
         res.metrics[f"day_crossing_hour[cloud={key}]"] = None if h is None else round(h, 2)
-        sides = [p for p in confirm if f"{p['cloud']:g}" == key]
+        sides = {p["side"]: p for p in confirm if f"{p['cloud']:g}" == key}
+        verdict = _verdict(sides, cfg.threshold)
+        res.metrics[f"day_crossing_confirmed[cloud={key}]"] = verdict
         checks = "; ".join(
             f"{p['side']} ({p['hour']:g} h): {p['failed']}/{p['n_safe']} failed, CI {p['failed_ci95']}"
-            for p in sides
+            for p in sides.values()
         )
-        rows.append([key, "never" if h is None else f"{h:.2f} h", checks or "-"])
+        rows.append([key, "never" if h is None else f"{h:.2f} h", checks or "-", verdict])
+        if verdict == "no":
+            res.notes.append(
+                f"Cloud {key}: the rollouts do not confirm the tube's crossing at {h:.2f} h. A tube trained at "
+                "presets answers between them by its network's interpolation of a few points; a tube trained "
+                "on a condition range (docs/day.md) is the one to sweep."
+            )
     res.metrics["day_seconds"] = round(time.perf_counter() - t0, 1)
     res.tables.append(
         (
             f"from which hour does it fail: the first hour after {cfg.scan_from_h:g} h where the NRT's failure share "
             f"of the safe starts reaches {100 * cfg.threshold:g}% (swept every {cfg.step_h:g} h over "
             f"{hours[0]:g}-{hours[-1]:g} h), and {cfg.confirm_n} vision-in-the-loop rollouts either side of it",
-            ["cloud", "crossing hour (tube)", "rollouts either side (failed of safe starts, 95% CI)"],
+            [
+                "cloud",
+                "crossing hour (tube)",
+                "rollouts either side (failed of safe starts, 95% CI)",
+                "confirmed",
+            ],
             rows,
         )
     )
+
+
+def _verdict(sides: dict[str, dict[str, Any]], threshold: float) -> str:
+    """``yes`` when the rollouts before the crossing fail less than ``threshold`` and those after at least as
+    often (point estimates; their intervals are in the table), ``no`` otherwise, ``-`` without rollouts."""
+    if set(sides) != {"before", "after"}:
+        return "-"
+    before, after = sides["before"]["failed_share"], sides["after"]["failed_share"]
+    return "yes" if before < threshold <= after else "no"
