@@ -83,8 +83,10 @@ def run_many(
     resolution: tuple[int, int] = (360, 200),
     keep_frames: bool = False,
     seed: int = 0,
+    executor: str = "local",
+    address: str | None = None,
 ) -> Trajectories:
-    """Roll out ``policy`` from every state, in chunks of CHUNK aircraft on ``workers`` processes."""
+    """Roll out ``policy`` from every state, in chunks of CHUNK aircraft on ``workers`` processes (or a Ray cluster)."""
     return run_conditions(
         policy,
         runway,
@@ -94,6 +96,8 @@ def run_many(
         resolution=resolution,
         keep_frames=keep_frames,
         seed=seed,
+        executor=executor,
+        address=address,
     )[condition]
 
 
@@ -107,10 +111,13 @@ def run_conditions(
     resolution: tuple[int, int] = (360, 200),
     keep_frames: bool = False,
     seed: int = 0,
+    executor: str = "local",
+    address: str | None = None,
 ) -> dict[str, Trajectories]:
     """``run_many`` for several conditions (condition -> its starts) on one pool, started once for all.
 
-    Fewer than POOL_MIN_CHUNKS chunks in all run in this process."""
+    Fewer than POOL_MIN_CHUNKS chunks in all run in this process (with the local executor);
+    ``executor="ray"`` sends every chunk to the cluster at ``address`` (``airsim.executors``)."""
     from airsim.executors import make_executor
 
     xs = {c: np.asarray(x, np.float64) for c, x in states.items()}
@@ -137,9 +144,11 @@ def run_conditions(
                 )
             )
     results: dict[int, Trajectories] = {}
-    make_executor("local", workers=workers if len(items) >= POOL_MIN_CHUNKS else 0).run(
-        _chunk, items, lambda item, tr: results.__setitem__(item[0], tr)
-    )
+    if executor == "local" and len(items) < POOL_MIN_CHUNKS:
+        workers = 0
+    ex = make_executor(executor, workers=workers, address=address)
+    ex.connect()
+    ex.run(_chunk, items, lambda item, tr: results.__setitem__(item[0], tr))
     out = {}
     for c in xs:
         traj = concat([results[i] for i in range(len(items)) if owner[i] == c])

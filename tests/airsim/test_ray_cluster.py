@@ -1,109 +1,106 @@
-"""A real Ray cluster on this machine: a head and a worker node started with `ray start`, the CLI
-pointed at it with `--executor ray --address`, and a worker node killed mid-run."""
+"""A real Ray cluster on this machine (`ray start`: a head and two worker nodes of one CPU each): dataset
+rendering, policy sampling and truth rollouts on it equal a local run, with a worker killed mid-task."""
 
 from __future__ import annotations
 
 import os
-import shutil
 import signal
-import socket
-import subprocess
-import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
+import torch
 
 from airsim.datasets import render_dataset
-from tests.airsim.test_datasets import RENDER_ARGS, TINY, _assert_same, _cli
+from airsim.rollout_jobs import run_conditions
+from airsim.taxinet import save
+from airsim.taxinet.networks import build
+from reachability import PolicySamples
+from reachability.vision_samples import sample_policy
+from tests.airsim.test_datasets import TINY, _assert_same
 
-pytest.importorskip("ray", reason="the ray extra is installed by `make venv`")
+pytest.importorskip("ray", reason="the ray extra (`pip install 'runway-workbench[ray]'`) is not installed")
 pytestmark = pytest.mark.cluster
-RAY = str(Path(sys.executable).with_name("ray"))
-WORKER_NM_PORT = 52765  # the worker node's raylet, found by this port to kill it
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _ray(*args: str, env: dict[str, str]) -> None:
-    res = subprocess.run([RAY, *args], env=env, capture_output=True, text=True, timeout=180)
-    assert res.returncode == 0, res.stderr[-2000:]
+RAY = {"executor": "ray", "progress": False}
 
 
 @pytest.fixture(scope="module")
-def cluster() -> Iterator[str]:
-    """``HOST:PORT`` of a two-node cluster (one CPU each) on this machine; stopped afterwards."""
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    port = _free_port()
-    temp = Path(f"/tmp/rayc{port}")  # short: Ray's socket paths must fit 107 bytes
-    common = ["--num-cpus=1", "--node-ip-address=127.0.0.1", "--disable-usage-stats"]
-    _ray(
-        "start",
-        "--head",
-        f"--port={port}",
-        "--include-dashboard=false",
-        f"--temp-dir={temp}",
-        *common,
-        env=env,
-    )
+def cluster() -> Iterator[object]:
+    """A head (no CPUs) and two worker nodes; every port free; stopped by pid afterwards."""
+    from tools.bench.ray_cluster import LocalCluster
+
+    with LocalCluster(workers=2) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def controller(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    torch.manual_seed(3)
+    path = tmp_path_factory.mktemp("ctrl") / "tiny"
+    save(build("tiny"), path)
+    return path
+
+
+def _kill_first_task(cluster: object, killed: list[int]) -> threading.Thread:
+    """A thread that SIGKILLs the first worker process it sees running a task on a worker node."""
+
+    def watch() -> None:
+        deadline = time.monotonic() + 30
+        while not killed and time.monotonic() < deadline:
+            for p in cluster.task_processes():  # type: ignore[attr-defined]
+                os.kill(p.pid, signal.SIGKILL)
+                killed.append(p.pid)
+                return
+            time.sleep(0.01)
+
+    t = threading.Thread(target=watch, daemon=True)
+    t.start()
+    return t
+
+
+def test_render_sampling_and_rollouts_on_two_nodes_equal_local_runs_with_a_worker_killed_mid_task(
+    cluster: object, controller: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    address = cluster.address  # type: ignore[attr-defined]
+    # dataset rendering: 10 units over both nodes
+    render_dataset(TINY, tmp_path / "local", workers=0, progress=False)
+    render_dataset(TINY, tmp_path / "ray", address=address, **RAY)  # type: ignore[arg-type]
+    _assert_same(tmp_path / "local", tmp_path / "ray")
+    # policy sampling: 3 blocks, the worker of the first one seen running killed mid-task (Ray retries it)
+    monkeypatch.setattr("reachability.policy_blocks.BLOCK", 64)
+    small = {"grid": (5, 3, 6), "resolution": (96, 54), "progress": False}
+    conds = ["morning-clear", "night-clear"]
+    killed: list[int] = []
+    watcher = _kill_first_task(cluster, killed)
+    far = sample_policy(
+        controller, "KMWH", conds, tmp_path / "sray", executor="ray", address=address, **small
+    )  # type: ignore[arg-type]
+    watcher.join()
+    assert killed, "no task was seen running on a worker node to kill"
+    near = sample_policy(controller, "KMWH", conds, tmp_path / "slocal", workers=0, **small)  # type: ignore[arg-type]
+    for name in ("states", "estimates", "u", "condition_index"):
+        np.testing.assert_array_equal(getattr(far, name), getattr(near, name), err_msg=name)
+    np.testing.assert_array_equal(PolicySamples.load(tmp_path / "sray" / "samples").u, near.u)
+    # truth rollouts: 2 conditions x 2 chunks of the vision controller, rendered every step
+    rng = np.random.default_rng(0)
+    starts = {
+        c: np.c_[rng.uniform(-5, 5, 70), rng.uniform(100, 200, 70), rng.uniform(-10, 10, 70)] for c in conds
+    }
+    kw = {"horizon": 1.0, "resolution": (96, 54)}
+    ray_runs = run_conditions(str(controller), "KMWH", starts, executor="ray", address=address, **kw)  # type: ignore[arg-type]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(
+        1
+    )  # as a pool's worker and a Ray task run the controller (float32 sums by thread count)
     try:
-        _ray(
-            "start", f"--address=127.0.0.1:{port}", f"--node-manager-port={WORKER_NM_PORT}", *common, env=env
-        )
-        yield f"127.0.0.1:{port}"
+        local_runs = run_conditions(str(controller), "KMWH", starts, workers=0, **kw)  # type: ignore[arg-type]
     finally:
-        subprocess.run([RAY, "stop", "--force"], env=env, capture_output=True, timeout=120)
-        shutil.rmtree(temp, ignore_errors=True)
-
-
-def _alive_nodes(address: str) -> int:
-    code = (
-        "import ray; ray.init(address=%r, logging_level='ERROR'); print(sum(n['Alive'] for n in ray.nodes()))"
-    )
-    res = subprocess.run([sys.executable, "-c", code % address], capture_output=True, text=True, timeout=120)
-    return int(res.stdout.strip().splitlines()[-1])
-
-
-def test_a_render_across_two_nodes_gives_the_local_pools_store(cluster: str, tmp_path: Path) -> None:
-    assert _alive_nodes(cluster) == 2
-    render_dataset(TINY, tmp_path / "pool", workers=2, progress=False)
-    proc = _cli(
-        "render", "--runway", "KMWH", "--runway", "KSFO", "--conditions", "morning-clear,night-overcast", "--n", "20",
-        "--resolution", "48x27", "--unit-size", "8", "--seed", "3", "--workers", "2",
-        "--executor", "ray", "--address", cluster, "--out", str(tmp_path / "ray"),
-    )  # fmt: skip
-    _, err = proc.communicate(timeout=300)
-    assert proc.returncode == 0, err
-    _assert_same(tmp_path / "pool", tmp_path / "ray")
-
-
-def test_a_worker_node_killed_mid_run_loses_nothing(cluster: str, tmp_path: Path) -> None:
-    args = [*RENDER_ARGS, "--executor", "ray", "--address", cluster]
-    args[args.index("--workers") + 1] = "2"
-    killed = tmp_path / "killed"
-    proc = _cli(*args, "--out", str(killed))
-    deadline = time.time() + 180
-    while proc.poll() is None and time.time() < deadline and len(list(killed.glob("done/*.json"))) < 5:
-        time.sleep(0.05)
-    raylet = subprocess.run(
-        ["pgrep", "-f", f"raylet.*node_manager_port={WORKER_NM_PORT}"], capture_output=True, text=True
-    ).stdout.split()
-    assert raylet, "the worker node's raylet was not found"
-    for pid in raylet:
-        os.kill(int(pid), signal.SIGKILL)  # the node and, with it, the tasks it ran
-    _, err = proc.communicate(timeout=600)
-    if proc.returncode != 0:  # Ray gave a task up: the same command resumes what is left
-        assert "died" in err, err
-        again = _cli(*args, "--out", str(killed))
-        _, err = again.communicate(timeout=600)
-        assert again.returncode == 0, err
-    whole = tmp_path / "whole"
-    local = _cli(*RENDER_ARGS, "--out", str(whole))
-    assert local.wait(timeout=300) == 0
-    _assert_same(killed, whole)
-    assert list(killed.rglob("*.partial")) == []
+        torch.set_num_threads(threads)
+    for c in conds:
+        for name in ("states", "controls", "failed"):
+            np.testing.assert_array_equal(
+                getattr(ray_runs[c], name), getattr(local_runs[c], name), err_msg=name
+            )
