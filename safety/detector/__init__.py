@@ -9,7 +9,8 @@ run = detector.run_workflow(["tubes/KMWH"], "runs/detector", DetectorConfig(), c
 ```
 
 One module per idea: ``data`` (splits labelled by tube membership), ``network`` (the CNN and its
-input), ``model`` (``FailureDetector``: score, flag, files), ``training``, ``fit`` (train and calibrate
+input), ``efficientnet_lite`` and ``pretrained`` (the ImageNet EfficientNet-Lite0 detector of the
+``[pretrained]`` extra), ``distil`` (a compact student of a teacher's scores), ``model`` (``FailureDetector``: score, flag, files), ``training``, ``fit`` (train and calibrate
 on saved data), ``conformal``, ``metrics``, ``table_one`` (the paper's Table I), ``baselines``,
 ``ensemble``, ``scod``, ``prediction_error``, ``comparison`` (detectors at equal recall),
 ``label_maps``, ``evaluation`` (the evaluation workflow) and ``workflow`` (its config, and data ->
@@ -27,10 +28,12 @@ from safety.detector.data import (
     SplitSpec,
     build_detector_data,
 )
+from safety.detector.distil import distil
 from safety.detector.evaluation import DetectorEvaluation, evaluate_detector
 from safety.detector.fit import calibrate_from_data, train_from_data
 from safety.detector.model import FailureDetector
 from safety.detector.network import INPUT_SIZE, DetectorNet, detector_inputs
+from safety.detector.pretrained import PretrainedDetectorNet
 from safety.detector.training import DetectorTrainConfig, train_detector
 from safety.detector.workflow import DetectorRun, run_workflow
 
@@ -47,6 +50,7 @@ __all__ = [
     "DetectorRun",
     "DetectorTrainConfig",
     "FailureDetector",
+    "PretrainedDetectorNet",
     "Split",
     "SplitSpec",
     "Threshold",
@@ -55,6 +59,7 @@ __all__ = [
     "calibrate",
     "calibrate_from_data",
     "detector_inputs",
+    "distil",
     "evaluate_detector",
     "fit_baselines",
     "run_workflow",
