@@ -22,11 +22,10 @@ from pydantic import BaseModel, ValidationError
 from rich.markup import escape
 
 from airsim.provenance import write_json_atomic
-from tools import artifacts
-from tools.costs import StageMeter
 from tools.report import StageResult, costs_markdown, duration_text, result_markdown
 from tools.stages import stages
-from tools.stages.base import Context, Stage, StudyError
+from tools.stages.base import StudyError
+from tools.study_steps import Turn, reuse_for_only, reuse_if_unchanged, run_and_record
 
 __all__ = ["Study", "StudyError", "StudyRun", "load_study", "run_study"]
 log = logging.getLogger(__name__)
@@ -42,8 +41,8 @@ class Study:
     expected: dict[str, float] = field(default_factory=dict)  # stage -> the study file's `expected_s`
 
 
-def load_study(path: str | Path) -> Study:
-    """Parse and validate a study file."""
+def load_study(path: str | Path, changes: dict[str, Any] | None = None) -> Study:
+    """Parse and validate a study file, with ``changes`` (``tools.study_overrides``: ``--config``, ``--set``) laid over it."""
     path = Path(path)
     try:
         raw = tomllib.loads(path.read_text())
@@ -58,6 +57,7 @@ def load_study(path: str | Path) -> Study:
     except tomllib.TOMLDecodeError as err:
         raise StudyError(f"study file {path}: {err}.") from None
     registry = stages()
+    raw = _changed(raw, changes or {}, path)
     name = raw.pop("name", path.stem)
     description = raw.pop("description", "")
     if not isinstance(name, str) or not name.replace("-", "").replace("_", "").isalnum():
@@ -122,6 +122,19 @@ def load_study(path: str | Path) -> Study:
     return Study(name, description, configs, path, sweeps, expected)
 
 
+def _changed(raw: dict[str, Any], changes: dict[str, Any], path: Path) -> dict[str, Any]:
+    """The study's tables with ``changes`` laid over them; a change to a stage the study does not run is refused."""
+    from tools.study_overrides import apply
+
+    for k, v in changes.items():
+        if isinstance(v, dict) and k not in raw:
+            ran = ", ".join(n for n in raw if isinstance(raw[n], dict))
+            raise StudyError(
+                f"a change names the stage `{k}`, which {path.name} does not run; its stages: {ran}."
+            )
+    return apply(raw, changes)
+
+
 def _warn_coerced(config: type[BaseModel], body: dict[str, Any], where: str) -> None:
     """Warn where a study value of the wrong type would be converted silently (e.g. ``n = "40"``)."""
     try:
@@ -163,12 +176,13 @@ def run_study(
     runs: str | Path = "runs",
     only: list[str] | None = None,
     force: list[str] | None = None,
+    changes: dict[str, Any] | None = None,
 ) -> StudyRun:
-    """Run a study file's stages in order into ``runs/<name>/``; returns where the report is."""
+    """Run a study file's stages (``changes`` laid over them) in order into ``runs/<name>/``; returns where the report is."""
     from rich.console import Console
 
     console = Console()
-    study = load_study(path)
+    study = load_study(path, changes)
     registry = stages()
     for flag, names in (("--only", only or []), ("--force", force or [])):
         for n in names:
@@ -190,75 +204,27 @@ def run_study(
         variants = study.sweeps.get(sname, [("", cfg)])
         key = _key(sname, variants, [keys[n] for n in st.needs])
         keys[sname] = key
-        sdir = run_dir / sname
-        record = sdir / "stage.json"
-        prev, unreadable = artifacts.read_record(record)
-        upstream_forced = any(n in forced for n in st.needs)
-        if upstream_forced:
+        turn = Turn(st, run_dir, key, outputs)
+        if any(n in forced for n in st.needs):
             forced.add(sname)  # a forced stage's dependents rerun too
-        done = prev is not None and prev.get("status") == "done"
         if only and sname not in only:
-            why = unreadable or (None if done else "it is not done")
-            if why is None and prev is not None:
-                why = artifacts.stale(run_dir, sdir, prev)
-            if why or prev is None:
-                raise StudyError(
-                    f"`--only {','.join(only)}` needs stage `{sname}` done and whole ({why}); "
-                    "run the study without --only."
-                )
-            results[sname] = StageResult.from_json(prev["result"])
-            hashes = prev.get(artifacts.RECORD_KEY)
-            if hashes is None:  # recorded before the checks
-                hashes = artifacts.record_artifacts(run_dir, prev["result"].get("artifacts", {}))
-            outputs[sname] = artifacts.digest(hashes)
+            results[sname], outputs[sname] = reuse_for_only(turn, only)
             continue
-        why = unreadable
-        if why is None and done and prev is not None and prev.get("key") == key and sname not in forced:
-            why = artifacts.stale(run_dir, sdir, prev) or artifacts.changed_input(
-                prev, st.needs, outputs, ran
-            )
+        why = turn.unreadable
+        if why is None and turn.done_as(key) and sname not in forced:
+            why = reuse_if_unchanged(turn, ran)
             if why is None:
                 console.print(f"[dim]{escape(step)}: unchanged, skipped[/dim]")
-                if artifacts.RECORD_KEY not in prev or "inputs" not in prev:  # recorded before the checks
-                    prev.setdefault(
-                        artifacts.RECORD_KEY,
-                        artifacts.record_artifacts(run_dir, prev["result"].get("artifacts", {})),
-                    )
-                    prev.setdefault("inputs", {n: outputs[n] for n in st.needs})
-                    write_json_atomic(record, prev)
-                results[sname] = StageResult.from_json(prev["result"])
-                outputs[sname] = artifacts.digest(prev[artifacts.RECORD_KEY])
+                results[sname], outputs[sname] = turn.reused()
                 skipped.append(sname)
                 continue
         if why:
             console.print(f"[yellow]{sname}[/yellow]: {why}; running it again")
-        sdir.mkdir(parents=True, exist_ok=True)
-        console.print(
-            f"[bold]{escape(step)}[/bold]: {st.doc} ({_expected(prev, study.expected.get(sname), st.expected_s)})"
-        )
-        upstream = {n: results[n] for n in results}
+        expected = _expected(turn.prev, study.expected.get(sname), st.expected_s)
+        console.print(f"[bold]{escape(step)}[/bold]: {st.doc} ({expected})")
         t0 = time.perf_counter()
-        with StageMeter(sdir) as meter:
-            if sname in study.sweeps:
-                res = _run_sweep(st, variants, run_dir, sdir, upstream, console)
-            else:
-                res = st.run(cfg, Context(run_dir, sdir, upstream))
-        for k, v in meter.metrics().items():
-            res.metrics.setdefault(k, v)
-        hashes = artifacts.record_artifacts(run_dir, res.artifacts)
-        write_json_atomic(
-            record,
-            {
-                "key": key,
-                "status": "done",
-                "config": cfg.model_dump(mode="json"),
-                "result": res.to_json(),
-                artifacts.RECORD_KEY: hashes,
-                "inputs": {n: outputs[n] for n in st.needs},
-            },
-        )
-        results[sname] = res
-        outputs[sname] = artifacts.digest(hashes)
+        sweep = study.sweeps.get(sname)
+        results[sname], outputs[sname] = run_and_record(turn, cfg, sweep, dict(results), console)
         ran.append(sname)
         console.print(
             f"{escape(step)} done in {duration_text(time.perf_counter() - t0)} "
@@ -301,43 +267,7 @@ def _claim_run_dir(runs: Path, study: Study) -> Path:
     return run_dir.resolve()  # as the writers return their files (claim_file), so relative_to holds
 
 
-def _run_sweep(
-    st: Stage,
-    variants: list[tuple[str, BaseModel]],
-    run_dir: Path,
-    sdir: Path,
-    upstream: dict[str, StageResult],
-    console: Any,
-) -> StageResult:
-    """Run one stage per swept value into ``<stage>/<param=value>/``; the first value feeds later stages."""
-    results = []
-    for label, cfg in variants:
-        console.print(f"  {st.name} {label}")
-        vdir = sdir / label
-        vdir.mkdir(parents=True, exist_ok=True)
-        results.append(st.run(cfg, Context(run_dir, vdir, upstream)))
-    first = results[0]
-    numeric = [k for k, v in first.metrics.items() if isinstance(v, int | float) and not isinstance(v, bool)]
-    rows = [
-        [label, *[r.metrics.get(k, "") for k in numeric]]
-        for (label, _), r in zip(variants, results, strict=True)
-    ]
-    first.tables.insert(
-        0,
-        (
-            f"sweep over {variants[0][0].split('=')[0]} (later stages use {variants[0][0]})",
-            ["variant", *numeric],
-            rows,
-        ),
-    )
-    for (label, _), r in list(zip(variants, results, strict=True))[1:]:
-        first.figures += [(f"{title} ({label})", rel) for title, rel in r.figures]
-    first.notes.insert(0, f"Swept: {', '.join(label for label, _ in variants)}.")
-    return first
-
-
 def _write_report(study: Study, run_dir: Path, results: dict[str, StageResult]) -> tuple[Path, Path]:
-    from airsim.provenance import write_json_atomic
     from tools.results import RUN_KEY, machine_text, run_record
     from tools.summary import summary_markdown
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -26,16 +27,29 @@ def study(
     dry_run: bool = typer.Option(
         False, "--dry-run", help="check the study and list its stages in run order; run nothing"
     ),
+    config: list[Path] = typer.Option(
+        None, "--config", help="a TOML file of stage tables laid over the study file's (repeatable)"
+    ),
+    set_: list[str] = typer.Option(
+        None,
+        "--set",
+        help="one setting, STAGE.KEY=VALUE, e.g. tube.iterations=500 (repeatable; after --config)",
+    ),
 ) -> None:
-    """Run a study's stages in order into runs/<study>/, skipping unchanged stages."""
+    """Run a study's stages in order into runs/<study>/, skipping unchanged stages.
+
+    --config and --set change the study's settings as its file would (the same configs check them).
+    """
     from tools.study import run_study
+    from tools.study_overrides import overrides
 
     path = study_file(file)
+    changes = overrides(config or (), set_ or ())
     if dry_run:
-        _list_stages(path)
+        _list_stages(path, changes)
         return
     split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None  # noqa: E731
-    res = run_study(path, runs=runs, only=split(only), force=split(force))
+    res = run_study(path, runs=runs, only=split(only), force=split(force), changes=changes)
     console.print(
         f"ran: {', '.join(res.ran) or 'nothing'}; skipped (unchanged): {', '.join(res.skipped) or 'nothing'}"
     )
@@ -43,12 +57,12 @@ def study(
     console.print(f"metrics: {res.metrics}")
 
 
-def _list_stages(path: Path) -> None:
+def _list_stages(path: Path, changes: dict[str, Any]) -> None:
     """Print a study's stages in run order (a swept stage with its variants), after validating the file."""
     from tools.stages import stages
     from tools.study import load_study
 
-    st = load_study(path)
+    st = load_study(path, changes)
     registry = stages()
     console.print(f"study {st.name} ({path}): {len(st.configs)} stages")
     for i, name in enumerate(st.configs, 1):
