@@ -364,7 +364,8 @@ def test_each_stage_prints_its_place_its_expected_time_and_its_elapsed_time(
     first = " ".join(capsys.readouterr().out.split())  # rich wraps long lines
     assert "[1/2] preview: Preview sheets" in first and "[2/2] render: Render the image dataset" in first
     assert "(expected ~5 s, the study file's estimate)" in first  # no earlier run: the stated estimate
-    assert "(~12 s at the quickstart's size on 2 cores)" in first  # render's file states none: the stage's own
+    # render's file states no estimate: the stage's own
+    assert "(~12 s at the quickstart's size on 2 cores)" in first
     assert "[1/2] preview done in " in first and "[2/2] render done in " in first
     assert "(the study so far: " in first
     run_study(path, runs=tmp_path / "runs", force=["render"])
