@@ -3,7 +3,7 @@
 A study writes ``metrics.json``: each stage's metrics and tables, and a ``run`` record
 (``run_record``: the study, its date, the commit of the code and the machine). `workbench results`
 turns that into Markdown, so no published number is typed by hand. The headlines are the report
-summary's own (``tools.summary.HEADLINES``) and the cost table the report's; a run made before the
+summary's own (``tools.summary.headlines()``, read from each stage's record) and the cost table the report's; a run made before the
 record existed is dated from its ``report.md``.
 """
 
