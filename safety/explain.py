@@ -24,7 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from airsim import rollout
+from airsim import defaults, rollout
 from airsim.errors import InputError
 from airsim.runway_specs import RunwaySpec, runway
 from airsim.scene_elements import ELEMENTS, elements
@@ -177,7 +177,7 @@ def explain(
     *,
     remove: Sequence[str] = ELEMENTS,
     horizon_s: float = 10.0,
-    resolution: tuple[int, int] = (360, 200),
+    resolution: tuple[int, int] = defaults.RESOLUTION,
     error_m: float = ERROR_M,
     gallery: bool = True,
 ) -> Attribution:

@@ -12,6 +12,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from airsim import defaults
 from safety.detector.baselines import SCOD_K
 from safety.detector.conformal import DEFAULT_ALPHA
 from safety.detector.data import DetectorDataConfig, SplitSpec
@@ -66,7 +67,7 @@ class DetectorConfig(BaseModel):
         None, description="(runway, condition) of the label maps at py = SLICE_PY_M (110 m); None: no maps"
     )
     label_map_cells: int = Field(25, ge=2, description="grid cells along px and theta of the label maps")
-    workers: int = Field(2, ge=0, description="render processes (0: in this process)")
+    workers: int = Field(defaults.WORKERS, ge=0, description="render processes (0: in this process)")
 
     def data_config(self) -> DetectorDataConfig:
         """The splits and their sampling, as the data builder takes them."""

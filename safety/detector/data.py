@@ -31,6 +31,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from airsim import defaults
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
 from airsim.errors import InputError, MissingInput
 from airsim.outputs import CARD
@@ -66,7 +67,7 @@ class DetectorDataConfig(BaseModel):
     train: SplitSpec = SplitSpec(runways=TRAIN_RUNWAYS, conditions=TRAIN_CONDITIONS, n=700)
     calib: SplitSpec = SplitSpec(runways=TRAIN_RUNWAYS, conditions=TRAIN_CONDITIONS, n=250)
     test: SplitSpec = SplitSpec(runways=ALL_RUNWAYS, conditions=TEST_CONDITIONS, n=300)
-    resolution: tuple[int, int] = (360, 200)
+    resolution: tuple[int, int] = defaults.RESOLUTION
     states: Literal["runway", "domain"] = Field(
         "runway",
         description="where states are drawn: on the runway |px| < B (the frames a rollout sees), or the "
@@ -155,7 +156,7 @@ def build_detector_data(
     out: str | Path,
     config: DetectorDataConfig = DetectorDataConfig(),
     *,
-    workers: int = 2,
+    workers: int = defaults.WORKERS,
     executor: str = "local",
     address: str | None = None,
     progress: bool = True,
