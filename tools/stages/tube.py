@@ -8,6 +8,8 @@ references' agreement over the scored cells, the calibrated tube and the slices.
 with the vision-caused failures of those rollouts (``tools.stages.tube_vision``): the starts the
 vision loop fails from and the true-state loop does not, the day-only and night-only directions,
 and the paper's Fig. 4 regenerated from them.
+With ``day`` set, it closes with the day section (``tools.stages.tube_day``): the NRT swept over the
+sun hour, the hour its failure share crosses a threshold, and rollouts either side of it.
 """
 
 from __future__ import annotations
