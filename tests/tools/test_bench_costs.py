@@ -13,6 +13,9 @@ from tools.study import load_study
 ROOT = Path(__file__).resolve().parents[2]
 UNIT = {  # seconds (rates per second) of the kind the benchmark measures
     "render_ips": 250.0,
+    "sample_ips": 400.0,
+    "image_bytes_per_pixel": 2.0,
+    "sample_bytes": 13.0,
     "loop_steps_per_s": 300.0,
     "nrt_step_s[paper]": 15.0,
     "nrt_step_s[cpu]": 0.15,
@@ -41,7 +44,8 @@ def test_the_paper_study_is_costed_at_the_papers_counts() -> None:
     rows = _rows("paper")
     assert rows["detector: data"][1] == "400,000 renders"  # 240K + 40K + 120K
     assert rows["tube: NRT and its residual-only twin"][1] == "2 x 100,000 steps"
-    assert rows["tube: NRT and its residual-only twin"][2] == pytest.approx(2 * 100_000 * 15.0)
+    # the supervised NRT's 65,536 + 65,536 points a step, its residual-only twin's 65,536
+    assert rows["tube: NRT and its residual-only twin"][2] == pytest.approx(100_000 * 15.0 * 1.5)
 
 
 def test_the_cpu_study_keeps_the_papers_detector_data_and_is_costed_in_hours_not_days() -> None:

@@ -10,7 +10,7 @@ config gives (every row says which). The unit costs:
 * one NRT step of each preset the studies use (the paper's: 3 x 512, 65,536 collocation +
   65,536 supervised points): the difference of two short runs after a warm-up, so setup is
   not counted;
-* controller training, s per image once (features) and per epoch: the CNN recipe on the 1,536
+* controller training, s per image once (features) and per epoch: the studies' arch's recipe on the 1,536
   renders for 1 and 3 epochs;
 * detector training, likewise: ``train_detector`` on the same renders.
 
@@ -29,6 +29,14 @@ from typing import Any
 import numpy as np
 
 from tools.bench.common import report
+from tools.cost_model import (
+    STAGES,
+    measured_stages,
+    prediction_errors,
+    stage_costs,
+    stage_disk_bytes,
+    stage_seconds,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 N_RENDER = 1536  # images of the larger render (the training measurements use it) ...
@@ -96,22 +104,26 @@ def _nrt_step(preset: Any, device: str = "cpu") -> float:
     return (timed(2 + span) - short) / span
 
 
-def _per_image_epoch(fit: Any, n: int) -> tuple[float, float]:
-    """Seconds per image of ``fit(epochs)`` on ``n`` images: (once, per epoch), from 1 and 3 epochs."""
+def _per_image_epoch(fit: Any, n: int, epochs: int = 5) -> tuple[float, float]:
+    """Seconds per image of ``fit(epochs)`` on ``n`` images: (once, per epoch), from 1 and ``epochs`` epochs after a
+    warm-up fit (a process's first training pays one-time costs that would make the longer fit look cheap)."""
+    fit(1)  # the warm-up
     t = time.perf_counter()
     fit(1)
     one = time.perf_counter() - t
     t = time.perf_counter()
-    fit(3)
-    per_epoch = (time.perf_counter() - t - one) / (2 * n)
+    fit(epochs)
+    per_epoch = max((time.perf_counter() - t - one) / ((epochs - 1) * n), 0.0)
     return max(one / n - per_epoch, 0.0), per_epoch
 
 
-def _controller_cost(data: Path, out: Path, device: str = "cpu") -> tuple[float, float]:
+def _controller_cost(
+    data: Path, out: Path, device: str = "cpu", arch: str = "taxinet"
+) -> tuple[float, float]:
     from airsim.taxinet.recipe import recipe, train_from_dataset
 
     def fit(epochs: int) -> None:
-        cfg = replace(recipe("cnn", epochs=epochs), device=device)
+        cfg = replace(recipe(arch, epochs=epochs), device=device)
         train_from_dataset(data, out / f"c{epochs}", cfg, progress=False, overwrite=True)  # a timing scratch
 
     return _per_image_epoch(fit, N_RENDER)
@@ -134,170 +146,129 @@ def _hours(seconds: float) -> str:
     return f"{seconds / 3600:.1f} h" if seconds < 48 * 3600 else f"{seconds / 86400:.0f} days"
 
 
-def stage_costs(study: dict[str, Any], unit: dict[str, float]) -> list[list[Any]]:
-    """Rows (stage, size, seconds, how) of a study's configs at the ``unit`` costs; the last row the total.
+def _sample_rate(tmp: Path) -> tuple[float, float]:
+    """Policy samples/s in memory (2 workers, an untrained CNN over the renders) past the start-up, and bytes a sample."""
+    import torch
 
-    ``unit["nrt_step_s[P]"]`` is one NRT step of preset ``P`` (the tube's, which the mitigation's
-    and the retraining's NRTs share).
-    """
-    from airsim.taxinet.recipe import recipe
+    from airsim.taxinet import build, save
+    from reachability.vision_samples import sample_policy
+    from tools.costs import disk_bytes
 
-    r, ctrl, pol, tube = study["render"], study["controller"], study["policy"], study["tube"]
-    det, mit, ret = study["detector"], study["mitigation"], study["retrain"]
-    conds = len(pol.conditions)
-    steps = 100  # control steps of a 10 s rollout
-    iters = _nrt_config(tube).iterations
-    step_s = unit[f"nrt_step_s[{tube.preset}]"]
-    nrt = iters * step_s
-    twins = 2 if tube.residual_only and _nrt_config(tube).supervise_points > 0 else 1
-    epochs = ctrl.epochs or recipe(ctrl.arch).epochs
-    images = len(r.runways) * len(r.conditions) * r.states.n
-    n_ctrl = len(r.runways) * len(ctrl.train_conditions) * r.states.n * 0.8  # less the validation fifth
-    ctrl_s = n_ctrl * (unit["controller_s_per_image"] + epochs * unit["controller_s_per_image_epoch"])
-    main_grid = int(np.prod(pol.grid)) * conds  # a retrained controller is sampled on these renders
-    grid = main_grid
-    grid += int(np.prod(pol.independent_grid)) * conds if pol.independent_grid else 0
-    tube_rollouts = conds * (tube.verify_n + tube.calibrate_n + (tube.calibrate_verify_n or tube.calibrate_n))
-    mit_rollouts = conds * (mit.verify_n + mit.speed_calibrate_n + mit.speed_verify_n + 3 * mit.rollouts_n)
-    mit_rollouts += (
-        conds * (mit.calibrate_n + mit.verify_n) if mit.calibrate_n else 0
-    )  # the GPS tube's calibration
-    loop = steps / unit["loop_steps_per_s"]  # seconds per trajectory
-    rows = [
-        ["render", f"{images:,} images", images / unit["render_ips"], "measured rate x count"],
-        ["controller", f"{n_ctrl:,.0f} images x {epochs} epochs", ctrl_s, "measured per image-epoch x count"],
+    torch.manual_seed(0)
+    model = save(build("cnn"), tmp / "cnn")
+
+    def timed(grid: tuple[int, int, int]) -> tuple[float, int, float]:
+        t = time.perf_counter()
+        out = tmp / "samples{}".format("x".join(map(str, grid)))
+        n = len(
+            sample_policy(model, "KMWH", ["morning-clear", "night-clear"], out, grid=grid, progress=False)
+        )
+        return time.perf_counter() - t, n, disk_bytes(out / "samples") / n
+
+    t_small, n_small, _ = timed((8, 2, 8))  # 256 samples
+    t_big, n_big, per = timed((16, 4, 12))  # 1,536
+    return (n_big - n_small) / (t_big - t_small), per
+
+
+# the paper-cpu run's measured stages (docs/paper-scale.md, 2026-12-17, 2-core AMD EPYC, images kept):
+# seconds and bytes of its report's cost table
+PAPER_CPU_MEASURED = {
+    "render": (97.0, 5.4e9),
+    "controller": (132.0, 0.0),
+    "rollouts": (144.0, 0.0),
+    "policy": (168.0, 8.0e9),
+    "tube": (876.0, 0.0),
+    "detector": (1860.0, 14.6e9),
+    "mitigation": (750.0, 0.0),
+    "retrain": (1338.0, 1.4e9),
+}
+
+
+def _kept(study: dict[str, Any]) -> dict[str, Any]:
+    """``study`` with every policy render kept, as the measured runs of 2026-12-17/18 had it."""
+    return {**study, "policy": study["policy"].model_copy(update={"images": "all"})}
+
+
+def _errors(
+    study: dict[str, Any], unit: dict[str, float], measured: dict[str, tuple[float, float]]
+) -> list[list[Any]]:
+    """Rows (stage, predicted s, measured s, error %) of the model on a measured run of ``study``, and the total."""
+    pred = stage_seconds(stage_costs(_kept(study), unit))
+    meas = {k: v[0] for k, v in measured.items()}
+    err = prediction_errors(pred, meas)
+    rows = [[s, round(pred[s], 1), round(meas[s], 1), round(100 * err[s], 1)] for s in STAGES if s in err]
+    both = [s for s in STAGES if s in err]
+    rows.append(
         [
-            "rollouts",
-            f"{conds} x {study['rollouts'].n:,} trajectories",
-            conds * study["rollouts"].n * loop,
-            "measured steps/s x count",
-        ],
-        ["policy samples", f"{grid:,} renders", grid / unit["render_ips"], "render rate x count"],
-        [
-            "tube: NRT" + (" and its residual-only twin" if twins == 2 else ""),
-            f"{twins} x {iters:,} steps",
-            twins * nrt,
-            f"{step_s:.2f} s a step" + (", extrapolated" if iters > 5000 else ""),
-        ],
-        [
-            "tube: verification rollouts",
-            f"{tube_rollouts:,} trajectories",
-            tube_rollouts * loop,
-            "measured steps/s x count",
-        ],
-        *_detector_rows(det, unit, n_ctrl, epochs),
-        ["mitigation: two NRTs (GPS, speed)", f"2 x {iters:,} steps", 2 * nrt, "NRT step x count"],
-        [
-            "mitigation: rollouts",
-            f"{mit_rollouts:,} trajectories",
-            mit_rollouts * loop,
-            "measured steps/s x count",
-        ],
-        *_retrain_rows(ret, unit, conds, n_ctrl, epochs, main_grid, nrt, loop),
-    ]
-    rows.append(["all stages", "", sum(float(row[2]) for row in rows), ""])
+            "all",
+            round(sum(pred[s] for s in both), 1),
+            round(sum(meas[s] for s in both), 1),
+            round(100 * err["all"], 1),
+        ]
+    )
     return rows
 
 
-def _detector_rows(det: Any, unit: dict[str, float], n_ctrl: float, epochs: int) -> list[list[Any]]:
-    """The detector stage's rows of ``stage_costs``: its data, its training, the ensemble baseline."""
-    images = sum(len(s.runways) * len(s.conditions) * s.n for s in (det.train, det.calib, det.test))
-    train = len(det.train.runways) * len(det.train.conditions) * det.train.n
-    return [
-        ["detector: data", f"{images:,} renders", images / unit["render_ips"], "render rate x count"],
-        [
-            "detector: training",
-            f"{train:,} images x {det.epochs} epochs",
-            train * (unit["detector_s_per_image"] + det.epochs * unit["detector_s_per_image_epoch"]),
-            "measured per image-epoch x count",
-        ],
-        [
-            "detector: ensemble baseline",
-            f"5 controllers x {n_ctrl:,.0f} images x {det.ensemble_epochs or epochs} epochs",
-            5 * n_ctrl * (det.ensemble_epochs or epochs) * unit["controller_s_per_image_epoch"]
-            + n_ctrl * unit["controller_s_per_image"],
-            "measured per image-epoch x count",
-        ],
-    ]
-
-
-def _retrain_rows(
-    ret: Any,
-    unit: dict[str, float],
-    conds: int,
-    n_ctrl: float,
-    epochs: int,
-    main_grid: int,
-    nrt: float,
-    loop: float,
-) -> list[list[Any]]:
-    """The retrain stage's rows of ``stage_costs``: its renders, fits and NRTs, then its trajectories."""
-    fits = ret.repeats * ret.rounds
-    mined = fits * len(ret.conditions) * ret.n
-    baselines = ret.repeats - 1  # the original's NRT with every seed but the tube stage's own
-    traj = 2 * len(ret.conditions) * (1 + fits) * ret.trajectories + conds * ret.verify_n
-    traj += 2 * len(ret.conditions) * ret.error_trajectories  # true-state paths: the common frames
-    return [
-        [
-            "retrain: mined renders, fine-tuning, policy samples, NRTs",
-            f"{fits} fits: {mined:,} renders, {fits} x {epochs} epochs, {fits} x {main_grid:,} grid frames, {fits + baselines} NRTs (with {baselines} of the original)",
-            mined / unit["render_ips"]
-            + fits * (n_ctrl / (1 - ret.share)) * epochs * unit["controller_s_per_image_epoch"]
-            + fits * main_grid * unit["controller_s_per_image"]  # the parent's grid renders, read again
-            + (fits + baselines) * nrt,
-            "measured units x count",
-        ],
-        [
-            "retrain: trajectories and checks",
-            f"{traj:,} trajectories",
-            traj * loop,
-            "measured steps/s x count",
-        ],
-    ]
-
-
-def _nrt_config(tube: Any) -> Any:
-    """The tube stage's NRT config: its preset with the stage's changes on top."""
-    from reachability.nrt_config import TrainConfig
-
-    return TrainConfig.preset(tube.preset, iterations=tube.iterations, supervise_points=tube.supervise_points)
-
-
 def run(quick: bool = False) -> dict[str, Any]:
+    import json
+    import os
+
     from reachability.nrt_config import PRESETS
+    from tools.costs import disk_bytes
     from tools.study import load_study
 
     studies: dict[str, dict[str, Any]] = {
-        name: dict(load_study(ROOT / "studies" / f"{name}.toml").configs) for name in ("paper", "paper-cpu")
+        name: dict(load_study(ROOT / "studies" / f"{name}.toml").configs)
+        for name in ("paper", "paper-cpu", "quickstart")
     }
     tmp = Path(tempfile.mkdtemp(prefix="bench-paper-"))
     unit = {"render_ips": _render_rate(tmp), "loop_steps_per_s": _loop_rate()}
+    data = tmp / f"data{N_RENDER}"
+    unit["image_bytes_per_pixel"] = disk_bytes(data) / (N_RENDER * 360 * 200)
+    unit["sample_ips"], unit["sample_bytes"] = _sample_rate(tmp)
     for preset in sorted({s["tube"].preset for s in studies.values()}):
         unit[f"nrt_step_s[{preset}]"] = _nrt_step(PRESETS[preset])
-    data = tmp / f"data{N_RENDER}"
-    unit["controller_s_per_image"], unit["controller_s_per_image_epoch"] = _controller_cost(data, tmp)
+    arch = studies["paper"]["controller"].arch  # the studies' controller (all three train the same arch)
+    unit["controller_s_per_image"], unit["controller_s_per_image_epoch"] = _controller_cost(
+        data, tmp, arch=arch
+    )
     unit["detector_s_per_image"], unit["detector_s_per_image_epoch"] = _detector_cost(data)
     paper_rows = stage_costs(studies["paper"], unit)
     for row, theirs in zip(paper_rows, PAPER_TIMES, strict=True):
         row.append(theirs)
+    disk = stage_disk_bytes(studies["paper"], unit)
     report(
         "paper_scale",
         ["stage", "paper study's size", "2 cores (this machine)", "how", "paper (one GPU)"],
         [[a, b, _hours(float(s)), how, paper] for a, b, s, how, paper in paper_rows],
-        extra={"unit_costs": unit, "seconds": {r[0]: float(r[2]) for r in paper_rows}},
+        extra={
+            "unit_costs": unit,
+            "seconds": {r[0]: float(r[2]) for r in paper_rows},
+            "stage_seconds": stage_seconds(paper_rows),
+            "stage_disk_bytes": disk,
+        },
     )
-    cpu_rows = stage_costs(studies["paper-cpu"], unit)
+    run_dir = Path(os.environ.get("WORKBENCH_RUN", "runs/quickstart"))
+    measured = {"paper-cpu": PAPER_CPU_MEASURED}
+    if (run_dir / "metrics.json").is_file():
+        measured["quickstart"] = measured_stages(json.loads((run_dir / "metrics.json").read_text()))
+    errors = {name: _errors(studies[name], unit, m) for name, m in measured.items()}
     report(
-        "paper_cpu_estimate",
-        ["stage", "paper-cpu study's size", "2 cores, estimated", "how"],
-        [[a, b, f"{float(sec) / 60:.0f} min", how] for a, b, sec, how in cpu_rows],
-        extra={"unit_costs": unit, "seconds": {r[0]: float(r[2]) for r in cpu_rows}},
+        "cost_model_error",
+        ["study", "stage", "predicted s", "measured s", "error %"],
+        [[name, *row] for name, rows in errors.items() for row in rows],
+        extra={"unit_costs": unit},
     )
-    return {"unit_costs": unit, "total_s": paper_rows[-1][2], "paper_cpu_s": cpu_rows[-1][2]}
+    return {
+        "unit_costs": unit,
+        "total_s": paper_rows[-1][2],
+        "disk_bytes": sum(disk.values()),
+        "errors": errors,
+    }
 
 
 # the paper's own times per row of ``stage_costs`` (its compute table, docs/paper.md)
 PAPER_TIMES = (
-    "(X-Plane)", "", "", "~13 h", "~2 h", "", "", "~1.5 h (30 epochs, GPU)", "", "", "", "", "",
+    "(X-Plane)", "", "", "~13 h", "~2 h", "", "", "~1.5 h (30 epochs, GPU)", "", "", "", "", "", "",
     "~15 h for the NRT, ~1.5 h for the detector",
 )  # fmt: skip
