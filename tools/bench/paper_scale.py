@@ -6,6 +6,8 @@ config gives (every row says which). The unit costs:
 
 * renders to disk, images/s: two 2-worker ``render_dataset`` runs (256 and 1,536 images), their
   difference (the pool's start-up left out);
+* renders in memory with a network over them, samples/s: two 2-worker ``sample_policy`` runs
+  (256 and 1,536 samples), their difference; and the stored bytes of a sample and of a pixel;
 * vision-in-the-loop steps/s: 64 aircraft for 2 s with the CNN controller, one process;
 * one NRT step of each preset the studies use (the paper's: 3 x 512, 65,536 collocation +
   65,536 supervised points): the difference of two short runs after a warm-up, so setup is
@@ -14,7 +16,9 @@ config gives (every row says which). The unit costs:
   renders for 1 and 3 epochs;
 * detector training, likewise: ``train_detector`` on the same renders.
 
-Writes ``runs/bench/paper_scale.json``. The paper's own times (one GPU workstation) come from its
+Writes ``runs/bench/paper_scale.json`` and, with the model's error on the measured runs
+(``WORKBENCH_RUN``, default ``runs/quickstart``, and the paper-cpu run's documented costs),
+``runs/bench/cost_model_error.json``. The paper's own times (one GPU workstation) come from its
 compute table (docs/paper.md).
 """
 
