@@ -191,6 +191,14 @@ def run_study(
                     f"`{flag}` must name a stage of {study.path.name} ({', '.join(study.configs)}); got {n!r}."
                 )
     run_dir = _claim_run_dir(Path(runs), study)
+    if only:  # before any work: every stage --only leaves out must be done (the report reads them all)
+        for sname in study.configs:
+            turn = Turn(registry[sname], run_dir, "", {})
+            if sname not in only and (turn.unreadable or not turn.done):
+                raise StudyError(
+                    f"`--only {','.join(only)}` needs stage `{sname}` done and whole "
+                    f"({turn.unreadable or 'it is not done'}); run the study without --only."
+                )
     results: dict[str, StageResult] = {}
     keys: dict[str, str] = {}
     outputs: dict[str, str] = {}  # stage -> digest of its artifacts' records (what its dependents read)

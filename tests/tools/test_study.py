@@ -356,6 +356,17 @@ def test_only_refuses_to_build_on_a_stage_that_is_no_longer_whole(finished: Path
     assert _snapshot(run) == before
 
 
+def test_only_refuses_before_any_work_when_a_later_stage_is_not_done(finished: Path, tmp_path: Path) -> None:
+    path, run = _copy(finished, tmp_path)
+    (
+        run / "controller" / "stage.json"
+    ).unlink()  # the last stage: --only render would run render, then refuse
+    before = _snapshot(run)
+    with pytest.raises(StudyError, match=r"needs stage `controller` done and whole \(it is not done\)"):
+        run_study(path, runs=tmp_path / "runs", only=["render"], force=["render"])
+    assert _snapshot(run) == before  # render was not run again
+
+
 def test_each_stage_prints_its_place_its_expected_time_and_its_elapsed_time(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
