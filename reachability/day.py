@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from airsim import defaults
 from airsim.errors import InputError
 from reachability.sets import ReachableSet
 from reachability.stats import clopper_pearson
@@ -137,7 +138,7 @@ def day_truth(
     points: Sequence[tuple[float, float]],
     n: int,
     seed: int = 0,
-    workers: int = 2,
+    workers: int = defaults.WORKERS,
 ) -> tuple[list[TruthPoint], Any]:
     """Vision-in-the-loop rollouts (``reachability.verify``) at each (hour, cloud), with the true-state
     loop from the same starts; returns the truth points and the verification. ``controller`` is a saved
@@ -185,7 +186,7 @@ def confirm_crossing(
     n: int,
     offset_h: float = 0.5,
     seed: int = 1,
-    workers: int = 2,
+    workers: int = defaults.WORKERS,
     hours_range: tuple[float, float] = (0.0, 23.99),
 ) -> list[dict[str, Any]]:
     """Rollouts ``offset_h`` before and after each cloud's crossing hour (kept in ``hours_range``): is the

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from airsim import rollout
+from airsim import defaults, rollout
 from airsim.errors import InputError
 from airsim.rollout import Trajectories
 from airsim.taxinet.controller import TrueStateController
@@ -149,7 +149,7 @@ def fig4_runs(
     start: np.ndarray,
     conditions: tuple[str, str],
     horizon_s: float,
-    resolution: tuple[int, int] = (360, 200),
+    resolution: tuple[int, int] = defaults.RESOLUTION,
 ) -> tuple[dict[str, Trajectories], Trajectories]:
     """The runs a figure of one start shows: the vision loop under both conditions, with the frames it saw,
     and the true-state loop (no frames) from the same start. One sensor renders both conditions."""

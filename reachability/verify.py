@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from airsim import rollout
+from airsim import defaults, rollout
 from airsim.errors import InputError
 from airsim.sensor import Sensor
 from reachability.sets import ReachableSet
@@ -73,7 +73,7 @@ def roll_failed(
             x,
             horizon=horizon,
             workers=workers,
-            resolution=resolution or (360, 200),
+            resolution=resolution or defaults.RESOLUTION,
         )
         return traj.failed
     traj = rollout.run(
@@ -133,7 +133,7 @@ def verify(
             states,
             horizon=d.horizon_s,
             workers=workers,
-            resolution=resolution or (360, 200),
+            resolution=resolution or defaults.RESOLUTION,
         )
         failed = {c: trajs[c].failed for c in names}
     else:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from airsim import defaults
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
 from airsim.errors import InputError
 from reachability.condition_design import ConditionRange
@@ -49,7 +50,7 @@ def grid_config(
     grid: tuple[int, int, int],
     py_range: tuple[float, float] = PY_RANGE_M,
     theta_range: tuple[float, float] = THETA_RANGE_DEG,
-    resolution: tuple[int, int] = (360, 200),
+    resolution: tuple[int, int] = defaults.RESOLUTION,
 ) -> DatasetConfig:
     """The image dataset of a policy sampling: the grid under every condition (its renders, stored or not)."""
     return DatasetConfig(
@@ -69,10 +70,10 @@ def sample_policy(
     grid: tuple[int, int, int] = (31, 21, 31),
     py_range: tuple[float, float] = PY_RANGE_M,
     theta_range: tuple[float, float] = THETA_RANGE_DEG,
-    resolution: tuple[int, int] = (360, 200),
+    resolution: tuple[int, int] = defaults.RESOLUTION,
     images: str | int = "none",
     seed: int = 0,
-    workers: int = 2,
+    workers: int = defaults.WORKERS,
     executor: str = "local",
     address: str | None = None,
     progress: bool = True,
@@ -140,7 +141,7 @@ def resample_policy(
     samples: PolicySamples,
     work: str | Path | None = None,
     *,
-    workers: int = 2,
+    workers: int = defaults.WORKERS,
     executor: str = "local",
     address: str | None = None,
     progress: bool = True,

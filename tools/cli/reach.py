@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
+from airsim import defaults
 from airsim.errors import InputError
 from tools.cli.app import MARKUP, Chosen, Default, app, at_least, console
 from tools.cli.sim import parse_counts
@@ -20,7 +21,7 @@ app.add_typer(policy_app, name="policy")
 @policy_app.command("sample")
 def policy_sample(
     controller: str = typer.Option(..., "--controller", help="true | gps | a saved controller path"),
-    runway: str = typer.Option("KMWH", "--runway"),
+    runway: str = typer.Option(defaults.RUNWAY, "--runway"),
     conditions: str = typer.Option("all", "--conditions", help="'all' or a comma list"),
     condition_range: str = typer.Option(
         None,
@@ -29,14 +30,14 @@ def policy_sample(
     ),
     grid: str = typer.Option("31,21,31", "--grid", help="grid counts along px,py,theta"),
     out: Path = typer.Option(..., "--out", help="folder: OUT/samples (and OUT/images: the renders kept)"),
-    resolution: str = typer.Option("360x200", "--resolution"),
+    resolution: str = typer.Option(defaults.RESOLUTION_TEXT, "--resolution"),
     images: str = typer.Option(
         "none",
         "--images",
         help="renders kept in OUT/images: none | all | N (N seeded grid states, every condition)",
     ),
     seed: int = typer.Option(0, "--seed", help="seed of the grid states an N of --images keeps"),
-    workers: int = typer.Option(2, "--workers"),
+    workers: int = typer.Option(defaults.WORKERS, "--workers"),
     executor: str = typer.Option("local", "--executor", help="local | ray"),
     address: str = typer.Option(None, "--address"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace renders made with another config"),

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from airsim import defaults
 from reachability.domain import SLICE_PY_M
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
@@ -54,7 +55,7 @@ class TubeStageConfig(BaseModel):
         ge=1,
         description="truth rollouts per condition (vision in the loop) from uniform initially safe starts",
     )
-    workers: int = Field(2, ge=0, description="processes the rollouts run on (0: this one)")
+    workers: int = Field(defaults.WORKERS, ge=0, description="processes the rollouts run on (0: this one)")
     residual_only: bool = Field(
         True,
         description="also train the NRT on the HJB-VI residual alone (DeepReach as the paper) and "
