@@ -213,7 +213,7 @@ def _errors(
     return rows
 
 
-def run(quick: bool = False) -> dict[str, Any]:
+def _run(tmp: Path) -> dict[str, Any]:
     import json
     import os
 
@@ -225,7 +225,6 @@ def run(quick: bool = False) -> dict[str, Any]:
         name: dict(load_study(ROOT / "studies" / f"{name}.toml").configs)
         for name in ("paper", "paper-cpu", "quickstart")
     }
-    tmp = Path(tempfile.mkdtemp(prefix="bench-paper-"))
     unit = {"render_ips": _render_rate(tmp), "loop_steps_per_s": _loop_rate()}
     data = tmp / f"data{N_RENDER}"
     unit["image_bytes_per_pixel"] = disk_bytes(data) / (N_RENDER * 360 * 200)
@@ -269,6 +268,17 @@ def run(quick: bool = False) -> dict[str, Any]:
         "disk_bytes": sum(disk.values()),
         "errors": errors,
     }
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    """Time the unit costs in a scratch folder (removed afterwards: ~260 MB of renders), then cost the studies."""
+    import shutil
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench-paper-"))
+    try:
+        return _run(tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 # the paper's own times per row of ``stage_costs`` (its compute table, docs/paper.md)
