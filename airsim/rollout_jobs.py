@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from airsim import rollout, rollout_budget
+from airsim import defaults, rollout, rollout_budget
 from airsim.errors import InputError, MissingInput
 from airsim.rollout import Trajectories
 
@@ -80,7 +80,7 @@ def run_many(
     *,
     horizon: float = 10.0,
     workers: int = 0,
-    resolution: tuple[int, int] = (360, 200),
+    resolution: tuple[int, int] = defaults.RESOLUTION,
     keep_frames: bool = False,
     seed: int = 0,
     executor: str = "local",
@@ -108,7 +108,7 @@ def run_conditions(
     *,
     horizon: float = 10.0,
     workers: int = 0,
-    resolution: tuple[int, int] = (360, 200),
+    resolution: tuple[int, int] = defaults.RESOLUTION,
     keep_frames: bool = False,
     seed: int = 0,
     executor: str = "local",

@@ -24,6 +24,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from airsim import defaults
 from airsim.datasets import DatasetConfig
 from airsim.datasets.config import Plan
 from airsim.provenance import read_json, write_json_atomic
@@ -131,7 +132,7 @@ def read_grid(
     readers: Sequence[Reader],
     partial: str | Path,
     *,
-    workers: int = 2,
+    workers: int = defaults.WORKERS,
     executor: str = "local",
     address: str | None = None,
     progress: bool = True,
@@ -196,7 +197,7 @@ def estimate_grid(
     controller: str | Path,
     partial: str | Path,
     *,
-    workers: int = 2,
+    workers: int = defaults.WORKERS,
     executor: str = "local",
     address: str | None = None,
     progress: bool = True,

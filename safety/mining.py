@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from airsim import defaults
 from airsim.datasets import DatasetConfig, StatesSpec, render_dataset
 from airsim.errors import InputError
 from reachability.tube import Tube
@@ -116,8 +117,8 @@ def render_mined(
     states_by_condition: Mapping[str, np.ndarray],
     runway: str,
     out: str | Path,
-    resolution: tuple[int, int] = (360, 200),
-    workers: int = 2,
+    resolution: tuple[int, int] = defaults.RESOLUTION,
+    workers: int = defaults.WORKERS,
     *,
     executor: str = "local",
     address: str | None = None,

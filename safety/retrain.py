@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from airsim import model_files
+from airsim import defaults, model_files
 from airsim.datasets import Dataset
 from airsim.errors import InputError
 from airsim.runway_specs import runway as runway_spec
@@ -51,7 +51,7 @@ from reachability.tube import Tube
 from safety.detector.data import tube_digest
 from safety.mining import check_condition, mine_failure_states, render_mined
 
-PAPER_CONDITIONS = ("morning-clear", "night-clear")  # the paper mines KMWH at morning and night, clear
+PAPER_CONDITIONS = defaults.CONDITIONS  # the paper mines KMWH at morning and night, clear
 
 
 def _stem(out: str | Path) -> Path:
@@ -189,7 +189,7 @@ def retrain(
     share: float = 0.3,
     seed: int = 0,
     resolution: tuple[int, int] | None = None,
-    workers: int = 2,
+    workers: int = defaults.WORKERS,
     epochs: int | None = None,
     mined_dir: str | Path | None = None,
     fine_tune: bool = True,

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from airsim import defaults
 from safety.mitigation.config import PipelineEvalConfig
 from safety.mitigation.failures import compare_failures, saved_paths, shared_starts
 from safety.mitigation.fallback import SpeedFallback, fallback
@@ -76,7 +77,7 @@ def evaluate_pipeline(
     *,
     conditions: Sequence[str] | None = None,
     vbc_levels: Mapping[str, float] | None = None,
-    workers: int = 2,
+    workers: int = defaults.WORKERS,
 ) -> PipelineEvaluation:
     """Tubes, rollouts and the control rate of both pipelines against the VBC; files go into ``out``.
 

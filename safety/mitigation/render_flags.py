@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from airsim import defaults
 from airsim.errors import InputError
 from reachability import PolicySamples
 
@@ -69,7 +70,7 @@ def policy_flags(
     samples_dir: str | Path,
     detector: str | Path,
     *,
-    workers: int = 2,
+    workers: int = defaults.WORKERS,
     executor: str = "local",
     address: str | None = None,
     progress: bool = True,

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from airsim import defaults
 from airsim.errors import InputError
 from reachability.sets import ReachableSet
 from reachability.verify import Calibration, Verification, calibrated_levels, score, scored_box
@@ -113,7 +114,7 @@ def calibrate_groups(
     m: int,
     n: int,
     seed: int,
-    workers: int = 2,
+    workers: int = defaults.WORKERS,
     alongside: Sequence[Job] = (),
 ) -> tuple[list[list[Calibration]], list[Any]]:
     """Every tube of every group calibrated (``m`` tube-safe rollouts choose each level, ``n`` fresh ones from

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from airsim import defaults
 from safety.retrain import PAPER_CONDITIONS
 
 
@@ -59,7 +60,9 @@ class RetrainingConfig(BaseModel):
         le=3,
         description="iterations per seed: round k mines the tube of round k-1's controller (paper: 1)",
     )
-    workers: int = Field(2, ge=0, description="processes for renders and rollouts (0: this one)")
+    workers: int = Field(
+        defaults.WORKERS, ge=0, description="processes for renders and rollouts (0: this one)"
+    )
 
     def seeds(self) -> list[int]:
         """The retraining seeds: ``seed``, ``seed + 1``, ..., ``repeats`` of them."""

@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from airsim import defaults
+
 CHUNK = 8  # aircraft per work item: small, so a few dozen starts spread over the workers
 _CACHE: dict[Any, Any] = {}  # per process: loaded policies and sensors
 
@@ -100,7 +102,7 @@ def _merge(job: Job, parts: list[Any]) -> Any:
     return concat(parts)
 
 
-def fly(jobs: Sequence[Job], workers: int = 2) -> list[Any]:
+def fly(jobs: Sequence[Job], workers: int = defaults.WORKERS) -> list[Any]:
     """Every job's result, in ``jobs`` order, from one pool of ``workers`` processes (0: in this process)."""
     from airsim.executors import make_executor
 

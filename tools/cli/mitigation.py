@@ -75,7 +75,7 @@ def mitigation_eval(
     samples: Path = typer.Option(
         ...,
         "--samples",
-        help="the VBC's policy-samples folder with its images (workbench policy sample --out)",
+        help="the VBC's policy-samples folder (workbench policy sample --out; frames not kept are rendered again)",
     ),
     out: Path = typer.Option(
         ..., "--out", help="folder for report.md, metrics.json, the pipeline tube, figures"

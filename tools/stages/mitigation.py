@@ -11,9 +11,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from safety.mitigation import PipelineEvalConfig, evaluate_pipeline
+from tools import headlines
 from tools.mitigation_report import mitigation_report, tube_stage_levels
 from tools.report import StageResult
-from tools.stages.base import Context, Stage
+from tools.stages.base import Bench, Context, RecordedTube, Stage
 
 
 def run_mitigation(cfg: PipelineEvalConfig, ctx: Context) -> StageResult:
@@ -34,4 +35,19 @@ def run_mitigation(cfg: PipelineEvalConfig, ctx: Context) -> StageResult:
     return res
 
 
-STAGE = Stage("mitigation", PipelineEvalConfig, ("policy", "tube", "detector", "controller"), run_mitigation)
+STAGE = Stage(
+    "mitigation",
+    PipelineEvalConfig,
+    ("policy", "tube", "detector", "controller"),
+    run_mitigation,
+    expected_s=150,
+    headline=headlines.MITIGATION,
+    tubes=(
+        RecordedTube("pipeline_tube", "pipeline_tube", (255, 127, 14)),
+        RecordedTube("speed_tube", "speed_tube", (44, 160, 44)),  # read at its 5 m/s start
+    ),
+    benches=(
+        Bench("safety", "the control rate of the VBC alone and of the pipeline, one aircraft at 360x200"),
+        Bench("mitigation", "both pipelines' tubes checked by 300 rollouts a condition, night and evening"),
+    ),
+)

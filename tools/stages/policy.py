@@ -7,6 +7,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from airsim import defaults
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
 
@@ -16,8 +17,8 @@ class PolicyStageConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    runway: str = "KMWH"
-    conditions: tuple[str, ...] = Field(("morning-clear", "night-clear"), min_length=1)
+    runway: str = defaults.RUNWAY
+    conditions: tuple[str, ...] = Field(defaults.CONDITIONS, min_length=1)
     grid: tuple[int, int, int] = Field(
         (31, 21, 31), description="nodes along px, py (100-300 m, 10 m apart), theta"
     )
@@ -26,7 +27,7 @@ class PolicyStageConfig(BaseModel):
         description="a second sampling on other nodes (e.g. one fewer per axis: interleaved, only the box's "
         "corners shared), whose exact reference the tube stage scores the NRT against",
     )
-    resolution: tuple[int, int] = (360, 200)
+    resolution: tuple[int, int] = defaults.RESOLUTION
     images: Literal["none", "all"] | int = Field(
         "none",
         description="renders kept in policy/images: none (the samples hold what the tube needs), all, or the "
@@ -34,7 +35,7 @@ class PolicyStageConfig(BaseModel):
         "sampling keeps none",
     )
     seed: int = Field(0, ge=0, description="seed of the grid states whose renders an integer `images` keeps")
-    workers: int = Field(2, ge=0)
+    workers: int = Field(defaults.WORKERS, ge=0)
 
     @model_validator(mode="after")
     def _independent(self) -> PolicyStageConfig:
@@ -110,4 +111,4 @@ def run_policy(cfg: PolicyStageConfig, ctx: Context) -> StageResult:
     return res
 
 
-STAGE = Stage("policy", PolicyStageConfig, ("controller",), run_policy)
+STAGE = Stage("policy", PolicyStageConfig, ("controller",), run_policy, expected_s=27)

@@ -18,9 +18,10 @@ import numpy as np
 
 from reachability.domain import SLICE_PY_M
 from safety.retraining import RetrainingConfig, RetrainingInputs, RetrainingResult, spread
+from tools import headlines
 from tools.figures.trajectories import top_view_png
 from tools.report import StageResult
-from tools.stages.base import Context, Stage
+from tools.stages.base import Bench, Context, RecordedTube, Stage
 
 RetrainStageConfig = RetrainingConfig  # the study file's [retrain] table is the workflow's config
 
@@ -341,4 +342,13 @@ def _rel(path: Path, ctx: Context) -> str:
     return str(Path(path).relative_to(ctx.run_dir))
 
 
-STAGE = Stage("retrain", RetrainingConfig, ("policy", "tube", "controller"), run_retrain)
+STAGE = Stage(
+    "retrain",
+    RetrainingConfig,
+    ("policy", "tube", "controller"),
+    run_retrain,
+    expected_s=192,
+    headline=headlines.RETRAIN,
+    tubes=(RecordedTube("tube", "retrained_tube", (31, 119, 180)),),
+    benches=(Bench("retrain", "every network's prediction error and failures on 125 shared paths a runway"),),
+)

@@ -20,8 +20,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from airsim import defaults
 from reachability.domain import SLICE_PY_M
+from tools import headlines
 from tools.report import StageResult
-from tools.stages.base import Context, Stage
+from tools.stages.base import Bench, Context, RecordedTube, Stage
 from tools.stages.tube_day import DayConfig, day_section
 from tools.stages.tube_vision import vision_section
 
@@ -340,4 +341,20 @@ def _calibrated(
     )
 
 
-STAGE = Stage("tube", TubeStageConfig, ("policy", "controller"), run_tube)
+STAGE = Stage(
+    "tube",
+    TubeStageConfig,
+    ("policy", "controller"),
+    run_tube,
+    expected_s=103,
+    headline=headlines.TUBE,
+    tubes=(RecordedTube("tube", "tube", (214, 39, 40)),),
+    benches=(
+        Bench("reach", "the true-state P-controller's NRT against the grid reference, KMWH, two conditions"),
+        Bench("reach_vision", "the vision controller's tubes against 1,000 rollouts a condition, KMWH x six"),
+        Bench(
+            "reach_vision_calibrated", "reach_vision's densest NRT calibrated by 300 rollouts, checked by 600"
+        ),
+        Bench("reach_day", "one NRT over a continuum of conditions, checked at held-out ones"),
+    ),
+)
