@@ -40,6 +40,7 @@ def test_a_start_that_does_not_fail_is_not_counted() -> None:
     )
     (s,) = att.starts
     assert not s.failed and s.saved_by == () and att.failures == []
+    assert s.error_state is None and s.error_estimate is None  # no frame where the estimate went wrong
     assert att.counts() == {"sky": 0, "unexplained": 0} and np.isnan(att.shares()["sky"])
 
 

@@ -20,17 +20,3 @@ def test_the_error_frame_holds_the_start_and_the_biased_estimate_read_there() ->
     assert s.error_state == pytest.approx(start)  # the bias is there from the first frame
     assert s.error_estimate == pytest.approx((start[0] + BIAS_M, start[2]))
     assert att.to_json()["starts"][0]["error_estimate"] == pytest.approx([start[0] + BIAS_M, start[2]])
-
-
-def test_a_start_that_holds_has_no_error_frame() -> None:
-    att = explain(
-        SkyFooled(),
-        "KMWH",
-        "morning-clear",
-        [(0.0, 150.0, 0.0)],
-        remove=("sky",),
-        horizon_s=0.3,
-        resolution=TINY,
-    )
-    (s,) = att.starts
-    assert not s.failed and s.error_state is None and s.error_estimate is None
