@@ -54,13 +54,15 @@ def train_ensemble(
     threads: int | None = None,
     progress: bool = False,
     together: bool = True,
+    workers: int = 0,
 ) -> list[TaxiNetwork]:
     """``n`` controllers trained with ``airsim.taxinet.train`` on the same data, one per seed (default ``0..n-1``).
 
     ``inputs`` are images (N, H, W, 3) uint8 or ``arch`` features, ``targets`` (N, 2) (CTE [m],
     HE [deg]); unset ``epochs``, ``batch_size``, ``lr`` take the architecture's recipe defaults.
-    ``together`` trains the members side by side (``airsim.taxinet.joint_training``), equal to one
-    after another up to rounding.
+    ``workers`` > 1 trains one member per process on one thread each (each member bit for bit
+    ``train(..., threads=1)``); else ``together`` trains them side by side in this process
+    (``airsim.taxinet.joint_training``), equal to one after another up to rounding.
     """
     if n < 1:
         raise InputError(f"`n` must be >= 1; got {n}.")
@@ -69,11 +71,30 @@ def train_ensemble(
         raise InputError(f"`seeds` must be {n} distinct integers, one per member; got {seeds}.")
     feats = features_of(inputs, arch)  # (N, *feature_shape), computed once for all members
     cfgs = [recipe(arch, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr) for seed in seeds]
-    if together:  # one vmapped step for all members: the same recipe and seeds, ~2x faster on a CPU
+    if workers > 1:  # a member per process, one torch thread each: small networks train fastest so
+        return _on_workers(feats, targets, cfgs, workers)
+    if together:  # one vmapped step for all members: the same recipe and seeds
         return [
             model for model, _ in train_together(feats, targets, cfgs, threads=threads, progress=progress)
         ]
     return [train(feats, targets, **asdict(c), threads=threads, progress=progress)[0] for c in cfgs]
+
+
+def _train_member(item: tuple[int, np.ndarray, np.ndarray, dict[str, Any]]) -> tuple[int, TaxiNetwork]:
+    """A pool worker's member: ``train`` on one torch thread."""
+    i, feats, targets, cfg = item
+    return i, train(feats, targets, **cfg, threads=1, progress=False)[0]
+
+
+def _on_workers(feats: np.ndarray, targets: np.ndarray, cfgs: list[Any], workers: int) -> list[TaxiNetwork]:
+    from airsim.executors import make_executor
+
+    found: dict[int, TaxiNetwork] = {}
+    items = [(i, feats, targets, asdict(c)) for i, c in enumerate(cfgs)]
+    make_executor("local", workers=min(workers, len(items))).run(
+        _train_member, items, lambda item, r: found.__setitem__(*r)
+    )
+    return [found[i] for i in range(len(cfgs))]
 
 
 def member_names(n: int) -> list[str]:

@@ -62,11 +62,15 @@ def test_train_ensemble_gives_one_member_per_seed(
     w = [_weights(m) for m in members]
     assert all(not torch.equal(w[i], w[j]) for i in range(5) for j in range(i + 1, 5))
     again, _ = train(*data, arch="tiny", seed=3, epochs=EPOCHS, batch_size=BATCH, progress=False)
-    assert torch.allclose(w[3], _weights(again), atol=1e-3)  # member i is the controller of seed i (to rounding)
+    assert torch.allclose(
+        w[3], _weights(again), atol=1e-3
+    )  # member i is the controller of seed i (to rounding)
     other = train_ensemble(*data, n=2, arch="tiny", seeds=(10, 3), epochs=EPOCHS, batch_size=BATCH)
     assert torch.allclose(_weights(other[1]), w[3], atol=1e-3)
     assert not torch.allclose(_weights(other[0]), w[0], atol=1e-2)
-    apart = train_ensemble(*data, n=2, arch="tiny", seeds=(10, 3), epochs=EPOCHS, batch_size=BATCH, together=False)
+    apart = train_ensemble(
+        *data, n=2, arch="tiny", seeds=(10, 3), epochs=EPOCHS, batch_size=BATCH, together=False
+    )
     assert torch.equal(_weights(apart[1]), _weights(again))  # one after another: bit for bit the controller
     assert (Ensemble(members).variance(data[0]) > 0).all()
 
@@ -100,3 +104,16 @@ def test_bad_inputs_say_what_is_accepted(data: tuple[np.ndarray, np.ndarray]) ->
         Ensemble([build("tiny")])
     with pytest.raises(ValueError, match=r"`members` must share one architecture.*\['cnn', 'tiny'\]"):
         Ensemble([build("tiny"), build("cnn")])
+
+
+def test_members_on_worker_processes_are_the_one_thread_controllers_of_their_seeds(
+    data: tuple[np.ndarray, np.ndarray],
+) -> None:
+    pooled = train_ensemble(
+        *data, n=2, arch="tiny", seeds=(10, 3), epochs=EPOCHS, batch_size=BATCH, workers=2
+    )
+    for net, seed in zip(pooled, (10, 3), strict=True):
+        alone, _ = train(
+            *data, arch="tiny", seed=seed, epochs=EPOCHS, batch_size=BATCH, threads=1, progress=False
+        )
+        assert torch.equal(_weights(net), _weights(alone))  # in seed order, bit for bit
