@@ -39,7 +39,10 @@ def write_weights(path: Path, tensors: Mapping[str, torch.Tensor]) -> str:
     """Write ``tensors`` to ``path`` atomically (temporary file, then rename); returns its SHA-256."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    torch.save({k: v.detach().cpu().clone() for k, v in tensors.items()}, tmp)
+    with open(tmp, "wb") as f:  # a file object: the archive's root is "archive", not the temporary name,
+        torch.save(
+            {k: v.detach().cpu().clone() for k, v in tensors.items()}, f
+        )  # so equal weights hash equal
     os.replace(tmp, path)
     return sha256_file(path)
 

@@ -74,7 +74,8 @@ def _save_checkpoint(out: Path, state: dict[str, Any], step: int) -> None:
     d = out / CHECKPOINTS
     d.mkdir(parents=True, exist_ok=True)
     tmp = d / f".checkpoint-{step:07d}.pt.tmp"
-    torch.save(state, tmp)
+    with open(tmp, "wb") as f:  # the archive's root is then "archive", whatever the file's name
+        torch.save(state, f)
     tmp.replace(d / f"checkpoint-{step:07d}.pt")
     for old in sorted(d.glob("checkpoint-*.pt"))[:-_KEEP]:
         old.unlink(missing_ok=True)
