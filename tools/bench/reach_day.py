@@ -28,9 +28,11 @@ from typing import Any
 
 import numpy as np
 
+from airsim import defaults
+from airsim.outputs import CARD
 from reachability.condition_design import ConditionRange
 
-RUNWAY = "KMWH"
+RUNWAY = defaults.RUNWAY
 DESIGN = ConditionRange((6.0, 22.0), (0.0, 1.0), n=16, seed=0)
 GRID = (17, 5, 17)  # per design condition: px every 1.9 m, py every 50 m, theta every 3.75 deg
 HELD_OUT = (*((h, c) for c in (0.0, 0.3, 0.7) for h in (18.3, 18.8, 19.4)), (7.5, 0.5))
@@ -56,7 +58,7 @@ def _samples_and_tube(model: Path, folder: Path, quick: bool) -> tuple[Any, Any,
     key = {"design": design.to_json(), "grid": list(grid)}
     stamp = folder / "key.json"
     cached = made_from(folder, model) and stamp.is_file() and json.loads(stamp.read_text()) == key
-    if cached and (folder / "nrt" / "card.json").is_file():
+    if cached and (folder / "nrt" / CARD).is_file():
         tube = Tube.load(folder / "nrt")
         meta = json.loads((folder / "times.json").read_text())
         return PolicySamples.load(folder / "samples"), tube, meta["sample_s"], meta["train_s"]
