@@ -34,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -102,6 +103,39 @@ def condition_box(
     return None
 
 
+def _steps(
+    run: _Run,
+    opt: torch.optim.Optimizer,
+    history: list[list[float]],
+    start: int,
+    end: int,
+    progress: bool,
+    checkpoint: Callable[[int], None],
+) -> None:
+    """Steps ``start..end`` of a run, each appending its row of ``HISTORY``, with the progress bar and the checkpoints."""
+    cfg = run.cfg
+    with _progress_bar(progress) as bar:
+        task = bar.add_task(
+            "train", total=cfg.iterations, completed=start, ham=0.0, init=0.0, sup=0.0, tmax=0.0
+        )
+        for step in range(start, end):
+            history.append(_step(run, step, opt))
+            if (step + 1) % 10 == 0 or step + 1 == end:
+                h = dict(zip(HISTORY, history[-1], strict=True))
+                bar.update(
+                    task,
+                    completed=step + 1,
+                    ham=h["l_ham"],
+                    init=h["l_init"],
+                    sup=h["l_sup"],
+                    tmax=h["t_max"],
+                )
+            if (step + 1) % cfg.checkpoint_every == 0 and step + 1 < end:
+                checkpoint(step + 1)
+    if end > start:
+        checkpoint(end)
+
+
 def train(
     policy: PolicySamples | PolicyField,
     config: TrainConfig | None = None,
@@ -163,26 +197,7 @@ def train(
             )
 
     model.train()
-    with _progress_bar(progress) as bar:
-        task = bar.add_task(
-            "train", total=cfg.iterations, completed=start, ham=0.0, init=0.0, sup=0.0, tmax=0.0
-        )
-        for step in range(start, end):
-            history.append(_step(run, step, opt))
-            if (step + 1) % 10 == 0 or step + 1 == end:
-                h = dict(zip(HISTORY, history[-1], strict=True))
-                bar.update(
-                    task,
-                    completed=step + 1,
-                    ham=h["l_ham"],
-                    init=h["l_init"],
-                    sup=h["l_sup"],
-                    tmax=h["t_max"],
-                )
-            if (step + 1) % cfg.checkpoint_every == 0 and step + 1 < end:
-                checkpoint(step + 1)
-    if end > start:
-        checkpoint(end)
+    _steps(run, opt, history, start, end, progress, checkpoint)
     model.eval()
     tube = Tube(model, domain, table)
     tube.card = _card(tube, policy, field, cfg, history, end, elapsed0 + time.perf_counter() - t0)

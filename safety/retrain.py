@@ -179,6 +179,33 @@ def _train_with_card(
     return model, card
 
 
+def _mine_and_render(
+    t: Tube,
+    conditions: Sequence[str],
+    n: int,
+    stream: tuple[int, int],
+    ranges: tuple[list[float], list[float]],
+    root: Path,
+    size: tuple[int, int],
+    workers: int,
+    overwrite: bool,
+    progress: bool,
+) -> dict[str, Path]:
+    """``n`` failure states per condition mined from ``t`` (``stream`` = (seed, iteration): each iteration mines a
+    fresh stream, even from the same tube) in the parent's ``ranges`` (py, theta), rendered under ``root``."""
+    py, th = ranges
+    states = mine_failure_states(t, conditions, n, stream, py_range_m=py, theta_range_deg=th)
+    return render_mined(states, t.domain.runway, root, size, workers, overwrite=overwrite, progress=progress)
+
+
+def _mined_record(paths: Mapping[str, Path]) -> dict[str, dict[str, Any]]:
+    """Per condition, the mined renders' folder, digest and count, as the round record keeps them."""
+    sets = {c: Dataset(p) for c, p in paths.items()}
+    return {
+        c: {"path": str(p), "digest": sets[c].manifest["digest"], "n": len(sets[c])} for c, p in paths.items()
+    }
+
+
 def retrain(
     controller: str | Path,
     tube: str | Path,
@@ -222,26 +249,16 @@ def retrain(
     cfg = TrainConfig(**{**parent["recipe"]["train"], **changes})
 
     py, th = _mining_ranges(data_cfg["states"], t.domain)
-    # each iteration mines a fresh stream, even from the same tube
-    mined_states = mine_failure_states(t, conditions, n, (seed, iteration), py_range_m=py, theta_range_deg=th)
     w, h = resolution or data_cfg["resolution"]
-    paths = render_mined(
-        mined_states,
-        t.domain.runway,
-        _mined_root(out, mined_dir),
-        (int(w), int(h)),
-        workers,
-        overwrite=overwrite,
-        progress=progress,
+    where, size = _mined_root(out, mined_dir), (int(w), int(h))
+    paths = _mine_and_render(
+        t, conditions, n, (seed, iteration), (py, th), where, size, workers, overwrite, progress
     )
 
     n_before = sum(len(p.rows) for p in parts)
     earlier = _earlier_rounds(parent)
-    sets = {c: Dataset(p) for c, p in paths.items()}
-    mined = {
-        c: {"path": str(p), "digest": sets[c].manifest["digest"], "n": len(sets[c])} for c, p in paths.items()
-    }
-    m = len(retraining_rows(n_before, sum(len(d) for d in sets.values()), share, seed))
+    mined = _mined_record(paths)
+    m = len(retraining_rows(n_before, sum(v["n"] for v in mined.values()), share, seed))
     rnd = _round_record(
         controller=controller,
         parent=parent,
