@@ -37,6 +37,23 @@ def stage_of(part: str) -> str:
     return _PART_STAGE.get(name, name)
 
 
+def _policy_cost(pol: Any, conds: int, unit: Mapping[str, float]) -> tuple[int, int, bool, float]:
+    """(main grid renders, all renders, whether renders are kept, seconds) of the policy stage."""
+    main_grid = int(np.prod(pol.grid)) * conds  # a retrained controller is sampled on these renders
+    grid = main_grid + (int(np.prod(pol.independent_grid)) * conds if pol.independent_grid else 0)
+    kept = pol.images == "all"  # renders to disk; else in memory, and rendered again where needed
+    if kept:
+        return main_grid, grid, kept, main_grid / unit["render_ips"] + (grid - main_grid) / unit["sample_ips"]
+    return main_grid, grid, kept, grid / unit["sample_ips"]
+
+
+def _rollout_counts(tube: Any, mit: Any, conds: int) -> tuple[int, int]:
+    """Trajectories of the tube's verification and of the mitigation stage (with the GPS tube's calibration)."""
+    tube_n = conds * (tube.verify_n + tube.calibrate_n + (tube.calibrate_verify_n or tube.calibrate_n))
+    mit_n = conds * (mit.verify_n + mit.speed_calibrate_n + mit.speed_verify_n + 3 * mit.rollouts_n)
+    return tube_n, mit_n + (conds * (mit.calibrate_n + mit.verify_n) if mit.calibrate_n else 0)
+
+
 def stage_costs(study: Mapping[str, Any], unit: Mapping[str, float]) -> list[list[Any]]:
     """Rows (stage, size, seconds, how) of a study's configs at the ``unit`` costs; the last row the total.
 
@@ -62,20 +79,8 @@ def stage_costs(study: Mapping[str, Any], unit: Mapping[str, float]) -> list[lis
     images = len(r.runways) * len(r.conditions) * r.states.n
     n_ctrl = len(r.runways) * len(ctrl.train_conditions) * r.states.n * 0.8  # less the validation fifth
     ctrl_s = n_ctrl * (unit["controller_s_per_image"] + epochs * unit["controller_s_per_image_epoch"])
-    main_grid = int(np.prod(pol.grid)) * conds  # a retrained controller is sampled on these renders
-    grid = main_grid
-    grid += int(np.prod(pol.independent_grid)) * conds if pol.independent_grid else 0
-    kept = pol.images == "all"  # renders to disk; else in memory, and rendered again where needed
-    policy_s = (
-        main_grid / unit["render_ips"] + (grid - main_grid) / unit["sample_ips"]
-        if kept
-        else grid / unit["sample_ips"]
-    )
-    tube_rollouts = conds * (tube.verify_n + tube.calibrate_n + (tube.calibrate_verify_n or tube.calibrate_n))
-    mit_rollouts = conds * (mit.verify_n + mit.speed_calibrate_n + mit.speed_verify_n + 3 * mit.rollouts_n)
-    mit_rollouts += (
-        conds * (mit.calibrate_n + mit.verify_n) if mit.calibrate_n else 0
-    )  # the GPS tube's calibration
+    main_grid, grid, kept, policy_s = _policy_cost(pol, conds, unit)
+    tube_rollouts, mit_rollouts = _rollout_counts(tube, mit, conds)
     loop = steps / unit["loop_steps_per_s"]  # seconds per trajectory
     rows = [
         ["render", f"{images:,} images", images / unit["render_ips"], "measured rate x count"],
