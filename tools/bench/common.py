@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from rich.console import Console
 from rich.table import Table
@@ -18,6 +18,8 @@ from airsim.errors import MissingInput
 from airsim.provenance import sha256_file
 
 RESULTS = Path(os.environ.get("WORKBENCH_BENCH_OUT", "runs/bench"))
+
+T = TypeVar("T")
 
 
 def machine() -> dict[str, Any]:
@@ -99,6 +101,13 @@ def rate(fn: Callable[[], int], min_seconds: float = 1.0) -> float:
         elapsed = time.perf_counter() - start
         if elapsed >= min_seconds:
             return done / elapsed
+
+
+def timed(fn: Callable[[], T]) -> tuple[T, float]:
+    """``fn()`` and the wall seconds it took: one measured step of a benchmark, called once."""
+    start = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - start
 
 
 def report(name: str, columns: list[str], rows: list[list[Any]], extra: dict[str, Any] | None = None) -> Path:

@@ -35,6 +35,15 @@ EXTRA_RUNWAYS = (
 EXTRA_CONDITIONS = ("morning-clear", "evening-clear", "evening-overcast", "night-clear")
 EXTRA_N = 400  # unlabelled states per extra runway, each under every extra condition
 EFFNET_EPOCHS = 4  # of the cached-feature fine-tuning (the compact detector: its 8)
+SUMMARY_COLUMNS = [
+    "detector",
+    "training [s]",
+    "AUROC KMWH evening",
+    "AUROC unseen (pooled)",
+    *[f"AUROC {r}" for r in UNSEEN],
+    "ms / frame (1 core)",
+    "pipeline / VBC rate (closed loop)",
+]
 
 
 def _unseen_tubes(controller: Path, root: Path) -> list[Path]:
@@ -170,21 +179,53 @@ def _unseen_table(det: Any, unseen: Any, calib_failures: np.ndarray) -> Any:
     return table_one(scores, unseen.labels, unseen.groups(), calib_failures, ALPHA, repeats=1)
 
 
+def _trained(
+    name: str, cfgs: dict[str, Any], quick: bool, data: Any, rows: np.ndarray, root: Path
+) -> tuple[Any, Path, float]:
+    """The detector ``name`` (one of ``cfgs``, or the student of the effnet-lite0 teacher trained before it)
+    trained and calibrated; (its training config, its path, training seconds)."""
+    from safety.detector import DetectorTrainConfig
+
+    if name == "student":  # of the effnet-lite0 teacher just trained
+        path, train_s = _student(root / "effnet-lite0", data, rows, root, EXTRA_N // (5 if quick else 1))
+        return DetectorTrainConfig.preset("compact"), path, train_s
+    path, train_s = _fit(name, cfgs[name], data, rows, root)
+    return cfgs[name], path, train_s
+
+
+def _scored(path: Path, data: Any, unseen: Any, ctrl: Any) -> tuple[Any, Any, dict[str, float]]:
+    """A calibrated detector on the evening test (its evaluation), on the unseen runways (Table I) and in the
+    closed loop (its latency and control rates)."""
+    from safety.detector import DetectorConfig, FailureDetector, evaluate_detector
+
+    ev = evaluate_detector(path, data.path, DetectorConfig(alpha=ALPHA))
+    det = FailureDetector.load(path)
+    uns = _unseen_table(det, unseen, ev.scores.calib_failures)
+    return ev, uns, _latency(det, ctrl)
+
+
+def _summary_row(name: str, train_s: float, ev: Any, uns: Any, lat: dict[str, float]) -> list[Any]:
+    """The summary table's row of one detector (``SUMMARY_COLUMNS``)."""
+    return [
+        name,
+        round(train_s, 1),
+        ev.table.summary["auroc"],
+        uns.summary["auroc"],
+        *[r["auroc"] for r in uns.rows],
+        round(lat["detector_ms"], 2),
+        round(lat["rate_ratio"], 3),
+    ]
+
+
 def run(quick: bool = False) -> dict[str, Any]:
     """The benchmark (``quick``: a smoke-size run); returns the JSON it writes."""
     import torch
 
     from airsim.taxinet import load
-    from safety.detector import (
-        DetectorConfig,
-        DetectorData,
-        DetectorTrainConfig,
-        FailureDetector,
-        evaluate_detector,
-    )
+    from safety.detector import DetectorData, DetectorTrainConfig
     from safety.detector.efficientnet_lite import weights_path
     from safety.detector.table_one import TableOne
-    from tools.bench.common import RESULTS, report, study_artifacts
+    from tools.bench.common import RESULTS, report, study_artifacts, timed
 
     weights_path()  # the [pretrained] extra, or its one-line error before any work
     torch.set_num_threads(2)
@@ -193,9 +234,9 @@ def run(quick: bool = False) -> dict[str, Any]:
     controller = art["controller"].with_suffix("")
     root = RESULTS / ("detector_pretrained" + ("-quick" if quick else ""))
     root.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    unseen = _unseen_frames(_unseen_tubes(controller, root), root, UNSEEN_N // (5 if quick else 1))
-    unseen_s = time.perf_counter() - t0
+    unseen, unseen_s = timed(
+        lambda: _unseen_frames(_unseen_tubes(controller, root), root, UNSEEN_N // (5 if quick else 1))
+    )
     data = DetectorData(art["detector"])
     rows = np.arange(0, len(data.split("train").labels), 5 if quick else 1)
     ctrl = load(controller)
@@ -205,16 +246,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     }
     seen_rows, unseen_rows, summary, per = [], [], [], {}
     for name in (*cfgs, "student"):
-        if name == "student":  # of the effnet-lite0 teacher just trained
-            cfg = DetectorTrainConfig.preset("compact")
-            path, train_s = _student(root / "effnet-lite0", data, rows, root, EXTRA_N // (5 if quick else 1))
-        else:
-            cfg = cfgs[name]
-            path, train_s = _fit(name, cfg, data, rows, root)
-        ev = evaluate_detector(path, data.path, DetectorConfig(alpha=ALPHA))
-        det = FailureDetector.load(path)
-        uns = _unseen_table(det, unseen, ev.scores.calib_failures)
-        lat = _latency(det, ctrl)
+        cfg, path, train_s = _trained(name, cfgs, quick, data, rows, root)
+        ev, uns, lat = _scored(path, data, unseen, ctrl)
         seen_rows += [[name, *r] for r in ev.table.table()]
         unseen_rows += [[name, *r] for r in uns.table()]
         per[name] = {
@@ -225,33 +258,11 @@ def run(quick: bool = False) -> dict[str, Any]:
             "unseen": uns.summary,
             "threshold": ev.table.offline.to_json(),
         }
-        summary.append(
-            [
-                name,
-                round(train_s, 1),
-                ev.table.summary["auroc"],
-                uns.summary["auroc"],
-                *[r["auroc"] for r in uns.rows],
-                round(lat["detector_ms"], 2),
-                round(lat["rate_ratio"], 3),
-            ]
-        )
+        summary.append(_summary_row(name, train_s, ev, uns, lat))
     extra = {"per_detector": per, "unseen_s": unseen_s, "train_rows": len(rows), "quick": quick}
     suffix = "-quick" if quick else ""
     cols = ["detector", *TableOne.COLUMNS]
     report(f"detector_pretrained{suffix}", cols, seen_rows, extra=extra)
     report(f"detector_pretrained_unseen{suffix}", cols, unseen_rows)
-    report(
-        f"detector_pretrained_summary{suffix}",
-        [
-            "detector",
-            "training [s]",
-            "AUROC KMWH evening",
-            "AUROC unseen (pooled)",
-            *[f"AUROC {r}" for r in UNSEEN],
-            "ms / frame (1 core)",
-            "pipeline / VBC rate (closed loop)",
-        ],
-        summary,
-    )
+    report(f"detector_pretrained_summary{suffix}", SUMMARY_COLUMNS, summary)
     return extra

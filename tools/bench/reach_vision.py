@@ -24,7 +24,6 @@ same controller weights (keyed on their SHA-256, not on the path).
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
@@ -45,6 +44,35 @@ INDEPENDENT_GRID = (30, 20, 30)  # one node fewer per axis than the densest: int
 NRT_DIR = "nrt-31x21x31"  # the densest grid's NRT, kept for reach_vision_calibrated
 N_TRUTH = 1000
 WORKERS = 2
+COST_COLUMNS = [
+    "sampling grid",
+    "renders",
+    "sample s",
+    "NRT train s",
+    "grid s",
+    "exact ref s",
+    "NRT IoU vs densest exact",
+    "grid IoU vs densest exact",
+    "NRT IoU vs rollouts",
+    "NRT false-safe on rollouts",
+    "grid IoU vs rollouts",
+    "grid false-safe on rollouts",
+]
+COLUMNS = [
+    "condition",
+    "NRT tube % of safe starts",
+    "residual-only tube %",
+    "exact tube %",
+    "NRT IoU vs exact",
+    "NRT false-safe vs exact %",
+    "NRT IoU vs independent exact",
+    "residual-only IoU vs exact",
+    "residual-only false-safe vs exact %",
+    "residual-only IoU vs independent exact",
+    "independent exact IoU vs exact",
+    "NRT IoU vs grid",
+    "grid IoU vs exact",
+]
 
 
 def truth_rollouts(tube: Any, model: Path, n: int, folder: Path) -> Any:
@@ -65,93 +93,70 @@ def truth_rollouts(tube: Any, model: Path, n: int, folder: Path) -> Any:
     return ver
 
 
-def run(quick: bool = False) -> dict[str, Any]:
-    """The benchmark (``quick``: a smoke-size run) as one protocol read top-down, each step used once
-    (long on purpose: the module docstring lists the steps); returns the JSON it writes."""
-    import torch
+def grid_name(grid: tuple[int, ...]) -> str:
+    """A sampling grid's folder name, ``31x21x31``: where its policy samples are kept."""
+    return "x".join(map(str, grid))
 
-    from reachability import TrainConfig, flow_brt, grid_brt, train
-    from reachability.verify import rescore
+
+def _sample_and_fit(model: Path, g: tuple[int, int, int], work: Path, train_config: Any) -> dict[str, Any]:
+    """One sampling grid: its policy samples, the NRT trained on them, the grid and exact references, each
+    timed; the exact reference's volumes are computed in its timing (one pass over the cells)."""
+    from reachability import flow_brt, grid_brt, train
     from reachability.vision_samples import sample_policy
-    from tools.bench.common import RESULTS, report, stamp_weights, trained_controller
-    from tools.truth import HEADERS, truth_rows
+    from tools.bench.common import stamp_weights, timed
 
-    model = trained_controller()
-    grids = GRIDS[:2] if quick else GRIDS
-    independent_grid = (10, 2, 10) if quick else INDEPENDENT_GRID
-    n_truth = 60 if quick else N_TRUTH
-    train_config = TrainConfig(iterations=300) if quick else TrainConfig()  # the CPU default
-    work = RESULTS / ("reach_vision_quick" if quick else "reach_vision")
-    torch.set_num_threads(2)  # the two cores: 3 x 256 trains 1.7x faster on two threads than on one
-    runs: list[dict[str, Any]] = []
-    for g in grids:
-        t = time.perf_counter()
-        samples = sample_policy(
+    folder = work / grid_name(g)
+    samples, sample_s = timed(
+        lambda: sample_policy(str(model), RUNWAY, list(CONDITIONS), folder, grid=g, workers=2, progress=False)
+    )
+    stamp_weights(folder, model)  # reach_vision_calibrated reuses these samples
+    nrt, train_s = timed(lambda: train(samples, train_config, progress=False))
+    ref, grid_s = timed(lambda: grid_brt(samples))
+
+    def exact_and_volumes() -> tuple[Any, dict[str, float]]:
+        exact = flow_brt(samples)
+        return exact, {c: exact.volume_safe_start(c) for c in CONDITIONS}
+
+    (exact, exact_volumes), flow_s = timed(exact_and_volumes)
+    return {
+        "grid": g,
+        "renders": len(samples),
+        "sample_s": sample_s,
+        "train_s": train_s,
+        "grid_s": grid_s,
+        "flow_s": flow_s,
+        "samples": samples,
+        "nrt": nrt,
+        "ref": ref,
+        "exact": exact,
+        "exact_volumes": exact_volumes,
+    }
+
+
+def _independent_exact(model: Path, work: Path, grid: tuple[int, int, int]) -> tuple[Any, float]:
+    """The exact reference of an independent sampling on ``grid``, and the seconds its sampling took."""
+    from reachability import flow_brt
+    from reachability.vision_samples import sample_policy
+    from tools.bench.common import timed
+
+    other, sample_s = timed(
+        lambda: sample_policy(
             str(model),
             RUNWAY,
             list(CONDITIONS),
-            work / "x".join(map(str, g)),
-            grid=g,
+            work / ("independent-" + grid_name(grid)),
+            grid=grid,
             workers=2,
             progress=False,
         )
-        sample_s = time.perf_counter() - t
-        stamp_weights(work / "x".join(map(str, g)), model)  # reach_vision_calibrated reuses these samples
-        t = time.perf_counter()
-        nrt = train(samples, train_config, progress=False)
-        train_s = time.perf_counter() - t
-        t = time.perf_counter()
-        ref = grid_brt(samples)
-        grid_s = time.perf_counter() - t
-        t = time.perf_counter()
-        exact = flow_brt(samples)
-        exact_volumes = {c: exact.volume_safe_start(c) for c in CONDITIONS}  # one pass over the cells, timed
-        flow_s = time.perf_counter() - t
-        runs.append(
-            {
-                "grid": g,
-                "renders": len(samples),
-                "sample_s": sample_s,
-                "train_s": train_s,
-                "grid_s": grid_s,
-                "flow_s": flow_s,
-                "samples": samples,
-                "nrt": nrt,
-                "ref": ref,
-                "exact": exact,
-                "exact_volumes": exact_volumes,
-            }
-        )
-    best = runs[-1]
-    t = time.perf_counter()
-    other = sample_policy(
-        str(model),
-        RUNWAY,
-        list(CONDITIONS),
-        work / ("independent-" + "x".join(map(str, independent_grid))),
-        grid=independent_grid,
-        workers=2,
-        progress=False,
     )
-    independent_sample_s = time.perf_counter() - t
-    independent = flow_brt(other)
-    # side by side on the densest samples: the same NRT without rollout supervision (HJB-VI only)
-    t = time.perf_counter()
-    residual = train(best["samples"], replace(train_config, supervise_points=0), progress=False)
-    residual_s = time.perf_counter() - t
-    if not quick:  # reach_vision_calibrated calibrates this NRT
-        best["nrt"].save(work / NRT_DIR)
-        stamp_weights(work / NRT_DIR, model)
-    truth = truth_rollouts(best["nrt"], model, n_truth, work / f"truth-n{n_truth}")
-    tubes = {
-        "exact reference": best["exact"],
-        "exact reference, independent sampling": independent,
-        "grid reference": best["ref"],
-        "NRT, residual only (DeepReach)": residual,
-        "NRT, supervised (shipped)": best["nrt"],
-    }
-    scored = {name: rescore(tube, truth) for name, tube in tubes.items()}
-    rows_truth = truth_rows(scored, CONDITIONS)
+    return flow_brt(other), sample_s
+
+
+def _cost_rows(runs: list[dict[str, Any]], best: dict[str, Any], truth: Any) -> list[list[Any]]:
+    """Per sampling grid: its costs, and the NRT's and the grid's IoU against the densest exact reference
+    and, with their false-safe counts, against the rollouts."""
+    from reachability.verify import rescore
 
     rows_cost = []
     for r in runs:
@@ -164,7 +169,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         ]
         rows_cost.append(
             [
-                "x".join(map(str, r["grid"])),
+                grid_name(r["grid"]),
                 r["renders"],
                 round(r["sample_s"], 1),
                 round(r["train_s"], 1),
@@ -178,6 +183,12 @@ def run(quick: bool = False) -> dict[str, Any]:
                 sum(grid_truth.checks[c].false_safe for c in CONDITIONS),
             ]
         )
+    return rows_cost
+
+
+def _comparison_rows(best: dict[str, Any], residual: Any, independent: Any) -> list[list[Any]]:
+    """Per condition over the scored cells: the tubes' volumes, and the supervised and residual-only NRTs
+    against both exact references and the grid."""
     rows = []
     for c in CONDITIONS:
         cmp = best["nrt"].compare(best["exact"], c)
@@ -199,7 +210,64 @@ def run(quick: bool = False) -> dict[str, Any]:
                 round(best["ref"].compare(best["exact"], c)["iou"], 3),
             ]
         )
-    shipped = scored["NRT, supervised (shipped)"]
+    return rows
+
+
+def _targets(shipped: Any) -> dict[str, Any]:
+    """Per condition, the shipped NRT on the rollouts against the targets (IoU >= 0.90, false-safe <= 1%,
+    its one-sided 95% bound <= 2%)."""
+    return {
+        c: {
+            "iou": shipped.checks[c].iou,
+            "false_safe_rate": shipped.checks[c].false_safe_rate,
+            "false_safe_upper95_two_sided": shipped.checks[c].false_safe_interval[1],
+            "false_safe_upper95_one_sided": shipped.checks[c].false_safe_upper,
+            "met": shipped.checks[c].iou >= 0.90
+            and shipped.checks[c].false_safe_rate <= 0.01
+            and shipped.checks[c].false_safe_upper <= 0.02,
+        }
+        for c in CONDITIONS
+    }
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    """The benchmark (``quick``: a smoke-size run), the steps of the module docstring in order; returns the
+    JSON it writes."""
+    import torch
+
+    from reachability import TrainConfig, train
+    from reachability.verify import rescore
+    from tools.bench.common import RESULTS, report, stamp_weights, timed, trained_controller
+    from tools.truth import HEADERS, truth_rows
+
+    model = trained_controller()
+    independent_grid = (10, 2, 10) if quick else INDEPENDENT_GRID
+    n_truth = 60 if quick else N_TRUTH
+    train_config = TrainConfig(iterations=300) if quick else TrainConfig()  # the CPU default
+    work = RESULTS / ("reach_vision_quick" if quick else "reach_vision")
+    torch.set_num_threads(2)  # the two cores: 3 x 256 trains 1.7x faster on two threads than on one
+    runs = [_sample_and_fit(model, g, work, train_config) for g in (GRIDS[:2] if quick else GRIDS)]
+    best = runs[-1]
+    independent, independent_sample_s = _independent_exact(model, work, independent_grid)
+    # side by side on the densest samples: the same NRT without rollout supervision (HJB-VI only)
+    residual, residual_s = timed(
+        lambda: train(best["samples"], replace(train_config, supervise_points=0), progress=False)
+    )
+    if not quick:  # reach_vision_calibrated calibrates this NRT
+        best["nrt"].save(work / NRT_DIR)
+        stamp_weights(work / NRT_DIR, model)
+    truth = truth_rollouts(best["nrt"], model, n_truth, work / f"truth-n{n_truth}")
+    tubes = {
+        "exact reference": best["exact"],
+        "exact reference, independent sampling": independent,
+        "grid reference": best["ref"],
+        "NRT, residual only (DeepReach)": residual,
+        "NRT, supervised (shipped)": best["nrt"],
+    }
+    scored = {name: rescore(tube, truth) for name, tube in tubes.items()}
+    rows_truth = truth_rows(scored, CONDITIONS)
+    rows_cost = _cost_rows(runs, best, truth)
+    rows = _comparison_rows(best, residual, independent)
     summary = {
         "controller": str(model),
         "truth_n_per_condition": n_truth,
@@ -210,57 +278,10 @@ def run(quick: bool = False) -> dict[str, Any]:
         "train_s": {"supervised": best["train_s"], "residual_only": residual_s},
         "independent_grid": list(independent_grid),
         "independent_sample_s": independent_sample_s,
-        "targets": {
-            c: {
-                "iou": shipped.checks[c].iou,
-                "false_safe_rate": shipped.checks[c].false_safe_rate,
-                "false_safe_upper95_two_sided": shipped.checks[c].false_safe_interval[1],
-                "false_safe_upper95_one_sided": shipped.checks[c].false_safe_upper,
-                "met": shipped.checks[c].iou >= 0.90
-                and shipped.checks[c].false_safe_rate <= 0.01
-                and shipped.checks[c].false_safe_upper <= 0.02,
-            }
-            for c in CONDITIONS
-        },
+        "targets": _targets(scored["NRT, supervised (shipped)"]),
         "truth": {name: v.to_json()["conditions"] for name, v in scored.items()},
     }
     report("reach_vision_truth", HEADERS, rows_truth, extra={"summary": summary})
-    report(
-        "reach_vision_cost",
-        [
-            "sampling grid",
-            "renders",
-            "sample s",
-            "NRT train s",
-            "grid s",
-            "exact ref s",
-            "NRT IoU vs densest exact",
-            "grid IoU vs densest exact",
-            "NRT IoU vs rollouts",
-            "NRT false-safe on rollouts",
-            "grid IoU vs rollouts",
-            "grid false-safe on rollouts",
-        ],
-        rows_cost,
-        extra={"truth_rollouts": n_truth * len(CONDITIONS)},
-    )
-    report(
-        "reach_vision",
-        [
-            "condition",
-            "NRT tube % of safe starts",
-            "residual-only tube %",
-            "exact tube %",
-            "NRT IoU vs exact",
-            "NRT false-safe vs exact %",
-            "NRT IoU vs independent exact",
-            "residual-only IoU vs exact",
-            "residual-only false-safe vs exact %",
-            "residual-only IoU vs independent exact",
-            "independent exact IoU vs exact",
-            "NRT IoU vs grid",
-            "grid IoU vs exact",
-        ],
-        rows,
-    )
+    report("reach_vision_cost", COST_COLUMNS, rows_cost, extra={"truth_rollouts": n_truth * len(CONDITIONS)})
+    report("reach_vision", COLUMNS, rows)
     return summary

@@ -17,41 +17,56 @@ calibrated tube is also scored on them: IoU with the failed starts and false-saf
 
 from __future__ import annotations
 
-import time
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 from airsim.outputs import CARD
-from tools.bench.reach_vision import CONDITIONS, GRIDS, N_TRUTH, NRT_DIR, RUNWAY
+from tools.bench.reach_vision import CONDITIONS, GRIDS, N_TRUTH, NRT_DIR, RUNWAY, grid_name
 
 N_CAL, N_FRESH = 300, 600
 
 
-def run(quick: bool = False) -> dict[str, Any]:
-    """The benchmark (``quick``: a smoke-size run) as one protocol read top-down, each step used once
-    (long on purpose: the module docstring lists the steps); returns the JSON it writes."""
-    import torch
+def _columns(n_cal: int, n_fresh: int) -> list[str]:
+    """The table's columns, which name the calibration and fresh rollout counts."""
+    return [
+        "condition",
+        f"raw tube: false-safe of {n_cal} tube-safe starts",
+        "95% upper",
+        "level m",
+        "raw tube %",
+        "calibrated tube % of safe starts",
+        "IoU vs exact",
+        f"false-safe of {n_fresh} fresh starts in {{V > level}}",
+        "rate",
+        "95% upper",
+        f"IoU with failed, {N_TRUTH} uniform safe starts",
+        "false-safe on them",
+    ]
 
-    from airsim.taxinet import load
-    from reachability import PolicySamples, TrainConfig, Tube, flow_brt, train
-    from reachability.verify import calibrate_and_verify
+
+def _samples(model: Path, grid: tuple[int, int, int], work: Path) -> Any:
+    """The policy samples of ``grid``: ``reach_vision``'s where they are of these weights, else sampled now."""
+    from reachability import PolicySamples
     from reachability.vision_samples import sample_policy
-    from tools.bench.common import RESULTS, made_from, report, stamp_weights, trained_controller
+    from tools.bench.common import made_from, stamp_weights
 
-    model = trained_controller()
-    grid = GRIDS[0] if quick else GRIDS[-1]
-    n_cal, n_fresh = (30, 30) if quick else (N_CAL, N_FRESH)
-    cfg = TrainConfig(iterations=300) if quick else TrainConfig()
-    work = RESULTS / "reach_vision"
-    torch.set_num_threads(2)
-    folder = work / "x".join(map(str, grid))
+    folder = work / grid_name(grid)
     if (folder / "samples").is_dir() and made_from(folder, model):
-        samples = PolicySamples.load(folder / "samples")  # reach_vision's, of these weights
-    else:
-        samples = sample_policy(
-            str(model), RUNWAY, list(CONDITIONS), folder, grid=grid, workers=2, progress=False
-        )
-        stamp_weights(folder, model)
+        return PolicySamples.load(folder / "samples")  # reach_vision's, of these weights
+    samples = sample_policy(
+        str(model), RUNWAY, list(CONDITIONS), folder, grid=grid, workers=2, progress=False
+    )
+    stamp_weights(folder, model)
+    return samples
+
+
+def _nrt(samples: Any, cfg: Any, model: Path, work: Path, quick: bool) -> tuple[Any, bool]:
+    """``reach_vision``'s densest NRT where it is of these weights and config, else trained (and, unless
+    ``quick``, saved for the next run); (the NRT, whether it was reused)."""
+    from reachability import Tube, train
+    from tools.bench.common import made_from, stamp_weights
+
     saved = work / NRT_DIR
     ours = (saved / CARD).exists() and made_from(saved, model) and not quick
     nrt = Tube.load(saved) if ours else None
@@ -61,23 +76,30 @@ def run(quick: bool = False) -> dict[str, Any]:
         if not quick:
             nrt.save(saved)  # the next run reuses it
             stamp_weights(saved, model)
-    exact = flow_brt(samples)
-    ctrl = load(model)
-    t = time.perf_counter()
-    calibration = calibrate_and_verify(nrt, ctrl, list(CONDITIONS), n_cal, n_fresh, seed=1)
+    return nrt, reused
+
+
+def _truth(tube: Any, model: Path, work: Path, quick: bool) -> Any:
+    """``reach_vision``'s truth rollouts of the same weights scored against ``tube``; None where there are none."""
+    from tools.bench.common import made_from
+
+    truth_dir = work / f"truth-n{N_TRUTH}"
+    if not quick and (truth_dir / "verification.json").exists() and made_from(truth_dir, model):
+        from reachability.verify import Verification
+
+        return Verification.load(truth_dir, tube)  # reach_vision's rollouts, of the same weights
+    return None
+
+
+def _rows(calibration: Any, nrt: Any, exact: Any, truth: Any) -> list[list[Any]]:
+    """Per condition: the raw tube's calibration rollouts, the level, both tubes' volumes, the calibrated
+    tube against the exact reference, the fresh rollouts and, where there are any, the truth rollouts."""
     cal, level, tube, fresh = (
         calibration.chosen_by,
         calibration.levels,
         calibration.tube,
         calibration.verified_by,
     )
-    rollout_s = time.perf_counter() - t
-    truth_dir = work / f"truth-n{N_TRUTH}"
-    truth = None
-    if not quick and (truth_dir / "verification.json").exists() and made_from(truth_dir, model):
-        from reachability.verify import Verification
-
-        truth = Verification.load(truth_dir, tube)  # reach_vision's rollouts, of the same weights
     rows = []
     for c in CONDITIONS:
         raw, h = cal.checks[c], fresh.checks[c]
@@ -97,6 +119,35 @@ def run(quick: bool = False) -> dict[str, Any]:
                 None if truth is None else f"{truth.checks[c].false_safe}/{truth.checks[c].n_tube_safe}",
             ]
         )
+    return rows
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    """The benchmark (``quick``: a smoke-size run), the steps of the module docstring in order; returns the
+    JSON it writes."""
+    import torch
+
+    from airsim.taxinet import load
+    from reachability import TrainConfig, flow_brt
+    from reachability.verify import calibrate_and_verify
+    from tools.bench.common import RESULTS, report, timed, trained_controller
+
+    model = trained_controller()
+    grid = GRIDS[0] if quick else GRIDS[-1]
+    n_cal, n_fresh = (30, 30) if quick else (N_CAL, N_FRESH)
+    cfg = TrainConfig(iterations=300) if quick else TrainConfig()
+    work = RESULTS / "reach_vision"
+    torch.set_num_threads(2)
+    samples = _samples(model, grid, work)
+    nrt, reused = _nrt(samples, cfg, model, work, quick)
+    exact = flow_brt(samples)
+    ctrl = load(model)
+    calibration, rollout_s = timed(
+        lambda: calibrate_and_verify(nrt, ctrl, list(CONDITIONS), n_cal, n_fresh, seed=1)
+    )
+    truth = _truth(calibration.tube, model, work, quick)
+    rows = _rows(calibration, nrt, exact, truth)
+    fresh = calibration.verified_by
     pooled = sum(fresh.checks[c].false_safe for c in CONDITIONS)
     summary = {
         "controller": str(model),
@@ -105,26 +156,8 @@ def run(quick: bool = False) -> dict[str, Any]:
         "n_calibration": n_cal,
         "n_fresh": n_fresh,
         "rollout_s": rollout_s,
-        "levels_m": level,
+        "levels_m": calibration.levels,
         "pooled_fresh_false_safe": [pooled, n_fresh * len(CONDITIONS)],
     }
-    report(
-        "reach_vision_calibrated",
-        [
-            "condition",
-            f"raw tube: false-safe of {n_cal} tube-safe starts",
-            "95% upper",
-            "level m",
-            "raw tube %",
-            "calibrated tube % of safe starts",
-            "IoU vs exact",
-            f"false-safe of {n_fresh} fresh starts in {{V > level}}",
-            "rate",
-            "95% upper",
-            f"IoU with failed, {N_TRUTH} uniform safe starts",
-            "false-safe on them",
-        ],
-        rows,
-        extra={"summary": summary},
-    )
+    report("reach_vision_calibrated", _columns(n_cal, n_fresh), rows, extra={"summary": summary})
     return summary
