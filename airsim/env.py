@@ -265,18 +265,69 @@ def _gym_space(spec: specs.Array) -> Any:
     return spaces.Box(-np.inf, np.inf, spec.shape, spec.dtype)
 
 
-@functools.cache
-def _gym_taxi_env() -> type[Any]:
-    """The Gymnasium adapter class; defined on first use so that importing this module needs no gymnasium."""
+class _GymTaxiSteps:
+    """The steps, renders and close of ``GymTaxiEnv`` over its ``TaxiEnv`` core; mixed into the gymnasium class on
+    first use (``_gym_taxi_env``), so that importing this module needs no gymnasium."""
+
+    render_mode: str | None
+    core: TaxiEnv
+    _camera: Sensor | None  # renders for `render` when the observation has no image
+    _frame: np.ndarray | None  # the current state's image, once rendered
+
+    def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """One control period: ``(observation, reward, terminated, truncated, info)``."""
+        self.core.check_open("step")
+        if self.core.needs_reset:
+            raise InputError("`step` must follow `reset`; the episode has ended or not begun.")
+        ts = self.core.step(action)
+        terminated = ts.last() and ts.discount == 0.0
+        obs = self._observed(ts)
+        return obs, float(ts.reward), terminated, ts.last() and not terminated, self._info()
+
+    def render(self) -> np.ndarray | None:
+        """With ``render_mode="rgb_array"``: the wing-camera image (H, W, 3) uint8 of the current state."""
+        if self.render_mode is None:
+            return None
+        self.core.check_open("render")
+        if self._frame is None:
+            camera = self._camera or self.core.sensor
+            assert camera is not None, "rgb_array rendering has a sensor"
+            self._frame = camera.render_batch(self.core.state[None], self.core.condition)[0]
+        return self._frame.copy()
+
+    def close(self) -> None:
+        self.core.close()
+        if self._camera is not None:
+            self._camera.close()
+            self._camera = None
+
+    def _observed(self, ts: dm_env.TimeStep) -> dict[str, np.ndarray]:
+        """The observation of a time step; its image, where it has one, is also the frame `render` returns."""
+        self._frame = ts.observation.get("image")
+        return ts.observation  # type: ignore[no-any-return]
+
+    def _info(self) -> dict[str, Any]:
+        return {"state": self.core.state.copy(), "step": self.core.step_count}
+
+
+def _require_gymnasium() -> None:
+    """Nothing where ``gymnasium`` imports; else a one-line error that names the extra to install."""
     try:
-        import gymnasium
-        from gymnasium import spaces
+        import gymnasium  # noqa: F401
     except ImportError:
         raise MissingExtra(
             "`airsim.env.GymTaxiEnv` needs gymnasium: pip install 'gymnasium>=1.0,<2'."
         ) from None
 
-    class GymTaxiEnv(gymnasium.Env[dict[str, Any], np.ndarray]):
+
+@functools.cache
+def _gym_taxi_env() -> type[Any]:
+    """The Gymnasium adapter class; defined on first use so that importing this module needs no gymnasium."""
+    _require_gymnasium()
+    import gymnasium
+    from gymnasium import spaces
+
+    class GymTaxiEnv(_GymTaxiSteps, gymnasium.Env[dict[str, Any], np.ndarray]):
         """``TaxiEnv(**kwargs)`` as a ``gymnasium.Env``; ``reset(options=)`` takes ``condition`` and ``start``."""
 
         # gymnasium's own convention: a class attribute; one frame per control period
@@ -292,10 +343,10 @@ def _gym_taxi_env() -> type[Any]:
                 )
             self.render_mode = render_mode
             self.core = TaxiEnv(**kwargs)
-            self._camera: Sensor | None = None  # renders for `render` when the observation has no image
+            self._camera = None
             if render_mode == "rgb_array" and self.core.sensor is None:
                 self._camera = Sensor(self.core.runway, resolution=kwargs.get("resolution"))
-            self._frame: np.ndarray | None = None  # the current state's image, once rendered
+            self._frame = None
             self.observation_space = spaces.Dict(
                 {k: _gym_space(s) for k, s in self.core.observation_spec().items()}
             )
@@ -312,41 +363,6 @@ def _gym_taxi_env() -> type[Any]:
                 raise InputError(f"`options` may hold 'condition' and 'start'; got {unknown[0]!r}.")
             self.core.configure(seed=self.np_random, **opts)  # random starts come from the gym's generator
             return self._observed(self.core.reset()), self._info()
-
-        def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-            """One control period: ``(observation, reward, terminated, truncated, info)``."""
-            self.core.check_open("step")
-            if self.core.needs_reset:
-                raise InputError("`step` must follow `reset`; the episode has ended or not begun.")
-            ts = self.core.step(action)
-            terminated = ts.last() and ts.discount == 0.0
-            obs = self._observed(ts)
-            return obs, float(ts.reward), terminated, ts.last() and not terminated, self._info()
-
-        def render(self) -> np.ndarray | None:  # type: ignore[override]
-            """With ``render_mode="rgb_array"``: the wing-camera image (H, W, 3) uint8 of the current state."""
-            if self.render_mode is None:
-                return None
-            self.core.check_open("render")
-            if self._frame is None:
-                camera = self._camera or self.core.sensor
-                assert camera is not None, "rgb_array rendering has a sensor"
-                self._frame = camera.render_batch(self.core.state[None], self.core.condition)[0]
-            return self._frame.copy()
-
-        def close(self) -> None:
-            self.core.close()
-            if self._camera is not None:
-                self._camera.close()
-                self._camera = None
-
-        def _observed(self, ts: dm_env.TimeStep) -> dict[str, np.ndarray]:
-            """The observation of a time step; its image, where it has one, is also the frame `render` returns."""
-            self._frame = ts.observation.get("image")
-            return ts.observation  # type: ignore[no-any-return]
-
-        def _info(self) -> dict[str, Any]:
-            return {"state": self.core.state.copy(), "step": self.core.step_count}
 
     return GymTaxiEnv
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import typer
 from rich.table import Table
@@ -11,6 +12,10 @@ from airsim import defaults
 from airsim.errors import InputError
 from tools.cli.app import MARKUP, Chosen, Default, app, at_least, console
 from tools.cli.sim import parse_counts
+
+if TYPE_CHECKING:
+    from reachability import ReachableSet
+    from reachability.verify import Verification
 
 policy_app = typer.Typer(
     no_args_is_help=True, rich_markup_mode=MARKUP, help="Sample a policy for the reachability solvers."
@@ -241,12 +246,33 @@ def reach_verify(
 ) -> None:
     """Closed-loop rollouts (rendering every step) against the tube: IoU with the failed starts,
     false-safe and false-unsafe rates with 95% Clopper-Pearson intervals."""
-    from airsim.outputs import claim_output
     from airsim.rollout_jobs import make_policy
     from airsim.taxinet.controller import NAMED_POLICIES
-    from reachability import PolicySamples, ReachableSet, Tube, calibrated_levels, flow_brt, verify
-    from reachability.verify import SAMPLINGS, Verification, rescore
-    from tools.truth import COMPACT_HEADERS, compact_row, title
+    from reachability import Tube, verify
+    from reachability.verify import rescore
+
+    _check_verify_inputs(n, workers, sampling, calibrate, save)
+    t: ReachableSet = Tube.load(tube)
+    others = _other_tubes(t, samples, also)
+    policy = make_policy(controller, seed)
+    runner = policy if controller in NAMED_POLICIES else controller  # a saved controller runs on workers
+    if calibrate:
+        t = _at_calibrated_levels(t, policy, calibrate, seed)
+    ver = verify(t, runner, n=n, seed=seed, progress=True, sampling=sampling, workers=workers)  # type: ignore[arg-type]
+    if save is not None:
+        ver.save(save)
+    name = "tube at levels" if calibrate else "tube"
+    if calibrate:
+        console.print(f"verifying {{V > level}}, the levels from {calibrate} other tube-safe rollouts")
+    scored: dict[str, Verification] = {k: rescore(o, ver) for k, o in others.items()}
+    scored[name] = ver
+    _print_verification(ver, scored)
+
+
+def _check_verify_inputs(n: int, workers: int, sampling: str, calibrate: int, save: Path | None) -> None:
+    """Every input of ``reach verify`` checked before the first rollout (``--save`` claimed)."""
+    from airsim.outputs import claim_output
+    from reachability.verify import SAMPLINGS
 
     if calibrate < 0:
         raise InputError(f"`--calibrate` must be >= 0 rollouts per condition; got {calibrate}.")
@@ -255,7 +281,13 @@ def reach_verify(
         raise InputError(f"`--sampling` must be one of {', '.join(SAMPLINGS)}; got {sampling!r}.")
     if save is not None:
         claim_output(save, "verification", option="--save", allowed=("rollouts.npz", "verification.json"))
-    t: ReachableSet = Tube.load(tube)
+
+
+def _other_tubes(t: ReachableSet, samples: Path | None, also: list[Path]) -> dict[str, ReachableSet]:
+    """The tubes scored on the same rollouts (``--samples``' exact reference as ``exact``, each ``--also`` by its
+    folder's name), checked to be of ``t``'s runway and to hold its conditions."""
+    from reachability import PolicySamples, Tube, flow_brt
+
     others: dict[str, ReachableSet] = {}
     if samples is not None:
         others["exact"] = flow_brt(PolicySamples.load(samples))
@@ -269,23 +301,24 @@ def reach_verify(
             )
         for c in t.table.names:
             o.table.index(c)  # one line listing its conditions if it lacks one of the tube's
-    policy = make_policy(controller, seed)
-    runner = policy if controller in NAMED_POLICIES else controller  # a saved controller runs on workers
-    level = dict.fromkeys(t.table.names, 0.0)
-    if calibrate:
-        cal = verify(t, policy, n=calibrate, seed=seed + 1, progress=True, sampling="tube-safe")
-        level = calibrated_levels(cal)
-        t = t.at_level(level)
-        shown = ", ".join(f"{c} {v:.3f}" for c, v in level.items())
-        console.print(f"levels (m) from {calibrate} tube-safe rollouts (seed {seed + 1}): {shown}")
-    ver = verify(t, runner, n=n, seed=seed, progress=True, sampling=sampling, workers=workers)  # type: ignore[arg-type]
-    if save is not None:
-        ver.save(save)
-    name = "tube at levels" if calibrate else "tube"
-    if calibrate:
-        console.print(f"verifying {{V > level}}, the levels from {calibrate} other tube-safe rollouts")
-    scored: dict[str, Verification] = {k: rescore(o, ver) for k, o in others.items()}
-    scored[name] = ver
+    return others
+
+
+def _at_calibrated_levels(t: ReachableSet, policy: Any, calibrate: int, seed: int) -> ReachableSet:
+    """``t`` at each condition's level, chosen by ``calibrate`` tube-safe rollouts (seed + 1); the levels printed."""
+    from reachability import calibrated_levels, verify
+
+    cal = verify(t, policy, n=calibrate, seed=seed + 1, progress=True, sampling="tube-safe")
+    level = calibrated_levels(cal)
+    shown = ", ".join(f"{c} {v:.3f}" for c, v in level.items())
+    console.print(f"levels (m) from {calibrate} tube-safe rollouts (seed {seed + 1}): {shown}")
+    return t.at_level(level)
+
+
+def _print_verification(ver: Verification, scored: dict[str, Verification]) -> None:
+    """The compact truth table of every scored tube, each condition's delta, and the rollout rate."""
+    from tools.truth import COMPACT_HEADERS, compact_row, title
+
     table = Table(title=title(ver))
     for col in COMPACT_HEADERS:
         table.add_column(col)
