@@ -94,13 +94,30 @@ class ReachableSet(ABC):
         mesh = np.meshgrid(*axes, indexing="ij")
         return np.stack([m.ravel() for m in mesh], axis=1)
 
+    def cell_values(
+        self, condition: Condition, n: Sequence[int] = VOLUME_CELLS, safe_start: bool = False
+    ) -> np.ndarray:
+        """``V`` (M,) at ``cell_centres(n, safe_start)``, computed once per tube, condition and cells: the volumes
+        and comparisons of a report read the same tube many times (an NRT's 86,400 cells cost ~0.2 s)."""
+        cache: dict[tuple[str, tuple[int, ...], bool], np.ndarray] = self.__dict__.setdefault(
+            "_cell_cache", {}
+        )
+        key = (repr(condition), tuple(int(k) for k in n), bool(safe_start))
+        if key not in cache:
+            cache[key] = self._cell_values(condition, n, safe_start)
+            cache[key].flags.writeable = False
+        return cache[key]
+
+    def _cell_values(self, condition: Condition, n: Sequence[int], safe_start: bool) -> np.ndarray:
+        return self.value(self.cell_centres(n, safe_start), condition)
+
     def volume(self, condition: Condition, n: Sequence[int] = VOLUME_CELLS) -> float:
         """Fraction of the scored box in the tube: ``mean over cell centres of [V <= 0]`` on ``n`` cells."""
-        return float(self.contains(self.cell_centres(n), condition).mean())
+        return float((self.cell_values(condition, n) <= 0.0).mean())
 
     def volume_safe_start(self, condition: Condition, n: Sequence[int] = VOLUME_CELLS) -> float:
         """Fraction of the initially safe starts ``|px| < B`` (py in the scored range) that leave the runway within T."""
-        return float(self.contains(self.cell_centres(n, safe_start=True), condition).mean())
+        return float((self.cell_values(condition, n, safe_start=True) <= 0.0).mean())
 
     def at_level(self, levels: Mapping[str, float] | float) -> LevelSet:
         """This tube grown to ``{V <= level(d)}``, e.g. at a level calibrated by rollouts (``reachability.calibrated_levels``).
@@ -120,9 +137,8 @@ class ReachableSet(ABC):
         ``false_safe = |R \\ A| / M`` (this tube calls safe what the reference does not) and
         ``false_unsafe = |A \\ R| / M``, as fractions of the M compared states.
         """
-        x = self.cell_centres(n, safe_start=True)
-        a = self.contains(x, condition)
-        r = other.contains(x, condition)
+        a = self.cell_values(condition, n, safe_start=True) <= 0.0
+        r = other.cell_values(condition, n, safe_start=True) <= 0.0
         union = int((a | r).sum())
         return {
             "iou": float((a & r).sum() / union) if union else 1.0,
@@ -130,7 +146,7 @@ class ReachableSet(ABC):
             "false_unsafe": float((a & ~r).mean()),
             "volume": float(a.mean()),
             "volume_reference": float(r.mean()),
-            "n": len(x),
+            "n": len(a),
         }
 
 
@@ -157,6 +173,11 @@ class LevelSet(ReachableSet):
 
     def _values(self, states: np.ndarray, row: int) -> np.ndarray:
         return self.base._values(states, row) - self._row_levels[row]
+
+    def _cell_values(self, condition: Condition, n: Sequence[int], safe_start: bool) -> np.ndarray:
+        """The base's cell values (computed once for every level) less this level."""
+        level = self._row_levels[self.table.index(condition)]
+        return self.base.cell_values(condition, n, safe_start) - level
 
 
 def inside_one_outside_other(

@@ -55,10 +55,14 @@ def fit_baselines(
     scod: bool = True,
     scod_k: int = SCOD_K,
     seed: int = 0,
+    workers: int = 0,
     overwrite: bool = False,
     option: str = "out",
 ) -> Baselines:
     """The ensemble and SCOD (those asked for) of ``controller``, fitted or loaded from ``out``.
+
+    ``workers`` > 1 trains the ensemble's members one per process on one torch thread each (65 s
+    against 75 s side by side in one process for the quickstart's five, on 2 cores); 0 or 1 here.
 
     Baselines cached for another controller or other settings are replaced only with
     ``overwrite``, checked before any fitting (``option`` names ``out`` in the refusal).
@@ -78,6 +82,7 @@ def fit_baselines(
         "ensemble_epochs": ensemble_epochs,
         "scod_k": scod_k,
         "seed": seed,
+        "ensemble_on_workers": workers > 1,  # the members differ in their last bits between the two ways
     }
     stamp = out / "key.json"
     fresh = not stamp.exists() or json.loads(stamp.read_text()) != key
@@ -101,7 +106,14 @@ def fit_baselines(
             targets = ds.state[rows][:, [0, 2]].astype(np.float64)
             seeds = [seed + 100 + i for i in range(5)]  # distinct from the controller's own seed
             members = train_ensemble(
-                feats, targets, n=5, arch=arch, seeds=seeds, epochs=ensemble_epochs, progress=True
+                feats,
+                targets,
+                n=5,
+                arch=arch,
+                seeds=seeds,
+                epochs=ensemble_epochs,
+                progress=True,
+                workers=workers,
             )
             ens = Ensemble(members, card={"controller": str(controller), "seeds": seeds, "rows": len(rows)})
             ens.save(out / "ensemble", overwrite=overwrite)

@@ -52,6 +52,7 @@ def run_workflow(
         scod=config.scod,
         scod_k=config.scod_k,
         seed=config.seed,
+        workers=config.workers,
         overwrite=True,  # the workflow's own cache
     )
     ev = evaluate_detector(path, data.path, config, controller=controller, baselines=baselines)

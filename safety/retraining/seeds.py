@@ -6,7 +6,8 @@ against the same seed's baseline. Every NRT is trained as the tube's (``config_o
 tube's own NRT serves as the baseline of the seed it was trained with. Layout under ``out``: the
 first seed's first round in ``out`` itself, seed ``s`` in ``out/seed<s>/``, round ``k`` in
 ``.../round<k>/``, the baselines in ``out/baseline/seed<s>/``. A round's NRTs train two at a time
-on worker processes of one torch thread each (23 s one at two threads, 29 s at one, on 2 cores).
+on worker processes of one torch thread each (23 s one at two threads, 29 s at one, on 2 cores); one
+left over from the pool's whole waves trains here on every thread.
 """
 
 from __future__ import annotations
@@ -65,15 +66,14 @@ def _train_nrt(item: tuple[str, Any, str]) -> str:
 def train_nrts(jobs: list[tuple[Path, Any, Path]], workers: int) -> list[Tube]:
     """NRTs of (samples folder, NRT config, out folder) jobs, on ``workers`` processes (0: here); their tubes."""
     from airsim.executors import make_executor
+    from reachability import train
 
     items = [(str(a), c, str(o)) for a, c, o in jobs]
-    if workers and len(items) > 1:
-        make_executor("local", workers=min(workers, len(items))).run(_train_nrt, items, lambda item, r: None)
-    else:
-        from reachability import train
-
-        for a, c, o in items:
-            train(PolicySamples.load(a), c, out=o, resume=True, stale="restart")
+    pooled = len(items) - len(items) % workers if workers > 1 else 0  # whole waves of the pool
+    if pooled:
+        make_executor("local", workers=workers).run(_train_nrt, items[:pooled], lambda item, r: None)
+    for a, c, o in items[pooled:]:  # the rest here, on every thread (23 s against a lone worker's 29 s)
+        train(PolicySamples.load(a), c, out=o, resume=True, stale="restart")
     return [Tube.load(o) for _, _, o in items]
 
 

@@ -61,6 +61,24 @@ def test_volume_and_slice_agree_with_contains(tube: ReachableSet) -> None:
     assert values[-1, -3] <= 0 < values[0, -8]
 
 
+def test_volumes_at_every_level_evaluate_the_tube_once_per_condition_and_equal_its_membership(
+    tube: ReachableSet, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    c, n = "night-overcast", (30, 3, 31)  # cells no other test asks for: nothing cached yet
+    x = tube.cell_centres(n, safe_start=True)
+    direct = tube.value(x, c)
+    calls: list[int] = []
+    real = type(tube).value
+    monkeypatch.setattr(
+        type(tube), "value", lambda self, s, d, *a: calls.append(len(s)) or real(self, s, d, *a)
+    )
+    for level in (0.0, 0.5, 2.0):  # a calibrated tube's volumes reuse the base's values at the cells
+        grown = tube.at_level(level)
+        assert grown.volume_safe_start(c, n) == pytest.approx((direct - level <= 0).mean())
+        assert grown.compare(tube, c, n)["volume_reference"] == pytest.approx((direct <= 0).mean())
+    assert calls == [len(x)]  # one evaluation of the tube for all of them
+
+
 def test_nrt_save_load_round_trip(nrt: Tube, tmp_path: Path) -> None:
     nrt.save(tmp_path / "tube")
     back = Tube.load(tmp_path / "tube")

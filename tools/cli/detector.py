@@ -278,7 +278,13 @@ def detector_eval(
     base = None
     if controller:
         base = fit_baselines(
-            controller, out / "baselines", ensemble=ensemble, scod=scod, overwrite=overwrite, option="--out"
+            controller,
+            out / "baselines",
+            ensemble=ensemble,
+            scod=scod,
+            workers=cfg.workers,
+            overwrite=overwrite,
+            option="--out",
         )
     ev = evaluate_detector(detector, data, cfg, controller=controller, baselines=base)
     show_result(detector_report(ev, out), out, "failure detector", "detector")

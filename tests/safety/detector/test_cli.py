@@ -169,6 +169,23 @@ def test_baselines_fitted_for_other_settings_are_replaced_only_with_overwrite(
     assert found.scod is not None and found.scod.k == 4 and _snapshot(out)["scod.pt"] != before["scod.pt"]
 
 
+def test_an_ensemble_fitted_in_one_process_is_not_taken_for_one_fitted_on_workers(
+    tiny_controller: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from airsim.outputs import OutputRefused
+    from safety.detector.baselines import fit_baselines
+
+    out = tmp_path / "baselines"
+    fit_baselines(tiny_controller, out, ensemble_epochs=1, scod=False)
+    before = _snapshot(out)
+    with monkeypatch.context() as m:
+        m.setattr("safety.detector.ensemble.train_ensemble", _no_training)
+        fit_baselines(tiny_controller, out, ensemble_epochs=1, scod=False)  # the same way: loaded
+        with pytest.raises(OutputRefused, match="pass --overwrite"):
+            fit_baselines(tiny_controller, out, ensemble_epochs=1, scod=False, workers=2, option="--out")
+    assert _snapshot(out) == before
+
+
 def test_detector_eval_label_map_of_a_runway_the_data_lacks_is_refused_before_the_baselines(
     fd_data: DetectorData,
     tiny_controller: Path,
