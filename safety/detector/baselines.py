@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from safety.detector.scod import SCOD  # noqa: F811
 
 SCOD_FIT_IMAGES = 1000  # training images the Fisher sketch sums over (~5 s for TaxiCNN on one core)
+ENSEMBLE_SIZE = 5  # the paper's ensemble of 5 controllers: the controller and four more seeds
 SCOD_K = 20  # rank of the Fisher sketch (SCOD's k)
 
 
@@ -61,8 +62,11 @@ def fit_baselines(
 ) -> Baselines:
     """The ensemble and SCOD (those asked for) of ``controller``, fitted or loaded from ``out``.
 
-    ``workers`` > 1 trains the ensemble's members one per process on one torch thread each (65 s
-    against 75 s side by side in one process for the quickstart's five, on 2 cores); 0 or 1 here.
+    The ensemble is the controller itself and four more trained by its recipe on its data with other
+    seeds (``ENSEMBLE_SIZE`` in all): it stands for the controller, and its variance is the disagreement
+    around the very network that flies. ``workers`` > 1 trains the four one per process on one torch
+    thread each (two waves of two on 2 cores, each member as ``train(..., threads=1)``); 0 or 1: side by
+    side in this process.
 
     Baselines cached for another controller or other settings are replaced only with
     ``overwrite``, checked before any fitting (``option`` names ``out`` in the refusal).
@@ -83,6 +87,7 @@ def fit_baselines(
         "scod_k": scod_k,
         "seed": seed,
         "ensemble_on_workers": workers > 1,  # the members differ in their last bits between the two ways
+        "ensemble_members": "controller + 4 seeds",
     }
     stamp = out / "key.json"
     fresh = not stamp.exists() or json.loads(stamp.read_text()) != key
@@ -92,7 +97,7 @@ def fit_baselines(
     fit_ensemble = ensemble and (fresh or not (out / "ensemble" / "ensemble.json").exists())
     fit_scod = scod and (fresh or not (out / "scod.pt").exists())
     if fit_ensemble:  # before any work: an earlier fit is replaced only on request
-        claim_ensemble(out / "ensemble", 5, overwrite=overwrite, option=option)
+        claim_ensemble(out / "ensemble", ENSEMBLE_SIZE, overwrite=overwrite, option=option)
     if fit_scod:
         claim_pair(out / "scod", overwrite=overwrite, option=option, schema=SCOD_SCHEMA)
     ds, rows = _training_rows(ctrl.card)
@@ -104,18 +109,23 @@ def fit_baselines(
         else:
             feats = dataset_features(ds, arch, rows=rows)
             targets = ds.state[rows][:, [0, 2]].astype(np.float64)
-            seeds = [seed + 100 + i for i in range(5)]  # distinct from the controller's own seed
+            seeds = [
+                seed + 100 + i for i in range(ENSEMBLE_SIZE - 1)
+            ]  # distinct from the controller's own seed
             members = train_ensemble(
                 feats,
                 targets,
-                n=5,
+                n=len(seeds),
                 arch=arch,
                 seeds=seeds,
                 epochs=ensemble_epochs,
                 progress=True,
                 workers=workers,
             )
-            ens = Ensemble(members, card={"controller": str(controller), "seeds": seeds, "rows": len(rows)})
+            card = {"controller": str(controller), "member_seeds": ["controller", *seeds], "rows": len(rows)}
+            ens = Ensemble(
+                [ctrl.model, *members], card=card
+            )  # the deployed controller is the first of the five
             ens.save(out / "ensemble", overwrite=overwrite)
             found["ensemble"] = ens
     if scod:
