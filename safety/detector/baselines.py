@@ -47,6 +47,30 @@ def _training_rows(card: dict[str, Any]) -> tuple[Any, np.ndarray]:
     return ds, rows
 
 
+def _fit_ensemble(
+    ctrl: Any, name: str, ds: Any, rows: np.ndarray, epochs: int | None, seed: int, workers: int
+) -> Ensemble:
+    """The controller and ``ENSEMBLE_SIZE - 1`` more of its recipe on its training rows, seeds ``seed + 100 + i``."""
+    from airsim.taxinet.training_set import dataset_features
+    from safety.detector.ensemble import Ensemble, train_ensemble  # noqa: F811
+
+    feats = dataset_features(ds, ctrl.arch.name, rows=rows)
+    targets = ds.state[rows][:, [0, 2]].astype(np.float64)  # (N, 2) CTE [m], HE [deg]
+    seeds = [seed + 100 + i for i in range(ENSEMBLE_SIZE - 1)]  # not the controller's own
+    members = train_ensemble(
+        feats,
+        targets,
+        n=len(seeds),
+        arch=ctrl.arch.name,
+        seeds=seeds,
+        epochs=epochs,
+        progress=True,
+        workers=workers,
+    )
+    card = {"controller": name, "member_seeds": ["controller", *seeds], "rows": len(rows)}
+    return Ensemble([ctrl.model, *members], card=card)  # the deployed controller is the first of the five
+
+
 def fit_baselines(
     controller: str | Path,
     out: str | Path,
@@ -74,7 +98,7 @@ def fit_baselines(
     from airsim.model_files import claim_pair
     from airsim.taxinet import load
     from airsim.taxinet.training_set import dataset_features
-    from safety.detector.ensemble import Ensemble, claim_ensemble, train_ensemble  # noqa: F811
+    from safety.detector.ensemble import Ensemble, claim_ensemble  # noqa: F811
     from safety.detector.scod import SCHEMA as SCOD_SCHEMA
     from safety.detector.scod import SCOD  # noqa: F811
 
@@ -102,32 +126,12 @@ def fit_baselines(
         claim_pair(out / "scod", overwrite=overwrite, option=option, schema=SCOD_SCHEMA)
     ds, rows = _training_rows(ctrl.card)
     arch = ctrl.arch.name
-    feats: np.ndarray | None = None
     if ensemble:
         if not fit_ensemble:
             found["ensemble"] = Ensemble.load(out / "ensemble")
         else:
-            feats = dataset_features(ds, arch, rows=rows)
-            targets = ds.state[rows][:, [0, 2]].astype(np.float64)
-            seeds = [
-                seed + 100 + i for i in range(ENSEMBLE_SIZE - 1)
-            ]  # distinct from the controller's own seed
-            members = train_ensemble(
-                feats,
-                targets,
-                n=len(seeds),
-                arch=arch,
-                seeds=seeds,
-                epochs=ensemble_epochs,
-                progress=True,
-                workers=workers,
-            )
-            card = {"controller": str(controller), "member_seeds": ["controller", *seeds], "rows": len(rows)}
-            ens = Ensemble(
-                [ctrl.model, *members], card=card
-            )  # the deployed controller is the first of the five
-            ens.save(out / "ensemble", overwrite=overwrite)
-            found["ensemble"] = ens
+            found["ensemble"] = _fit_ensemble(ctrl, str(controller), ds, rows, ensemble_epochs, seed, workers)
+            found["ensemble"].save(out / "ensemble", overwrite=overwrite)
     if scod:
         if not fit_scod:
             found["scod"] = SCOD.load(out / "scod", ctrl)
