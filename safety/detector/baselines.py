@@ -20,7 +20,9 @@ if TYPE_CHECKING:
     from safety.detector.scod import SCOD  # noqa: F811
 
 SCOD_FIT_IMAGES = 1000  # training images the Fisher sketch sums over (~5 s for TaxiCNN on one core)
-ENSEMBLE_SIZE = 5  # the paper's ensemble of 5 controllers: the controller and four more seeds
+ENSEMBLE_SIZE = (
+    5  # the paper's ensemble of 5 controllers, each trained by the controller's recipe with its own seed
+)
 SCOD_K = 20  # rank of the Fisher sketch (SCOD's k)
 
 
@@ -50,13 +52,16 @@ def _training_rows(card: dict[str, Any]) -> tuple[Any, np.ndarray]:
 def _fit_ensemble(
     ctrl: Any, name: str, ds: Any, rows: np.ndarray, epochs: int | None, seed: int, workers: int
 ) -> Ensemble:
-    """The controller and ``ENSEMBLE_SIZE - 1`` more of its recipe on its training rows, seeds ``seed + 100 + i``."""
+    """``ENSEMBLE_SIZE`` controllers of its recipe on its training rows, seeds ``seed + 100 + i``.
+
+    Not the controller itself among them: with it as one of the five, the quickstart's ensemble scored
+    AUROC 0.73-0.85 at the evening over every such choice of members, against 0.89 for five fresh seeds."""
     from airsim.taxinet.training_set import dataset_features
     from safety.detector.ensemble import Ensemble, train_ensemble  # noqa: F811
 
     feats = dataset_features(ds, ctrl.arch.name, rows=rows)
     targets = ds.state[rows][:, [0, 2]].astype(np.float64)  # (N, 2) CTE [m], HE [deg]
-    seeds = [seed + 100 + i for i in range(ENSEMBLE_SIZE - 1)]  # not the controller's own
+    seeds = [seed + 100 + i for i in range(ENSEMBLE_SIZE)]  # not the controller's own
     members = train_ensemble(
         feats,
         targets,
@@ -67,8 +72,7 @@ def _fit_ensemble(
         progress=True,
         workers=workers,
     )
-    card = {"controller": name, "member_seeds": ["controller", *seeds], "rows": len(rows)}
-    return Ensemble([ctrl.model, *members], card=card)  # the deployed controller is the first of the five
+    return Ensemble(members, card={"controller": name, "seeds": seeds, "rows": len(rows)})
 
 
 def fit_baselines(
@@ -86,11 +90,10 @@ def fit_baselines(
 ) -> Baselines:
     """The ensemble and SCOD (those asked for) of ``controller``, fitted or loaded from ``out``.
 
-    The ensemble is the controller itself and four more trained by its recipe on its data with other
-    seeds (``ENSEMBLE_SIZE`` in all): it stands for the controller, and its variance is the disagreement
-    around the very network that flies. ``workers`` > 1 trains the four one per process on one torch
-    thread each (two waves of two on 2 cores, each member as ``train(..., threads=1)``); 0 or 1: side by
-    side in this process.
+    The ensemble is ``ENSEMBLE_SIZE`` controllers trained by the controller's recipe on its data with
+    other seeds. ``workers`` > 1 trains them one per process on one torch thread each (each member as
+    ``train(..., threads=1)``: 65 s against 75 s side by side for the quickstart's five on 2 cores); 0 or 1:
+    side by side in this process.
 
     Baselines cached for another controller or other settings are replaced only with
     ``overwrite``, checked before any fitting (``option`` names ``out`` in the refusal).
@@ -111,7 +114,6 @@ def fit_baselines(
         "scod_k": scod_k,
         "seed": seed,
         "ensemble_on_workers": workers > 1,  # the members differ in their last bits between the two ways
-        "ensemble_members": "controller + 4 seeds",
     }
     stamp = out / "key.json"
     fresh = not stamp.exists() or json.loads(stamp.read_text()) != key

@@ -30,11 +30,13 @@ def test_evaluation_compares_the_detector_with_every_baseline_and_draws_the_labe
     imgs = fd_data.split("test").dataset[np.arange(8)].images
     assert again.ensemble is not None
     np.testing.assert_array_equal(again.ensemble.variance(imgs), base.ensemble.variance(imgs))
-    from airsim.taxinet import load
-
-    flies = load(tiny_controller).estimate(imgs)  # (8, 2): the first member is the controller itself
-    np.testing.assert_allclose(again.ensemble.predict(imgs)[0], flies, rtol=1e-6, atol=1e-6)
-    assert again.ensemble.card["member_seeds"][0] == "controller"
+    assert again.ensemble.card["seeds"] == [
+        100,
+        101,
+        102,
+        103,
+        104,
+    ]  # five fresh seeds, not the controller's own
     cfg = DetectorConfig(alpha=0.1, label_map=("KMWH", "night-overcast"), label_map_cells=6)
     ev = evaluate_detector(det, fd_data.path, cfg, controller=tiny_controller, baselines=base)
     assert ev.comparison is not None and ev.label_maps is not None
