@@ -20,9 +20,8 @@ if TYPE_CHECKING:
     from safety.detector.scod import SCOD  # noqa: F811
 
 SCOD_FIT_IMAGES = 1000  # training images the Fisher sketch sums over (~5 s for TaxiCNN on one core)
-ENSEMBLE_SIZE = (
-    5  # the paper's ensemble of 5 controllers, each trained by the controller's recipe with its own seed
-)
+# the paper's ensemble of 5 controllers, each trained by the controller's recipe with its own seed
+ENSEMBLE_SIZE = 5
 SCOD_K = 20  # rank of the Fisher sketch (SCOD's k)
 
 
