@@ -2,8 +2,9 @@
 
 Seed ``s`` varies the mined sample, the fine-tuning's shuffle and the NRT (``safety.retrain``);
 the original controller's NRT is trained again with every seed, so each seed's tube change is
-against the same seed's baseline. Every NRT is trained as the tube's (``config_of``), and the
-tube's own NRT serves as the baseline of the seed it was trained with. Layout under ``out``: the
+against the same seed's baseline. Every NRT is trained as the tube's (``config_of``, with the
+stage's changes), and the tube's own NRT serves as the baseline of its seed when those changes
+leave its config as it was (else that baseline is trained too). Layout under ``out``: the
 first seed's first round in ``out`` itself, seed ``s`` in ``out/seed<s>/``, round ``k`` in
 ``.../round<k>/``, the baselines in ``out/baseline/seed<s>/``. A round's NRTs train two at a time
 on worker processes of one torch thread each (23 s one at two threads, 29 s at one, on 2 cores); one

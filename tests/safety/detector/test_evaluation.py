@@ -30,13 +30,8 @@ def test_evaluation_compares_the_detector_with_every_baseline_and_draws_the_labe
     imgs = fd_data.split("test").dataset[np.arange(8)].images
     assert again.ensemble is not None
     np.testing.assert_array_equal(again.ensemble.variance(imgs), base.ensemble.variance(imgs))
-    assert again.ensemble.card["seeds"] == [
-        100,
-        101,
-        102,
-        103,
-        104,
-    ]  # five fresh seeds, not the controller's own
+    # five fresh seeds, not the controller's own
+    assert again.ensemble.card["seeds"] == [100, 101, 102, 103, 104]
     cfg = DetectorConfig(alpha=0.1, label_map=("KMWH", "night-overcast"), label_map_cells=6)
     ev = evaluate_detector(det, fd_data.path, cfg, controller=tiny_controller, baselines=base)
     assert ev.comparison is not None and ev.label_maps is not None
