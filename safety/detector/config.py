@@ -50,6 +50,12 @@ class DetectorConfig(BaseModel):
         lt=1,
         description="share of the calibration states kept out of calibration: their failures test the guarantee",
     )
+    confirm_band_m: float = Field(
+        _DATA.confirm_band_m,
+        ge=0,
+        le=1,
+        description="rows within this [m] of the tube's boundary are labelled by their own closed loop (0: the NRT's sign)",
+    )
     arch: Literal["compact", "effnet-lite0"] = Field(
         _TRAIN.arch,
         description='the detector network: "compact" (from scratch) or "effnet-lite0" (ImageNet EfficientNet-Lite0, '
@@ -78,6 +84,7 @@ class DetectorConfig(BaseModel):
             states=self.states,
             store_size=self.store_size,
             held_out=self.held_out,
+            confirm_band_m=self.confirm_band_m,
             seed=self.seed,
         )
 

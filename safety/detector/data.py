@@ -14,9 +14,12 @@ The default split mirrors the paper (train KMWH, KATL, PAEI at morning and night
 overcast; test all five runways at evening) at sizes a 2-core CPU renders and trains in a few
 minutes; ``PAPER_SIZES`` are the paper's 240K / 40K / 120K images.
 
-On disk: ``OUT/<split>/`` (the image dataset), ``OUT/labels.npz`` (``<split>_label`` int8 and
-``<split>_value`` float32, the tube value ``V`` per row) and ``OUT/manifest.json`` (config,
-tube digests, counts).
+Labels are ``V <= 0`` except within ``confirm_band_m`` of the boundary, where the NRT's error is
+as large as ``V`` and each row's own closed loop decides (``safety.detector.edge_labels``).
+
+On disk: ``OUT/<split>/`` (the image dataset), ``OUT/labels.npz`` (``<split>_label`` int8,
+``<split>_value`` float32, the tube value ``V`` per row, and ``<split>_confirmed`` bool, the rows
+labelled by their rollout) and ``OUT/manifest.json`` (config, tube digests, counts).
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from airsim.outputs import CARD
 from airsim.provenance import code_version, read_json, write_json_atomic
 from airsim.runway_specs import runway
 from reachability.tube import WEIGHTS, Tube
+from safety.detector.edge_labels import confirm_edge_labels
 from safety.detector.network import INPUT_SIZE, detector_inputs
 
 SCHEMA = "fd-data/1"
@@ -81,6 +85,13 @@ class DetectorDataConfig(BaseModel):
         ge=0,
         lt=1,
         description="share of the calib split's states kept out of calibration: their failures test the guarantee",
+    )
+    confirm_band_m: float = Field(
+        0.1,
+        ge=0,
+        le=1,
+        description="rows whose tube value |V| [m] is below this are labelled by their own closed loop (the "
+        "controller rolled out from the row's state), not by the NRT's sign; 0: the NRT alone, as the paper",
     )
     seed: int = Field(0, ge=0)
 
@@ -161,13 +172,21 @@ def build_detector_data(
     address: str | None = None,
     progress: bool = True,
     overwrite: bool = False,
+    controller: str | Path | None = None,
 ) -> DetectorData:
     """Render the three splits into ``out`` (resuming what is there) and label them from the tubes.
 
     ``overwrite`` replaces a split that holds another config's renders (else that is an error).
+    ``controller`` (the one the tubes are of) rolls out the rows within ``config.confirm_band_m`` of
+    the tube's boundary (``safety.detector.edge_labels``); it is needed unless the band is 0.
     """
     tubes = load_tubes(tube_paths)
     check_coverage(config, tubes)
+    if config.confirm_band_m > 0 and controller is None:
+        raise InputError(
+            f"`confirm_band_m` = {config.confirm_band_m} needs the controller the tubes are of (to roll out "
+            "the rows near the boundary); pass `controller`, or set `confirm_band_m` to 0 for the NRT's labels."
+        )
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
     arrays: dict[str, np.ndarray] = {}
@@ -194,6 +213,20 @@ def build_detector_data(
         )
         ds = Dataset(root / name)
         values, labels = label_rows(ds, tubes)
+        edge: dict[str, int] = {}
+        if config.confirm_band_m > 0:
+            conf = confirm_edge_labels(
+                ds,
+                values,
+                labels,
+                tubes,
+                config.confirm_band_m,
+                controller,  # type: ignore[arg-type]  # checked above
+                resolution=config.resolution,
+                workers=workers,
+            )
+            labels, edge = conf.labels, conf.counts()
+            arrays[f"{name}_confirmed"] = conf.confirmed
         arrays[f"{name}_value"], arrays[f"{name}_label"] = values, labels
         on = Split(name, ds, labels, values).on_runway
         counts[name] = {
@@ -201,6 +234,7 @@ def build_detector_data(
             "failures": int(labels.sum()),
             "on_runway_rows": int(on.sum()),
             "on_runway_failures": int(labels[on].sum()),
+            **edge,
         }
     tmp = root / ".labels.npz.tmp.npz"
     np.savez(tmp, **arrays)  # type: ignore[arg-type]

@@ -40,7 +40,13 @@ def run_workflow(
     its renders and replaces its detector and its baselines."""
     out = Path(out)
     data = build_detector_data(
-        tubes, out / "data", config.data_config(), workers=config.workers, progress=progress, overwrite=True
+        tubes,
+        out / "data",
+        config.data_config(),
+        workers=config.workers,
+        progress=progress,
+        overwrite=True,
+        controller=controller,
     )
     path, det = train_from_data(data.path, out / "detector", config.train_config(), overwrite=True)
     _, th = calibrate_from_data(path, data.path, config.alpha)

@@ -23,6 +23,7 @@ SMALL_DATA = DetectorDataConfig(
     test=SplitSpec(runways=("KMWH",), conditions=CONDITIONS, n=150),
     resolution=(180, 100),
     states="domain",
+    confirm_band_m=0.0,  # the NRT's sign: the sluggish controller is neither saved nor named (test_edge_labels rolls out)
     seed=0,
 )
 

@@ -215,7 +215,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     tubes = _tubes(model, root, quick, clock)
     cfg = DetectorConfig(label_map=("KATL", "evening-clear"))
     with clock.step("detector_data_s"):
-        data = build_detector_data(tubes, root / "data", _data_config(quick), workers=2)
+        data = build_detector_data(tubes, root / "data", _data_config(quick), workers=2, controller=model)
     det_path = root / "detector" / "detector.pt"
     if not det_path.is_file() or _trained_on(det_path) != data.digest:  # labels of other tubes: train again
         with clock.step("detector_training_s", resumes=False):

@@ -147,6 +147,14 @@ def detector_dataset(
         None, "--store-size", help="WxH the frames are stored at (default: as rendered; 180x100 with --paper)"
     ),
     seed: int = typer.Option(_data("seed"), "--seed"),
+    controller: Path = typer.Option(
+        None, "--controller", help="the controller the tubes are of: rolls out the rows near the boundary"
+    ),
+    confirm_band: float = typer.Option(
+        _data("confirm_band_m"),
+        "--confirm-band",
+        help="rows with |V| below this [m] are labelled by their closed loop (needs --controller; 0: the NRT's sign)",
+    ),
     workers: int = typer.Option(_workflow("workers"), "--workers"),
     executor: str = typer.Option("local", "--executor", help="local | ray"),
     address: str = typer.Option(None, "--address"),
@@ -166,10 +174,18 @@ def detector_dataset(
         resolution=parse_resolution(resolution),
         states=_states(states),
         store_size=parse_resolution(store_size) if store_size else base.store_size,
+        confirm_band_m=confirm_band,
         seed=seed,
     )
     d = build_detector_data(
-        tubes, out, cfg, workers=workers, executor=executor, address=address, overwrite=overwrite
+        tubes,
+        out,
+        cfg,
+        workers=workers,
+        executor=executor,
+        address=address,
+        overwrite=overwrite,
+        controller=controller,
     )
     t = Table("split", "images", "failures", "share", "on-runway images", "on-runway failures")
     for name, c in d.manifest["counts"].items():

@@ -21,6 +21,7 @@ def test_detector_commands_build_train_calibrate_and_report(tube_dir: Path, tmp_
     res = cli(
         "detector", "dataset", "--tubes", str(tube_dir), "--out", str(data), "--train", f"KMWH:{conds}:120",
         "--calib", f"KMWH:{conds}:60", "--test", f"KMWH:{conds}:60", "--resolution", "180x100", "--workers", "0",
+        "--confirm-band", "0",  # the tube's sluggish controller is not a saved one
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert "failure-detector data" in res.stdout

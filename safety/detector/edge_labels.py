@@ -1,0 +1,86 @@
+"""Labels near the tube's boundary decided by the closed loop itself, not by the NRT's sign.
+
+An NRT's value ``V`` errs by about a decimetre where it crosses zero (at the quickstart's KMWH tube,
+of the calibration states with ``-0.1 <= V < 0``, half hold in their own closed loop, and of
+``0 <= V < 0.1`` 7% fail). A few such false failures among the calibration failures are scored safe
+by any detector (they are safe), and, alpha being 0.005, they set ``qhat``: the threshold then flags
+nearly every frame. Rows with ``|V| < band`` are therefore rolled out from their state, under their
+condition, for the tube's horizon, with the controller the tube is of, and labelled by that rollout.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from airsim.datasets import Dataset
+from airsim.rollout_jobs import run_conditions
+from airsim.runway_specs import runway
+from reachability.tube import Tube
+
+
+@dataclass(frozen=True)
+class EdgeLabels:
+    """Labels after the rollouts, which rows were rolled out, and how many changed each way."""
+
+    labels: np.ndarray  # (N,) int8
+    confirmed: np.ndarray  # (N,) bool: rows whose label is their rollout's
+    to_safe: int  # NRT failures whose closed loop holds
+    to_failure: int  # NRT-safe rows whose closed loop leaves the runway
+
+    def counts(self) -> dict[str, int]:
+        return {
+            "rolled_out": int(self.confirmed.sum()),
+            "failure_to_safe": self.to_safe,
+            "safe_to_failure": self.to_failure,
+        }
+
+
+def near_boundary(ds: Dataset, values: np.ndarray, band_m: float) -> np.ndarray:
+    """On-runway rows (bool (N,)) whose tube value lies within ``band_m`` of zero."""
+    half = np.array([runway(r).half_width_m for r in ds.runways])[ds.runway_index]
+    on = np.abs(ds.state[:, 0].astype(np.float64)) < half
+    return on & (np.abs(values) < band_m)
+
+
+def confirm_edge_labels(
+    ds: Dataset,
+    values: np.ndarray,
+    labels: np.ndarray,
+    tubes: Mapping[str, tuple[Tube, Path]],
+    band_m: float,
+    controller: str | Path,
+    *,
+    resolution: tuple[int, int],
+    workers: int = 0,
+) -> EdgeLabels:
+    """``labels`` with each row within ``band_m`` of the boundary replaced by its closed loop's verdict
+    (rendered at ``resolution``, as the rows' images were)."""
+    near = near_boundary(ds, values, band_m)
+    out = labels.copy()
+    for ri, r in enumerate(ds.runways):
+        rows = {
+            c: np.flatnonzero(near & (ds.runway_index == ri) & (ds.condition_index == ci))
+            for ci, c in enumerate(ds.conditions)
+        }
+        rows = {c: ix for c, ix in rows.items() if len(ix)}
+        if not rows:
+            continue
+        tube = tubes[r][0]
+        trajs = run_conditions(
+            str(controller),
+            r,
+            {c: ds.state[ix].astype(np.float64) for c, ix in rows.items()},
+            horizon=tube.domain.horizon_s,
+            workers=workers,
+            resolution=resolution,
+        )
+        for c, ix in rows.items():
+            out[ix] = trajs[c].failed.astype(np.int8)
+    changed = near & (out != labels)
+    return EdgeLabels(
+        out, near, int((changed & (labels == 1)).sum()), int((changed & (labels == 0)).sum())
+    )
