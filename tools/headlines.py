@@ -167,8 +167,14 @@ def _mitigation(m: dict[str, Any]) -> list[Row]:
     if "rate_ratio" in m:
         rows.append(
             (
-                "control rate of the pipeline / the VBC's, measured closed loop (render + decide, one aircraft)",
-                f"{m['rate_ratio']:.2f}x",
+                "control rate of the pipeline / the VBC's, measured closed loop (render + decide, one aircraft; "
+                "median of paired timings [quartiles])",
+                f"{m['rate_ratio']:.2f}x"
+                + (
+                    f" [{m['rate_ratio_q25']:.2f}, {m['rate_ratio_q75']:.2f}]"
+                    if "rate_ratio_q25" in m and "rate_ratio_q75" in m
+                    else ""
+                ),
                 "0.76x (25 / 33 Hz)",
             )
         )

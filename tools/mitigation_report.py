@@ -117,12 +117,14 @@ def _control_rate_table(res: StageResult, ev: PipelineEvaluation) -> None:
     """The control rate [steps/s] of the VBC and of the pipeline, timed side by side, into ``res``."""
     r = ev.rate
     vbc, pipe, ratio = round(r["vbc_hz"], 1), round(r["pipeline_hz"], 1), round(r["ratio"], 3)
-    res.metrics.update(vbc_hz=vbc, pipeline_hz=pipe, rate_ratio=ratio)
+    q25, q75 = round(r.get("ratio_q25", r["ratio"]), 3), round(r.get("ratio_q75", r["ratio"]), 3)
+    res.metrics.update(vbc_hz=vbc, pipeline_hz=pipe, rate_ratio=ratio, rate_ratio_q25=q25, rate_ratio_q75=q75)
     res.tables.append(
         (
-            "control rate, one aircraft, render + decide per step, one torch thread (paper: 33 Hz VBC, 25 Hz pipeline)",
-            ["", "VBC", "pipeline", "ratio"],
-            [["steps/s", vbc, pipe, ratio]],
+            "control rate, one aircraft, render + decide per step, one torch thread (paper: 33 Hz VBC, 25 Hz pipeline); "
+            f"the ratio is the median of {r.get('repeats', 1)} paired timings, with their quartiles",
+            ["", "VBC", "pipeline", "ratio", "ratio 25%", "ratio 75%"],
+            [["steps/s", vbc, pipe, ratio, q25, q75]],
         )
     )
 

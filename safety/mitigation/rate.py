@@ -14,11 +14,15 @@ from safety.mitigation.pipeline import Detector, SafetyPipeline
 
 
 class ControlRate(TypedDict):
-    """Closed-loop steps per second of one aircraft: the VBC's, the pipeline's (medians), and their ratio."""
+    """Closed-loop steps per second of one aircraft: the VBC's, the pipeline's (medians), and their ratio (the
+    median of the repeats' paired ratios, with their quartiles: a repeat times both, one after the other)."""
 
     vbc_hz: float
     pipeline_hz: float
     ratio: float
+    ratio_q25: float
+    ratio_q75: float
+    repeats: int
 
 
 def control_rate(
@@ -27,14 +31,16 @@ def control_rate(
     runway: str,
     condition: str,
     frames: int = 150,
-    repeats: int = 3,
+    repeats: int = 15,
     start: np.ndarray | None = None,
 ) -> ControlRate:
     """Measured closed-loop steps per second of one aircraft (render + decide) for the VBC and the pipeline.
 
     Both fly from ``start`` (1, 3) (default ``(1 m, SLICE_PY_M, 2 deg)``) on one renderer and one torch
     thread, in interleaved repeats (alternating which goes first); the rate is the steps flown over the
-    wall time of the whole loop, never a sum of component latencies. The medians, and their ratio.
+    wall time of the whole loop, never a sum of component latencies. The ratio is the median of the
+    repeats' paired ratios: a pair is timed within a second, so a slow spell of a shared machine moves
+    both of its runs (a ratio of medians over 3 repeats moved 0.66-1.04x between quickstart runs).
     """
     import torch
 
@@ -63,4 +69,8 @@ def control_rate(
         sensor.close()
         torch.set_num_threads(before)
     vbc, pipeline = float(np.median(hz["vbc"])), float(np.median(hz["pipeline"]))
-    return ControlRate(vbc_hz=vbc, pipeline_hz=pipeline, ratio=pipeline / vbc)
+    pairs = np.array(hz["pipeline"]) / np.array(hz["vbc"])
+    q25, q50, q75 = (float(q) for q in np.quantile(pairs, [0.25, 0.5, 0.75]))
+    return ControlRate(
+        vbc_hz=vbc, pipeline_hz=pipeline, ratio=q50, ratio_q25=q25, ratio_q75=q75, repeats=repeats
+    )
