@@ -113,11 +113,15 @@ def run_conditions(
     seed: int = 0,
     executor: str = "local",
     address: str | None = None,
+    progress: str | None = None,
 ) -> dict[str, Trajectories]:
     """``run_many`` for several conditions (condition -> its starts) on one pool, started once for all.
 
     Fewer than POOL_MIN_CHUNKS chunks in all run in this process (with the local executor);
-    ``executor="ray"`` sends every chunk to the cluster at ``address`` (``airsim.executors``)."""
+    ``executor="ray"`` sends every chunk to the cluster at ``address`` (``airsim.executors``).
+    ``progress``: a label for a bar over the aircraft rolled out (None: no bar)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
     from airsim.executors import make_executor
 
     xs = {c: np.asarray(x, np.float64) for c, x in states.items()}
@@ -148,7 +152,15 @@ def run_conditions(
         workers = 0
     ex = make_executor(executor, workers=workers, address=address)
     ex.connect()
-    ex.run(_chunk, items, lambda item, tr: results.__setitem__(item[0], tr))
+    columns = (TextColumn(f"[bold]{progress}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    with Progress(*columns, disable=progress is None, transient=True) as bar:
+        task = bar.add_task(progress or "", total=sum(len(x) for x in xs.values()))
+
+        def done(item: tuple[Any, ...], tr: Trajectories) -> None:
+            results[item[0]] = tr
+            bar.update(task, advance=len(item[4]))
+
+        ex.run(_chunk, items, done)
     out = {}
     for c in xs:
         traj = concat([results[i] for i in range(len(items)) if owner[i] == c])

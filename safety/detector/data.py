@@ -224,6 +224,7 @@ def build_detector_data(
                 controller,  # type: ignore[arg-type]  # checked above
                 resolution=config.resolution,
                 workers=workers,
+                progress=progress,
             )
             labels, edge = conf.labels, conf.counts()
             arrays[f"{name}_confirmed"] = conf.confirmed

@@ -56,6 +56,7 @@ def confirm_edge_labels(
     *,
     resolution: tuple[int, int],
     workers: int = 0,
+    progress: bool = False,
 ) -> EdgeLabels:
     """``labels`` with each row within ``band_m`` of the boundary replaced by its closed loop's verdict
     (rendered at ``resolution``, as the rows' images were)."""
@@ -77,10 +78,9 @@ def confirm_edge_labels(
             horizon=tube.domain.horizon_s,
             workers=workers,
             resolution=resolution,
+            progress=f"rollouts near the boundary ({r})" if progress else None,
         )
         for c, ix in rows.items():
             out[ix] = trajs[c].failed.astype(np.int8)
     changed = near & (out != labels)
-    return EdgeLabels(
-        out, near, int((changed & (labels == 1)).sum()), int((changed & (labels == 0)).sum())
-    )
+    return EdgeLabels(out, near, int((changed & (labels == 1)).sum()), int((changed & (labels == 0)).sum()))
