@@ -1,5 +1,5 @@
 """The package list: the four packages, the top-level ``assets/`` folder shipped inside ``airsim`` as
-``airsim.assets`` (the runway specs ``airsim.paths`` reads through ``importlib.resources``), and the
+``airsim.assets`` (the runway specs ``airsim.infra.paths`` reads through ``importlib.resources``), and the
 top-level ``studies/`` shipped as ``tools.studies`` (the study files ``tools.study_files`` finds by name)."""
 
 from setuptools import find_packages, setup

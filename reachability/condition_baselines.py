@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from reachability.condition_design import condition_vector, inside
 from reachability.sets import Condition, ReachableSet
 

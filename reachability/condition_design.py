@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from airsim.environment import ConditionError
+from airsim.world.conditions import ConditionError
 
 DEFAULT_N = 12
 _FORM = "'hour=H0-H1,cloud=C0-C1,n=N,seed=S' with 0 <= H0 <= H1 < 24, 0 <= C0 <= C1 <= 1, N >= 1"

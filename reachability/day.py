@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from airsim import defaults
-from airsim.errors import InputError
+from airsim.infra import defaults
+from airsim.infra.errors import InputError
 from reachability.sets import ReachableSet
 from reachability.stats import clopper_pearson
 

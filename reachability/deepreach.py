@@ -43,9 +43,9 @@ import numpy as np
 import torch
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from airsim.errors import InputError
-from airsim.provenance import code_version
-from airsim.torch_device import resolve_device
+from airsim.infra.errors import InputError
+from airsim.infra.provenance import code_version
+from airsim.infra.torch_device import resolve_device
 from reachability.collocation import FocusPool, sample_points
 from reachability.hjb import hjb_residual, nrt_loss
 from reachability.nrt_config import RESUMABLE, TrainConfig

@@ -22,9 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from airsim import defaults, rollout
-from airsim.errors import InputError
-from airsim.rollout import Trajectories
+from airsim.infra import defaults
+from airsim.infra.errors import InputError
+from airsim.loop import rollout
+from airsim.loop.rollout import Trajectories
 from airsim.taxinet.controller import TrueStateController
 from reachability.stats import clopper_pearson
 from reachability.verdicts import Verification
@@ -153,7 +154,7 @@ def fig4_runs(
 ) -> tuple[dict[str, Trajectories], Trajectories]:
     """The runs a figure of one start shows: the vision loop under both conditions, with the frames it saw,
     and the true-state loop (no frames) from the same start. One sensor renders both conditions."""
-    from airsim.sensor import Sensor
+    from airsim.camera.sensor import Sensor
 
     x0 = np.asarray(start, np.float64).reshape(1, 3)
     with Sensor(runway, resolution=resolution) as sensor:

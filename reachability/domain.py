@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 import airsim
-from airsim.environment import PARAMETERS, ConditionError
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
+from airsim.world.conditions import PARAMETERS, ConditionError
 
 HORIZON_S = 10.0  # T of the paper
 SLICE_PY_M = 110.0  # down-track position [m] of the paper's (px, theta) slices, and of ours

@@ -6,7 +6,7 @@ loop's trajectories. So ``V`` at a state is computable exactly, point by point::
     x_0 = x,   x_{k+1} = step(x_k, u(x_k, d), dt),   V(x, d) = min over k <= T / dt of l(x_k)
 
 with ``u`` the same ``PolicyField`` the NRT and the grid read, ``step`` the exact flow with
-``u`` held over ``dt = CONTROL_PERIOD_S`` (the sampled-data loop of ``airsim.rollout.run``)
+``u`` held over ``dt = CONTROL_PERIOD_S`` (the sampled-data loop of ``airsim.loop.rollout.run``)
 and ``l(x) = B - |px|``. Nothing is interpolated but the policy, so this is the reference
 without discretisation error: the grid's trilinear interpolation of ``V`` smears the fine
 structure a vision policy gives ``V`` (its IoU against this converges as its py nodes grow).
@@ -23,8 +23,8 @@ import math
 import numpy as np
 import torch
 
-from airsim import dynamics
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
+from airsim.loop import dynamics
 from reachability.policy_field import PolicyField
 from reachability.samples import PolicySamples
 from reachability.sets import ReachableSet

@@ -6,9 +6,9 @@ yaw rate ``u(x, d)`` from the same ``PolicyField`` the neural solver uses::
     V(x, 0)      = l(x) = B - |px|
     V(x, s + dt) = min( l(x), V(x⁺, s) ),     x⁺ = step(x, u(x, d), dt)
 
-where ``step`` is ``airsim.dynamics.step``: the exact flow over ``dt`` with ``u`` held, i.e.
+where ``step`` is ``airsim.loop.dynamics.step``: the exact flow over ``dt`` with ``u`` held, i.e.
 ``x + f(x, u) dt + O(dt²)``. With ``dt = CONTROL_PERIOD_S = 0.1 s`` this is the sampled-data
-closed loop that ``airsim.rollout.run`` integrates (u held over each control period, failure
+closed loop that ``airsim.loop.rollout.run`` integrates (u held over each control period, failure
 checked at every sample), so the grid differs from rollouts only by interpolation.
 ``V(x⁺, s)`` is trilinear between nodes and clamped at the grid's edges. The scheme is
 monotone; its error is the interpolation error accumulated over ``T / dt`` steps.
@@ -27,8 +27,8 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from airsim import dynamics
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
+from airsim.loop import dynamics
 from reachability.domain import ConditionTable, Domain
 from reachability.interp import RegularGrid
 from reachability.policy_field import PolicyField

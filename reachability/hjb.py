@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import torch
 
-from airsim import dynamics
+from airsim.loop import dynamics
 from reachability.policy_field import PolicyField
 from reachability.value_net import ValueNet
 

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 
 
 class RegularGrid:

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from airsim.errors import InputError
-from airsim.torch_device import check_device
+from airsim.infra.errors import InputError
+from airsim.infra.torch_device import check_device
 from reachability.tube import Tube
 from reachability.value_net import FORMS, Architecture, Form
 

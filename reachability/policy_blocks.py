@@ -24,10 +24,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from airsim import defaults
 from airsim.datasets import DatasetConfig
 from airsim.datasets.config import Plan
-from airsim.provenance import read_json, write_json_atomic
+from airsim.infra import defaults
+from airsim.infra.provenance import read_json, write_json_atomic
 
 BLOCK = 512  # rows per block: 8 dataset units of 64; the controller's batch (VisionController.batch_size)
 PARTIAL = "samples.partial"  # the finished blocks of a run in progress, beside OUT/samples
@@ -102,7 +102,7 @@ def estimate_block(job: Job) -> np.ndarray:
 
 def controller_digest(controller: str | Path) -> str:
     """SHA-256 of a saved controller's weights and card: the blocks of another controller are not this run's."""
-    from airsim.model_files import pair_paths
+    from airsim.infra.model_files import pair_paths
 
     h = hashlib.sha256()
     for p in pair_paths(controller):
@@ -144,7 +144,7 @@ def read_grid(
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from airsim.executors import WorkerDied, WorkerDiedOn, make_executor
+    from airsim.infra.executors import WorkerDied, WorkerDiedOn, make_executor
 
     ex = make_executor(executor, workers=workers, address=address)
     ex.connect()

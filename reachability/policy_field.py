@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from reachability.domain import ConditionTable, Domain
 from reachability.interp import RegularGrid
 from reachability.samples import PolicySamples

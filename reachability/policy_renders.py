@@ -17,7 +17,7 @@ import numpy as np
 from airsim.datasets import Dataset, DatasetConfig, layout
 from airsim.datasets.config import Plan
 from airsim.datasets.reader import Batch
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from reachability.samples import PolicySamples
 
 

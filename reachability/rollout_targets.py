@@ -20,8 +20,8 @@ import math
 
 import torch
 
-from airsim import dynamics
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
+from airsim.loop import dynamics
 from reachability.collocation import sample_points
 from reachability.flow import closed_loop_margins
 from reachability.policy_field import PolicyField

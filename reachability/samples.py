@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from airsim.errors import InputError, MissingInput
-from airsim.provenance import code_version, read_json, write_json_atomic
+from airsim.infra.errors import InputError, MissingInput
+from airsim.infra.provenance import code_version, read_json, write_json_atomic
 from reachability.domain import PY_RANGE_M, THETA_RANGE_DEG, ConditionTable, Domain
 
 SCHEMA = "policy-samples/1"

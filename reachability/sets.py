@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 import airsim
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from reachability.domain import SLICE_PY_M, ConditionTable, Domain
 
 Condition = str | airsim.Condition | Sequence[float] | np.ndarray  # a name, a point d, or its parameters

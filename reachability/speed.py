@@ -9,7 +9,7 @@ The image, so ``u`` and the flag, depends on ``(px, py, theta)`` and the conditi
 ``v``: the VBC's policy samples and the detector's flags on their renders are all the policy
 there is (no new renders). ``phi`` is the multilinear interpolant of the 0/1 flags between grid
 nodes (the share of flagged corners), as ``u`` is of the yaw rates. ``SpeedFlowBRT`` simulates
-that closed loop sampled as ``airsim.rollout.run`` does (the flag lowers the speed held over the
+that closed loop sampled as ``airsim.loop.rollout.run`` does (the flag lowers the speed held over the
 frame, then the frame is integrated exactly), so ``V(x, v, d) = min over k of l(x_k)``; its
 3-state queries answer at the start speed ``v0``, the tube the paper compares with the VBC's.
 """
@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from airsim import dynamics
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
+from airsim.loop import dynamics
 from reachability.domain import ConditionTable, Domain
 from reachability.policy_field import PolicyField
 from reachability.samples import PolicySamples
@@ -113,7 +113,7 @@ def speed_margins(
     """Running minimum of ``l`` along the speed pipeline's sampled loop from ``x0`` (n, 4) [m, m, deg, m/s].
 
     Each frame the flag share lowers the speed held over it, ``v <- max(v - a phi dt, 0)``, and
-    the frame is integrated exactly at that speed (``airsim.rollout.run`` with a
+    the frame is integrated exactly at that speed (``airsim.loop.rollout.run`` with a
     ``SpeedFallback``). Returns (n, 1) at the end, or (n, steps + 1) with ``every_step``.
     """
     B = policy.domain.half_width_m

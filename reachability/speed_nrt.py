@@ -30,11 +30,12 @@ import torch
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from torch import nn
 
-from airsim import dynamics, model_files
-from airsim.errors import InputError
-from airsim.outputs import CARD
-from airsim.provenance import code_version, write_json_atomic
-from airsim.torch_device import resolve_device
+from airsim.infra import model_files
+from airsim.infra.errors import InputError
+from airsim.infra.outputs import CARD
+from airsim.infra.provenance import code_version, write_json_atomic
+from airsim.infra.torch_device import resolve_device
+from airsim.loop import dynamics
 from reachability.domain import ConditionTable, Domain
 from reachability.nrt_config import TrainConfig
 from reachability.sets import Condition, ReachableSet

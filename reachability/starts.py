@@ -14,7 +14,7 @@ from typing import Literal
 
 import numpy as np
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from reachability.sets import ReachableSet
 
 Sampling = Literal["safe-start", "domain", "tube-safe"]

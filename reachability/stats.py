@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 
 _EPS = 1e-15
 _TINY = 1e-300

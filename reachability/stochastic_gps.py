@@ -26,8 +26,8 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from airsim import dynamics
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
+from airsim.loop import dynamics
 from airsim.taxinet.controller import p_control
 from reachability.policy_field import PolicyField
 from reachability.sets import ReachableSet

@@ -16,11 +16,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from airsim import model_files
-from airsim.environment import ConditionError
-from airsim.errors import InputError
-from airsim.outputs import CARD
-from airsim.provenance import code_version, write_json_atomic
+from airsim.infra import model_files
+from airsim.infra.errors import InputError
+from airsim.infra.outputs import CARD
+from airsim.infra.provenance import code_version, write_json_atomic
+from airsim.world.conditions import ConditionError
 from reachability.condition_design import condition_vector, inside
 from reachability.domain import ConditionTable, Domain
 from reachability.sets import Condition, ReachableSet

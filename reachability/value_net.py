@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from reachability.domain import ConditionTable, Domain
 
 Form = Literal["exact", "vanilla"]

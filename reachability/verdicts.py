@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from airsim.errors import InputError, MissingInput
+from airsim.infra.errors import InputError, MissingInput
 from reachability.sets import ReachableSet
 from reachability.stats import clopper_pearson, clopper_pearson_upper
 

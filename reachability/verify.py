@@ -2,7 +2,7 @@
 
 Per condition ``d``, ``n`` states are drawn (``reachability.starts``: by default uniform over
 the initially safe box ``|px| < B``, ``py`` in [100, 250] m) and the real closed loop is run
-from each for ``T`` (``airsim.rollout.run``: a vision policy renders every control step). The
+from each for ``T`` (``airsim.loop.rollout.run``: a vision policy renders every control step). The
 outcomes are scored by ``reachability.verdicts`` (IoU with the failed starts, false-safe and
 false-unsafe rates, each with its Clopper-Pearson bounds); ``rescore`` scores another tube on
 the same rollouts at no render cost.
@@ -22,9 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from airsim import defaults, rollout
-from airsim.errors import InputError
-from airsim.sensor import Sensor
+from airsim.camera.sensor import Sensor
+from airsim.infra import defaults
+from airsim.infra.errors import InputError
+from airsim.loop import rollout
 from reachability.sets import ReachableSet
 from reachability.starts import SAMPLINGS, Sampling, describe_starts, safe_starts, scored_box, starts
 from reachability.verdicts import CONFIDENCE, FORMAT, ConditionCheck, Verification, check, rescore, score
@@ -64,7 +65,7 @@ def roll_failed(
 ) -> np.ndarray:
     """Whether each rollout from ``x`` left the runway (n,): in this process, or on ``workers`` for a named policy."""
     if isinstance(policy, str):
-        from airsim.rollout_jobs import run_many
+        from airsim.loop.jobs import run_many
 
         traj = run_many(
             policy,
@@ -99,10 +100,10 @@ def verify(
     """Roll ``policy`` out from ``n`` starts per condition and score ``tube`` against the outcomes.
 
     ``policy`` is a policy object, or a name (``true``, ``gps``, a saved controller's path) that
-    ``workers`` processes load and run in chunks (``airsim.rollout_jobs.run_many``; the same
+    ``workers`` processes load and run in chunks (``airsim.loop.jobs.run_many``; the same
     outcomes for any number of workers). ``runway`` defaults to the tube's (and must equal
     it); ``conditions`` to all of the tube's. ``sensor``/``resolution`` go to
-    ``airsim.rollout.run`` for policies that need images. ``sampling`` picks the starts
+    ``airsim.loop.rollout.run`` for policies that need images. ``sampling`` picks the starts
     (module docstring): ``"safe-start"`` (default) is the truth over the initially safe box;
     ``"tube-safe"`` spends every rollout on the false-safe rate (false-unsafe and IoU are then
     not measured).
@@ -125,7 +126,7 @@ def verify(
     if isinstance(
         policy, str
     ):  # every condition on one pool (``run_conditions``: in this process when small)
-        from airsim.rollout_jobs import run_conditions
+        from airsim.loop.jobs import run_conditions
 
         trajs = run_conditions(
             policy,

@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from airsim import rollout
-from airsim.errors import InputError, MissingInput
+from airsim.infra.errors import InputError, MissingInput
+from airsim.loop import rollout
 from airsim.taxinet.controller import TrueStateController
 from reachability.stats import clopper_pearson
 from reachability.verdicts import CONFIDENCE, Verification

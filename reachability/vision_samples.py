@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from airsim import defaults
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
-from airsim.errors import InputError
+from airsim.infra import defaults
+from airsim.infra.errors import InputError
 from reachability.condition_design import ConditionRange
 from reachability.domain import PY_RANGE_M, THETA_RANGE_DEG, Domain
 from reachability.samples import PolicySamples, grid_states, sample_state_policy
@@ -102,7 +102,7 @@ def sample_policy(
             f"`grid` counts must all be >= 2 for policy samples; got {','.join(map(str, grid))}."
         )
     if str(controller) in STATE_POLICIES:
-        from airsim.rollout_jobs import make_policy
+        from airsim.loop.jobs import make_policy
 
         samples = sample_state_policy(
             make_policy(str(controller)), runway, list(conditions), grid, py_range, theta_range

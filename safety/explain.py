@@ -1,7 +1,7 @@
 """Attribution by counterfactual renders: which scene element, removed, saves a failing start.
 
 For each start whose vision closed loop fails, the loop is run again from the same start
-with one scene element removed at a time (``airsim.scene_elements``: a flag of the scene
+with one scene element removed at a time (``airsim.camera.elements``: a flag of the scene
 built from the runway spec, or of the camera, never a new asset). An element *explains* the
 failure when the loop without it stays on the runway for the whole horizon. Several elements
 may each save one start: the failure is then counted once for each of them, so an element's
@@ -24,11 +24,12 @@ from typing import Any
 import cv2
 import numpy as np
 
-from airsim import defaults, rollout
-from airsim.errors import InputError
-from airsim.runway_specs import RunwaySpec, runway
-from airsim.scene_elements import ELEMENTS, elements
-from airsim.sensor import Sensor, as_states
+from airsim.camera.elements import ELEMENTS, elements
+from airsim.camera.sensor import Sensor, as_states
+from airsim.infra import defaults
+from airsim.infra.errors import InputError
+from airsim.loop import rollout
+from airsim.world.runways import RunwaySpec, runway
 
 ERROR_M = 2.0  # the gallery's frame: where the estimate's cross-track error first passes this [m]
 CHANGED_LEVELS = 2  # a pixel is the culprit's when a channel changes by more than this (8-bit levels;

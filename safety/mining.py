@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from airsim import defaults
 from airsim.datasets import DatasetConfig, StatesSpec, render_dataset
-from airsim.errors import InputError
+from airsim.infra import defaults
+from airsim.infra.errors import InputError
 from reachability.tube import Tube
 
 MAX_DRAWS = 2_000_000  # uniform draws per condition before a too-small tube region is an error

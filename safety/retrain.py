@@ -30,10 +30,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from airsim import defaults, model_files
 from airsim.datasets import Dataset
-from airsim.errors import InputError
-from airsim.runway_specs import runway as runway_spec
+from airsim.infra import defaults, model_files
+from airsim.infra.errors import InputError
 from airsim.taxinet import TaxiNetwork, load, save
 from airsim.taxinet.storage import SCHEMA
 from airsim.taxinet.training import TrainConfig, split_indices, train
@@ -46,6 +45,7 @@ from airsim.taxinet.training_set import (
     round_parts,
     training_parts,
 )
+from airsim.world.runways import runway as runway_spec
 from reachability.domain import Domain
 from reachability.tube import Tube
 from safety.detector.data import tube_digest

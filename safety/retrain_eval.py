@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from airsim.errors import InputError
-from airsim.runway_specs import runway as runway_spec
+from airsim.infra.errors import InputError
+from airsim.world.runways import runway as runway_spec
 
 Key = tuple[str, str]  # (runway, condition)
 
@@ -71,7 +71,7 @@ def probe_errors(
     nets: Sequence[Any], runway: str, condition: str, starts: np.ndarray, horizon: float, sensor: Any = None
 ) -> tuple[np.ndarray, int, int]:
     """The true-state controller from ``starts``: every network's summed |error| (M, 2), frames, failed starts."""
-    from airsim import rollout
+    from airsim.loop import rollout
 
     probe = _Probe(nets)
     traj = rollout.run(probe, runway, condition, starts, horizon=horizon, sensor=sensor)

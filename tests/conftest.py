@@ -44,6 +44,6 @@ def sensors() -> Iterator[dict[str, airsim.Sensor]]:
 @pytest.fixture(scope="session")
 def linear_sensors() -> Iterator[dict[str, airsim.Sensor]]:
     """Like ``sensors``, but with fixed exposure and no noise: the scene's own light, as a linear camera sees it."""
-    from airsim.imaging import Imaging
+    from airsim.camera.imaging import Imaging
 
     yield from _sensor_pool(airsim.CameraConfig(resolution=SMALL, imaging=Imaging(exposure="fixed", noise=0)))

@@ -20,8 +20,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from airsim.outputs import CARD
-from airsim.provenance import sha256_file
+from airsim.infra.outputs import CARD
+from airsim.infra.provenance import sha256_file
 
 SKIPPED = ("checkpoints", "*.tmp", "*.partial", ".*", "run.json")  # names inside an artifact not recorded
 

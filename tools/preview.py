@@ -9,10 +9,10 @@ import cv2
 import numpy as np
 
 import airsim
-from airsim import defaults
-from airsim.environment import conditions
-from airsim.errors import InputError
-from airsim.outputs import claim_file
+from airsim.infra import defaults
+from airsim.infra.errors import InputError
+from airsim.infra.outputs import claim_file
+from airsim.world.conditions import conditions
 
 # (label, state): centred, left of the centreline, right of it, turned left
 PREVIEW_STATES: tuple[tuple[str, tuple[float, float, float]], ...] = (
@@ -40,7 +40,7 @@ def preview_sheet(
 ) -> Path:
     """Render ``runway`` under the six conditions at the preview states and write one labelled PNG.
 
-    An existing file at ``out`` is replaced only with ``overwrite`` (``airsim.outputs.claim_file``).
+    An existing file at ``out`` is replaced only with ``overwrite`` (``airsim.infra.outputs.claim_file``).
     """
     out = claim_file(out, overwrite=overwrite, option=option, suffixes=(".png",))
     camera = (camera or airsim.CameraConfig()).model_copy(update={"resolution": tuple(resolution)})

@@ -19,7 +19,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from airsim.errors import InputError, MissingInput
+from airsim.infra.errors import InputError, MissingInput
 from tools.report import StageResult, result_markdown
 from tools.summary import headline_rows
 
@@ -41,7 +41,7 @@ class Run:
 
 def commit() -> str | None:
     """``git describe --always --dirty`` of the checkout this code runs from (None outside a checkout)."""
-    from airsim.paths import REPO_ROOT, is_checkout
+    from airsim.infra.paths import REPO_ROOT, is_checkout
 
     if not is_checkout():
         return None
@@ -60,7 +60,7 @@ def commit() -> str | None:
 
 def run_record(study: str, description: str, stages: list[str]) -> dict[str, Any]:
     """What a study records of its run in ``metrics.json``: study, date, code version, commit, machine, stages."""
-    from airsim.provenance import code_version
+    from airsim.infra.provenance import code_version
     from tools.costs import machine
 
     return {
@@ -111,7 +111,7 @@ def _stage_record(folder: Path, stage: str) -> StageResult:
 
 def load_run(folder: str | Path) -> Run:
     """Read a finished study run folder's ``metrics.json`` (and its stages' figures and notes)."""
-    from airsim.provenance import read_json
+    from airsim.infra.provenance import read_json
 
     folder = Path(folder)
     path = folder / "metrics.json"
@@ -203,7 +203,7 @@ def readme_table(run: Run, link: str = "docs/results.md") -> list[str]:
 
 def write_results(run: Run, out: str | Path, *, overwrite: bool = False, command: str = "") -> Path:
     """Write the results page to ``out`` (a ``.md`` file; an existing one only with ``overwrite``)."""
-    from airsim.outputs import claim_file
+    from airsim.infra.outputs import claim_file
 
     path = claim_file(out, overwrite=overwrite, option="--out", suffixes=(".md",))
     path.write_text(results_markdown(run, command) + "\n")

@@ -21,7 +21,7 @@ from typing import Any
 from pydantic import BaseModel, ValidationError
 from rich.markup import escape
 
-from airsim.provenance import write_json_atomic
+from airsim.infra.provenance import write_json_atomic
 from tools.report import StageResult, costs_markdown, duration_text, result_markdown
 from tools.stages import stages
 from tools.stages.base import StudyError
@@ -106,7 +106,7 @@ def load_study(path: str | Path, changes: dict[str, Any] | None = None) -> Study
             try:
                 validated.append((label, st.config.model_validate(body)))
             except ValidationError as err:
-                from airsim.errors import one_line
+                from airsim.infra.errors import one_line
 
                 where = f"[{sname}]" + (f" ({label})" if label else "")
                 raise StudyError(f"{path.name} {where} {one_line(err)}") from None

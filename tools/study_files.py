@@ -10,7 +10,7 @@ from __future__ import annotations
 from importlib.resources import files
 from pathlib import Path
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 
 __all__ = ["STUDIES", "names", "study_file"]
 

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 
 __all__ = ["apply", "overrides", "parse_set", "read_config"]
 

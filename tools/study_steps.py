@@ -13,7 +13,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from airsim.provenance import write_json_atomic
+from airsim.infra.provenance import write_json_atomic
 from tools import artifacts
 from tools.costs import StageMeter
 from tools.report import StageResult

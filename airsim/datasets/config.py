@@ -22,14 +22,14 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from airsim import defaults
-from airsim.aircraft_lights import AircraftLights
-from airsim.camera import CameraConfig
-from airsim.environment import PARAMETERS, condition
-from airsim.errors import InputError, MissingInput
-from airsim.imaging import SENSOR_VERSION, Imaging
-from airsim.provenance import sha256_file
-from airsim.runway_specs import RunwaySpec, runway
+from airsim.camera.aircraft_lights import AircraftLights
+from airsim.camera.config import CameraConfig
+from airsim.camera.imaging import SENSOR_VERSION, Imaging
+from airsim.infra import defaults
+from airsim.infra.errors import InputError, MissingInput
+from airsim.infra.provenance import sha256_file
+from airsim.world.conditions import PARAMETERS, condition
+from airsim.world.runways import RunwaySpec, runway
 
 log = logging.getLogger(__name__)
 SCHEMA_VERSION = 1
@@ -294,7 +294,7 @@ class Plan:
         return hashlib.sha256(json.dumps(self.identity(), sort_keys=True).encode()).hexdigest()[:20]
 
     def identity(self) -> dict[str, object]:
-        from airsim.painter import PAINTER_VERSION
+        from airsim.world.painter import PAINTER_VERSION
 
         return {
             "sensor_version": SENSOR_VERSION,

@@ -21,8 +21,8 @@ import zarr
 from zarr.codecs import BloscCodec
 
 from airsim.datasets.config import Plan
-from airsim.environment import PARAMETERS
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
+from airsim.world.conditions import PARAMETERS
 
 IMAGES = "images"
 ROW_ARRAYS = ("state", "condition", "runway_index", "condition_index")

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from numcodecs.blosc import MAX_BUFFERSIZE
 
-from airsim.errors import InputError, WorkbenchError
+from airsim.infra.errors import InputError, WorkbenchError
 
 MAX_CHUNK_BYTES: int = MAX_BUFFERSIZE  # blosc's largest buffer: INT32_MAX - 16 = 2,147,483,631 bytes
 

@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from airsim.errors import InputError, WorkbenchError
+from airsim.infra.errors import InputError, WorkbenchError
 
 LOCK = "writer.lock"
 

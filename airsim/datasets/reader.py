@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from airsim.datasets import layout, store
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 
 SLICE_CHUNKS = 8  # chunks per slice read: 512 frames, ~110 MB at 360 x 200, bound the memory of a sparse read
 

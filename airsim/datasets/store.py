@@ -20,9 +20,9 @@ from typing import Any
 import google_crc32c
 import numpy as np
 
-from airsim.errors import InputError, MissingInput
-from airsim.outputs import artifact_kind
-from airsim.provenance import read_json
+from airsim.infra.errors import InputError, MissingInput
+from airsim.infra.outputs import artifact_kind
+from airsim.infra.provenance import read_json
 
 MANIFEST = "manifest.json"
 DONE = "done"

@@ -27,9 +27,9 @@ import zarr
 from airsim.datasets import integrity, layout, limits, lock, store
 from airsim.datasets.config import SCHEMA_VERSION, DatasetConfig, Plan
 from airsim.datasets.config_diff import differences
-from airsim.errors import InputError
-from airsim.outputs import claim_output, remove_written
-from airsim.provenance import code_version, write_json_atomic
+from airsim.infra.errors import InputError
+from airsim.infra.outputs import claim_output, remove_written
+from airsim.infra.provenance import code_version, write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -164,7 +164,7 @@ def _worker_plan(root: str, ident: str) -> tuple[Plan, Any]:
 
 
 def _sensor(spec: Any, config: DatasetConfig) -> Any:
-    from airsim.sensor import Sensor
+    from airsim.camera.sensor import Sensor
 
     camera = config.camera()
     key = ("sensor", spec.name, spec.digest(), camera, config.seed)
@@ -278,7 +278,7 @@ def render_dataset(
     the store is deleted or replaced while this run writes it, and ``limits.ResourceExhausted``
     for a full disk or a file-size limit (the finished units are kept, and a rerun resumes).
     """
-    from airsim.executors import make_executor
+    from airsim.infra.executors import make_executor
 
     # everything that can refuse comes first: the executor (and a Ray cluster's connection), the
     # states, the output folder, its lock; only then may `overwrite` replace an old dataset
@@ -317,7 +317,7 @@ def _render(
     """Render every unit not ``done`` into the store ``ident`` at ``root`` on ``ex``; returns the seconds taken."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from airsim.executors import WorkerDied, WorkerDiedOn
+    from airsim.infra.executors import WorkerDied, WorkerDiedOn
 
     todo = [u for u in plan.units if u.index not in done]
     t0 = time.perf_counter()

@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from airsim.errors import InputError
-from airsim.sensor import as_states
+from airsim.camera.sensor import as_states
+from airsim.infra.errors import InputError
 from airsim.taxinet.networks import TaxiNetwork, architecture
 
 GAIN_CTE_DEG_PER_M = 0.74  # steering per metre of cross-track error [deg/m]

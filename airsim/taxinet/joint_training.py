@@ -25,7 +25,7 @@ from rich.progress import Progress
 from torch import nn
 from torch.func import functional_call, stack_module_state, vmap
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from airsim.taxinet.networks import TaxiNetwork
 from airsim.taxinet.training import TrainConfig, _initial_model, _rmse, features_of, split_indices
 

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from airsim.taxinet import preprocess
 
 OUTPUTS = ("cte_m", "he_deg")  # what every network predicts, in this order

@@ -22,7 +22,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 
 CAPTURE_SIZE = (360, 200)  # (width, height) the crop below is written for [px]
 CROP_ROWS = (5, 135)  # [start, end) rows of the 360x200 capture

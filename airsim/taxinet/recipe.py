@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from airsim import defaults, model_files
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec
-from airsim.errors import InputError
-from airsim.outputs import claim_file
+from airsim.infra import defaults, model_files
+from airsim.infra.errors import InputError
+from airsim.infra.outputs import claim_file
 from airsim.taxinet.networks import architecture
 from airsim.taxinet.storage import SCHEMA, load, save
 from airsim.taxinet.training import TrainConfig, split_indices, train

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from airsim import model_files
-from airsim.errors import InputError
+from airsim.infra import model_files
+from airsim.infra.errors import InputError
 from airsim.taxinet import controller
 from airsim.taxinet.controller import VisionController
 from airsim.taxinet.networks import OUTPUTS, TaxiNetwork, architecture, build
@@ -56,7 +56,7 @@ def save(
 
     ``card`` adds entries (e.g. ``{"metrics": {...}, "resolution": [360, 200]}``); the keys in
     ``RESERVED`` are written by this function and may not be given. A controller already at
-    ``path`` is replaced only with ``overwrite=True`` (``airsim.model_files.claim_pair``).
+    ``path`` is replaced only with ``overwrite=True`` (``airsim.infra.model_files.claim_pair``).
     """
     net = model.model if isinstance(model, VisionController) else model
     if not isinstance(net, TaxiNetwork):

@@ -20,9 +20,9 @@ import numpy as np
 import torch
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
+from airsim.infra.torch_device import check_device, resolve_device
 from airsim.taxinet.networks import OUTPUTS, TaxiNetwork, architecture, build
-from airsim.torch_device import check_device, resolve_device
 
 SCHEDULES = ("constant", "cosine")
 VAL_EVERY = 5  # epochs between the validation errors ``metrics["val_curve"]`` records

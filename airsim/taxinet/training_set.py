@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from airsim.datasets import Dataset
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from airsim.taxinet.networks import architecture
 
 

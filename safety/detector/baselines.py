@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 
 if TYPE_CHECKING:
     from safety.detector.ensemble import Ensemble
@@ -97,7 +97,7 @@ def fit_baselines(
     Baselines cached for another controller or other settings are replaced only with
     ``overwrite``, checked before any fitting (``option`` names ``out`` in the refusal).
     """
-    from airsim.model_files import claim_pair
+    from airsim.infra.model_files import claim_pair
     from airsim.taxinet import load
     from airsim.taxinet.training_set import dataset_features
     from safety.detector.ensemble import Ensemble, claim_ensemble  # noqa: F811

@@ -12,7 +12,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from airsim import defaults
+from airsim.infra import defaults
 from safety.detector.baselines import SCOD_K
 from safety.detector.conformal import DEFAULT_ALPHA
 from safety.detector.data import DetectorDataConfig, SplitSpec

@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from reachability.stats import beta_quantile, betainc, clopper_pearson
 
 log = logging.getLogger(__name__)

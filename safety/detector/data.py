@@ -34,12 +34,12 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from airsim import defaults
 from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
-from airsim.errors import InputError, MissingInput
-from airsim.outputs import CARD
-from airsim.provenance import code_version, read_json, write_json_atomic
-from airsim.runway_specs import runway
+from airsim.infra import defaults
+from airsim.infra.errors import InputError, MissingInput
+from airsim.infra.outputs import CARD
+from airsim.infra.provenance import code_version, read_json, write_json_atomic
+from airsim.world.runways import runway
 from reachability.tube import WEIGHTS, Tube
 from safety.detector.edge_labels import confirm_edge_labels
 from safety.detector.network import INPUT_SIZE, detector_inputs
@@ -162,6 +162,45 @@ def label_rows(ds: Dataset, tubes: Mapping[str, tuple[Tube, Path]]) -> tuple[np.
     return values, (values <= 0).astype(np.int8)
 
 
+def _label_split(
+    name: str,
+    ds: Dataset,
+    tubes: Mapping[str, tuple[Tube, Path]],
+    config: DetectorDataConfig,
+    controller: str | Path | None,
+    arrays: dict[str, np.ndarray],
+    *,
+    workers: int,
+    progress: bool,
+) -> dict[str, int]:
+    """Label one split into ``arrays`` (tube values, labels, the rows rolled out near the boundary); its counts."""
+    values, labels = label_rows(ds, tubes)
+    edge: dict[str, int] = {}
+    if config.confirm_band_m > 0:
+        conf = confirm_edge_labels(
+            ds,
+            values,
+            labels,
+            tubes,
+            config.confirm_band_m,
+            controller,  # type: ignore[arg-type]  # checked by build_detector_data
+            resolution=config.resolution,
+            workers=workers,
+            progress=progress,
+        )
+        labels, edge = conf.labels, conf.counts()
+        arrays[f"{name}_confirmed"] = conf.confirmed
+    arrays[f"{name}_value"], arrays[f"{name}_label"] = values, labels
+    on = Split(name, ds, labels, values).on_runway
+    return {
+        "rows": len(labels),
+        "failures": int(labels.sum()),
+        "on_runway_rows": int(on.sum()),
+        "on_runway_failures": int(labels[on].sum()),
+        **edge,
+    }
+
+
 def build_detector_data(
     tube_paths: Sequence[str | Path],
     out: str | Path,
@@ -211,32 +250,9 @@ def build_detector_data(
             progress=progress,
             overwrite=overwrite,
         )
-        ds = Dataset(root / name)
-        values, labels = label_rows(ds, tubes)
-        edge: dict[str, int] = {}
-        if config.confirm_band_m > 0:
-            conf = confirm_edge_labels(
-                ds,
-                values,
-                labels,
-                tubes,
-                config.confirm_band_m,
-                controller,  # type: ignore[arg-type]  # checked above
-                resolution=config.resolution,
-                workers=workers,
-                progress=progress,
-            )
-            labels, edge = conf.labels, conf.counts()
-            arrays[f"{name}_confirmed"] = conf.confirmed
-        arrays[f"{name}_value"], arrays[f"{name}_label"] = values, labels
-        on = Split(name, ds, labels, values).on_runway
-        counts[name] = {
-            "rows": len(labels),
-            "failures": int(labels.sum()),
-            "on_runway_rows": int(on.sum()),
-            "on_runway_failures": int(labels[on].sum()),
-            **edge,
-        }
+        counts[name] = _label_split(
+            name, Dataset(root / name), tubes, config, controller, arrays, workers=workers, progress=progress
+        )
     tmp = root / ".labels.npz.tmp.npz"
     np.savez(tmp, **arrays)  # type: ignore[arg-type]
     tmp.replace(root / "labels.npz")

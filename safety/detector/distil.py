@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from safety.detector.model import FailureDetector
 from safety.detector.training import DetectorTrainConfig, train_detector
 

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from airsim.datasets import Dataset
-from airsim.rollout_jobs import run_conditions
-from airsim.runway_specs import runway
+from airsim.loop.jobs import run_conditions
+from airsim.world.runways import runway
 from reachability.tube import Tube
 
 

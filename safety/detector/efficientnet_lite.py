@@ -20,7 +20,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from airsim.errors import MissingExtra
+from airsim.infra.errors import MissingExtra
 
 IMAGENET_MEAN = 127.0  # Lite's input standardisation on 0..255 RGB: (x - 127) / 128
 IMAGENET_STD = 128.0

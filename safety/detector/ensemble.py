@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from airsim.errors import InputError, MissingInput
-from airsim.model_files import claim_pair
-from airsim.outputs import OutputRefused, claim_output, overwrite_hint
-from airsim.provenance import read_json, write_json_atomic
+from airsim.infra.errors import InputError, MissingInput
+from airsim.infra.model_files import claim_pair
+from airsim.infra.outputs import OutputRefused, claim_output, overwrite_hint
+from airsim.infra.provenance import read_json, write_json_atomic
 from airsim.taxinet.joint_training import train_together
 from airsim.taxinet.networks import TaxiNetwork
 from airsim.taxinet.recipe import recipe
@@ -87,7 +87,7 @@ def _train_member(item: tuple[int, np.ndarray, np.ndarray, dict[str, Any]]) -> t
 
 
 def _on_workers(feats: np.ndarray, targets: np.ndarray, cfgs: list[Any], workers: int) -> list[TaxiNetwork]:
-    from airsim.executors import make_executor
+    from airsim.infra.executors import make_executor
 
     found: dict[int, TaxiNetwork] = {}
     items = [(i, feats, targets, asdict(c)) for i, c in enumerate(cfgs)]
@@ -107,7 +107,7 @@ def claim_ensemble(
 ) -> Path:
     """Check that an ensemble of ``n`` members may be saved in ``directory``; returns it resolved. Writes nothing.
 
-    The output rule (``airsim.outputs``): a new or empty folder, or one holding only an ensemble's
+    The output rule (``airsim.infra.outputs``): a new or empty folder, or one holding only an ensemble's
     files; an ensemble already there is replaced only with ``overwrite``, and a file that is not
     one of its saved members or its card never.
     """

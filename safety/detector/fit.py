@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from airsim.model_files import claim_pair
+from airsim.infra.model_files import claim_pair
 from safety.detector.conformal import DEFAULT_ALPHA, Threshold, calibrate
 from safety.detector.data import DetectorData, dataset_inputs, score_rows
 from safety.detector.model import SCHEMA, FailureDetector

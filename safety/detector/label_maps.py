@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from reachability.domain import SLICE_PY_M
 from safety.detector.baselines import Baselines
 from safety.detector.data import DetectorData

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 
 
 def _check(scores: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -15,8 +15,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from airsim import model_files
-from airsim.provenance import code_version
+from airsim.infra import model_files
+from airsim.infra.provenance import code_version
 from safety.detector.conformal import Threshold
 from safety.detector.network import DetectorNet, architecture, detector_inputs
 

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 
 INPUT_SIZE = (90, 50)  # (width, height) of the resized frame
 

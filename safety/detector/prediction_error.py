@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from airsim.errors import InputError
-from airsim.sensor import as_states
+from airsim.camera.sensor import as_states
+from airsim.infra.errors import InputError
 from airsim.taxinet.controller import MAX_STEER_DEG, steering_deg
 
 

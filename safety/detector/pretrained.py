@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from safety.detector.efficientnet_lite import EfficientNetLite0, pretrained, standardise
 
 ARCH = "effnet-lite0"

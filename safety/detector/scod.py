@@ -38,8 +38,8 @@ import torch
 from torch import nn
 from torch.func import functional_call, jacrev, vmap
 
-from airsim import model_files
-from airsim.errors import InputError
+from airsim.infra import model_files
+from airsim.infra.errors import InputError
 from airsim.taxinet.controller import VisionController
 from airsim.taxinet.networks import TaxiNetwork, architecture
 

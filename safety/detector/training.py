@@ -17,8 +17,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from torch import nn
 
-from airsim.errors import InputError
-from airsim.torch_device import check_device, resolve_device
+from airsim.infra.errors import InputError
+from airsim.infra.torch_device import check_device, resolve_device
 from safety.detector.model import FailureDetector
 from safety.detector.network import INPUT_SIZE, DetectorNet
 from safety.detector.pretrained import ARCH as PRETRAINED_ARCH

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from airsim import defaults
+from airsim.infra import defaults
 from safety.mitigation.config import PipelineEvalConfig
 from safety.mitigation.failures import compare_failures, saved_paths, shared_starts
 from safety.mitigation.fallback import SpeedFallback, fallback

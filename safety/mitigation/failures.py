@@ -33,7 +33,7 @@ def compare_failures(
 ) -> FailureComparison:
     """Closed-loop failures of every policy from the same ``starts`` (n, 3), per condition; for the policies
     that flag frames (the pipelines), the share of live frames flagged."""
-    from airsim import rollout
+    from airsim.loop import rollout
 
     failures: dict[str, dict[str, int]] = {name: {} for name in policies}
     flagged: dict[str, dict[str, float]] = {}
@@ -51,7 +51,7 @@ def saved_paths(
 ) -> SavedPaths:
     """Paths of each policy (in ``PATHS`` order) from up to 4 starts the pipeline saves at ``show``: inside the
     VBC's tube and outside the pipeline's, at py = SLICE_PY_M; each saved to ``out/paths_<name>``."""
-    from airsim import rollout
+    from airsim.loop import rollout
     from reachability.sets import starts_between
 
     x0 = starts_between(ptube, base, show, 4, seed)

@@ -20,8 +20,8 @@ from typing import Protocol
 
 import numpy as np
 
-from airsim import dynamics
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
+from airsim.loop import dynamics
 from airsim.taxinet.controller import NoisyStateController
 
 
@@ -85,7 +85,7 @@ class SpeedFallback:
     raises it at the same rate back to ``v0``. Steering stays the VBC's on flagged frames too:
     there is no other estimate of the state to steer by, and at low speed the same yaw rate
     moves the aircraft less. ``v0`` [m/s] is the start speed (a pipeline hands it to
-    ``airsim.rollout.run`` as its ``speed_mps``). Its tube has speed as a fourth state
+    ``airsim.loop.rollout.run`` as its ``speed_mps``). Its tube has speed as a fourth state
     (``reachability.speed``).
     """
 
@@ -161,7 +161,7 @@ FALLBACKS: dict[str, FallbackEntry] = {
 def fallback(name: str, seed: int = 0) -> Fallback:
     """The registered fallback ``name`` (seeded where it draws noise); an unknown name lists the valid ones.
 
-    ``gps`` here and the policy ``gps`` of ``airsim.rollout_jobs`` are one law: ``GPSFallback``
+    ``gps`` here and the policy ``gps`` of ``airsim.loop.jobs`` are one law: ``GPSFallback``
     is the ``NoisyStateController`` with ``respond``, so the same seed gives the same controls.
     """
     if name not in FALLBACKS:

@@ -2,7 +2,7 @@
 
 Every frame the controller (VBC) and the failure detector both see the image; the fallback
 (``safety.mitigation.fallback``) decides what flagged aircraft do. ``SafetyPipeline`` is a policy of
-``airsim.rollout.run`` (its ``decide`` hook), so rollouts record per-step flags and speeds;
+``airsim.loop.rollout.run`` (its ``decide`` hook), so rollouts record per-step flags and speeds;
 ``pipeline_samples`` turns the VBC's policy samples into the pipeline's, the input of the
 tube solvers (``reachability.train``, ``reachability.grid_brt``).
 """
@@ -13,10 +13,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from airsim import dynamics
 from airsim.datasets import Dataset
-from airsim.errors import InputError
-from airsim.rollout import Action
+from airsim.infra.errors import InputError
+from airsim.loop import dynamics
+from airsim.loop.rollout import Action
 from reachability.policy_renders import PolicyRenders
 from reachability.samples import PolicySamples
 from reachability.speed import SpeedPolicy

@@ -7,8 +7,8 @@ from typing import Any, TypedDict
 
 import numpy as np
 
-from airsim import dynamics
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
+from airsim.loop import dynamics
 from safety.mitigation.fallback import GPSFallback
 from safety.mitigation.pipeline import Detector, SafetyPipeline
 
@@ -44,7 +44,8 @@ def control_rate(
     """
     import torch
 
-    from airsim import Sensor, rollout
+    from airsim import Sensor
+    from airsim.loop import rollout
     from reachability.domain import SLICE_PY_M
 
     if frames < 1 or repeats < 1:

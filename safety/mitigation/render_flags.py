@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from airsim import defaults
-from airsim.errors import InputError
+from airsim.infra import defaults
+from airsim.infra.errors import InputError
 from reachability import PolicySamples
 
 
@@ -36,7 +36,7 @@ class DetectorScores:
         return np.asarray(det.score(images), np.float64)[:, None]  # (rows, 1)
 
     def digest(self) -> str:
-        from airsim.model_files import pair_paths
+        from airsim.infra.model_files import pair_paths
 
         h = hashlib.sha256()
         for p in pair_paths(self.detector):

@@ -15,7 +15,7 @@ import numpy as np
 from safety.mitigation.rate import ControlRate
 
 if TYPE_CHECKING:
-    from airsim.rollout import Trajectories
+    from airsim.loop.rollout import Trajectories
     from reachability import SpeedTube, Tube
     from reachability.verify import ConditionCheck
 

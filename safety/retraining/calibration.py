@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from airsim import defaults
-from airsim.errors import InputError
+from airsim.infra import defaults
+from airsim.infra.errors import InputError
 from reachability.sets import ReachableSet
 from reachability.verify import Calibration, Verification, calibrated_levels, score, scored_box
 from safety.retraining.fleet import Flight, Job, fly

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from airsim import defaults
+from airsim.infra import defaults
 from safety.retrain import PAPER_CONDITIONS
 
 

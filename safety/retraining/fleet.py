@@ -1,6 +1,6 @@
 """Many closed-loop jobs of several controllers on one process pool: the retraining's rollouts in one pass.
 
-``airsim.rollout_jobs.run_many`` starts a pool per call and sends a condition's few starts to
+``airsim.loop.jobs.run_many`` starts a pool per call and sends a condition's few starts to
 one worker. The retraining flies dozens of small batches (each tube's calibration, each
 controller's shared starts, the true-state probe), so they go to one pool together, cut into
 chunks of ``CHUNK`` aircraft that keep both workers busy; the outcome of a start does not
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from airsim import defaults
+from airsim.infra import defaults
 
 CHUNK = 8  # aircraft per work item: small, so a few dozen starts spread over the workers
 _CACHE: dict[Any, Any] = {}  # per process: loaded policies and sensors
@@ -47,7 +47,7 @@ Job = Flight | Probe
 
 
 def _sensor(runway: str) -> Any:
-    from airsim.sensor import Sensor
+    from airsim.camera.sensor import Sensor
 
     key = ("sensor", runway)
     if key not in _CACHE:
@@ -56,7 +56,7 @@ def _sensor(runway: str) -> Any:
 
 
 def _policy(name: str) -> Any:
-    from airsim.rollout_jobs import make_policy
+    from airsim.loop.jobs import make_policy
 
     key = ("policy", name)
     if key not in _CACHE:
@@ -66,7 +66,7 @@ def _policy(name: str) -> Any:
 
 def run_job(job: Job) -> Any:
     """One job in this process: a Flight's ``Trajectories``, or a Probe's ``(sums (M, 2), frames, failed)``."""
-    from airsim import rollout
+    from airsim.loop import rollout
     from safety.retrain_eval import probe_errors
 
     if isinstance(job, Probe):
@@ -97,14 +97,14 @@ def _pieces(job: Job) -> list[Job]:
 def _merge(job: Job, parts: list[Any]) -> Any:
     if isinstance(job, Probe):
         return (sum(p[0] for p in parts), sum(p[1] for p in parts), int(sum(p[2] for p in parts)))
-    from airsim.rollout_jobs import concat
+    from airsim.loop.jobs import concat
 
     return concat(parts)
 
 
 def fly(jobs: Sequence[Job], workers: int = defaults.WORKERS) -> list[Any]:
     """Every job's result, in ``jobs`` order, from one pool of ``workers`` processes (0: in this process)."""
-    from airsim.executors import make_executor
+    from airsim.infra.executors import make_executor
 
     items: list[tuple[int, Job]] = []
     owner: list[int] = []

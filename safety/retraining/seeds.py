@@ -66,7 +66,7 @@ def _train_nrt(item: tuple[str, Any, str]) -> str:
 
 def train_nrts(jobs: list[tuple[Path, Any, Path]], workers: int) -> list[Tube]:
     """NRTs of (samples folder, NRT config, out folder) jobs, on ``workers`` processes (0: here); their tubes."""
-    from airsim.executors import make_executor
+    from airsim.infra.executors import make_executor
     from reachability import train
 
     items = [(str(a), c, str(o)) for a, c, o in jobs]

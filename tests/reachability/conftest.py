@@ -78,5 +78,5 @@ def rollouts() -> dict[str, np.ndarray]:
     B = spec.half_width_m
     n = 20_000
     x = np.column_stack([rng.uniform(-B, B, n), rng.uniform(100, 300, n), rng.uniform(-30, 30, n)])
-    traj = airsim.rollout.run(TrueStateController(), RUNWAY, CONDITIONS[0], x, horizon=10.0)
+    traj = airsim.loop.rollout.run(TrueStateController(), RUNWAY, CONDITIONS[0], x, horizon=10.0)
     return {"states": x, "failed": traj.failed}

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import airsim
-from airsim.environment import ConditionError
+from airsim.world.conditions import ConditionError
 from reachability import ConditionTable, Domain, Tube
 from reachability.condition_baselines import NearestCondition
 from reachability.condition_design import ConditionRange, parse_range

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from reachability import ConditionTable, Domain
 from reachability.condition_design import ConditionRange, condition_vector
 from reachability.day import crossing_hour, day_curve

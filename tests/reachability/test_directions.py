@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from airsim.taxinet import TrueStateController
 from reachability.directions import crossed, directions, pick
 from reachability.stats import clopper_pearson

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import airsim
-from airsim import dynamics
+from airsim.loop import dynamics
 from airsim.taxinet.controller import p_control
 from reachability import PolicyField, grid_brt, sample_state_policy
 from reachability.flow import flow_brt
@@ -39,7 +39,7 @@ def test_flow_reference_is_the_closed_loop_of_the_sampled_policy() -> None:
     samples = sample_state_policy(Biased(2.0), RUNWAY, ["morning-clear"], grid=(21, 5, 21))
     ref = flow_brt(samples)
     x = np.random.default_rng(0).uniform(ref.domain.lower, ref.domain.upper, (3000, 3))
-    traj = airsim.rollout.run(FieldPolicy(PolicyField.from_samples(samples)), RUNWAY, "morning-clear", x)
+    traj = airsim.loop.rollout.run(FieldPolicy(PolicyField.from_samples(samples)), RUNWAY, "morning-clear", x)
     np.testing.assert_array_equal(ref.contains(x, "morning-clear"), traj.failed)
     # and V is the smallest margin along each path that stayed on the runway, sampled every period
     safe = ~traj.failed

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from airsim import dynamics
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
+from airsim.loop import dynamics
 from reachability import GridBRT, PolicySamples, grid_brt, sample_state_policy
 from tests.reachability.conftest import GRID_SHAPE, RUNWAY, SAMPLE_GRID, Biased
 

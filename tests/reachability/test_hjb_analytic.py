@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 import torch
 
-from airsim import dynamics
+from airsim.loop import dynamics
 from reachability import sample_state_policy
 from reachability.hjb import hjb_residual
 from reachability.policy_field import PolicyField

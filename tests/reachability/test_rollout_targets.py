@@ -32,7 +32,7 @@ def test_pool_values_are_the_closed_loop_values_at_every_time_to_go() -> None:
     # on the way: the sign of V at 1 s to go is whether the real closed loop fails within 1 s
     k = 10
     first = c == 0
-    traj = airsim.rollout.run(FieldPolicy(field), RUNWAY, "morning-clear", x[first], horizon=k * pool.dt)
+    traj = airsim.loop.rollout.run(FieldPolicy(field), RUNWAY, "morning-clear", x[first], horizon=k * pool.dt)
     np.testing.assert_array_equal(v[first, k] < 0, traj.failed)
     assert 0 < traj.failed.sum() < (v[first, -1] < 0).sum()  # some fail later than 1 s
 

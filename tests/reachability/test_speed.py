@@ -11,8 +11,8 @@ import pytest
 import torch
 
 import airsim
-from airsim import dynamics, rollout
-from airsim.rollout import Action
+from airsim.loop import dynamics, rollout
+from airsim.loop.rollout import Action
 from reachability import (
     PolicySamples,
     SpeedFlowBRT,

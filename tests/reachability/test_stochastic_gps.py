@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from airsim import rollout
+from airsim.loop import rollout
 from airsim.taxinet import TrueStateController
 from airsim.taxinet.controller import NoisyStateController
 from reachability import PolicySamples, flow_brt, sample_state_policy, verify

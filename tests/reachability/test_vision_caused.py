@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from reachability.stats import clopper_pearson
 from reachability.verdicts import Verification
 from reachability.vision_caused import classify, load_json, save_json, true_state_failed, vision_caused

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from airsim.datasets import Dataset
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from airsim.taxinet import save
 from airsim.taxinet.networks import build
 from reachability import PolicySamples

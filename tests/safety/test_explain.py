@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from safety.explain import Attribution, StartExplanation, changed, explain, outline
 from tests.safety.sky_fooled import SkyFooled
 

@@ -317,7 +317,7 @@ class _Zero:
 
 
 def test_prediction_error_is_measured_on_the_frames_of_the_true_state_paths(tiny_controller: Path) -> None:
-    from airsim import rollout
+    from airsim.loop import rollout
     from airsim.taxinet import TrueStateController
     from safety.retrain_eval import common_frame_errors, trajectory_starts
 

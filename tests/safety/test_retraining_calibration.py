@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from reachability import Domain
 from reachability.domain import ConditionTable
 from reachability.sets import ReachableSet

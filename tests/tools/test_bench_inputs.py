@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from airsim.errors import MissingInput
+from airsim.infra.errors import MissingInput
 
 
 @pytest.mark.parametrize("name", ["mitigation", "retrain"])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from airsim.datasets import DatasetConfig, StatesSpec, render_dataset
-from airsim.rollout import Trajectories
+from airsim.loop.rollout import Trajectories
 from tests.cli_run import cli
 
 

@@ -1,4 +1,4 @@
-"""Every shared default has one home (``airsim.defaults``): each command's option and each stage config's field agrees."""
+"""Every shared default has one home (``airsim.infra.defaults``): each command's option and each stage config's field agrees."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import typer
 from pydantic import BaseModel
 
 import airsim
-from airsim import defaults
+from airsim.infra import defaults
 from tools.cli.app import commands
 from tools.stages import STAGES
 
@@ -25,7 +25,7 @@ SHARED: dict[str, tuple[Any, Any]] = {
 OWN: dict[tuple[str, str], tuple[Any, str]] = {
     ("workbench rollout", "workers"): (
         0,
-        "one trajectory set in this process (airsim.rollout_jobs.run_many)",
+        "one trajectory set in this process (airsim.loop.jobs.run_many)",
     ),
     ("workbench reach verify", "workers"): (0, "a saved controller's check in this process"),
     ("workbench render", "runway"): (None, "required unless a --config names the runways"),
@@ -90,7 +90,7 @@ def test_every_stage_configs_shared_fields_default_to_the_one_home() -> None:
 
 
 def test_the_command_lines_text_is_the_configs_value() -> None:
-    from airsim.camera import parse_resolution
+    from airsim.camera.config import parse_resolution
 
     assert parse_resolution(defaults.RESOLUTION_TEXT) == defaults.RESOLUTION
     assert tuple(defaults.CONDITIONS_TEXT.split(",")) == defaults.CONDITIONS

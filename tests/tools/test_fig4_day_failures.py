@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from airsim.errors import MissingInput
+from airsim.infra.errors import MissingInput
 from tools.figures import fig4_day_failures
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from tools.stages import STAGES, stages
 
 NAMES = [s.name for s in STAGES]
@@ -41,7 +41,7 @@ def test_every_fallback_is_made_by_name_and_an_unknown_name_lists_them() -> None
 
 
 def test_every_named_policy_is_made_by_name_and_gps_is_the_gps_fallbacks_law() -> None:
-    from airsim.rollout_jobs import make_policy
+    from airsim.loop.jobs import make_policy
     from airsim.taxinet.controller import NAMED_POLICIES
     from safety.mitigation import fallback
 

@@ -13,7 +13,7 @@ import rerun as rr
 import trimesh
 
 import airsim
-from airsim.rollout import Trajectories, run
+from airsim.loop.rollout import Trajectories, run
 from airsim.taxinet import TrueStateController
 from tools.rerun_log import (
     entities as E,

@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from airsim.errors import InputError, MissingInput
+from airsim.infra.errors import InputError, MissingInput
 from tools.results import (
     BEGIN,
     END,

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from airsim.outputs import CARD
+from airsim.infra.outputs import CARD
 from tools.bench.__main__ import ACROSS_STAGES, benches
 from tools.rerun_log.study import UNLISTED_RGB, find_tubes, tube_rgb
 from tools.stages import STAGES

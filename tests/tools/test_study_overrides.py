@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from tests.cli_run import cli
 from tools.study import StudyError, load_study
 from tools.study_overrides import apply, overrides, parse_set

@@ -11,7 +11,7 @@ import pytest
 import rerun as rr
 import torch
 
-from airsim.rollout import Trajectories, run
+from airsim.loop.rollout import Trajectories, run
 from airsim.taxinet import TrueStateController
 from reachability import SpeedPolicy, TrainConfig, sample_state_policy, train, train_speed
 from tests.cli_run import cli

@@ -6,7 +6,7 @@ from typing import Any
 
 import pytest
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from airsim.taxinet import TrueStateController
 from reachability import flow_brt, sample_state_policy
 from tools.stages.tube import TubeStageConfig, _calibrated

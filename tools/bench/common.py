@@ -14,8 +14,8 @@ from typing import Any, TypeVar
 from rich.console import Console
 from rich.table import Table
 
-from airsim.errors import MissingInput
-from airsim.provenance import sha256_file
+from airsim.infra.errors import MissingInput
+from airsim.infra.provenance import sha256_file
 
 RESULTS = Path(os.environ.get("WORKBENCH_BENCH_OUT", "runs/bench"))
 

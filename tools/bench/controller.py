@@ -21,7 +21,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     import torch
 
     import airsim
-    from airsim import dynamics, rollout
+    from airsim.loop import dynamics, rollout
     from airsim.taxinet import TrueStateController, VisionController, build
 
     rng = np.random.default_rng(0)

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from airsim.scene_elements import ELEMENTS, LIT, PAINTED
+from airsim.camera.elements import ELEMENTS, LIT, PAINTED
 
 RUNWAYS = ("KMWH", "KATL", "PAEI", "KEWR", "KSFO")
 TRAINED_ON = ("KMWH",)  # the quickstart controller's training runway
@@ -50,7 +50,7 @@ JOINT = {  # removed together, for the failures no single removal saves: a marki
 
 def controller() -> Path:
     """The controller studied: ``WORKBENCH_CONTROLLER``, else the quickstart's (read only)."""
-    from airsim.errors import MissingInput
+    from airsim.infra.errors import MissingInput
 
     model = Path(os.environ.get("WORKBENCH_CONTROLLER", str(DEFAULT_CONTROLLER)))
     if not model.with_suffix(".pt").exists():
@@ -60,7 +60,7 @@ def controller() -> Path:
 
 def day_starts(runway: str, n: int, seed: int = SEED) -> np.ndarray:
     """``n`` starts (n, 3) uniform over the runway's safe box |px| < B, py [100, 250] m, theta [-30, 30] deg."""
-    from airsim.runway_specs import runway as spec_of
+    from airsim.world.runways import runway as spec_of
 
     B = spec_of(runway).half_width_m
     rng = np.random.default_rng([seed, RUNWAYS.index(runway) if runway in RUNWAYS else len(RUNWAYS)])
@@ -75,11 +75,11 @@ def cell(item: tuple[int, str, str, str, np.ndarray]) -> tuple[dict[str, Any], n
 
     Returns the record (JSON-able) and the frames (k, H, W, 3) uint8 where each examined failure's
     estimate first errs by more than ``safety.explain.ERROR_M`` (its last frame if it never does)."""
-    from airsim import rollout
-    from airsim.runway_specs import runway as spec_of
-    from airsim.sensor import Sensor
+    from airsim.camera.sensor import Sensor
+    from airsim.loop import rollout
     from airsim.taxinet import load
     from airsim.taxinet.controller import TrueStateController
+    from airsim.world.runways import runway as spec_of
     from reachability.vision_caused import classify
     from safety.explain import explain
 
@@ -120,8 +120,8 @@ def cell(item: tuple[int, str, str, str, np.ndarray]) -> tuple[dict[str, Any], n
 
 def joint_saves(ctrl: Any, base: Any, condition: str, starts: list[Any]) -> dict[str, list[bool]]:
     """For each group of ``JOINT``, whether the loop rendered without the whole group holds each start."""
-    from airsim import rollout
-    from airsim.sensor import Sensor
+    from airsim.camera.sensor import Sensor
+    from airsim.loop import rollout
 
     out: dict[str, list[bool]] = {}
     if not starts:
@@ -164,7 +164,7 @@ def load_runway(folder: Path, runway: str, model: Path, n: int) -> list[dict[str
 
 def compute(model: Path, runways: tuple[str, ...], n: int, folder: Path, workers: int = WORKERS) -> None:
     """Roll out and explain every cell of ``runways`` on ``workers`` processes; save each runway's file."""
-    from airsim.executors import make_executor
+    from airsim.infra.executors import make_executor
     from tools.bench.common import weights_digest
 
     items = [

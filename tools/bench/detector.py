@@ -31,8 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from airsim.environment import PRESETS
-from airsim.outputs import CARD
+from airsim.infra.outputs import CARD
+from airsim.world.conditions import PRESETS
 
 CONDITIONS = tuple(PRESETS)  # all six: morning, evening, night x clear, overcast
 

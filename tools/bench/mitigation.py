@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from airsim.errors import MissingInput
+from airsim.infra.errors import MissingInput
 from tools.bench.common import RESULTS, report, study_artifacts, study_stage
 
 if TYPE_CHECKING:

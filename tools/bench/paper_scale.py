@@ -68,7 +68,7 @@ def _loop_rate() -> float:
     import torch
 
     import airsim
-    from airsim import rollout
+    from airsim.loop import rollout
     from airsim.taxinet import VisionController, build
 
     torch.manual_seed(0)

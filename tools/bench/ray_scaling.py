@@ -63,7 +63,7 @@ def _policy(address: str, tmp: Path, quick: bool, controller: Path) -> int:
 
 
 def _rollouts(address: str, quick: bool, controller: Path) -> int:
-    from airsim.rollout_jobs import CHUNK, run_conditions
+    from airsim.loop.jobs import CHUNK, run_conditions
 
     n = CHUNK if quick else 2 * CHUNK  # per condition: 2 or 4 chunks in all
     rng = np.random.default_rng(0)

@@ -59,9 +59,9 @@ def _vision_seconds_per_trajectory(n: int) -> float:
     rng = np.random.default_rng(0)
     x = np.column_stack([rng.uniform(-3, 3, n), rng.uniform(100, 250, n), rng.uniform(-5, 5, n)])
     with airsim.Sensor(RUNWAY) as sensor:
-        airsim.rollout.run(policy, RUNWAY, CONDITIONS[0], x[:1], horizon=0.3, sensor=sensor)  # warm-up
+        airsim.loop.rollout.run(policy, RUNWAY, CONDITIONS[0], x[:1], horizon=0.3, sensor=sensor)  # warm-up
         t = time.perf_counter()
-        traj = airsim.rollout.run(policy, RUNWAY, CONDITIONS[0], x, horizon=10.0, sensor=sensor)
+        traj = airsim.loop.rollout.run(policy, RUNWAY, CONDITIONS[0], x, horizon=10.0, sensor=sensor)
         elapsed = time.perf_counter() - t
     frames = int(np.isfinite(traj.controls).sum())  # rendered (aircraft, step) pairs; failures stop early
     return elapsed / max(frames, 1) * (len(traj.times) - 1)  # per full-length trajectory
@@ -75,7 +75,7 @@ def _state_seconds_per_trajectory(policy: Any, condition: str, n: int) -> float:
     rng = np.random.default_rng(1)
     B = airsim.runway(RUNWAY).half_width_m
     x = np.column_stack([rng.uniform(-B, B, n), rng.uniform(100, 250, n), rng.uniform(-30, 30, n)])
-    return 1.0 / rate(lambda: len(airsim.rollout.run(policy, RUNWAY, condition, x).failed))
+    return 1.0 / rate(lambda: len(airsim.loop.rollout.run(policy, RUNWAY, condition, x).failed))
 
 
 def _vision_or_none(n: int) -> float | None:
@@ -152,7 +152,10 @@ def _summary(
         "vision_rollouts_1e6_h": None if vision_traj_s is None else vision_traj_s * EXHAUSTIVE / 3600,
         "torch_threads": torch.get_num_threads(),
         "conditions": per_condition,
-        "dynamics": {"dt_s": airsim.dynamics.CONTROL_PERIOD_S, "speed_mps": airsim.dynamics.SPEED_MPS},
+        "dynamics": {
+            "dt_s": airsim.loop.dynamics.CONTROL_PERIOD_S,
+            "speed_mps": airsim.loop.dynamics.SPEED_MPS,
+        },
     }
 
 

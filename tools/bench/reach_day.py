@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from airsim import defaults
-from airsim.outputs import CARD
+from airsim.infra import defaults
+from airsim.infra.outputs import CARD
 from reachability.condition_design import ConditionRange
 
 RUNWAY = defaults.RUNWAY

@@ -21,7 +21,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from airsim.outputs import CARD
+from airsim.infra.outputs import CARD
 from tools.bench.reach_vision import CONDITIONS, GRIDS, N_TRUTH, NRT_DIR, RUNWAY, grid_name
 
 N_CAL, N_FRESH = 300, 600

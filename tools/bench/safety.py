@@ -66,7 +66,7 @@ def _loop_rates(
     """Closed-loop steps/s of each policy in interleaved repeats on one renderer, whether their paths were the
     same, and the VBC's path with its frames (for the decision-only timings)."""
     import airsim
-    from airsim import rollout
+    from airsim.loop import rollout
 
     with airsim.Sensor(RUNWAY, resolution=RESOLUTION) as sensor:
         kw: dict[str, Any] = {"horizon": horizon, "sensor": sensor}

@@ -33,8 +33,8 @@ def _bare_loop(sensor: Any, states: np.ndarray, shadows: bool = True) -> int:
     """
     import mujoco
 
-    from airsim import shadow
-    from airsim.sensor import SHADOW_HEADING_STEP_CENTIDEG as STEP
+    from airsim.camera import shadow
+    from airsim.camera.sensor import SHADOW_HEADING_STEP_CENTIDEG as STEP
 
     m, d, r = sensor.model, sensor.data, sensor.renderer
     body, sky = sensor._aircraft_mocap, sensor._shadow_mocap  # noqa: SLF001
@@ -63,9 +63,9 @@ def _plain_plane(resolution: tuple[int, int], states: np.ndarray) -> tuple[Any, 
     """A plain plane with the same airfield texture, one light, the same camera: the floor of any scene's cost."""
     import mujoco
 
-    from airsim import camera as cam_mod
-    from airsim.painter import LATERAL_HALF_M, map_frame, paint_runway
-    from airsim.runway_specs import runway
+    from airsim.camera import config as cam_mod
+    from airsim.world.painter import LATERAL_HALF_M, map_frame, paint_runway
+    from airsim.world.runways import runway
 
     spec_r = runway("KMWH")
     cam = cam_mod.CameraConfig(resolution=resolution)

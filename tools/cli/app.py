@@ -17,7 +17,7 @@ from typing import Any, NoReturn
 import typer
 from rich.console import Console
 
-from airsim.errors import InputError, WorkbenchError
+from airsim.infra.errors import InputError, WorkbenchError
 
 MARKUP = None  # help text is plain: a unit in brackets ("[m/s^2]") is shown, not taken for rich markup
 app = typer.Typer(
@@ -181,7 +181,7 @@ def at_least(**bounds: tuple[float, float]) -> None:
 
 def validation_line(err: BaseException) -> str:
     """One line from a pydantic ValidationError: the field, the rule and the value."""
-    from airsim.errors import one_line
+    from airsim.infra.errors import one_line
 
     return one_line(err)  # type: ignore[arg-type]
 

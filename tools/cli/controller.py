@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from airsim import defaults
+from airsim.infra import defaults
 from tools.cli.app import MARKUP, Chosen, UserError, app, at_least, cannot_resume, console
 
 controller_app = typer.Typer(
@@ -67,7 +67,7 @@ def controller_train(
     """
     from dataclasses import replace
 
-    from airsim.model_files import claim_pair
+    from airsim.infra.model_files import claim_pair
     from airsim.taxinet.recipe import recipe, train_from_dataset
     from airsim.taxinet.storage import SCHEMA
 
@@ -103,7 +103,7 @@ def controller_eval(
     overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing --png file"),
 ) -> None:
     """Prediction error (CTE, HE) per runway and condition, as a table and a PNG."""
-    from airsim.outputs import claim_file
+    from airsim.infra.outputs import claim_file
     from airsim.taxinet.recipe import evaluate_on_dataset
 
     figure = claim_file(
@@ -133,11 +133,11 @@ def rollout_cmd(
     """Closed-loop rollouts with vision in the loop; saves trajectories and a top view PNG."""
     import numpy as np
 
-    from airsim.camera import parse_resolution
+    from airsim.camera.config import parse_resolution
     from airsim.datasets.config import outside_domain
-    from airsim.outputs import claim_output
-    from airsim.rollout_jobs import parse_start, run_many
-    from airsim.runway_specs import runway as get_runway
+    from airsim.infra.outputs import claim_output
+    from airsim.loop.jobs import parse_start, run_many
+    from airsim.world.runways import runway as get_runway
 
     claim_output(out, "trajectories", overwrite=overwrite)
     given = [x is not None for x in (start, states, n)]
@@ -204,9 +204,9 @@ def controller_retrain(
     ),
 ) -> None:
     """Incremental training: mine failure states from the tube, render and label them, fine-tune on the augmented set."""
-    from airsim.environment import parse_list
-    from airsim.model_files import claim_pair
+    from airsim.infra.model_files import claim_pair
     from airsim.taxinet.storage import SCHEMA
+    from airsim.world.conditions import parse_list
     from safety.retrain import retrain
 
     claim_pair(out, overwrite=overwrite, option="--out", schema=SCHEMA)  # before any work

@@ -69,7 +69,7 @@ def _workflow(field: str) -> Field:
 
 def _split(text: str | None, default: object) -> object:
     """A split given as ``RUNWAYS:CONDITIONS:N`` (comma lists), or the default."""
-    from airsim.environment import parse_list
+    from airsim.world.conditions import parse_list
     from safety.detector.data import SplitSpec
 
     if text is None:
@@ -110,7 +110,7 @@ def _states(text: str) -> str:
 def _label_map_place(data: Path, text: str) -> tuple[str, str]:
     """(runway, condition) of ``--label-map``, checked before any work: the data has a tube of the runway,
     and the condition exists."""
-    from airsim.environment import condition
+    from airsim.world.conditions import condition
     from safety.detector.data import DetectorData
 
     parts = text.split(":")
@@ -161,8 +161,8 @@ def detector_dataset(
     overwrite: bool = typer.Option(False, "--overwrite", help="replace splits rendered with another config"),
 ) -> None:
     """Render images at uniform states and label them 1 where the state lies in its condition's tube."""
-    from airsim.camera import parse_resolution
-    from airsim.outputs import claim_output
+    from airsim.camera.config import parse_resolution
+    from airsim.infra.outputs import claim_output
     from safety.detector.data import PAPER_SIZES, DetectorDataConfig, build_detector_data
 
     claim_output(out, "fd-data", allowed=("train", "calib", "test", "*.npz", "*.json"))
@@ -275,7 +275,7 @@ def detector_eval(
     ),
 ) -> None:
     """Table I (recall and accuracy without CP, offline CP, online CP), qhat-alpha, ROC, galleries, baselines."""
-    from airsim.outputs import claim_output
+    from airsim.infra.outputs import claim_output
     from safety.detector.baselines import fit_baselines
     from safety.detector.config import DetectorConfig
     from safety.detector.evaluation import evaluate_detector

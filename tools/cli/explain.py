@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import typer
 
-from airsim import defaults
+from airsim.infra import defaults
 from tools.cli.app import UserError, app, console
 
 
@@ -37,12 +37,12 @@ def explain_command(
     out: Path = typer.Option(None, "--out", help="folder for report.md, metrics.json and the culprit frames"),
 ) -> None:
     """Rerun the closed loop from one start with one scene element removed at a time: which removals save it."""
-    from airsim.camera import parse_resolution
-    from airsim.environment import condition as parse_condition
-    from airsim.rollout_jobs import make_policy
-    from airsim.runway_specs import runway as get_runway
-    from airsim.scene_elements import ELEMENTS
-    from airsim.scene_elements import elements as parse_elements
+    from airsim.camera.config import parse_resolution
+    from airsim.camera.elements import ELEMENTS
+    from airsim.camera.elements import elements as parse_elements
+    from airsim.loop.jobs import make_policy
+    from airsim.world.conditions import condition as parse_condition
+    from airsim.world.runways import runway as get_runway
 
     x0 = parse_state(state)
     spec = get_runway(runway)
@@ -66,7 +66,7 @@ def explain_command(
     if not getattr(policy, "needs_images", True):
         raise UserError(f"`--controller` must look at images to be explained by renders; got {controller!r}.")
     if out is not None:
-        from airsim.outputs import claim_output
+        from airsim.infra.outputs import claim_output
 
         claim_output(
             out, "explain", option="--out", allowed=("report.md", "metrics.json", "*.png"), overwrite=True
@@ -85,7 +85,7 @@ def _run(
     out: Path | None,
 ) -> None:
     """Explain the start, print the table and, with ``out``, write the report and the culprit frames."""
-    from airsim import rollout
+    from airsim.loop import rollout
     from airsim.taxinet import TrueStateController
     from safety.explain import explain
     from tools.report import StageResult

@@ -111,7 +111,7 @@ def mitigation_eval(
     with both fallbacks, control rates, the paper's figures beside ours."""
     settings = {k: v for k, v in locals().items() if k not in ("fd", "controller", "tube", "samples", "out")}
     cfg = config(**settings)  # every value checked before the pipeline's tube is trained
-    from airsim.outputs import claim_output
+    from airsim.infra.outputs import claim_output
     from safety.mitigation import evaluate_pipeline
     from tools.mitigation_report import mitigation_report
 

@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING, Any
 import typer
 from rich.table import Table
 
-from airsim import defaults
-from airsim.errors import InputError
+from airsim.infra import defaults
+from airsim.infra.errors import InputError
 from tools.cli.app import MARKUP, Chosen, Default, app, at_least, console
 from tools.cli.sim import parse_counts
 
@@ -48,9 +48,9 @@ def policy_sample(
     overwrite: bool = typer.Option(False, "--overwrite", help="replace renders made with another config"),
 ) -> None:
     """Render a grid per condition, run the controller, store (x, d, estimates, u) as policy samples (renders: --images)."""
-    from airsim.camera import parse_resolution
-    from airsim.environment import parse_list
-    from airsim.outputs import claim_output
+    from airsim.camera.config import parse_resolution
+    from airsim.infra.outputs import claim_output
+    from airsim.world.conditions import parse_list
     from reachability.condition_design import parse_range
     from reachability.policy_blocks import PARTIAL
     from reachability.vision_samples import GALLERY_STATES, sample_policy
@@ -118,7 +118,7 @@ def reach_train(
     resume: bool = typer.Option(True, "--resume/--fresh", help="continue from the last checkpoint in --out"),
 ) -> None:
     """Train the DeepReach NRT of sampled policy (exact-boundary form, time curriculum, checkpoints)."""
-    from airsim.outputs import claim_output
+    from airsim.infra.outputs import claim_output
     from reachability import PolicySamples, TrainConfig, train
 
     claim_output(out, "tube", allowed=("checkpoints", "*.tmp"))
@@ -246,7 +246,7 @@ def reach_verify(
 ) -> None:
     """Closed-loop rollouts (rendering every step) against the tube: IoU with the failed starts,
     false-safe and false-unsafe rates with 95% Clopper-Pearson intervals."""
-    from airsim.rollout_jobs import make_policy
+    from airsim.loop.jobs import make_policy
     from airsim.taxinet.controller import NAMED_POLICIES
     from reachability import Tube, verify
     from reachability.verify import rescore
@@ -271,7 +271,7 @@ def reach_verify(
 
 def _check_verify_inputs(n: int, workers: int, sampling: str, calibrate: int, save: Path | None) -> None:
     """Every input of ``reach verify`` checked before the first rollout (``--save`` claimed)."""
-    from airsim.outputs import claim_output
+    from airsim.infra.outputs import claim_output
     from reachability.verify import SAMPLINGS
 
     if calibrate < 0:

@@ -94,7 +94,7 @@ def results(
     `<!-- results:begin -->` and `<!-- results:end -->` in that file; nothing else in it changes.
     Without --out or --into, the page (or with --readme-table, the table) is printed.
     """
-    from airsim.outputs import claim_file
+    from airsim.infra.outputs import claim_file
     from tools.results import (
         check_markers,
         load_run,
@@ -131,7 +131,7 @@ def view(
     paths in state space, every trajectory set with its frames, flags and speeds), a trajectories
     folder, a tube folder (slices and the tube surface), or an .rrd.
     """
-    from airsim.outputs import CARD, claim_file
+    from airsim.infra.outputs import CARD, claim_file
     from tools.rerun_log import view as rr_view
 
     target = Path(target)

@@ -9,11 +9,11 @@ from typing import TYPE_CHECKING
 import typer
 from rich.table import Table
 
-from airsim import defaults
+from airsim.infra import defaults
 from tools.cli.app import MARKUP, UserError, app, console
 
 if TYPE_CHECKING:
-    from airsim.camera import CameraConfig
+    from airsim.camera.config import CameraConfig
     from airsim.datasets import DatasetConfig, RenderSummary
 
 log = logging.getLogger("workbench")
@@ -23,7 +23,7 @@ log = logging.getLogger("workbench")
 def scenes() -> None:
     """List the registered runways and conditions."""
     import airsim
-    from airsim.environment import PRESETS
+    from airsim.world.conditions import PRESETS
 
     t = Table(title="runways (assets/runways/*.toml)")
     for col in ("name", "B [m]", "X [m]", "length [m]", "pavement", "description"):
@@ -81,9 +81,9 @@ def render(
     landing_light: str = typer.Option("off", "--landing-light", help="auto | on | off"),
 ) -> None:
     """Render an image dataset (resumable), or with `--preview RUNWAY` a sheet of the six conditions."""
-    from airsim.aircraft_lights import AircraftLights
-    from airsim.camera import CameraConfig, parse_resolution
-    from airsim.imaging import Imaging
+    from airsim.camera.aircraft_lights import AircraftLights
+    from airsim.camera.config import CameraConfig, parse_resolution
+    from airsim.camera.imaging import Imaging
 
     size = parse_resolution(resolution)
     imaging = Imaging(exposure=exposure, noise=noise)  # type: ignore[arg-type]
@@ -105,7 +105,7 @@ def render(
 
 def _render_preview(preview: str, out: Path | None, camera: CameraConfig, overwrite: bool = False) -> None:
     """Write the labelled PNG sheet of runway ``preview`` into the folder ``out`` (default runs/preview)."""
-    from airsim.runway_specs import runway as get_runway
+    from airsim.world.runways import runway as get_runway
     from tools.preview import preview_sheet
 
     spec = get_runway(preview)
@@ -141,7 +141,7 @@ def _dataset_config(
     if out is None:
         raise UserError("render needs --out DIR for the dataset.")
     from airsim.datasets import DatasetConfig, StatesSpec
-    from airsim.environment import parse_list
+    from airsim.world.conditions import parse_list
 
     if states in ("uniform", "grid"):
         spec_states = StatesSpec(mode=states, n=n, grid=parse_counts(grid))  # type: ignore[arg-type]

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from airsim.camera import CameraConfig, project
-from airsim.environment import Condition
-from airsim.painter import centreline_stripes
+from airsim.camera.config import CameraConfig, project
+from airsim.world.conditions import Condition
+from airsim.world.painter import centreline_stripes
 from tools.figures.common import _plt, _save
 
 SWEEP_HOURS = tuple(float(h) for h in np.arange(17.0, 21.0 + 1e-9, 0.25))
@@ -64,8 +64,8 @@ def image_statistics(
     runway: str, conditions: list[str], camera: CameraConfig | None = None, n: int = 24, seed: int = 0
 ) -> dict[str, dict[str, float]]:
     """Per condition: mean brightness [0-255], centreline contrast within 30 m, exposure gain; over n seeded states."""
-    from airsim.runway_specs import runway as get_runway
-    from airsim.sensor import Sensor
+    from airsim.camera.sensor import Sensor
+    from airsim.world.runways import runway as get_runway
 
     camera = camera or CameraConfig()
     spec = get_runway(runway)
@@ -89,7 +89,7 @@ def image_statistics(
 
 def sweep(runway: str = "KMWH", camera: CameraConfig | None = None) -> dict[str, Any]:
     """Frames and measures of the dusk sweep: hours x clouds at one state."""
-    from airsim.sensor import Sensor
+    from airsim.camera.sensor import Sensor
 
     camera = camera or CameraConfig()
     frames: dict[float, list[np.ndarray]] = {c: [] for c in SWEEP_CLOUDS}

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from airsim.outputs import claim_file
+from airsim.infra.outputs import claim_file
 
 
 def _plt() -> Any:

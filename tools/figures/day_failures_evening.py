@@ -82,7 +82,7 @@ def by_condition(dataset: str | Path, ctrl: Any) -> dict[str, dict[str, np.ndarr
 
 def rerendered(ctrl: Any, states: np.ndarray, without: str) -> tuple[float, float]:
     """Evening CTE RMSE at ``states`` rendered with the default scene, then without one element (same exposure)."""
-    from airsim.sensor import Sensor
+    from airsim.camera.sensor import Sensor
 
     with Sensor("KMWH") as base, Sensor("KMWH", without={without}) as variant:
         base.set_condition(EVENING)
@@ -139,7 +139,7 @@ def measure(
 
 def same_states(ctrl: Any, states: np.ndarray) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """The same states rendered by morning and by evening: each one's CTE RMSE, and where their inputs differ (8x16)."""
-    from airsim.sensor import Sensor
+    from airsim.camera.sensor import Sensor
     from airsim.taxinet.preprocess import TAXINET_SHAPE
 
     with Sensor("KMWH") as sensor:

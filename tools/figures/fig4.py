@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from airsim import runway_specs
-from airsim.errors import InputError
-from airsim.rollout import Trajectories
+from airsim.infra.errors import InputError
+from airsim.loop.rollout import Trajectories
+from airsim.world import runways as runway_specs
 from tools.figures.common import _plt, _save
 
 COLORS = ("#1f4e9c", "#7b2d8e")  # the condition that fails, the one that holds

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from airsim.errors import MissingInput
+from airsim.infra.errors import MissingInput
 
 CELLS = Path("runs/bench/day_failures")
 FIGURES = Path("docs/figures")
@@ -24,9 +24,9 @@ FIGURES = Path("docs/figures")
 
 def fig4(runway: str = "KATL") -> dict:
     """The two directions at ``runway`` (morning-clear against night-clear) and their figures."""
-    from airsim.rollout_jobs import run_many
-    from airsim.runway_specs import runway as spec
+    from airsim.loop.jobs import run_many
     from airsim.taxinet import load
+    from airsim.world.runways import runway as spec
     from reachability.directions import directions, fig4_runs
     from tools.figures.fig4 import fig4_pair_png
 

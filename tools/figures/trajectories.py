@@ -8,10 +8,10 @@ from typing import Any
 
 import numpy as np
 
-from airsim import runway_specs
-from airsim.errors import InputError
-from airsim.rollout import Trajectories
-from airsim.runway_specs import RunwaySpec
+from airsim.infra.errors import InputError
+from airsim.loop.rollout import Trajectories
+from airsim.world import runways as runway_specs
+from airsim.world.runways import RunwaySpec
 from tools.figures.common import _plt, _save, figure_path
 
 
@@ -94,7 +94,7 @@ def fig4_png(trajs: dict[str, Any], out: str | Path, n_frames: int = 4) -> Path:
     gs = fig.add_gridspec(1 + len(conds), n_frames, height_ratios=[2.2] + [1.6] * len(conds))
     ax = fig.add_subplot(gs[0, :])
     first = trajs[conds[0]]
-    from airsim.runway_specs import runway
+    from airsim.world.runways import runway
 
     B = runway(first.runway).half_width_m
     ax.axhspan(-B, B, color="#b5b5b0")

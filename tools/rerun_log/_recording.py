@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 
 if TYPE_CHECKING:
     import rerun as rr

@@ -22,8 +22,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from airsim.errors import MissingInput
-from airsim.outputs import CARD
+from airsim.infra.errors import MissingInput
+from airsim.infra.outputs import CARD
 from reachability.domain import SLICE_PY_M
 from tools.rerun_log import blueprints
 from tools.rerun_log._recording import FAILED_RGB, SAFE_RGB, TIMELINE, entity_part, image_archetype, recording
@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from airsim.rollout import Trajectories
+    from airsim.loop.rollout import Trajectories
     from reachability import ReachableSet
     from tools.stages.base import RecordedTube
 
@@ -65,7 +65,7 @@ class _Prefixed:
 
 def find_sets(run_dir: Path) -> list[_Set]:
     """Every trajectories folder under ``run_dir`` (sorted), keyed by its path with dots."""
-    from airsim.rollout import Trajectories
+    from airsim.loop.rollout import Trajectories
 
     out = []
     for man in sorted(run_dir.rglob("manifest.json")):
@@ -197,7 +197,7 @@ def _log_frames(rec: _Prefixed, s: _Set, cams: list[int], jpeg_quality: int) -> 
 
 def _log_set(rec: rr.RecordingStream, s: _Set, frames_per_set: int, jpeg_quality: int) -> list[int]:
     """One set under ``sets/<key>`` with the trajectory loggers; returns the aircraft whose frames are shown."""
-    from airsim import runway_specs
+    from airsim.world import runways as runway_specs
     from tools.rerun_log import trajectories as T
 
     tr = s.traj

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 
 # cube corners (i, j, k) offsets, and the six tetrahedra sharing the diagonal 0-6
 _CORNERS = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]])

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from tools.rerun_log import blueprints
 from tools.rerun_log import entities as E
 from tools.rerun_log._recording import (
@@ -22,8 +22,8 @@ from tools.rerun_log._recording import (
 if TYPE_CHECKING:
     import rerun as rr
 
-    from airsim.rollout import Trajectories
-    from airsim.runway_specs import RunwaySpec
+    from airsim.loop.rollout import Trajectories
+    from airsim.world.runways import RunwaySpec
 
 AIRCRAFT_Z_M = 0.5  # height of paths and poses above the pavement, so they never hide in it
 ARROW_M = 5.0  # pose arrow length: the wheelbase
@@ -96,7 +96,7 @@ def _camera_order(traj: Trajectories) -> list[int]:
 def _resolve_spec(runway_spec: RunwaySpec | str | None, traj: Trajectories) -> RunwaySpec:
     """The runway to draw: ``runway_spec`` itself, or the registered one it (or else ``traj.runway``) names."""
     if runway_spec is None or isinstance(runway_spec, str):
-        from airsim import runway_specs
+        from airsim.world import runways as runway_specs
 
         return runway_specs.runway(runway_spec or traj.runway)
     return runway_spec

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from tools.rerun_log import blueprints
 from tools.rerun_log import entities as E
 from tools.rerun_log._recording import SAFE_RGB, UNSAFE_RGB, entity_part, recording

@@ -8,8 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from airsim.errors import MissingInput
-from airsim.outputs import claim_file
+from airsim.infra.errors import MissingInput
+from airsim.infra.outputs import claim_file
 
 TRAJECTORIES_RRD = "trajectories.rrd"
 """File name of the recording written beside saved trajectories when no ``out`` is given."""
@@ -48,7 +48,7 @@ def recording_of(
         shutil.copyfile(p, dest)
         return dest
     if p.is_dir() and (p / "manifest.json").is_file():
-        from airsim.rollout import Trajectories
+        from airsim.loop.rollout import Trajectories
         from tools.rerun_log.trajectories import log_trajectories
 
         traj = Trajectories.load(p)

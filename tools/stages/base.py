@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from tools.report import StageResult
 
 if TYPE_CHECKING:

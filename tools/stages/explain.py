@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from airsim import defaults
-from airsim.scene_elements import ELEMENTS
+from airsim.camera.elements import ELEMENTS
+from airsim.infra import defaults
 from tools import headlines
 from tools.report import StageResult
 from tools.stages.base import Bench, Context, Stage, StudyError
@@ -32,7 +32,7 @@ class ExplainStageConfig(BaseModel):
     max_starts: int = Field(
         5, ge=1, description="vision-caused failures explained per condition (a seeded choice when more)"
     )
-    elements: tuple[str, ...] = Field(ELEMENTS, min_length=1, description="airsim.scene_elements.ELEMENTS")
+    elements: tuple[str, ...] = Field(ELEMENTS, min_length=1, description="airsim.camera.elements.ELEMENTS")
     horizon_s: float = Field(10.0, gt=0, description="the closed loop's horizon, as the tube's rollouts")
     resolution: tuple[int, int] = Field(defaults.RESOLUTION, description="as the tube's truth rollouts")
     error_m: float = Field(
@@ -82,7 +82,7 @@ def chosen_starts(starts: list[list[float]], k: int, seed: int) -> np.ndarray:
 
 def run_explain(cfg: ExplainStageConfig, ctx: Context) -> StageResult:
     """Explain vision-caused failures by counterfactual renders: element -> share of the failures its removal saves."""
-    from airsim.scene_elements import elements
+    from airsim.camera.elements import elements
     from airsim.taxinet import load
     from safety.explain import explain
 

@@ -7,7 +7,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from airsim import defaults
+from airsim.infra import defaults
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
 

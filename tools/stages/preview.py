@@ -6,8 +6,8 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from airsim import defaults
-from airsim.camera import CameraConfig
+from airsim.camera.config import CameraConfig
+from airsim.infra import defaults
 from tools.report import StageResult
 from tools.stages.base import Context, Stage
 
@@ -49,7 +49,7 @@ def run_preview(cfg: PreviewConfig, ctx: Context) -> StageResult:
         res.metrics["dusk_largest_step_brightness"] = round(sweep["largest_step_brightness"], 3)
         res.metrics["dusk_largest_step_pool"] = round(sweep["largest_step_pool"], 3)
     if cfg.statistics_n:
-        from airsim.environment import conditions
+        from airsim.world.conditions import conditions
         from tools.figures.camera import image_statistics
 
         stats = image_statistics(cfg.runways[0], conditions(), camera, cfg.statistics_n)

@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 from pydantic import Field
 
-from airsim import defaults
 from airsim.datasets import Dataset, DatasetConfig, render_dataset
+from airsim.infra import defaults
 from tools.report import StageResult
 from tools.stages.base import Bench, Context, Stage
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from airsim import defaults
+from airsim.infra import defaults
 from tools import headlines
 from tools.figures.trajectories import top_view_png
 from tools.report import StageResult
@@ -30,8 +30,8 @@ class RolloutStageConfig(BaseModel):
 
 def run_rollouts(cfg: RolloutStageConfig, ctx: Context) -> StageResult:
     """Closed-loop rollouts of the trained controller per condition, beside the true-state controller."""
-    from airsim.rollout_jobs import run_many
-    from airsim.runway_specs import runway
+    from airsim.loop.jobs import run_many
+    from airsim.world.runways import runway
 
     model = str(ctx.artifact("controller", "model"))
     B = runway(cfg.runway).half_width_m

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from airsim import defaults
+from airsim.infra import defaults
 from reachability.domain import SLICE_PY_M
 from tools import headlines
 from tools.report import StageResult
@@ -253,7 +253,7 @@ def _figures(
     res: StageResult,
 ) -> None:
     """The slices, and with ``overlay`` one condition's tube over another's and a start that fails in one only."""
-    from airsim import rollout
+    from airsim.loop import rollout
     from reachability.sets import inside_one_outside_other
     from tools.figures import fig4_png, overlay_png, slices_png
 

@@ -125,7 +125,7 @@ def vision_section(
     res: StageResult,
 ) -> None:
     """Open the stage's report with the vision-caused failures (and, with ``cfg.directions``, the directions)."""
-    from airsim.rollout_jobs import CHUNK
+    from airsim.loop.jobs import CHUNK
     from reachability.directions import crossed
     from reachability.vision_caused import save_json, true_state_failed, vision_caused
     from tools.figures.vision_caused import vision_caused_slices_png

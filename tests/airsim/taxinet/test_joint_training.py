@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from airsim.taxinet.joint_training import train_together
 from airsim.taxinet.recipe import recipe
 from airsim.taxinet.training import train

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from airsim import rollout
+from airsim.loop import rollout
 from airsim.taxinet import VisionController, tiny_features, train
 from airsim.taxinet.preprocess import taxinet_features
 from airsim.taxinet.training import VAL_EVERY

@@ -120,7 +120,7 @@ def test_detector_train_over_a_detector_refuses_before_training_and_replaces_it_
 
 
 def test_a_detector_scod_sketch_or_ensemble_saved_over_one_is_refused_and_kept(tmp_path: Path) -> None:
-    from airsim.outputs import OutputRefused
+    from airsim.infra.outputs import OutputRefused
     from airsim.taxinet import VisionController, build, tiny_features
     from safety.detector import DetectorNet
     from safety.detector.ensemble import Ensemble
@@ -153,7 +153,7 @@ def test_a_detector_scod_sketch_or_ensemble_saved_over_one_is_refused_and_kept(t
 def test_baselines_fitted_for_other_settings_are_replaced_only_with_overwrite(
     tiny_controller: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from airsim.outputs import OutputRefused
+    from airsim.infra.outputs import OutputRefused
     from safety.detector.baselines import fit_baselines
 
     out = tmp_path / "baselines"
@@ -173,7 +173,7 @@ def test_baselines_fitted_for_other_settings_are_replaced_only_with_overwrite(
 def test_an_ensemble_fitted_in_one_process_is_not_taken_for_one_fitted_on_workers(
     tiny_controller: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from airsim.outputs import OutputRefused
+    from airsim.infra.outputs import OutputRefused
     from safety.detector.baselines import fit_baselines
 
     out = tmp_path / "baselines"

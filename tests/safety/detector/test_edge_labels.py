@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from airsim.errors import InputError
-from airsim.rollout import run
+from airsim.infra.errors import InputError
+from airsim.loop.rollout import run
 from airsim.taxinet.controller import TrueStateController
 from safety.detector.data import DetectorDataConfig, SplitSpec, build_detector_data, load_tubes
 from safety.detector.edge_labels import confirm_edge_labels, near_boundary

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from airsim.errors import MissingExtra
+from airsim.infra.errors import MissingExtra
 from safety.detector.efficientnet_lite import EfficientNetLite0, SameConv2d, standardise, weights_path
 
 MILITARY_UNIFORM = 652  # ImageNet's class of matplotlib's sample photograph of Grace Hopper

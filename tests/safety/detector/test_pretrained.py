@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from airsim.errors import InputError
+from airsim.infra.errors import InputError
 from safety.detector import FailureDetector
 from safety.detector.network import architecture
 from safety.detector.pretrained import PretrainedDetectorNet, TrainableTail, cache_features

@@ -164,7 +164,7 @@ def test_the_shared_starts_are_seeded_and_span_the_runway() -> None:
 def test_policy_samples_with_no_renders_nor_their_render_config_are_refused_before_anything_is_written(
     tmp_path: Path,
 ) -> None:
-    from airsim.errors import InputError
+    from airsim.infra.errors import InputError
     from airsim.taxinet import TrueStateController
     from reachability import sample_state_policy
     from safety.mitigation import evaluate_pipeline

@@ -12,9 +12,9 @@ import pytest
 import torch
 
 import airsim
-from airsim import dynamics, rollout
 from airsim.datasets import Dataset
-from airsim.rollout_jobs import concat
+from airsim.loop import dynamics, rollout
+from airsim.loop.jobs import concat
 from airsim.taxinet import VisionController, save, tiny_features, train
 from reachability import PolicySamples, SpeedFlowBRT, flow_brt, grid_brt
 from reachability.vision_samples import sample_policy
@@ -398,33 +398,3 @@ def test_the_top_view_colours_a_pipeline_path_by_speed(tiny_sensor: airsim.Senso
     assert yellow.sum() > 50 and purple.sum() > 50
     with pytest.raises(ValueError, match="`color_by` must be 'outcome' or 'speed'"):
         top_view_png(traj, tmp_path / "x.png", color_by="flags")
-
-
-class Slow:
-    """Detector stub: never flags, and takes ``seconds`` a call (a detector's latency in the loop)."""
-
-    def __init__(self, seconds: float) -> None:
-        self.seconds = seconds
-
-    def flag(self, images: np.ndarray) -> np.ndarray:
-        import time
-
-        time.sleep(self.seconds)
-        return np.zeros(len(images), bool)
-
-
-def test_the_control_rate_is_measured_on_the_closed_loop() -> None:
-    from safety.mitigation import control_rate
-
-    rate = control_rate(ConstantVBC(u=0.0), Slow(0.02), "KMWH", DAY, frames=10, repeats=1)
-    # every pipeline step waits 20 ms on the detector: at most 50 steps a second, whatever the render costs
-    assert 0 < rate["pipeline_hz"] < 50 < rate["vbc_hz"]
-    assert rate["ratio"] == pytest.approx(rate["pipeline_hz"] / rate["vbc_hz"])  # one pair: its own ratio
-
-
-def test_the_control_rate_ratio_is_the_median_of_paired_timings() -> None:
-    from safety.mitigation import control_rate
-
-    rate = control_rate(ConstantVBC(u=0.0), Slow(0.01), "KMWH", DAY, frames=5, repeats=5)
-    assert rate["repeats"] == 5
-    assert rate["ratio_q25"] <= rate["ratio"] <= rate["ratio_q75"] < 1

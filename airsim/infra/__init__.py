@@ -1,0 +1,1 @@
+"""Shared infrastructure: errors, defaults, paths, provenance, output folders, model files, executors."""
