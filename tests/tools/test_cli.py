@@ -11,7 +11,7 @@ import cv2
 import pytest
 
 from tests.cli_run import cli_here
-from tests.tools.test_cli_mistakes import one_line_here, workbench_here
+from tests.tools.test_cli_writers import one_line_here, workbench_here
 
 WORKBENCH = [sys.executable, "-m", "tools.cli"]
 ROOT = Path(__file__).resolve().parents[2]

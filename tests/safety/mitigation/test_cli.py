@@ -133,7 +133,7 @@ def test_the_stage_config_is_the_workflow_config_and_every_study_file_table_read
 def test_the_safety_alias_still_runs_the_command_and_says_once_to_use_mitigation(
     capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
-    from tests.tools.test_cli_mistakes import workbench_here
+    from tests.tools.test_cli_writers import workbench_here
 
     paths = ["--fd", "F", "--controller", "C", "--tube", "T", "--samples", "S", "--out", "out"]
     for group in ("safety", "mitigation"):
