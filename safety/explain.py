@@ -6,7 +6,10 @@ built from the runway spec, or of the camera, never a new asset). An element *ex
 failure when the loop without it stays on the runway for the whole horizon. Several elements
 may each save one start: the failure is then counted once for each of them, so an element's
 share is the fraction of the failures its removal saves, and the shares may sum past 100%;
-*unexplained* is the fraction no single removal saves.
+*unexplained* is the fraction no single removal saves. Those are run again with groups removed
+together (``GROUPS``: every painted marking, every light, the shadow and the sky, everything), to
+tell a marking's mistake from the light's; a group's share is reported apart, never as a single
+element's.
 
 The renders are deterministic (the sensor's noise is seeded by the state), so the default
 loop from a start fails again exactly where it failed before, and the only change in a
@@ -17,14 +20,14 @@ without the element: the culprit is the region whose pixels change between the t
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import cv2
 import numpy as np
 
-from airsim.camera.elements import ELEMENTS, elements
+from airsim.camera.elements import ELEMENTS, LIT, PAINTED, elements
 from airsim.camera.sensor import Sensor, as_states
 from airsim.infra import defaults
 from airsim.infra.errors import InputError
@@ -35,6 +38,12 @@ ERROR_M = 2.0  # the gallery's frame: where the estimate's cross-track error fir
 CHANGED_LEVELS = 2  # a pixel is the culprit's when a channel changes by more than this (8-bit levels;
 # both renders draw the same seeded noise, so an unchanged pixel changes by nothing)
 OUTLINE_RGB = (255, 0, 255)  # the culprit's outline in gallery frames
+GROUPS: dict[str, tuple[str, ...]] = {  # removed together, for the failures no single removal saves
+    "all_markings": PAINTED,
+    "all_lights": LIT,
+    "shadow_and_sky": ("shadow", "sky"),
+    "everything": ELEMENTS,
+}
 
 
 @dataclass(frozen=True)
@@ -47,6 +56,7 @@ class StartExplanation:
     error_step: int | None  # first control step where |CTE estimate - px| > error_m (None: never)
     error_state: tuple[float, float, float] | None = None  # the true state at error_step
     error_estimate: tuple[float, float] | None = None  # the network's (CTE [m], HE [deg]) there
+    failed_without_group: dict[str, bool] = field(default_factory=dict)  # group -> failed (unexplained only)
 
     @property
     def saved_by(self) -> tuple[str, ...]:
@@ -54,6 +64,13 @@ class StartExplanation:
         if not self.failed:
             return ()
         return tuple(e for e, f in self.failed_without.items() if not f)
+
+    @property
+    def saved_by_group(self) -> tuple[str, ...]:
+        """The groups whose removal together keeps a failure no single removal saves on the runway."""
+        if not self.failed or self.saved_by:
+            return ()
+        return tuple(g for g, f in self.failed_without_group.items() if not f)
 
 
 @dataclass(frozen=True)
@@ -103,6 +120,14 @@ class Attribution:
         n = len(self.failures)
         return {k: (v / n if n else float("nan")) for k, v in self.counts().items()}
 
+    def group_counts(self) -> dict[str, int]:
+        """Group -> failures no single removal saves that removing the group saves; ``unexplained`` -> none does."""
+        rest = [s for s in self.failures if not s.saved_by]
+        groups = sorted({g for s in rest for g in s.failed_without_group})
+        out = {g: sum(g in s.saved_by_group for s in rest) for g in groups}
+        out["unexplained"] = sum(not s.saved_by_group for s in rest)
+        return out
+
     def to_json(self) -> dict[str, Any]:
         return {
             "runway": self.runway,
@@ -114,12 +139,15 @@ class Attribution:
             "n_starts": len(self.starts),
             "n_failed": len(self.failures),
             "counts": self.counts(),
+            "group_counts": self.group_counts(),
             "starts": [
                 {
                     "start": list(s.start),
                     "failed": s.failed,
                     "failed_without": s.failed_without,
                     "saved_by": list(s.saved_by),
+                    "failed_without_group": s.failed_without_group,
+                    "saved_by_group": list(s.saved_by_group),
                     "error_step": s.error_step,
                     "error_state": s.error_state,
                     "error_estimate": s.error_estimate,
@@ -181,13 +209,17 @@ def explain(
     resolution: tuple[int, int] = defaults.RESOLUTION,
     error_m: float = ERROR_M,
     gallery: bool = True,
+    groups: Mapping[str, Sequence[str]] = GROUPS,
 ) -> Attribution:
     """Rerun ``policy``'s closed loop from each start with each element of ``remove`` left out, one at a time.
 
     ``policy`` is a vision controller (``airsim.taxinet.load``) or any rollout policy that looks
     at images. The default loop is run first; only its failing starts are rerun. With
-    ``gallery`` each explained failure gets a ``CulpritFrame`` per element that saves it.
+    ``gallery`` each explained failure gets a ``CulpritFrame`` per element that saves it. The
+    failures no single removal saves are rerun once per group of ``groups`` (``{}``: none).
     """
+    for members in groups.values():
+        elements(members)  # one line naming an unknown element, before any work
     spec = runway_name if isinstance(runway_name, RunwaySpec) else runway(runway_name)
     names = tuple(e for e in ELEMENTS if e in elements(remove))  # validated, in the registry's order
     if not names:
@@ -216,6 +248,8 @@ def explain(
                     failed_without[int(i)][e] = bool(cf.failed[j])
                     if gallery and not cf.failed[j]:
                         frames.append(_frame(base, variant, tr, int(i), e, steps[int(i)], condition))
+        rest = [int(i) for i in fails if all(failed_without[int(i)].values())]
+        by_group = _group_runs(policy, base, spec, condition, x0, rest, groups, horizon_s, resolution)
     explained = [
         StartExplanation(
             start=(float(x[0]), float(x[1]), float(x[2])),
@@ -223,6 +257,7 @@ def explain(
             failed_without=failed_without[i],
             error_step=steps.get(i),
             **_at_error(tr, i, steps.get(i)),
+            failed_without_group=by_group.get(i, {}),
         )
         for i, x in enumerate(x0)
     ]
@@ -236,6 +271,31 @@ def explain(
         error_m=error_m,
         frames=frames,
     )
+
+
+def _group_runs(
+    policy: Any,
+    base: Sensor,
+    spec: RunwaySpec,
+    condition: str,
+    x0: np.ndarray,
+    rows: list[int],
+    groups: Mapping[str, Sequence[str]],
+    horizon_s: float,
+    resolution: tuple[int, int],
+) -> dict[int, dict[str, bool]]:
+    """Row -> group -> whether the loop without the whole group still fails, for ``rows`` of ``x0``."""
+    out: dict[int, dict[str, bool]] = {i: {} for i in rows}
+    if not rows:
+        return out
+    for g, members in groups.items():
+        base.set_condition(condition)
+        with Sensor(spec, resolution=resolution, without=set(members)) as variant:
+            variant.share_exposure(base)
+            cf = rollout.run(policy, spec, condition, x0[rows], horizon=horizon_s, sensor=variant)
+        for j, i in enumerate(rows):
+            out[i][g] = bool(cf.failed[j])
+    return out
 
 
 def _frame(

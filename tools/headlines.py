@@ -227,7 +227,13 @@ def _explain(m: dict[str, Any]) -> list[Row]:
         by = {k[len(prefix) : -1]: v for k, v in m.items() if k.startswith(prefix)}
         named = ", ".join(f"{e} {100 * v:.0f}%" for e, v in sorted(by.items(), key=lambda kv: -kv[1]))
         n = m.get(f"explained_of[{c}]", "?")
-        parts.append(f"{c} (of {n}): {named or 'none'}; explained {100 * share:.0f}%")
+        text = f"{c} (of {n}): {named or 'none'}; explained {100 * share:.0f}%"
+        grouped = m.get(f"explained_with_groups_share[{c}]")
+        if grouped is not None and grouped > share:
+            gp = f"explained_by_group[{c}]["
+            gs = ", ".join(k[len(gp) : -1] for k in m if k.startswith(gp))
+            text += f", {100 * grouped:.0f}% with groups removed together ({gs})"
+        parts.append(text)
     return [
         (
             "the scene element behind each vision-caused failure (the closed loop rerun with it removed stays on)",

@@ -67,3 +67,34 @@ def test_unknown_elements_and_bad_errors_are_refused_in_one_line() -> None:
         explain(SkyFooled(), "KMWH", "morning-clear", [(0.0, 150.0, 0.0)], remove=("clouds",))
     with pytest.raises(InputError, match="`error_m` must be > 0"):
         explain(SkyFooled(), "KMWH", "morning-clear", [(0.0, 150.0, 0.0)], error_m=0.0)
+
+
+def test_a_failure_no_single_removal_saves_is_rerun_with_groups_and_only_those_with_the_sky_save_it() -> None:
+    att = explain(
+        SkyFooled(),
+        "KMWH",
+        "morning-clear",
+        [(0.0, 150.0, 0.0)],
+        remove=("shadow",),
+        horizon_s=6.0,
+        resolution=TINY,
+    )
+    (s,) = att.starts
+    assert s.failed and s.saved_by == ()  # the shadow alone is not what fools it
+    assert set(s.saved_by_group) == {
+        "shadow_and_sky",
+        "everything",
+    }  # every group holding the sky, and only those
+    assert att.group_counts() == {
+        "all_lights": 0,
+        "all_markings": 0,
+        "everything": 1,
+        "shadow_and_sky": 1,
+        "unexplained": 0,
+    }
+    assert att.to_json()["starts"][0]["saved_by_group"] == list(s.saved_by_group)
+    none = explain(
+        SkyFooled(), "KMWH", "morning-clear", [(0.0, 150.0, 0.0)], remove=("shadow",), horizon_s=6.0,
+        resolution=TINY, groups={},
+    )  # fmt: skip
+    assert none.starts[0].failed_without_group == {} and none.group_counts() == {"unexplained": 1}

@@ -28,7 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from airsim.camera.elements import ELEMENTS, LIT, PAINTED
+from airsim.camera.elements import ELEMENTS
+from safety.explain import GROUPS
 
 RUNWAYS = ("KMWH", "KATL", "PAEI", "KEWR", "KSFO")
 TRAINED_ON = ("KMWH",)  # the quickstart controller's training runway
@@ -40,12 +41,7 @@ HORIZON_S = 10.0
 RESOLUTION = (360, 200)
 WORKERS = 2
 DEFAULT_CONTROLLER = Path("runs/quickstart/controller/model")
-JOINT = {  # removed together, for the failures no single removal saves: a marking's mistake or the light's?
-    "all_markings": PAINTED,
-    "all_lights": LIT,
-    "shadow_and_sky": ("shadow", "sky"),
-    "everything": ELEMENTS,
-}
+JOINT = GROUPS  # removed together, for the failures no single removal saves (safety.explain)
 
 
 def controller() -> Path:
@@ -102,7 +98,8 @@ def cell(item: tuple[int, str, str, str, np.ndarray]) -> tuple[dict[str, Any], n
         with Sensor(spec, resolution=RESOLUTION) as sensor:
             at = [s.error_state or _last_state(vis, x, s.start) for s in att.starts]
             frames = np.stack([sensor.render(s, condition) for s in at])
-            joint = joint_saves(ctrl, sensor, condition, [s.start for s in att.failures if not s.saved_by])
+        rest = [s for s in att.failures if not s.saved_by]
+        joint = {g: [not s.failed_without_group.get(g, True) for s in rest] for g in JOINT} if rest else {}
     record = {
         "runway": runway,
         "condition": condition,
@@ -116,24 +113,6 @@ def cell(item: tuple[int, str, str, str, np.ndarray]) -> tuple[dict[str, Any], n
         "explain_s": round(time.perf_counter() - t0 - rollout_s, 2),
     }
     return record, frames
-
-
-def joint_saves(ctrl: Any, base: Any, condition: str, starts: list[Any]) -> dict[str, list[bool]]:
-    """For each group of ``JOINT``, whether the loop rendered without the whole group holds each start."""
-    from airsim.camera.sensor import Sensor
-    from airsim.loop import rollout
-
-    out: dict[str, list[bool]] = {}
-    if not starts:
-        return out
-    spec = base.scene.runway
-    for name, group in JOINT.items():
-        base.set_condition(condition)
-        with Sensor(spec, resolution=RESOLUTION, without=set(group)) as variant:
-            variant.share_exposure(base)
-            tr = rollout.run(ctrl, spec, condition, np.asarray(starts), horizon=HORIZON_S, sensor=variant)
-        out[name] = [not f for f in tr.failed.tolist()]
-    return out
 
 
 def _last_state(tr: Any, x: np.ndarray, start: tuple[float, float, float]) -> tuple[float, ...]:

@@ -103,12 +103,16 @@ def _run(
             + ("does too (an edge failure)" if truth.failed[0] else "does not (a vision-caused failure)")
         )
     rows = [[e, "-" if not s.failed else ("no" if s.failed_without[e] else "yes")] for e in att.elements]
+    rows += [[f"{g} (together)", "no" if f else "yes"] for g, f in s.failed_without_group.items()]
     verdict = ", ".join(s.saved_by) if s.saved_by else ("unexplained" if s.failed else "-")
+    if s.saved_by_group:
+        verdict = "no single element; removed together: " + ", ".join(s.saved_by_group)
     res = StageResult(
         metrics={
             "failed": s.failed,
             "true_state_failed": bool(truth.failed[0]),
             "saved_by": list(s.saved_by),
+            "saved_by_group": list(s.saved_by_group),
         },
         tables=[
             (f"{where}: does removing each element save the start?", ["element removed", "saves it"], rows)

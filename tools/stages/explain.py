@@ -116,6 +116,7 @@ def run_explain(cfg: ExplainStageConfig, ctx: Context) -> StageResult:
             for element, share in shares.items():
                 if element != "unexplained" and share > 0:
                     res.metrics[f"explained_by[{cond}][{element}]"] = _round(share)
+            _group_metrics(att, cond, res)
         columns.append((f"{rw} {cond}", entry, att))
     out = ctx.stage_dir / "explain.json"
     out.write_text(json.dumps(found, indent=2))
@@ -124,10 +125,23 @@ def run_explain(cfg: ExplainStageConfig, ctx: Context) -> StageResult:
     res.notes.append(
         "An element explains a failure when the closed loop from the same start, rendered without it, stays "
         "on the runway for the whole horizon. A failure several removals save counts once for each, so a "
-        "column's shares may sum past 100%; 'unexplained' is the share no single removal saves. Shares are "
-        "over the examined failures the default loop reproduces."
+        "column's shares may sum past 100%; 'unexplained' is the share no single removal saves. Those are "
+        "rerun with groups removed together (safety.explain.GROUPS); a group's row counts only them. Shares "
+        "are over the examined failures the default loop reproduces."
     )
     return res
+
+
+def _group_metrics(att: Any, cond: str, res: StageResult) -> None:
+    """The share of the failures explained once groups removed together count too, and each group's share."""
+    n = len(att.failures)
+    if not n:
+        return
+    groups = att.group_counts()
+    res.metrics[f"explained_with_groups_share[{cond}]"] = _round(1 - groups["unexplained"] / n)
+    for g, k in groups.items():
+        if g != "unexplained" and k:
+            res.metrics[f"explained_by_group[{cond}][{g}]"] = _round(k / n)
 
 
 def _round(v: float) -> float | None:
@@ -137,12 +151,19 @@ def _round(v: float) -> float | None:
 def _table(
     columns: list[tuple[str, dict[str, Any], Any]], cfg: ExplainStageConfig
 ) -> tuple[str, list[str], list[list[Any]]]:
-    """Rows: the counts, then each element and 'unexplained'; a column per runway and condition."""
+    """Rows: the counts, then each element and 'unexplained', then the groups; a column per runway and condition."""
+    from safety.explain import GROUPS
 
     def cell(att: Any, key: str) -> str:
         if att is None or not att.failures:
             return "-"
         k, n = att.counts()[key], len(att.failures)
+        return f"{k}/{n} ({100 * k / n:.0f}%)"
+
+    def gcell(att: Any, key: str) -> str:
+        if att is None or not att.failures:
+            return "-"
+        k, n = att.group_counts().get(key, 0), len(att.failures)
         return f"{k}/{n} ({100 * k / n:.0f}%)"
 
     rows: list[list[Any]] = [
@@ -155,6 +176,9 @@ def _table(
     ]
     rows += [[f"without {el}", *[cell(a, el) for _, _, a in columns]] for el in cfg.elements]
     rows.append(["unexplained", *[cell(a, "unexplained") for _, _, a in columns]])
+    for g in GROUPS:
+        rows.append([f"... of those, saved by removing {g} together", *[gcell(a, g) for _, _, a in columns]])
+    rows.append(["unexplained by any removal", *[gcell(a, "unexplained") for _, _, a in columns]])
     title = (
         f"vision-caused failures explained by counterfactual renders (at most {cfg.max_starts} a condition): "
         "the share of them each removal saves"
