@@ -41,7 +41,7 @@ from airsim.infra.outputs import CARD
 from airsim.infra.provenance import code_version, read_json, write_json_atomic
 from airsim.world.runways import runway
 from reachability.tube import WEIGHTS, Tube
-from safety.detector.edge_labels import confirm_edge_labels
+from safety.detector.edge_labels import confirm_edge_labels_many
 from safety.detector.network import INPUT_SIZE, detector_inputs
 
 SCHEMA = "fd-data/1"
@@ -162,25 +162,23 @@ def label_rows(ds: Dataset, tubes: Mapping[str, tuple[Tube, Path]]) -> tuple[np.
     return values, (values <= 0).astype(np.int8)
 
 
-def _label_split(
-    name: str,
-    ds: Dataset,
+def _label_splits(
+    datasets: dict[str, Dataset],
     tubes: Mapping[str, tuple[Tube, Path]],
     config: DetectorDataConfig,
     controller: str | Path | None,
-    arrays: dict[str, np.ndarray],
     *,
     workers: int,
     progress: bool,
-) -> dict[str, int]:
-    """Label one split into ``arrays`` (tube values, labels, the rows rolled out near the boundary); its counts."""
-    values, labels = label_rows(ds, tubes)
-    edge: dict[str, int] = {}
+) -> tuple[dict[str, np.ndarray], dict[str, dict[str, int]]]:
+    """Every split's tube values and labels (``<split>_value``, ``_label``, ``_confirmed``) and its counts;
+    the rows near the boundary of all splits rolled out together."""
+    arrays: dict[str, np.ndarray] = {}
+    edge: dict[str, dict[str, int]] = {name: {} for name in datasets}
+    labelled = {name: label_rows(ds, tubes) for name, ds in datasets.items()}
     if config.confirm_band_m > 0:
-        conf = confirm_edge_labels(
-            ds,
-            values,
-            labels,
+        confirmed = confirm_edge_labels_many(
+            [(datasets[n], *labelled[n]) for n in datasets],
             tubes,
             config.confirm_band_m,
             controller,  # type: ignore[arg-type]  # checked by build_detector_data
@@ -188,17 +186,22 @@ def _label_split(
             workers=workers,
             progress=progress,
         )
-        labels, edge = conf.labels, conf.counts()
-        arrays[f"{name}_confirmed"] = conf.confirmed
-    arrays[f"{name}_value"], arrays[f"{name}_label"] = values, labels
-    on = Split(name, ds, labels, values).on_runway
-    return {
-        "rows": len(labels),
-        "failures": int(labels.sum()),
-        "on_runway_rows": int(on.sum()),
-        "on_runway_failures": int(labels[on].sum()),
-        **edge,
-    }
+        for name, conf in zip(datasets, confirmed, strict=True):
+            labelled[name] = (labelled[name][0], conf.labels)
+            arrays[f"{name}_confirmed"], edge[name] = conf.confirmed, conf.counts()
+    counts = {}
+    for name, ds in datasets.items():
+        values, labels = labelled[name]
+        arrays[f"{name}_value"], arrays[f"{name}_label"] = values, labels
+        on = Split(name, ds, labels, values).on_runway
+        counts[name] = {
+            "rows": len(labels),
+            "failures": int(labels.sum()),
+            "on_runway_rows": int(on.sum()),
+            "on_runway_failures": int(labels[on].sum()),
+            **edge[name],
+        }
+    return arrays, counts
 
 
 def build_detector_data(
@@ -228,8 +231,7 @@ def build_detector_data(
         )
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
-    arrays: dict[str, np.ndarray] = {}
-    counts: dict[str, dict[str, int]] = {}
+    datasets: dict[str, Dataset] = {}
     for i, name in enumerate(SPLITS):
         sp = config.split(name)
         dcfg = DatasetConfig(
@@ -250,9 +252,8 @@ def build_detector_data(
             progress=progress,
             overwrite=overwrite,
         )
-        counts[name] = _label_split(
-            name, Dataset(root / name), tubes, config, controller, arrays, workers=workers, progress=progress
-        )
+        datasets[name] = Dataset(root / name)
+    arrays, counts = _label_splits(datasets, tubes, config, controller, workers=workers, progress=progress)
     tmp = root / ".labels.npz.tmp.npz"
     np.savez(tmp, **arrays)  # type: ignore[arg-type]
     tmp.replace(root / "labels.npz")

@@ -10,7 +10,7 @@ condition, for the tube's horizon, with the controller the tube is of, and label
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,27 +60,67 @@ def confirm_edge_labels(
 ) -> EdgeLabels:
     """``labels`` with each row within ``band_m`` of the boundary replaced by its closed loop's verdict
     (rendered at ``resolution``, as the rows' images were)."""
-    near = near_boundary(ds, values, band_m)
-    out = labels.copy()
-    for ri, r in enumerate(ds.runways):
-        rows = {
-            c: np.flatnonzero(near & (ds.runway_index == ri) & (ds.condition_index == ci))
-            for ci, c in enumerate(ds.conditions)
-        }
-        rows = {c: ix for c, ix in rows.items() if len(ix)}
-        if not rows:
+    (one,) = confirm_edge_labels_many(
+        [(ds, values, labels)],
+        tubes,
+        band_m,
+        controller,
+        resolution=resolution,
+        workers=workers,
+        progress=progress,
+    )
+    return one
+
+
+def confirm_edge_labels_many(
+    splits: Sequence[tuple[Dataset, np.ndarray, np.ndarray]],
+    tubes: Mapping[str, tuple[Tube, Path]],
+    band_m: float,
+    controller: str | Path,
+    *,
+    resolution: tuple[int, int],
+    workers: int = 0,
+    progress: bool = False,
+) -> list[EdgeLabels]:
+    """``confirm_edge_labels`` of several ``(dataset, values, labels)`` at once: one pool of rollouts per
+    runway for all of them (a pool's start-up and its last, part-empty wave are paid once)."""
+    nears = [near_boundary(ds, v, band_m) for ds, v, _ in splits]
+    outs = [lab.copy() for _, _, lab in splits]
+    runways = sorted({r for ds, _, _ in splits for r in ds.runways})
+    for r in runways:
+        where: dict[str, list[tuple[int, np.ndarray]]] = {}  # condition -> (split, its rows)
+        for k, (ds, _, _) in enumerate(splits):
+            if r not in ds.runways:
+                continue
+            ri = ds.runways.index(r)
+            for ci, c in enumerate(ds.conditions):
+                ix = np.flatnonzero(nears[k] & (ds.runway_index == ri) & (ds.condition_index == ci))
+                if len(ix):
+                    where.setdefault(c, []).append((k, ix))
+        if not where:
             continue
-        tube = tubes[r][0]
+        starts = {
+            c: np.concatenate([splits[k][0].state[ix].astype(np.float64) for k, ix in parts])
+            for c, parts in where.items()
+        }
         trajs = run_conditions(
             str(controller),
             r,
-            {c: ds.state[ix].astype(np.float64) for c, ix in rows.items()},
-            horizon=tube.domain.horizon_s,
+            starts,
+            horizon=tubes[r][0].domain.horizon_s,
             workers=workers,
             resolution=resolution,
             progress=f"rollouts near the boundary ({r})" if progress else None,
         )
-        for c, ix in rows.items():
-            out[ix] = trajs[c].failed.astype(np.int8)
-    changed = near & (out != labels)
-    return EdgeLabels(out, near, int((changed & (labels == 1)).sum()), int((changed & (labels == 0)).sum()))
+        for c, parts in where.items():
+            failed, at = trajs[c].failed.astype(np.int8), 0
+            for k, ix in parts:
+                outs[k][ix] = failed[at : at + len(ix)]
+                at += len(ix)
+    result = []
+    for (_, _, labels), near, out in zip(splits, nears, outs, strict=True):
+        changed = near & (out != labels)
+        result.append(
+            EdgeLabels(out, near, int((changed & (labels == 1)).sum()), int((changed & (labels == 0)).sum()))
+        )
+    return result

@@ -48,6 +48,11 @@ def test_the_data_builder_records_the_rolled_out_rows(tube_dir: Path, tmp_path: 
         np.testing.assert_array_equal(confirmed, near_boundary(split.dataset, split.values, BAND_M))
         far = ~confirmed
         np.testing.assert_array_equal(split.labels[far], (split.values[far] <= 0).astype(np.int8))
+        ds = split.dataset  # the splits' rows were rolled out together: each still gets its own verdict
+        for ci, c in enumerate(ds.conditions):
+            rows = np.flatnonzero(confirmed & (ds.condition_index == ci))
+            truth = run(TrueStateController(), "KMWH", c, ds.state[rows].astype(np.float64), 10.0).failed
+            np.testing.assert_array_equal(split.labels[rows], truth.astype(np.int8))
     assert sum(d.manifest["counts"][n]["rolled_out"] for n in ("train", "calib", "test")) > 0
 
 
