@@ -87,13 +87,20 @@ def results(
         "--link",
         help="the results page as the table's links name it (from the --into file)",
     ),
+    diff: Path = typer.Option(
+        None, "--diff", help="another run of the study: print which figures differ (wall times set apart)"
+    ),
 ) -> None:
     """Write a finished study run's results page (date, commit, machine, headlines, costs, every stage) from its metrics.json.
 
     With --into, the README's short headline table replaces what lies between
     `<!-- results:begin -->` and `<!-- results:end -->` in that file; nothing else in it changes.
     Without --out or --into, the page (or with --readme-table, the table) is printed.
+    With --diff OTHER, only the comparison of the two runs' metrics.json is printed (exit 0 either way).
     """
+    if diff is not None:
+        _print_diff(run, diff)
+        return
     from airsim.infra.outputs import claim_file
     from tools.results import (
         check_markers,
@@ -116,6 +123,19 @@ def results(
         console.print(f"headline table: {replace_between_markers(into, headline_table(loaded, link))}")
     if out is None and into is None:
         print("\n".join(headline_table(loaded, link)) if readme_table else results_markdown(loaded))
+
+
+def _print_diff(run: Path, other: Path) -> None:
+    """Print how many of the two runs' values agree, the figures that differ, and how many timings moved."""
+    from tools.metrics_diff import diff_runs
+
+    d = diff_runs(run, other)
+    console.print(
+        f"{run} -> {other}: {d.same} values the same, {len(d.figures)} figures differ, "
+        f"{len(d.timing)} wall times, memory, rates or provenance moved"
+    )
+    for key, a, b in d.figures:
+        console.print(f"  {key}: {a!r} -> {b!r}", markup=False, highlight=False)
 
 
 @app.command()
