@@ -41,7 +41,7 @@ from airsim.infra.outputs import CARD
 from airsim.infra.provenance import code_version, read_json, write_json_atomic
 from airsim.world.runways import runway
 from reachability.tube import WEIGHTS, Tube
-from safety.detector.edge_labels import confirm_edge_labels_many
+from safety.detector.edge_labels import confirm_edge_labels
 from safety.detector.network import INPUT_SIZE, detector_inputs
 
 SCHEMA = "fd-data/1"
@@ -177,7 +177,7 @@ def _label_splits(
     edge: dict[str, dict[str, int]] = {name: {} for name in datasets}
     labelled = {name: label_rows(ds, tubes) for name, ds in datasets.items()}
     if config.confirm_band_m > 0:
-        confirmed = confirm_edge_labels_many(
+        confirmed = confirm_edge_labels(
             [(datasets[n], *labelled[n]) for n in datasets],
             tubes,
             config.confirm_band_m,

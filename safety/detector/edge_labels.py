@@ -47,32 +47,6 @@ def near_boundary(ds: Dataset, values: np.ndarray, band_m: float) -> np.ndarray:
 
 
 def confirm_edge_labels(
-    ds: Dataset,
-    values: np.ndarray,
-    labels: np.ndarray,
-    tubes: Mapping[str, tuple[Tube, Path]],
-    band_m: float,
-    controller: str | Path,
-    *,
-    resolution: tuple[int, int],
-    workers: int = 0,
-    progress: bool = False,
-) -> EdgeLabels:
-    """``labels`` with each row within ``band_m`` of the boundary replaced by its closed loop's verdict
-    (rendered at ``resolution``, as the rows' images were)."""
-    (one,) = confirm_edge_labels_many(
-        [(ds, values, labels)],
-        tubes,
-        band_m,
-        controller,
-        resolution=resolution,
-        workers=workers,
-        progress=progress,
-    )
-    return one
-
-
-def confirm_edge_labels_many(
     splits: Sequence[tuple[Dataset, np.ndarray, np.ndarray]],
     tubes: Mapping[str, tuple[Tube, Path]],
     band_m: float,
@@ -82,8 +56,9 @@ def confirm_edge_labels_many(
     workers: int = 0,
     progress: bool = False,
 ) -> list[EdgeLabels]:
-    """``confirm_edge_labels`` of several ``(dataset, values, labels)`` at once: one pool of rollouts per
-    runway for all of them (a pool's start-up and its last, part-empty wave are paid once)."""
+    """Each split's ``labels`` with every row within ``band_m`` of the boundary replaced by its closed loop's
+    verdict (rendered at ``resolution``, as the rows' images were), for ``splits`` of ``(dataset, values,
+    labels)``: one pool of rollouts per runway for all of them (its start-up and last wave paid once)."""
     nears = [near_boundary(ds, v, band_m) for ds, v, _ in splits]
     outs = [lab.copy() for _, _, lab in splits]
     runways = sorted({r for ds, _, _ in splits for r in ds.runways})

@@ -32,7 +32,9 @@ def _run(folder: Path, auroc: float, seconds: float, hz: float) -> Path:
 def test_timings_are_set_apart_and_a_changed_figure_is_named(tmp_path: Path) -> None:
     a = _run(tmp_path / "a", auroc=0.81, seconds=10.0, hz=400.0)
     same = diff_runs(a, _run(tmp_path / "b", auroc=0.81, seconds=12.5, hz=380.0))
-    assert same.figures == [] and len(same.timing) == 6 and same.same == 6  # the rest: auroc, its cell, labels
+    assert (
+        same.figures == [] and len(same.timing) == 6 and same.same == 6
+    )  # the rest: auroc, its cell, labels
     changed = diff_runs(a, _run(tmp_path / "c", auroc=0.79, seconds=10.0, hz=400.0))
     assert [k for k, _, _ in changed.figures] == [
         "/detector/metrics/auroc",

@@ -22,7 +22,7 @@ def test_rows_near_the_boundary_take_their_rollouts_verdict(fd_data, tube_dir: P
     ds, values, labels = split.dataset, split.values, split.labels
     tubes = load_tubes([tube_dir])
     # the true-state P-controller is not the tube's (sluggish) one: its rollouts disagree with the tube somewhere
-    out = confirm_edge_labels(ds, values, labels, tubes, BAND_M, "true", resolution=(180, 100))
+    (out,) = confirm_edge_labels([(ds, values, labels)], tubes, BAND_M, "true", resolution=(180, 100))
     near = near_boundary(ds, values, BAND_M)
     assert near.sum() >= 5 and np.array_equal(out.confirmed, near)
     np.testing.assert_array_equal(out.labels[~near], labels[~near])
