@@ -62,7 +62,9 @@ def _metrics(run: str | Path) -> dict[str, Any]:
 
 
 def _timing(key: str, a: Any, b: Any) -> bool:
-    return bool(TIMING.search(key)) or (isinstance(a, str) and isinstance(b, str) and bool(RATE_TEXT.search(a)))
+    return bool(TIMING.search(key)) or (
+        isinstance(a, str) and isinstance(b, str) and bool(RATE_TEXT.search(a))
+    )
 
 
 def diff_runs(before: str | Path, after: str | Path) -> MetricsDiff:
