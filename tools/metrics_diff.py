@@ -27,19 +27,14 @@ RATE_TEXT = re.compile(r"\bHz\b")  # a table cell that quotes a measured rate
 
 @dataclass(frozen=True)
 class MetricsDiff:
-    """How many values two runs share, and the differences: (key, before, after), timing-like apart."""
+    """How many values two runs share unchanged, and the differences: (key, before, after), timing-like apart
+    (a key only one run holds is a figure, its missing side None)."""
 
     n_before: int
     n_after: int
+    same: int
     timing: list[tuple[str, Any, Any]]
     figures: list[tuple[str, Any, Any]]
-
-    @property
-    def same(self) -> int:
-        return len(set(self.keys_before) & set(self.keys_after)) - len(self.timing) - len(self.figures)
-
-    keys_before: tuple[str, ...] = ()
-    keys_after: tuple[str, ...] = ()
 
 
 def flatten(value: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
@@ -73,4 +68,5 @@ def diff_runs(before: str | Path, after: str | Path) -> MetricsDiff:
     diffs = [(k, a.get(k), b.get(k)) for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
     timing = [d for d in diffs if d[0] in a and d[0] in b and _timing(*d)]
     figures = [d for d in diffs if d not in timing]
-    return MetricsDiff(len(a), len(b), timing, figures, tuple(a), tuple(b))
+    same = sum(1 for k in set(a) & set(b) if a[k] == b[k])
+    return MetricsDiff(len(a), len(b), same, timing, figures)

@@ -51,3 +51,14 @@ def test_the_results_command_prints_the_comparison(tmp_path: Path) -> None:
     assert "2 figures differ" in res.stdout and "/detector/metrics/auroc: 0.81 -> 0.79" in res.stdout
     with pytest.raises(MissingInput, match="finished study run folder"):
         diff_runs(a, tmp_path / "nowhere")
+
+
+def test_a_key_only_one_run_holds_is_a_figure_and_the_same_count_is_of_shared_keys(tmp_path: Path) -> None:
+    a = _run(tmp_path / "a", auroc=0.81, seconds=10.0, hz=400.0)
+    b = _run(tmp_path / "b", auroc=0.81, seconds=10.0, hz=400.0)
+    m = json.loads((b / "metrics.json").read_text())
+    m["detector"]["metrics"]["new_figure"] = 1.0
+    (b / "metrics.json").write_text(json.dumps(m))
+    d = diff_runs(a, b)
+    assert d.figures == [("/detector/metrics/new_figure", None, 1.0)] and d.timing == []
+    assert d.same == d.n_before == d.n_after - 1
