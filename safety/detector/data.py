@@ -39,9 +39,8 @@ from airsim.infra import defaults
 from airsim.infra.errors import InputError, MissingInput
 from airsim.infra.outputs import CARD
 from airsim.infra.provenance import code_version, read_json, write_json_atomic
-from airsim.world.runways import runway
 from reachability.tube import WEIGHTS, Tube
-from safety.detector.edge_labels import confirm_edge_labels
+from safety.detector.edge_labels import confirm_edge_labels, on_runway
 from safety.detector.network import INPUT_SIZE, detector_inputs
 
 SCHEMA = "fd-data/1"
@@ -282,9 +281,7 @@ class Split:
     @property
     def on_runway(self) -> np.ndarray:
         """Rows (bool (N,)) on the runway, ``|px| < B``: the only frames a rollout shows (it stops at failure)."""
-        ds = self.dataset
-        half = np.array([runway(r).half_width_m for r in ds.runways])[ds.runway_index]
-        return np.abs(ds.state[:, 0].astype(np.float64)) < half
+        return on_runway(self.dataset)
 
     def failures(self, on_runway: bool = True) -> np.ndarray:
         """Rows labelled as failures (on the runway only, by default; ``DetectorData.calibration_rows`` cuts the calib

@@ -39,11 +39,15 @@ class EdgeLabels:
         }
 
 
+def on_runway(ds: Dataset) -> np.ndarray:
+    """Rows (bool (N,)) on the runway, ``|px| < B`` of each row's runway."""
+    half = np.array([runway(r).half_width_m for r in ds.runways])[ds.runway_index]
+    return np.abs(ds.state[:, 0].astype(np.float64)) < half  # type: ignore[no-any-return]
+
+
 def near_boundary(ds: Dataset, values: np.ndarray, band_m: float) -> np.ndarray:
     """On-runway rows (bool (N,)) whose tube value lies within ``band_m`` of zero."""
-    half = np.array([runway(r).half_width_m for r in ds.runways])[ds.runway_index]
-    on = np.abs(ds.state[:, 0].astype(np.float64)) < half
-    return on & (np.abs(values) < band_m)
+    return on_runway(ds) & (np.abs(values) < band_m)
 
 
 def confirm_edge_labels(
