@@ -39,25 +39,14 @@ class Study:
     path: Path
     sweeps: dict[str, list[tuple[str, BaseModel]]] = field(default_factory=dict)  # stage -> (label, config)
     expected: dict[str, float] = field(default_factory=dict)  # stage -> the study file's `expected_s`
+    parent: str | None = None  # the name of the study it extends (its finished stages are taken, not rerun)
 
 
 def load_study(path: str | Path, changes: dict[str, Any] | None = None) -> Study:
     """Parse and validate a study file, with ``changes`` (``tools.study_overrides``: ``--config``, ``--set``) laid over it."""
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise StudyError(f"study file {path} does not exist.") from None
-    except IsADirectoryError:
-        raise StudyError(f"the study file must be a TOML file; got the folder {path}.") from None
-    except UnicodeDecodeError:
-        raise StudyError(f"the study file must be TOML text; {path} is not text (UTF-8).") from None
-    except OSError as err:
-        raise StudyError(f"study file {path} cannot be read: {err.strerror or err}.") from None
-    except tomllib.TOMLDecodeError as err:
-        raise StudyError(f"study file {path}: {err}.") from None
+    raw, parent = _read(path, changes or {})
     registry = stages()
-    raw = _changed(raw, changes or {}, path)
     name = raw.pop("name", path.stem)
     description = raw.pop("description", "")
     if not isinstance(name, str) or not name.replace("-", "").replace("_", "").isalnum():
@@ -119,7 +108,27 @@ def load_study(path: str | Path, changes: dict[str, Any] | None = None) -> Study
             raise StudyError(f"stage `{sname}` needs the `{missing[0]}` stage in {path.name}.")
     if not configs:
         raise StudyError(f"{path.name} names no stage; valid stages: {', '.join(registry)}.")
-    return Study(name, description, configs, path, sweeps, expected)
+    return Study(name, description, configs, path, sweeps, expected, parent)
+
+
+def _read(path: Path, changes: dict[str, Any]) -> tuple[dict[str, Any], str | None]:
+    """The study file's tables over those of the study it extends (and its name), ``changes`` laid over them."""
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise StudyError(f"study file {path} does not exist.") from None
+    except IsADirectoryError:
+        raise StudyError(f"the study file must be a TOML file; got the folder {path}.") from None
+    except UnicodeDecodeError:
+        raise StudyError(f"the study file must be TOML text; {path} is not text (UTF-8).") from None
+    except OSError as err:
+        raise StudyError(f"study file {path} cannot be read: {err.strerror or err}.") from None
+    except tomllib.TOMLDecodeError as err:
+        raise StudyError(f"study file {path}: {err}.") from None
+    from tools.study_extends import extended
+
+    raw, parent = extended(raw, path)
+    return _changed(raw, changes, path), parent
 
 
 def _changed(raw: dict[str, Any], changes: dict[str, Any], path: Path) -> dict[str, Any]:
@@ -151,6 +160,16 @@ def _warn_coerced(config: type[BaseModel], body: dict[str, Any], where: str) -> 
         )
     except (TypeError, ValueError):
         return  # not JSON-able: the lax validation decides
+
+
+def study_keys(study: Study) -> dict[str, str]:
+    """Each stage's key, in run order: the hash of its config (every swept value) and its upstream stages' keys."""
+    registry = stages()
+    keys: dict[str, str] = {}
+    for sname, cfg in study.configs.items():
+        variants = study.sweeps.get(sname, [("", cfg)])
+        keys[sname] = _key(sname, variants, [keys[n] for n in registry[sname].needs])
+    return keys
 
 
 def _key(sname: str, configs: list[tuple[str, BaseModel]], upstream_keys: list[str]) -> str:
@@ -191,6 +210,11 @@ def run_study(
                     f"`{flag}` must name a stage of {study.path.name} ({', '.join(study.configs)}); got {n!r}."
                 )
     run_dir = _claim_run_dir(Path(runs), study)
+    taken = (
+        _take_from_parent(study, run_dir, Path(runs) / study.parent, force or [], console)
+        if study.parent
+        else set()
+    )
     if only:  # before any work: every stage --only leaves out must be done (the report reads them all)
         for sname in study.configs:
             turn = Turn(registry[sname], run_dir, "", {})
@@ -200,7 +224,7 @@ def run_study(
                     f"({turn.unreadable or 'it is not done'}); run the study without --only."
                 )
     results: dict[str, StageResult] = {}
-    keys: dict[str, str] = {}
+    keys = study_keys(study)
     outputs: dict[str, str] = {}  # stage -> digest of its artifacts' records (what its dependents read)
     ran: list[str] = []
     skipped: list[str] = []
@@ -209,9 +233,7 @@ def run_study(
     for place, (sname, cfg) in enumerate(study.configs.items(), start=1):
         step = f"[{place}/{len(study.configs)}] {sname}"
         st = registry[sname]
-        variants = study.sweeps.get(sname, [("", cfg)])
-        key = _key(sname, variants, [keys[n] for n in st.needs])
-        keys[sname] = key
+        key = keys[sname]
         turn = Turn(st, run_dir, key, outputs)
         if any(n in forced for n in st.needs):
             forced.add(sname)  # a forced stage's dependents rerun too
@@ -222,7 +244,8 @@ def run_study(
         if why is None and turn.done_as(key) and sname not in forced:
             why = reuse_if_unchanged(turn, ran)
             if why is None:
-                console.print(f"[dim]{escape(step)}: unchanged, skipped[/dim]")
+                if sname not in taken:  # a taken one said so when it was linked in
+                    console.print(f"[dim]{escape(step)}: unchanged, skipped[/dim]")
                 results[sname], outputs[sname] = turn.reused()
                 skipped.append(sname)
                 continue
@@ -240,6 +263,26 @@ def run_study(
         )
     report, metrics = _write_report(study, run_dir, results)
     return StudyRun(run_dir, report, metrics, ran, skipped)
+
+
+def _take_from_parent(
+    study: Study, run_dir: Path, parent_dir: Path, force: list[str], console: Any
+) -> set[str]:
+    """Link in every stage the parent's finished run did with the same config and inputs (not one forced); their names."""
+    from tools.study_links import take_from_parent
+
+    registry, forced, keys = stages(), set(force), study_keys(study)
+    taken = set()
+    for sname in study.configs:
+        st = registry[sname]
+        if any(n in forced for n in st.needs):
+            forced.add(sname)
+        if sname not in forced and take_from_parent(st, run_dir, parent_dir, keys[sname]) is not None:
+            taken.add(sname)
+            console.print(
+                f"[dim]{escape(sname)}: taken from {escape(str(parent_dir / sname))} (the same config and inputs)[/dim]"
+            )
+    return taken
 
 
 def _expected(prev: dict[str, Any] | None, stated: float | None, quickstart_s: float | None = None) -> str:

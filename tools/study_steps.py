@@ -18,6 +18,7 @@ from tools import artifacts
 from tools.costs import StageMeter
 from tools.report import StageResult
 from tools.stages.base import Context, Stage, StudyError
+from tools.study_links import unlink_before_rerun
 
 __all__ = ["Turn", "reuse_for_only", "reuse_if_unchanged", "run_and_record"]
 
@@ -102,6 +103,7 @@ def run_and_record(
     console: Any,
 ) -> tuple[StageResult, str]:
     """Run the stage (each swept value, if ``sweep``) under a cost meter and write its record; the result and digest."""
+    unlink_before_rerun(turn.sdir, turn.prev)  # a folder taken from the parent's run is not written through
     turn.sdir.mkdir(parents=True, exist_ok=True)
     with StageMeter(turn.sdir) as meter:
         if sweep is not None:

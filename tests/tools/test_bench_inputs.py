@@ -1,4 +1,4 @@
-"""The benchmarks that read a finished study run say which stage is missing, in one line, before any work."""
+"""The benchmarks' inputs: the GPU one steps aside without a device, the detector one resumes its steps and folders."""
 
 from __future__ import annotations
 
@@ -6,24 +6,6 @@ import json
 from pathlib import Path
 
 import pytest
-
-from airsim.infra.errors import MissingInput
-
-
-@pytest.mark.parametrize("name", ["mitigation", "retrain"])
-def test_a_bench_without_a_finished_study_names_the_missing_stage(
-    name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    import importlib
-
-    monkeypatch.setenv("WORKBENCH_RUN", str(tmp_path))
-    (tmp_path / "controller").mkdir()  # a study stopped after its controller stage
-    (tmp_path / "controller" / "stage.json").write_text(
-        json.dumps({"config": {}, "result": {"artifacts": {"model": "controller/model"}}})
-    )
-    with pytest.raises(MissingInput, match=r"its `(policy|tube|detector)` stage is missing") as err:
-        importlib.import_module(f"tools.bench.{name}").run(quick=True)
-    assert "\n" not in str(err.value) and str(tmp_path) in str(err.value)
 
 
 def test_the_gpu_bench_steps_aside_in_one_line_without_a_cuda_device(

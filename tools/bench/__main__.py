@@ -1,7 +1,8 @@
 """Run the benchmarks: ``python -m tools.bench [sensor ...] [--quick]``.
 
 A stage's benchmarks are listed on its record (``Stage.benches``, in run order); the ones that
-measure no single stage are ``ACROSS_STAGES``.
+measure no single stage are ``ACROSS_STAGES``. A benchmark that only runs its stage at a larger
+size is a study file (``Bench.study``), run by ``tools.bench.study_bench``.
 """
 
 from __future__ import annotations
@@ -27,6 +28,18 @@ def benches() -> tuple[str, ...]:
     return (*(b.module for s in STAGES for b in s.benches), *ACROSS_STAGES)
 
 
+def _run_one(name: str, quick: bool) -> None:
+    from tools.stages import STAGES
+
+    study = next((b for s in STAGES for b in s.benches if b.module == name and b.study), None)
+    if study is not None:
+        from tools.bench import study_bench
+
+        study_bench.run(study, quick=quick)
+    else:
+        importlib.import_module(f"tools.bench.{name}").run(quick=quick)
+
+
 def main(argv: list[str] | None = None) -> None:
     names = benches()
     parser = argparse.ArgumentParser(prog="python -m tools.bench", description=__doc__)
@@ -40,7 +53,7 @@ def main(argv: list[str] | None = None) -> None:
             parser.error(f"benchmark {name!r} is now {RENAMED[name]!r}")
         if name not in names:
             parser.error(f"unknown benchmark {name!r}; valid: {', '.join(names)}")
-        importlib.import_module(f"tools.bench.{name}").run(quick=args.quick)
+        _run_one(name, args.quick)
 
 
 if __name__ == "__main__":

@@ -110,14 +110,19 @@ def timed(fn: Callable[[], T]) -> tuple[T, float]:
     return out, time.perf_counter() - start
 
 
-def report(name: str, columns: list[str], rows: list[list[Any]], extra: dict[str, Any] | None = None) -> Path:
-    """Print ``rows`` as a table and write them, with the machine and date, to ``runs/bench/<name>.json``."""
-    table = Table(title=f"benchmark: {name}")
+def print_table(title: str, columns: list[str], rows: list[list[Any]]) -> None:
+    """Print one table as every benchmark does (floats to 3 significant digits)."""
+    table = Table(title=title)
     for c in columns:
-        table.add_column(c)
+        table.add_column(str(c))
     for r in rows:
         table.add_row(*[f"{v:.3g}" if isinstance(v, float) else str(v) for v in r])
     Console().print(table)
+
+
+def report(name: str, columns: list[str], rows: list[list[Any]], extra: dict[str, Any] | None = None) -> Path:
+    """Print ``rows`` as a table and write them, with the machine and date, to ``runs/bench/<name>.json``."""
+    print_table(f"benchmark: {name}", columns, rows)
     RESULTS.mkdir(parents=True, exist_ok=True)
     out = RESULTS / f"{name}.json"
     record = {

@@ -9,7 +9,7 @@ expected time, and ``python -m tools.bench`` its benchmarks, so a new stage is a
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -52,10 +52,17 @@ class RecordedTube:
 
 @dataclass(frozen=True)
 class Bench:
-    """A benchmark that measures a stage at a larger size: ``python -m tools.bench <module>``."""
+    """A benchmark that measures a stage at a larger size: ``python -m tools.bench <module>``.
 
-    module: str  # a module of ``tools.bench`` with ``run(quick=False)``
-    size: str  # what it runs, in a line (its docstring has the detail)
+    One that only runs the stage at that size is a study file (``study``, shipped in ``studies/``,
+    extending the quickstart), run by ``tools.bench.study_bench``; ``quick`` is the settings its
+    ``--quick`` run lays over it. Any other is a module of ``tools.bench`` with ``run(quick=False)``.
+    """
+
+    module: str  # the benchmark's name; a module of ``tools.bench`` unless ``study`` is given
+    size: str  # what it runs, in a line (its docstring or study file has the detail)
+    study: str | None = None  # a shipped study file's name: the stage at the benchmark's size
+    quick: dict[str, Any] = field(default_factory=dict)  # ``--quick``: stage tables laid over the study
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,20 @@ STAGE = Stage(
     ),
     benches=(
         Bench("safety", "the control rate of the VBC alone and of the pipeline, one aircraft at 360x200"),
-        Bench("mitigation", "both pipelines' tubes checked by 300 rollouts a condition, night and evening"),
+        Bench(
+            "mitigation",
+            "both pipelines' tubes checked by 300 rollouts a condition",
+            study="bench-mitigation",
+            quick={
+                "mitigation": {
+                    "verify_n": 30,
+                    "calibrate_n": 30,
+                    "speed_calibrate_n": 30,
+                    "speed_verify_n": 30,
+                    "rollouts_n": 10,
+                    "expected_s": 300,
+                }
+            },
+        ),
     ),
 )

@@ -350,5 +350,12 @@ STAGE = Stage(
     expected_s=192,
     headline=headlines.RETRAIN,
     tubes=(RecordedTube("tube", "retrained_tube", (31, 119, 180)),),
-    benches=(Bench("retrain", "every network's prediction error and failures on 125 shared paths a runway"),),
+    benches=(
+        Bench(
+            "retrain",
+            "every network's prediction error and failures on 125 shared paths a runway",
+            study="bench-retrain",
+            quick={"retrain": {"trajectories": 20, "error_trajectories": 20, "expected_s": 300}},
+        ),
+    ),
 )
