@@ -47,3 +47,26 @@ def test_the_check_sees_an_upward_import_even_inside_a_function(tmp_path: Path) 
     (tmp_path / "reachability").mkdir()
     (tmp_path / "reachability" / "up.py").write_text("import tools.cli\n")
     assert violations(tmp_path) == ["airsim/up.py imports safety", "reachability/up.py imports tools"]
+
+
+def _stage_modules_imported(tree: ast.AST) -> set[str]:
+    """The ``tools.stages`` modules a module imports (``tools.stages`` itself is the registry)."""
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+        if isinstance(node, ast.ImportFrom) and node.module:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        found.update(n for n in names if n.startswith("tools.stages."))
+    return found
+
+
+def test_the_cli_and_the_benchmarks_read_the_stage_records_but_run_no_stage_module() -> None:
+    """Workflows are library functions: the CLI and the benchmarks call them, never a stage's ``run_<stage>``."""
+    allowed = {"tools.stages.base", "tools.stages.base.Bench", "tools.stages.STAGES", "tools.stages.stages"}
+    bad = {}
+    for folder in ("tools/cli", "tools/bench"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            used = _stage_modules_imported(ast.parse(path.read_text())) - allowed
+            if used:
+                bad[str(path.relative_to(ROOT))] = sorted(used)
+    assert bad == {}

@@ -2,7 +2,9 @@
 
 Rows are ordered runway-major, then condition, then state; every condition of a runway
 renders the same states, or (``StatesSpec.per_condition``) each condition its own, so that
-every state is rendered once (exchangeable rows: a conformal calibration set). A unit is one zarr chunk of consecutive rows (it may span two
+every state is rendered once (exchangeable rows: a conformal calibration set). A ``rows`` file
+lists the rows themselves, each with its runway and condition, when only some are wanted
+(the detector's calibration failures). A unit is one zarr chunk of consecutive rows (it may span two
 conditions): it is rendered, written and recorded as done as a whole.
 """
 
@@ -41,10 +43,16 @@ class StatesSpec(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    mode: Literal["uniform", "grid", "file"] = Field("uniform", description="how states are chosen")
+    mode: Literal["uniform", "grid", "file", "rows"] = Field(
+        "uniform", description="how states are chosen (rows: a file of the rows themselves)"
+    )
     n: int = Field(1000, ge=1, le=MAX_STATES, description="states per runway (uniform)")
     grid: tuple[int, int, int] = Field((11, 7, 9), description="grid counts along (px, py, theta)")
-    file: str | None = Field(None, description="path of a .npy (N, 3) or .csv (px,py,theta) file")
+    file: str | None = Field(
+        None,
+        description="path of a .npy (N, 3) or .csv (px,py,theta) file; for rows, a .npy (N, 5) of "
+        "runway index, condition index, px, py, theta",
+    )
     file_sha256: str | None = Field(None, description="content hash of `file`, filled in by `resolve`")
     py_range_m: tuple[float, float] = Field((100.0, 250.0), description="down-track range of the domain")
     theta_range_deg: tuple[float, float] = Field((-30.0, 30.0), description="heading range of the domain")
@@ -70,8 +78,8 @@ class StatesSpec(BaseModel):
 
     @model_validator(mode="after")
     def _file_given(self) -> StatesSpec:
-        if self.mode == "file" and not self.file:
-            raise InputError("`states` file mode needs a path; got none")
+        if self.mode in ("file", "rows") and not self.file:
+            raise InputError(f"`states` {self.mode} mode needs a path; got none")
         if self.per_condition and self.mode != "uniform":
             raise InputError(f"`per_condition` states must be drawn uniformly; got mode {self.mode!r}.")
         return self
@@ -185,6 +193,33 @@ def load_states_file(path: str | Path) -> np.ndarray:
     return arr
 
 
+def load_rows_file(
+    path: str | Path, n_runways: int, n_conditions: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A rows file (.npy (N, 5): runway index, condition index, px, py, theta): the indices and the states."""
+    p = Path(path)
+    if not p.is_file():
+        raise MissingInput(f"rows file {p} does not exist.")
+    try:
+        arr = np.load(p, allow_pickle=False)
+    except (ValueError, OSError, EOFError, pickle.UnpicklingError):
+        raise InputError(f"rows file {p} must be a .npy array of numbers (N, 5); it is not one.") from None
+    if arr.ndim != 2 or arr.shape[1] != 5 or len(arr) == 0 or arr.dtype.kind not in "biuf":
+        raise InputError(
+            f"rows file {p} must hold (N >= 1, 5) numbers (runway index, condition index, px, py, theta); "
+            f"got {arr.dtype} {arr.shape}."
+        )
+    idx = arr[:, :2]
+    ok = np.isfinite(arr).all() and (idx == np.round(idx)).all()
+    ok = ok and (idx >= 0).all() and (idx[:, 0] < n_runways).all() and (idx[:, 1] < n_conditions).all()
+    if not ok:
+        raise InputError(
+            f"rows file {p} must index runways 0..{n_runways - 1} and conditions 0..{n_conditions - 1} "
+            "with whole numbers, and hold finite states."
+        )
+    return idx[:, 0].astype(np.int64), idx[:, 1].astype(np.int64), arr[:, 2:].astype(np.float64)
+
+
 def outside_domain(states: np.ndarray, spec: RunwaySpec) -> np.ndarray:
     """Rows of ``states`` far outside what the runway's scene shows: |px| > 2 X, py off the runway, |theta| > 90."""
     x = np.asarray(states, np.float64)
@@ -217,7 +252,7 @@ class Plan:
 
     def __init__(self, config: DatasetConfig) -> None:
         st = config.states
-        if st.mode == "file" and st.file_sha256 is None:
+        if st.mode in ("file", "rows") and st.file_sha256 is None:
             st = st.model_copy(update={"file_sha256": sha256_file(Path(str(st.file)))})
             config = config.model_copy(update={"states": st})
         self.config = config
@@ -226,7 +261,8 @@ class Plan:
     @cached_property
     def states(self) -> list[np.ndarray]:
         """States (n, 3) float32 per runway ((conditions * n, 3), condition-major, when ``per_condition``)."""
-        st, out = self.config.states, []
+        st = self.config.states
+        out: list[np.ndarray] = []
         seeds = np.random.SeedSequence(self.config.seed).spawn(len(self.specs))
         for spec, ss in zip(self.specs, seeds, strict=True):
             # "runway": just inside the edges (also after the float32 cast): no start is already a failure
@@ -236,6 +272,8 @@ class Plan:
             if st.mode == "uniform":
                 k = len(self.config.conditions) if st.per_condition else 1
                 s = np.random.default_rng(ss).uniform(lo, hi, size=(k * st.n, 3))
+            elif st.mode == "rows":
+                s = self._table[2][self._table[0] == len(out)]
             elif st.mode == "grid":
                 axes = [np.linspace(a, b, k) for a, b, k in zip(lo, hi, st.grid, strict=True)]
                 s = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -243,6 +281,17 @@ class Plan:
                 s = load_states_file(str(st.file))
             out.append(s.astype(np.float32))
         return out
+
+    @cached_property
+    def _table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """A rows file's (runway index, condition index, states (N, 3), index into its runway's states)."""
+        rw, cond, states = load_rows_file(
+            str(self.config.states.file), len(self.specs), len(self.config.conditions)
+        )
+        within = np.empty(len(rw), np.int64)
+        for r in range(len(self.specs)):
+            within[rw == r] = np.arange(int((rw == r).sum()))
+        return rw, cond, states, within
 
     @property
     def n_states(self) -> int:
@@ -252,6 +301,8 @@ class Plan:
 
     @property
     def n_rows(self) -> int:
+        if self.config.states.mode == "rows":
+            return len(self._table[0])
         return len(self.specs) * len(self.config.conditions) * self.n_states
 
     @cached_property
@@ -262,6 +313,9 @@ class Plan:
     def rows(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(runway index, condition index, index into the runway's ``states``) of rows [start, stop)."""
         i = np.arange(start, stop)
+        if self.config.states.mode == "rows":
+            rw, cond, _, within = self._table
+            return rw[i], cond[i], within[i]
         block, state = np.divmod(i, self.n_states)
         rw, cond = np.divmod(block, len(self.config.conditions))
         if self.config.states.per_condition:
@@ -270,7 +324,7 @@ class Plan:
 
     def warn_outside_domain(self) -> None:
         """Log, once, states of a states file that lie far outside a runway's scene (likely a unit mistake)."""
-        if self.config.states.mode != "file":
+        if self.config.states.mode not in ("file", "rows"):
             return
         for spec, s in zip(self.specs, self.states, strict=True):
             far = outside_domain(s, spec)
@@ -316,4 +370,6 @@ def _config_identity(config: DatasetConfig) -> dict[str, Any]:
         dump["states"].pop("px_extent")
     if not dump["states"].get("per_condition"):
         dump["states"].pop("per_condition", None)
+    if dump["states"].get("mode") == "rows":  # the rows by their content, wherever the file lies
+        dump["states"].pop("file", None)
     return dump

@@ -3,11 +3,12 @@
 Three splits, each a resumable image dataset (``airsim.datasets``) with its labels beside it:
 
 * ``train``: the runways and conditions the detector learns from;
-* ``calib``: fresh states of the same runways and conditions, each state rendered under one
+* ``calib``: fresh states of the same runways and conditions, each state drawn under one
   condition (so its rows are exchangeable, as the conformal guarantee assumes); only its
-  on-runway failures are used: a share ``held_out`` of its states is kept out of calibration,
-  and their failures test the guarantee (recall at alpha) in distribution; the rest's failures
-  are the failure-only calibration set of the conformal threshold;
+  on-runway failures are used, so only they are rendered (``safety.detector.calib_rows``): a
+  share ``held_out`` of its states is kept out of calibration, and their failures test the
+  guarantee (recall at alpha) in distribution; the rest's failures are the failure-only
+  calibration set of the conformal threshold;
 * ``test``: the held-out time of day on every runway, some never seen in training.
 
 The default split mirrors the paper (train KMWH, KATL, PAEI at morning and night, clear and
@@ -19,7 +20,9 @@ as large as ``V`` and each row's own closed loop decides (``safety.detector.edge
 
 On disk: ``OUT/<split>/`` (the image dataset), ``OUT/labels.npz`` (``<split>_label`` int8,
 ``<split>_value`` float32, the tube value ``V`` per row, and ``<split>_confirmed`` bool, the rows
-labelled by their rollout) and ``OUT/manifest.json`` (config, tube digests, counts).
+labelled by their rollout; ``calib_drawn_*``: the same for every drawn calib state, rendered or
+not), ``OUT/calib_rows.npy`` (the calib rows rendered) and ``OUT/manifest.json`` (config, tube
+digests, counts; the calib split's ``drawn_rows`` beside its ``rows``).
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ from airsim.infra.errors import InputError, MissingInput
 from airsim.infra.outputs import CARD
 from airsim.infra.provenance import code_version, read_json, write_json_atomic
 from reachability.tube import WEIGHTS, Tube
+from safety.detector.calib_rows import DrawnRows, rendered_config
 from safety.detector.edge_labels import confirm_edge_labels, on_runway
 from safety.detector.network import INPUT_SIZE, detector_inputs
 
@@ -230,29 +234,29 @@ def build_detector_data(
         )
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
-    datasets: dict[str, Dataset] = {}
-    for i, name in enumerate(SPLITS):
-        sp = config.split(name)
-        dcfg = DatasetConfig(
-            runways=sp.runways,
-            conditions=sp.conditions,
-            # calib: every state rendered once (under one condition), so calibration rows are exchangeable
-            states=StatesSpec(mode="uniform", n=sp.n, px_extent=config.states, per_condition=name == "calib"),
-            resolution=config.resolution,
-            store_size=config.store_size,
-            seed=config.seed + i,
-        )
-        render_dataset(
-            dcfg,
-            root / name,
-            workers=workers,
-            executor=executor,
-            address=address,
-            progress=progress,
-            overwrite=overwrite,
-        )
+    configs = {name: _split_config(config, name, i) for i, name in enumerate(SPLITS)}
+    datasets: dict[str, Any] = {}
+    for name in ("train", "test"):
+        render_dataset(configs[name], root / name, workers=workers, executor=executor, address=address,
+                       progress=progress, overwrite=overwrite)  # fmt: skip
         datasets[name] = Dataset(root / name)
+    datasets["calib"] = DrawnRows.of(configs["calib"])  # labelled first: only its failures are rendered
     arrays, counts = _label_splits(datasets, tubes, config, controller, workers=workers, progress=progress)
+    keep = (arrays["calib_label"] == 1) & on_runway(datasets["calib"])
+    if not keep.any():
+        raise InputError(
+            f"the calib split's {len(keep)} states hold no on-runway failure to calibrate on; raise its `n`."
+        )
+    # the failures' renders follow from the config and the tubes: a rerun with other tubes replaces them
+    render_dataset(rendered_config(configs["calib"], datasets["calib"], keep, root), root / "calib",
+                   workers=workers, executor=executor, address=address, progress=progress, overwrite=True)  # fmt: skip
+    for k in ("value", "label", "confirmed"):
+        if f"calib_{k}" in arrays:
+            arrays[f"calib_drawn_{k}"], arrays[f"calib_{k}"] = (
+                arrays[f"calib_{k}"],
+                arrays[f"calib_{k}"][keep],
+            )
+    counts["calib"]["drawn_rows"], counts["calib"]["rows"] = counts["calib"]["rows"], int(keep.sum())
     tmp = root / ".labels.npz.tmp.npz"
     np.savez(tmp, **arrays)  # type: ignore[arg-type]
     tmp.replace(root / "labels.npz")
@@ -267,6 +271,20 @@ def build_detector_data(
         },
     )
     return DetectorData(root)
+
+
+def _split_config(config: DetectorDataConfig, name: str, i: int) -> DatasetConfig:
+    """The image dataset of split ``name`` (the ``i``-th): uniform states, per condition in ``calib``."""
+    sp = config.split(name)
+    return DatasetConfig(
+        runways=sp.runways,
+        conditions=sp.conditions,
+        # calib: every state drawn once (under one condition), so calibration rows are exchangeable
+        states=StatesSpec(mode="uniform", n=sp.n, px_extent=config.states, per_condition=name == "calib"),
+        resolution=config.resolution,
+        store_size=config.store_size,
+        seed=config.seed + i,
+    )
 
 
 @dataclass

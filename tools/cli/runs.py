@@ -65,6 +65,10 @@ def _list_stages(path: Path, changes: dict[str, Any]) -> None:
     st = load_study(path, changes)
     registry = stages()
     console.print(f"study {st.name} ({path}): {len(st.configs)} stages")
+    if st.parent:
+        console.print(
+            f"extends {st.parent}: the stages its finished run did with the same config are taken from it"
+        )
     for i, name in enumerate(st.configs, 1):
         sweep = st.sweeps.get(name)
         variants = f" (sweep: {', '.join(label for label, _ in sweep)})" if sweep else ""

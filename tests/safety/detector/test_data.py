@@ -138,15 +138,24 @@ def _state_keys(ds: Dataset) -> np.ndarray:
     return np.column_stack([ds.runway_index.astype(np.float64), ds.state.astype(np.float64)])
 
 
-def test_each_calibration_state_is_rendered_under_one_condition(fd_data: DetectorData) -> None:
-    """Calibration rows are exchangeable: no state repeats across conditions (the training split's do)."""
-    tr, ca = fd_data.split("train").dataset, fd_data.split("calib").dataset
+def test_each_calibration_state_is_drawn_under_one_condition_and_only_its_failures_are_rendered(
+    fd_data: DetectorData,
+) -> None:
+    """Calibration rows are exchangeable (no state repeats across conditions, as the training split's do), and
+    the split renders only what calibration reads: its on-runway failures, each with its drawn label and value."""
+    tr, ca = fd_data.split("train").dataset, fd_data.split("calib")
     assert len(np.unique(_state_keys(tr), axis=0)) == len(tr) // len(
         tr.conditions
     )  # shared across conditions
-    assert len(np.unique(_state_keys(ca), axis=0)) == len(ca)  # every state once
+    assert len(np.unique(_state_keys(ca.dataset), axis=0)) == len(ca.dataset)  # every state once
     n = fd_data.manifest["config"]["calib"]["n"]
-    assert np.bincount(ca.condition_index).tolist() == [n] * len(ca.conditions)  # n fresh states each
+    counts = fd_data.manifest["counts"]["calib"]
+    labels = np.load(fd_data.path / "labels.npz")
+    drawn = labels["calib_drawn_label"]
+    assert len(drawn) == counts["drawn_rows"] == n * len(ca.dataset.conditions)  # n fresh states each
+    assert len(ca.dataset) == counts["rows"] == counts["on_runway_failures"] < len(drawn) // 2
+    assert (ca.labels == 1).all() and ca.on_runway.all() and len(ca.failures()) == len(ca.dataset)
+    assert np.isin(ca.values, labels["calib_drawn_value"]).all() and (ca.values <= 0).all()
 
 
 def test_held_out_calibration_failures_share_no_state_with_the_calibration_set(fd_data: DetectorData) -> None:
@@ -168,8 +177,9 @@ def test_labels_are_tube_membership_of_each_rows_state_and_condition(
         for _, cond, rows in sp.groups():
             want = tube.contains(sp.dataset.state[rows].astype(np.float64), cond)
             assert (sp.labels[rows] == want).all()
-        assert fd_data.manifest["counts"][name]["failures"] == int(sp.labels.sum())
-        assert 0 < sp.labels.mean() < 1  # both classes present
+        drawn = np.load(fd_data.path / "labels.npz")[f"{name}_drawn_label"] if name == "calib" else sp.labels
+        assert fd_data.manifest["counts"][name]["failures"] == int(drawn.sum())
+        assert 0 < drawn.mean() < 1  # both classes present (the calib split renders its failures alone)
 
 
 def test_on_runway_rows_and_failures_follow_the_runway_edge(fd_data: DetectorData) -> None:

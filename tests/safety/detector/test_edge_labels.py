@@ -44,7 +44,8 @@ def test_the_data_builder_records_the_rolled_out_rows(tube_dir: Path, tmp_path: 
     for name in ("train", "calib", "test"):
         counts, split = d.manifest["counts"][name], d.split(name)
         confirmed = d._arrays[f"{name}_confirmed"]  # noqa: SLF001
-        assert counts["rolled_out"] == int(confirmed.sum())
+        drawn = d._arrays["calib_drawn_confirmed"] if name == "calib" else confirmed  # noqa: SLF001
+        assert counts["rolled_out"] == int(drawn.sum())  # the calib split's counts are of its drawn rows
         np.testing.assert_array_equal(confirmed, near_boundary(split.dataset, split.values, BAND_M))
         far = ~confirmed
         np.testing.assert_array_equal(split.labels[far], (split.values[far] <= 0).astype(np.int8))
