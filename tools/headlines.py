@@ -79,6 +79,17 @@ def _tube(m: dict[str, Any]) -> list[Row]:
                 "both directions exist (Fig. 4: morning-only and night-only starts)",
             ),
         )
+    for cloud, hour in _by_condition(m, "day_crossing_hour").items():
+        checks = m.get(f"day_checks[{cloud}]", "-")
+        verdict = m.get(f"day_crossing_confirmed[{cloud}]", "-")
+        rows.append(
+            (
+                f"from which hour it fails: the first hour after noon where the failure share of the safe starts "
+                f"reaches the threshold, {cloud} ({m.get('day_tube', 'the tube')}); rollouts either side",
+                f"{'never' if hour is None else f'{hour:g} h'}; {checks}: {verdict}",
+                "not reported (the paper tests its presets)",
+            )
+        )
     counts = _by_condition(m, "truth_false_safe")
     if fs:
         parts = [f"{c} {counts[c] + ' ' if c in counts else ''}(<= {100 * v:.1f}%)" for c, v in fs.items()]
@@ -276,6 +287,10 @@ TUBE = Headline(
         "vision_caused_ci95[c]": "[0.621, 0.968]",
         "fails_only[c]": "35/40",
         "fails_only_ci95[c]": "[0.732, 0.958]",
+        "day_crossing_hour[c]": 17.5,
+        "day_checks[c]": "before (17 h): 0/8 failed, CI [0.0, 0.369]",
+        "day_crossing_confirmed[c]": "inconclusive",
+        "day_tube": "a design of 16 conditions over the day",
     },
 )
 EXPLAIN = Headline(

@@ -24,13 +24,26 @@ def test_sweep_stays_inside_the_box_of_a_preset_tube() -> None:
     assert hours[0] == 8.5 and hours[-1] == 22.0 and len(hours) == 28
 
 
-def test_a_crossing_is_confirmed_only_when_the_rollouts_fail_less_before_and_more_after() -> None:
+def test_a_crossing_is_confirmed_contradicted_or_left_open_by_its_rollouts_intervals() -> None:
+    from reachability.stats import clopper_pearson
     from tools.stages.tube_day import _verdict
 
-    def sides(before: float, after: float) -> dict[str, dict[str, float]]:
-        return {"before": {"failed_share": before}, "after": {"failed_share": after}}
+    def side(failed: int, n: int) -> dict[str, object]:
+        return {"failed_share": failed / n, "failed_ci95": list(clopper_pearson(failed, n))}
 
-    assert _verdict(sides(0.0, 0.125), 0.10) == "yes"
-    assert _verdict(sides(0.0, 0.0), 0.10) == "no"  # the quickstart's preset tube at 12 h
-    assert _verdict(sides(0.2, 0.3), 0.10) == "no"
+    def sides(before: tuple[int, int], after: tuple[int, int]) -> dict[str, dict[str, object]]:
+        return {"before": side(*before), "after": side(*after)}
+
+    assert _verdict(sides((0, 8), (1, 8)), 0.10) == "yes"
+    assert _verdict(sides((0, 8), (0, 8)), 0.10) == "inconclusive"  # 0/8 after: its interval holds 10%
+    assert _verdict(sides((0, 100), (0, 100)), 0.10) == "no"  # 0/100 after: under 10% for sure
+    assert _verdict(sides((20, 40), (30, 40)), 0.10) == "no"  # half fail already before the crossing
     assert _verdict({}, 0.10) == "-"
+
+
+def test_the_day_section_trains_an_nrt_of_the_day_only_when_asked() -> None:
+    assert DayConfig().design_n == 0  # off: the shipped tube is swept
+    cfg = DayConfig(design_n=16, design_grid=(9, 3, 9))
+    assert cfg.design_grid == (9, 3, 9)
+    with pytest.raises(ValidationError, match="design_n"):
+        DayConfig(design_n=-1)

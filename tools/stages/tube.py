@@ -23,7 +23,7 @@ from reachability.domain import SLICE_PY_M
 from tools import headlines
 from tools.report import StageResult
 from tools.stages.base import Bench, Context, RecordedTube, Stage
-from tools.stages.tube_day import DayConfig, day_section
+from tools.stages.tube_day import DayConfig, continuum_tube, day_section
 from tools.stages.tube_vision import vision_section
 
 if TYPE_CHECKING:
@@ -167,7 +167,12 @@ def run_tube(cfg: TubeStageConfig, ctx: Context) -> StageResult:
         res.tables.append(calibration[:3])
     _figures(tube, ref, ctrl, samples.domain, conds, cfg, ctx, res)
     if cfg.day is not None:
-        day_section(tube, ctrl, cfg.day, ctx, res)
+        continuum = None
+        if cfg.day.design_n:
+            t0 = time.perf_counter()
+            continuum = continuum_tube(str(model), samples.domain.runway, cfg.day, config, ctx, cfg.workers)
+            res.metrics["day_nrt_seconds"] = round(time.perf_counter() - t0, 1)
+        day_section(tube, ctrl, cfg.day, ctx, res, continuum)
     return res
 
 

@@ -39,6 +39,17 @@ class DayConfig(BaseModel):
     confirm_n: int = Field(
         10, ge=0, description="rollouts half an hour either side of each crossing (0: none)"
     )
+    design_n: int = Field(
+        0,
+        ge=0,
+        description="conditions of a seeded Sobol design over `hours` x the clouds' range on which an NRT of "
+        "the continuum is trained for the sweep (policy samples on `design_grid`, trained as the shipped NRT); "
+        "0: sweep the shipped tube, which answers between its presets by interpolation only",
+    )
+    design_grid: tuple[int, int, int] = Field(
+        (11, 3, 11), description="policy-sample grid (px, py, theta) per design condition"
+    )
+    seed: int = Field(0, ge=0, description="seed of the design's scrambling")
 
 
 def _sweep_hours(cfg: DayConfig, box: tuple[tuple[float, float], ...]) -> np.ndarray:
@@ -46,12 +57,30 @@ def _sweep_hours(cfg: DayConfig, box: tuple[tuple[float, float], ...]) -> np.nda
     return np.round(np.arange(lo, hi + 1e-9, cfg.step_h), 4)
 
 
-def day_section(tube: Any, ctrl: Any, cfg: DayConfig, ctx: Context, res: StageResult) -> None:
-    """Sweep the tube over the day, find the crossing hours, confirm them by rollouts; write day.json and day.png."""
+def continuum_tube(
+    model: str, runway: str, cfg: DayConfig, train_config: Any, ctx: Context, workers: int
+) -> Any:
+    """The NRT of the controller over the day: policy samples on the design, trained as the shipped NRT."""
+    from reachability import train
+    from reachability.condition_design import ConditionRange
+    from reachability.vision_samples import sample_policy
+
+    design = ConditionRange(cfg.hours, (min(cfg.clouds), max(cfg.clouds)), n=cfg.design_n, seed=cfg.seed)
+    samples = sample_policy(model, runway, [], ctx.stage_dir / "day_policy", grid=cfg.design_grid,
+                            condition_range=design, workers=workers, overwrite=True)  # fmt: skip
+    return train(samples, train_config, out=ctx.stage_dir / "day_nrt", resume=True, stale="restart")
+
+
+def day_section(
+    tube: Any, ctrl: Any, cfg: DayConfig, ctx: Context, res: StageResult, continuum: Any = None
+) -> None:
+    """Sweep the tube (``continuum``: the NRT of the day, where one was trained) over the day, find the crossing
+    hours, confirm them by rollouts; write day.json and day.png."""
     from reachability.day import confirm_crossing, crossing_hour, day_curve, true_state_tube
     from tools.figures.day import day_png
 
     t0 = time.perf_counter()
+    tube = continuum if continuum is not None else tube
     anywhere = tube if tube.continuous else tube.anywhere()
     box = anywhere.condition_box()
     hours = _sweep_hours(cfg, box)
@@ -71,7 +100,7 @@ def day_section(tube: Any, ctrl: Any, cfg: DayConfig, ctx: Context, res: StageRe
         "scan_from_h": cfg.scan_from_h,
         "crossing_hour": {f"{c:g}": h for c, h in crossing.items()},
         "confirm": confirm,
-        "tube_trained_on": "a condition range"
+        "tube_trained_on": f"a design of {len(tube.conditions)} conditions over the day"
         if tube.continuous
         else f"presets {', '.join(tube.conditions)}",
         "condition_box": [list(b) for b in box],
@@ -85,7 +114,8 @@ def day_section(tube: Any, ctrl: Any, cfg: DayConfig, ctx: Context, res: StageRe
         ctx.stage_dir / "day.png",
         threshold=cfg.threshold,
         crossing=doc["crossing_hour"],
-        title=f"the shipped NRT over the day ({doc['tube_trained_on']}); points: rollouts either side of the crossing",
+        title=f"{'the NRT of the day' if tube.continuous else 'the shipped NRT over the day'} "
+        f"({doc['tube_trained_on']}); points: rollouts either side of the crossing",
     )
     res.figures.append(
         (
@@ -93,24 +123,8 @@ def day_section(tube: Any, ctrl: Any, cfg: DayConfig, ctx: Context, res: StageRe
             str(fig.relative_to(ctx.run_dir)),
         )
     )
-    rows = []
-    for c, h in crossing.items():
-        key = f"{c:g}"
-        res.metrics[f"day_crossing_hour[cloud={key}]"] = None if h is None else round(h, 2)
-        sides = {p["side"]: p for p in confirm if f"{p['cloud']:g}" == key}
-        verdict = _verdict(sides, cfg.threshold)
-        res.metrics[f"day_crossing_confirmed[cloud={key}]"] = verdict
-        checks = "; ".join(
-            f"{p['side']} ({p['hour']:g} h): {p['failed']}/{p['n_safe']} failed, CI {p['failed_ci95']}"
-            for p in sides.values()
-        )
-        rows.append([key, "never" if h is None else f"{h:.2f} h", checks or "-", verdict])
-        if verdict == "no":
-            res.notes.append(
-                f"Cloud {key}: the rollouts do not confirm the tube's crossing at {h:.2f} h. A tube trained at "
-                "presets answers between them by its network's interpolation of a few points; a tube trained "
-                "on a condition range (docs/day.md) is the one to sweep."
-            )
+    rows = _crossing_rows(crossing, confirm, cfg, tube.continuous, res)
+    res.metrics["day_tube"] = doc["tube_trained_on"]
     res.metrics["day_seconds"] = round(time.perf_counter() - t0, 1)
     res.tables.append(
         (
@@ -128,10 +142,55 @@ def day_section(tube: Any, ctrl: Any, cfg: DayConfig, ctx: Context, res: StageRe
     )
 
 
+def _crossing_rows(
+    crossing: dict[float, float | None],
+    confirm: list[dict[str, Any]],
+    cfg: DayConfig,
+    continuous: bool,
+    res: StageResult,
+) -> list[list[Any]]:
+    """Per cloud cover: the crossing hour, its rollouts either side and their verdict (table rows, metrics, notes)."""
+    rows = []
+    for c, h in crossing.items():
+        key = f"{c:g}"
+        res.metrics[f"day_crossing_hour[cloud={key}]"] = None if h is None else round(h, 2)
+        sides = {p["side"]: p for p in confirm if f"{p['cloud']:g}" == key}
+        verdict = _verdict(sides, cfg.threshold)
+        res.metrics[f"day_crossing_confirmed[cloud={key}]"] = verdict
+        checks = "; ".join(
+            f"{p['side']} ({p['hour']:g} h): {p['failed']}/{p['n_safe']} failed, CI {p['failed_ci95']}"
+            for p in sides.values()
+        )
+        res.metrics[f"day_checks[cloud={key}]"] = checks or "-"
+        rows.append([key, "never" if h is None else f"{h:.2f} h", checks or "-", verdict])
+        if verdict == "no":
+            res.notes.append(
+                f"Cloud {key}: the rollouts contradict the tube's crossing at {h:.2f} h (an interval of theirs "
+                "lies on the wrong side of the threshold)."
+                + (
+                    ""
+                    if continuous
+                    else " A tube trained at presets answers between them by its network's interpolation of a "
+                    "few points; set `design_n` to sweep an NRT trained over the day (docs/day.md)."
+                )
+            )
+        elif verdict == "inconclusive":
+            res.notes.append(
+                f"Cloud {key}: {cfg.confirm_n} rollouts a side neither confirm nor contradict the crossing at "
+                f"{h:.2f} h (their intervals hold the threshold); more rollouts (`confirm_n`) would decide."
+            )
+    return rows
+
+
 def _verdict(sides: dict[str, dict[str, Any]], threshold: float) -> str:
-    """``yes`` when the rollouts before the crossing fail less than ``threshold`` and those after at least as
-    often (point estimates; their intervals are in the table), ``no`` otherwise, ``-`` without rollouts."""
+    """``yes`` when the rollouts before the crossing fail less often than ``threshold`` and those after at least as
+    often (point estimates); ``no`` when an interval says otherwise (before's lower bound at or over the
+    threshold, or after's upper bound under it); ``inconclusive`` between; ``-`` without rollouts."""
     if set(sides) != {"before", "after"}:
         return "-"
-    before, after = sides["before"]["failed_share"], sides["after"]["failed_share"]
-    return "yes" if before < threshold <= after else "no"
+    before, after = sides["before"], sides["after"]
+    if before["failed_share"] < threshold <= after["failed_share"]:
+        return "yes"
+    if before["failed_ci95"][0] >= threshold or after["failed_ci95"][1] < threshold:
+        return "no"
+    return "inconclusive"
