@@ -15,16 +15,16 @@ reachability.SpeedFlowBRT(speed); reachability.train_speed(speed)               
 
 from reachability.deepreach import train
 from reachability.domain import ConditionTable, Domain
-from reachability.flow import FlowBRT, flow_brt
-from reachability.grid import GridBRT, grid_brt
 from reachability.hjb import hjb_residual, nrt_loss
 from reachability.nrt_config import PRESETS, TrainConfig, config_of
 from reachability.policy_field import PolicyField
+from reachability.references.exact import FlowBRT, flow_brt
+from reachability.references.grid_solver import GridBRT, grid_brt
 from reachability.rollout_targets import RolloutTargets
 from reachability.samples import PolicySamples, sample_state_policy
 from reachability.sets import LevelSet, ReachableSet
-from reachability.speed import SpeedFlowBRT, SpeedPolicy
-from reachability.speed_nrt import SpeedTube, train_speed
+from reachability.speed.nrt import SpeedTube, train_speed
+from reachability.speed.pipeline import SpeedFlowBRT, SpeedPolicy
 from reachability.stats import clopper_pearson, clopper_pearson_upper
 from reachability.tube import Tube
 from reachability.verify import ConditionCheck, Verification, calibrated_levels, rescore, verify

@@ -173,7 +173,7 @@ def day_truth(
 def true_state_tube(runway: str, grid: tuple[int, int, int] = (61, 5, 61)) -> ReachableSet:
     """The exact tube of the true-state loop (the P-controller on the true state; no rendering, any hour alike)."""
     from airsim.taxinet import TrueStateController
-    from reachability.flow import flow_brt
+    from reachability.references.exact import flow_brt
     from reachability.samples import sample_state_policy
 
     return flow_brt(sample_state_policy(TrueStateController(), runway, ["morning-clear"], grid=grid))

@@ -8,7 +8,7 @@ trajectory from ``x_0`` gives ``V`` at every time to go along it::
 
     x_{k+1} = step(x_k, u(x_k, d), dt),   V(x_0, d, k dt) = min over j <= k of l(x_j)
 
-the sampled-data value that ``reachability.flow`` computes at ``T``. A pool of such
+the sampled-data value that ``reachability.references.exact`` computes at ``T``. A pool of such
 trajectories from uniform starts (past the domain's edges as the collocation points go)
 is simulated once; ``draw`` picks (start, condition, step) triples with ``k dt <= t_max``.
 The pool depends only on the field and its seed, so a resumed run rebuilds it exactly.
@@ -23,8 +23,8 @@ import torch
 from airsim.infra.errors import InputError
 from airsim.loop import dynamics
 from reachability.collocation import sample_points
-from reachability.flow import closed_loop_margins
 from reachability.policy_field import PolicyField
+from reachability.references.exact import closed_loop_margins
 
 
 class RolloutTargets:

@@ -10,7 +10,7 @@ independent per-frame noise::
     x_{k+1} = step(x_k, u_k),  u_k = p_control((px, theta)_k + std * n_k)  if phi(x_k) >= 1/2  else u(x_k, d)
     V_K(x, d) = min over the K draws of min over k of l(x_k)
 
-``phi`` is the interpolated 0/1 flag field (``reachability.speed.flag_field``), thresholded as a
+``phi`` is the interpolated 0/1 flag field (``reachability.speed.pipeline.flag_field``), thresholded as a
 detector's flag is. A start is in the tube when any of its K noisy runs leaves the runway, so
 the tube holds the starts that fail with probability about 1/K or more; the draws are seeded
 per (seed, draw) so a query is reproducible. Its false-safe rate is checked on rollouts of the

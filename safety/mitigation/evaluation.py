@@ -3,7 +3,7 @@
 * The GPS pipeline's tube: the VBC's policy samples with ``u`` replaced by the fallback's on the
   images the detector flags, trained with the same NRT machinery and verified by vision-in-the-loop
   rollouts of the pipeline (paper Fig. 10e-f), and its union over the GPS noise.
-* The speed pipeline's tube, speed as a fourth state (``reachability.speed``): its exact reference
+* The speed pipeline's tube, speed as a fourth state (``reachability.speed.pipeline``): its exact reference
   and its NRT over ``(px, py, theta, v)``, at the start speed beside the VBC's tube (the paper's
   25.75% -> 14.83%), verified by rollouts of the speed pipeline.
 * Rollouts of the VBC and of both pipelines from the same starts: failures, and paths (Fig. 10g-h).
@@ -146,7 +146,7 @@ def _gps_figures(
     and its union over the noise (``flags``: the detector's on the VBC's sample renders) scored on the same
     rollouts: (tube rows, union rows)."""
     from reachability import PolicyField, verify
-    from reachability.speed import flag_field
+    from reachability.speed.pipeline import flag_field
     from reachability.stochastic_gps import StochasticGPSBRT
     from reachability.verify import calibrate_and_verify
 

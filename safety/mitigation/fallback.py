@@ -86,7 +86,7 @@ class SpeedFallback:
     there is no other estimate of the state to steer by, and at low speed the same yaw rate
     moves the aircraft less. ``v0`` [m/s] is the start speed (a pipeline hands it to
     ``airsim.loop.rollout.run`` as its ``speed_mps``). Its tube has speed as a fourth state
-    (``reachability.speed``).
+    (``reachability.speed.pipeline``).
     """
 
     def __init__(

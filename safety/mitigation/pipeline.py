@@ -19,7 +19,7 @@ from airsim.loop import dynamics
 from airsim.loop.rollout import Action
 from reachability.policy_renders import PolicyRenders
 from reachability.samples import PolicySamples
-from reachability.speed import SpeedPolicy
+from reachability.speed.pipeline import SpeedPolicy
 from safety.mitigation.fallback import Fallback, GPSFallback, SpeedFallback
 
 Renders = Dataset | PolicyRenders  # the renders of policy samples: kept, or rendered again when read

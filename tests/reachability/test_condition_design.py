@@ -9,8 +9,8 @@ import torch
 import airsim
 from airsim.world.conditions import ConditionError
 from reachability import ConditionTable, Domain, Tube
-from reachability.condition_baselines import NearestCondition
 from reachability.condition_design import ConditionRange, parse_range
+from reachability.references.nearest_condition import NearestCondition
 from reachability.sets import ReachableSet
 from reachability.value_net import Architecture, Normalisation, ValueNet
 

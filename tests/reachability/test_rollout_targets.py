@@ -10,10 +10,10 @@ import torch
 
 import airsim
 from reachability import PolicyField, sample_state_policy, train
-from reachability.flow import flow_brt
+from reachability.references.exact import flow_brt
 from reachability.rollout_targets import RolloutTargets
 from tests.reachability.conftest import RUNWAY, SMALL, Biased
-from tests.reachability.test_flow import FieldPolicy, Weaving
+from tests.reachability.references.test_exact import FieldPolicy, Weaving
 
 
 def test_pool_values_are_the_closed_loop_values_at_every_time_to_go() -> None:

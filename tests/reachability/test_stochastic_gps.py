@@ -9,7 +9,7 @@ from airsim.loop import rollout
 from airsim.taxinet import TrueStateController
 from airsim.taxinet.controller import NoisyStateController
 from reachability import PolicySamples, flow_brt, sample_state_policy, verify
-from reachability.speed import flag_field
+from reachability.speed.pipeline import flag_field
 from reachability.stochastic_gps import StochasticGPSBRT
 
 RUNWAY, DAY = "KMWH", "morning-clear"

@@ -157,12 +157,12 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
 
 @pytest.fixture
 def finished_tube(tmp_path: Path) -> tuple[Path, list[str]]:
-    """A 6-step tube of a tiny sampled policy trained by `reach train`, and the arguments that made it."""
+    """A 6-step tube of a tiny sampled policy trained by `tube train`, and the arguments that made it."""
     from airsim.taxinet import TrueStateController
     from reachability import sample_state_policy
 
     sample_state_policy(TrueStateController(), "KMWH", ["morning-clear"], grid=(5, 2, 5)).save(tmp_path / "s")
-    args = ["reach", "train", "--samples", str(tmp_path / "s"), "--out", str(tmp_path / "tube"), "--preset",
+    args = ["tube", "train", "--samples", str(tmp_path / "s"), "--out", str(tmp_path / "tube"), "--preset",
             "fast", "--hidden", "8", "--layers", "1", "--points", "64", "--supervise", "0"]  # fmt: skip
     return tmp_path / "tube", args
 

@@ -119,8 +119,8 @@ def test_an_unknown_study_name_lists_the_shipped_ones(
         # each is refused before any file is read: the paths need not exist
         (("mitigation", "eval", "--verify-n", "0"), "`--verify-n` must be >= 1; got 0"),
         (("mitigation", "eval", "--decel", "-1"), "`--decel` must be > 0"),
-        (("reach", "verify", "NO-TUBE", "--controller", "true", "--sampling", "everywhere"), "`--sampling`"),
-        (("reach", "verify", "NO-TUBE", "--controller", "true", "--n", "0"), "`--n` must be >= 1"),
+        (("tube", "verify", "NO-TUBE", "--controller", "true", "--sampling", "everywhere"), "`--sampling`"),
+        (("tube", "verify", "NO-TUBE", "--controller", "true", "--n", "0"), "`--n` must be >= 1"),
         (
             ("controller", "retrain", "--controller", "NO-CTRL", "--tube", "NO-TUBE", "--share", "1.5"),
             "`--share` must be in (0, 1); got 1.5",
@@ -150,7 +150,7 @@ def test_a_save_folder_that_is_a_file_is_refused_before_any_rollout(
     code, _, err = workbench_here(
         capsys,
         monkeypatch,
-        "reach",
+        "tube",
         "verify",
         "NO-TUBE",
         "--controller",

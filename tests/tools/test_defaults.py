@@ -27,7 +27,7 @@ OWN: dict[tuple[str, str], tuple[Any, str]] = {
         0,
         "one trajectory set in this process (airsim.loop.jobs.run_many)",
     ),
-    ("workbench reach verify", "workers"): (0, "a saved controller's check in this process"),
+    ("workbench tube verify", "workers"): (0, "a saved controller's check in this process"),
     ("workbench render", "runway"): (None, "required unless a --config names the runways"),
     ("workbench render", "conditions"): ("all", "every condition"),
     ("workbench policy sample", "conditions"): ("all", "every condition"),

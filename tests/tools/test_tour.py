@@ -25,7 +25,7 @@ def test_the_tour_is_one_block_of_workbench_commands_each_writing_under_runs_tou
     assert len(steps) >= 25
     assert all(s.command.startswith("workbench ") for s in steps), [s.command for s in steps]
     named = {" ".join(s.command.split()[1:3]) for s in steps}
-    for cmd in ("render --preview", "dataset info", "dataset check", "controller train", "reach verify",
+    for cmd in ("render --preview", "dataset info", "dataset check", "controller train", "tube verify",
                 "detector eval", "mitigation eval", "controller retrain", "study tour"):  # fmt: skip
         assert cmd in named or any(s.command.startswith(f"workbench {cmd}") for s in steps), cmd
     paths = {p for s in steps for p in re.findall(r"runs/\S+", s.command)}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import sys
 import time
 from collections.abc import Callable
 from datetime import UTC, datetime
@@ -117,7 +118,7 @@ def print_table(title: str, columns: list[str], rows: list[list[Any]]) -> None:
         table.add_column(str(c))
     for r in rows:
         table.add_row(*[f"{v:.3g}" if isinstance(v, float) else str(v) for v in r])
-    Console().print(table)
+    Console(width=None if sys.stdout.isatty() else 240).print(table)  # a log file gets whole columns, not 80
 
 
 def report(name: str, columns: list[str], rows: list[list[Any]], extra: dict[str, Any] | None = None) -> Path:

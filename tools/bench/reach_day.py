@@ -22,6 +22,7 @@ Writes ``reach_day.json`` (the held-out table), ``reach_day_curve.json`` and ``r
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -30,10 +31,11 @@ import numpy as np
 
 from airsim.infra import defaults
 from airsim.infra.outputs import CARD
-from reachability.condition_design import ConditionRange
+from reachability.condition_design import ConditionRange, parse_range
 
 RUNWAY = defaults.RUNWAY
-DESIGN = ConditionRange((6.0, 22.0), (0.0, 1.0), n=16, seed=0)
+# REACH_DAY_DESIGN="hour=6-22,cloud=0-1,n=32" tries another design (its samples and tube in their own folder)
+DESIGN = parse_range(os.environ.get("REACH_DAY_DESIGN", "hour=6-22,cloud=0-1,n=16,seed=0"))
 GRID = (17, 5, 17)  # per design condition: px every 1.9 m, py every 50 m, theta every 3.75 deg
 HELD_OUT = (*((h, c) for c in (0.0, 0.3, 0.7) for h in (18.3, 18.8, 19.4)), (7.5, 0.5))
 N_TRUTH = 40  # rollouts per held-out condition (the issue's target asks 300: ~9 min more on 2 cores)
@@ -80,8 +82,8 @@ def _samples_and_tube(model: Path, folder: Path, quick: bool) -> tuple[Any, Any,
 def _held_out(tube: Any, samples: Any, model: Path, n: int) -> tuple[dict[str, Any], list[str]]:
     """The NRT and both baselines scored on the same held-out rollouts."""
     from reachability import flow_brt, verify
-    from reachability.condition_baselines import NearestCondition
     from reachability.day import hour_name
+    from reachability.references.nearest_condition import NearestCondition
     from reachability.verify import rescore
 
     names = [hour_name(h, c) for h, c in HELD_OUT]
@@ -138,7 +140,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     t_start = time.perf_counter()
     torch.set_num_threads(2)
     model = trained_controller()
-    folder = RESULTS / "reach_day"
+    name = "reach_day" if "REACH_DAY_DESIGN" not in os.environ else f"reach_day-n{DESIGN.n}"
+    folder = RESULTS / name
     samples, tube, sample_s, train_s = _samples_and_tube(model, folder, quick)
     n = 6 if quick else N_TRUTH
     scored, names = _held_out(tube, samples, model, n)
@@ -147,10 +150,10 @@ def run(quick: bool = False) -> dict[str, Any]:
     fig = day_png(
         day["curve"],
         day["truth"],
-        RESULTS / "reach_day.png",
+        RESULTS / f"{name}.png",
         threshold=THRESHOLD,
         crossing={k: v for k, v in day["crossing_hour"].items()},
-        title=f"NRT on {len(samples.condition_names)} Sobol conditions over 6-22 h x cloud 0-1 (KMWH)",
+        title=f"NRT on {len(samples.condition_names)} Sobol conditions over {DESIGN.text()} (KMWH)",
     )
     summary = {
         "controller": str(model),
@@ -167,8 +170,8 @@ def run(quick: bool = False) -> dict[str, Any]:
         "figure": str(fig),
         "total_s": round(time.perf_counter() - t_start, 1),
     }
-    (RESULTS / "reach_day_curve.json").write_text(json.dumps(day, indent=2))
-    report("reach_day", HEADERS, truth_rows(scored, names), extra={"summary": summary})
+    (RESULTS / f"{name}_curve.json").write_text(json.dumps(day, indent=2))
+    report(name, HEADERS, truth_rows(scored, names), extra={"summary": summary})
     print(
         json.dumps({"mean_iou": means, "crossing_hour": day["crossing_hour"], "total_s": summary["total_s"]})
     )

@@ -202,7 +202,7 @@ def _usage_line(err: BaseException, argv: list[str]) -> str:
 
 def commands() -> typer.Typer:
     """The app with every command group loaded (each module adds its commands to ``app``)."""
-    from tools.cli import controller, detector, explain, mitigation, reach, runs, sim  # noqa: F401
+    from tools.cli import controller, detector, explain, mitigation, runs, sim, tube  # noqa: F401
 
     return app
 

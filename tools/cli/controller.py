@@ -185,7 +185,7 @@ def controller_retrain(
     controller: Path = typer.Option(
         ..., "--controller", help="saved controller (controller train or retrain)"
     ),
-    tube: Path = typer.Option(..., "--tube", help="the controller's tube (reach train)"),
+    tube: Path = typer.Option(..., "--tube", help="the controller's tube (tube train)"),
     out: Path = typer.Option(..., "--out", help="new model path (writes OUT.pt and OUT.json)"),
     conditions: str = typer.Option(
         defaults.CONDITIONS_TEXT, "--conditions", help="conditions to mine failures in"

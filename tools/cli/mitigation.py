@@ -71,7 +71,7 @@ def _tube_option(field: str, help: str) -> Any:  # default None: the VBC tube's 
 def mitigation_eval(
     fd: Path = typer.Option(..., "--fd", help="a calibrated failure detector (workbench fd calibrate)"),
     controller: Path = typer.Option(..., "--controller", help="the VBC"),
-    tube: Path = typer.Option(..., "--tube", help="the VBC's tube (workbench reach train)"),
+    tube: Path = typer.Option(..., "--tube", help="the VBC's tube (workbench tube train)"),
     samples: Path = typer.Option(
         ...,
         "--samples",

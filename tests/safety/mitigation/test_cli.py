@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from reachability import TrainConfig, train
-from reachability.speed_nrt import SpeedTube
+from reachability.speed.nrt import SpeedTube
 from reachability.vision_samples import sample_policy
 from safety.detector import DetectorData, DetectorTrainConfig, calibrate_from_data, train_from_data
 from tests.cli_run import cli

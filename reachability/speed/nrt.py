@@ -1,6 +1,6 @@
 """The NRT of the speed pipeline over four states ``(px, py, theta, v)``, trained like the three-state one.
 
-The value of the closed loop of ``reachability.speed.SpeedPolicy`` solves the avoid HJB-VI
+The value of the closed loop of ``reachability.speed.pipeline.SpeedPolicy`` solves the avoid HJB-VI
 with the speed as a state::
 
     0 = min{ grad_(x, v) V . (f(x, u, v), -a phi) - D_t V,  l(x) - V }
@@ -39,7 +39,7 @@ from airsim.loop import dynamics
 from reachability.domain import ConditionTable, Domain
 from reachability.nrt_config import TrainConfig
 from reachability.sets import Condition, ReachableSet
-from reachability.speed import SpeedPolicy, checked_speeds, speed_margins
+from reachability.speed.pipeline import SpeedPolicy, checked_speeds, speed_margins
 from reachability.value_net import Normalisation, SineLayer
 
 SCHEMA = "speed-tube/1"

@@ -29,7 +29,7 @@ def test_sample_train_slice_volume_verify(tmp_path: Path, monkeypatch: pytest.Mo
     assert res.returncode == 0, res.stderr
     assert "5043 policy samples" in res.stdout
     res = cli(
-        "reach",
+        "tube",
         "train",
         "--samples",
         str(tmp_path / "ps" / "samples"),
@@ -50,16 +50,16 @@ def test_sample_train_slice_volume_verify(tmp_path: Path, monkeypatch: pytest.Mo
     card = json.loads((tmp_path / "tube" / "card.json").read_text())
     assert card["training"]["config"]["supervise_points"] == 1024
     assert card["metrics"]["loss_sup"] > 0
-    res = cli("reach", "volume", str(tmp_path / "tube"))
+    res = cli("tube", "volume", str(tmp_path / "tube"))
     assert res.returncode == 0 and "morning-clear" in res.stdout, res.stderr
-    res = cli("reach", "compare", str(tmp_path / "tube"), "--samples", str(tmp_path / "ps" / "samples"))
+    res = cli("tube", "compare", str(tmp_path / "tube"), "--samples", str(tmp_path / "ps" / "samples"))
     assert res.returncode == 0 and "IoU vs exact" in res.stdout, res.stderr
     row = next(ln for ln in res.stdout.splitlines() if "morning" in ln)
     iou_exact = float(row.split("│")[4])
     assert 0.5 < iou_exact <= 1.0  # a rough 150-step tube, but the exact tube of its own samples
-    res = cli("reach", "slice", str(tmp_path / "tube"), "--py", "110", "--png", str(tmp_path / "s.png"))
+    res = cli("tube", "slice", str(tmp_path / "tube"), "--py", "110", "--png", str(tmp_path / "s.png"))
     assert res.returncode == 0 and (tmp_path / "s.png").stat().st_size > 5000, res.stderr
-    verify = ("reach", "verify", str(tmp_path / "tube"), "--controller", "true")
+    verify = ("tube", "verify", str(tmp_path / "tube"), "--controller", "true")
     res = cli(
         *verify,
         "--n",
@@ -100,8 +100,16 @@ def test_sample_train_slice_volume_verify(tmp_path: Path, monkeypatch: pytest.Mo
     assert any("morning-clear" in p and "slices" in p for p in paths), paths
 
 
-def test_reach_bad_inputs_are_one_line_errors(tmp_path: Path) -> None:
-    res = cli("reach", "volume", str(tmp_path / "missing"))
+def test_tube_bad_inputs_are_one_line_errors(tmp_path: Path) -> None:
+    res = cli("tube", "volume", str(tmp_path / "missing"))
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
     res = cli("policy", "sample", "--controller", "true", "--grid", "1,3,3", "--out", str(tmp_path / "x"))
     assert res.returncode == 2 and "`grid` counts must all be >= 2" in res.stderr, res.stderr
+
+
+def test_the_old_reach_group_still_runs_its_commands_and_says_it_is_deprecated(tmp_path: Path) -> None:
+    old, new = cli("reach", "volume", str(tmp_path / "missing")), cli("tube", "volume", str(tmp_path / "missing"))
+    lines = old.stderr.strip().splitlines()
+    assert old.returncode == new.returncode == 2
+    assert lines[0] == "warning: `workbench reach` is deprecated; use `workbench tube` (same commands)."
+    assert lines[1:] == new.stderr.strip().splitlines()  # the same command, the same error after the warning

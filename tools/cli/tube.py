@@ -1,7 +1,8 @@
-"""Commands of reachability: policy sample, reach train/slice/volume/verify."""
+"""Commands of reachability: `policy sample` (the policy samples a tube is trained on) and `tube train/slice/volume/compare/verify` (`workbench reach` is its deprecated alias)."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -78,7 +79,7 @@ def policy_sample(
 
 
 def _preset(field: str) -> Chosen:
-    """The default of a `reach train` option: the value of ``field`` in the chosen `--preset`."""
+    """The default of a `tube train` option: the value of ``field`` in the chosen `--preset`."""
 
     def values() -> dict[str, object]:
         from reachability.nrt_config import PRESETS, TrainConfig
@@ -88,16 +89,30 @@ def _preset(field: str) -> Chosen:
     return Chosen("--preset", values)
 
 
-reach_app = typer.Typer(
+tube_app = typer.Typer(
     no_args_is_help=True,
     rich_markup_mode=MARKUP,
-    help="Neural reachable tubes: train, slice, volume, verify.",
+    help="Neural reachable tubes: train, slice, volume, compare, verify.",
 )
-app.add_typer(reach_app, name="reach")
+app.add_typer(tube_app, name="tube")
 
 
-@reach_app.command("train")
-def reach_train(
+def _reach_deprecated() -> None:
+    """The old name of `workbench tube`: the same commands, one line on stderr (removed next release)."""
+    print("warning: `workbench reach` is deprecated; use `workbench tube` (same commands).", file=sys.stderr)
+
+
+app.add_typer(
+    tube_app,
+    name="reach",
+    callback=_reach_deprecated,
+    hidden=True,
+    help="Deprecated name of `workbench tube` (removed in the next release).",
+)
+
+
+@tube_app.command("train")
+def tube_train(
     samples: Path = typer.Option(
         ..., "--samples", help="policy samples folder (workbench policy sample .../samples)"
     ),
@@ -141,8 +156,8 @@ def reach_train(
     console.print(f"tube: {out}")
 
 
-@reach_app.command("slice")
-def reach_slice(
+@tube_app.command("slice")
+def tube_slice(
     tube: Path = typer.Argument(..., help="tube folder"),
     py: float = typer.Option(
         Default("reachability.domain", "SLICE_PY_M"),
@@ -167,8 +182,8 @@ def reach_slice(
     console.print(f"slice: {slices_png({'NRT': t}, conds, png, py=py)}")
 
 
-@reach_app.command("volume")
-def reach_volume(tube: Path = typer.Argument(..., help="tube folder")) -> None:
+@tube_app.command("volume")
+def tube_volume(tube: Path = typer.Argument(..., help="tube folder")) -> None:
     """Tube volume per condition: share of the domain, and of the initially safe states."""
     from reachability import Tube
 
@@ -181,8 +196,8 @@ def reach_volume(tube: Path = typer.Argument(..., help="tube folder")) -> None:
     console.print(table)
 
 
-@reach_app.command("compare")
-def reach_compare(
+@tube_app.command("compare")
+def tube_compare(
     tube: Path = typer.Argument(..., help="tube folder"),
     samples: Path = typer.Option(..., "--samples", help="the policy samples the tube was trained on"),
     grid: str = typer.Option("121,9,121", "--grid", help="grid reference nodes along px,py,theta"),
@@ -215,8 +230,8 @@ def reach_compare(
     console.print(table)
 
 
-@reach_app.command("verify")
-def reach_verify(
+@tube_app.command("verify")
+def tube_verify(
     tube: Path = typer.Argument(..., help="tube folder"),
     controller: str = typer.Option(
         ..., "--controller", help="the policy the tube is of: true | gps | a saved controller"
@@ -270,7 +285,7 @@ def reach_verify(
 
 
 def _check_verify_inputs(n: int, workers: int, sampling: str, calibrate: int, save: Path | None) -> None:
-    """Every input of ``reach verify`` checked before the first rollout (``--save`` claimed)."""
+    """Every input of ``tube verify`` checked before the first rollout (``--save`` claimed)."""
     from airsim.infra.outputs import claim_output
     from reachability.verify import SAMPLINGS
 

@@ -1,4 +1,4 @@
-"""`policy sample --condition-range` and `reach slice --condition hour=H,cloud=C` as a user types them."""
+"""`policy sample --condition-range` and `tube slice --condition hour=H,cloud=C` as a user types them."""
 
 from __future__ import annotations
 
@@ -27,11 +27,11 @@ def test_sample_on_a_range_and_slice_a_range_tube_between_its_conditions(tmp_pat
     Tube(net, domain, table, {"condition_range": [list(b) for b in r.box]}).save(tmp_path / "tube")
     png = tmp_path / "s.png"
     res = cli(
-        "reach", "slice", str(tmp_path / "tube"), "--condition", "hour=18.6,cloud=0.4", "--png", str(png)
+        "tube", "slice", str(tmp_path / "tube"), "--condition", "hour=18.6,cloud=0.4", "--png", str(png)
     )
     assert res.returncode == 0, res.stderr
     assert png.stat().st_size > 0
-    res = cli("reach", "slice", str(tmp_path / "tube"), "--condition", "hour=23,cloud=0.4", "--png", str(png))
+    res = cli("tube", "slice", str(tmp_path / "tube"), "--condition", "hour=23,cloud=0.4", "--png", str(png))
     assert res.returncode != 0 and "inside its condition box" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
     res = cli(

@@ -9,7 +9,7 @@ import airsim
 from airsim.loop import dynamics
 from airsim.taxinet.controller import p_control
 from reachability import PolicyField, grid_brt, sample_state_policy
-from reachability.flow import flow_brt
+from reachability.references.exact import flow_brt
 from tests.reachability.conftest import RUNWAY, Biased
 
 

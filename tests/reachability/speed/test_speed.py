@@ -23,7 +23,7 @@ from reachability import (
     sample_state_policy,
     train_speed,
 )
-from reachability.speed_nrt import speed_residual
+from reachability.speed.nrt import speed_residual
 from reachability.value_net import Normalisation
 from safety.mitigation import SafetyPipeline, SpeedFallback
 
