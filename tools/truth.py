@@ -3,7 +3,7 @@
 One row per (condition, tube): the share of the rollout starts the tube holds, its IoU with the
 starts that failed, and its false-safe and false-unsafe rates, each with the two-sided 95%
 Clopper-Pearson interval of ``reachability.verify``. The ``tube verify`` command, the ``tube``
-stage and the ``reach_vision`` benchmark print it.
+stage and the ``tube_vision`` benchmark print it.
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ def test_truth_rollouts_are_rolled_again_for_retrained_weights_at_the_same_path(
 ) -> None:
     import reachability
     from reachability.verify import Verification
-    from tools.bench import reach_vision
+    from tools.bench import tube_vision
 
     model = tmp_path / "model"
     model.with_suffix(".pt").write_bytes(b"weights, first training")
@@ -47,8 +47,8 @@ def test_truth_rollouts_are_rolled_again_for_retrained_weights_at_the_same_path(
     monkeypatch.setattr(reachability, "verify", fake_verify)
     monkeypatch.setattr(Verification, "load", classmethod(lambda cls, folder, tube: "loaded"))
     folder = tmp_path / "truth"
-    reach_vision.truth_rollouts(None, model, 5, folder)
+    tube_vision.truth_rollouts(None, model, 5, folder)
     assert len(rolled) == 1
-    assert reach_vision.truth_rollouts(None, model, 5, folder) == "loaded" and len(rolled) == 1  # reused
+    assert tube_vision.truth_rollouts(None, model, 5, folder) == "loaded" and len(rolled) == 1  # reused
     model.with_suffix(".pt").write_bytes(b"weights, retrained")  # the same path, other weights
-    assert isinstance(reach_vision.truth_rollouts(None, model, 5, folder), Rolled) and len(rolled) == 2
+    assert isinstance(tube_vision.truth_rollouts(None, model, 5, folder), Rolled) and len(rolled) == 2

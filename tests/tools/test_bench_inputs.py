@@ -72,11 +72,26 @@ def test_the_detector_bench_reads_its_fd_folder_and_step_names_until_the_new_fol
     assert bench_root(quick=True) == tmp_path / "detector-quick"
 
 
+@pytest.mark.parametrize(
+    ("old", "new"), [("fd", "detector"), ("reach_vision", "tube_vision"), ("reach", "tube")]
+)
 def test_an_old_bench_name_is_refused_in_one_line_naming_the_new_one(
-    capsys: pytest.CaptureFixture[str],
+    old: str, new: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from tools.bench.__main__ import main
+    from tools.bench.__main__ import benches, main
 
     with pytest.raises(SystemExit):
-        main(["fd"])
-    assert "benchmark 'fd' is now 'detector'" in capsys.readouterr().err
+        main([old])
+    assert f"benchmark {old!r} is now {new!r}" in capsys.readouterr().err and new in benches()
+
+
+def test_a_tube_bench_reads_its_cache_under_the_old_name_until_the_new_folder_exists(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from tools.bench import common
+
+    monkeypatch.setattr(common, "RESULTS", tmp_path)
+    (tmp_path / "reach_vision").mkdir()
+    assert common.work_folder("tube_vision", "reach_vision") == tmp_path / "reach_vision"
+    (tmp_path / "tube_vision").mkdir()
+    assert common.work_folder("tube_vision", "reach_vision") == tmp_path / "tube_vision"

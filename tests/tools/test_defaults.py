@@ -42,7 +42,8 @@ def _commands(cmd: Any, path: tuple[str, ...] = ("workbench",)) -> Iterator[tupl
     subs = getattr(cmd, "commands", None)
     if subs:
         for name, sub in subs.items():
-            yield from _commands(sub, (*path, name))
+            if not getattr(sub, "hidden", False):  # a deprecated alias is its new name's commands again
+                yield from _commands(sub, (*path, name))
     else:
         yield " ".join(path), cmd
 

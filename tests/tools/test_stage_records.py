@@ -36,7 +36,9 @@ def test_the_stages_with_no_headline_are_the_ones_that_only_make_data() -> None:
 def test_every_benchmark_file_is_on_one_stage_record_or_across_stages() -> None:
     listed = benches()
     assert len(listed) == len(set(listed)), "a benchmark is listed twice"
-    assert set(listed) == {p.stem for p in BENCH_DIR.glob("*.py") if _has_run(p)}
+    studies = {b.module: b.study for s in STAGES for b in s.benches if b.study}
+    assert set(listed) - set(studies) == {p.stem for p in BENCH_DIR.glob("*.py") if _has_run(p)}
+    assert all((ROOT / "studies" / f"{name}.toml").is_file() for name in studies.values())
     assert set(ACROSS_STAGES).isdisjoint(b.module for s in STAGES for b in s.benches)
     assert all(b.size for s in STAGES for b in s.benches)
 

@@ -52,7 +52,7 @@ def test_a_study_benchmark_runs_its_stage_and_writes_its_tables(
 
     run_study(tmp_path / "tiny.toml", runs=tmp_path / "runs")
     bench = Bench("big", "a larger render", study=str(tmp_path / "big.toml"), quick={"render": {"seed": 3}})
-    out = study_bench.run(bench, quick=True, stage="render")
+    out = study_bench.measure(bench, quick=True, stage="render")
     assert out["ran"] == ["render"] and out["taken"] == ["preview"] and out["quick"]
     assert (tmp_path / "runs" / "big-quick" / "render" / "stage.json").is_file()
     written = json.loads((tmp_path / "bench" / "big-quick.json").read_text())

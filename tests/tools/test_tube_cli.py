@@ -108,7 +108,10 @@ def test_tube_bad_inputs_are_one_line_errors(tmp_path: Path) -> None:
 
 
 def test_the_old_reach_group_still_runs_its_commands_and_says_it_is_deprecated(tmp_path: Path) -> None:
-    old, new = cli("reach", "volume", str(tmp_path / "missing")), cli("tube", "volume", str(tmp_path / "missing"))
+    old, new = (
+        cli("reach", "volume", str(tmp_path / "missing")),
+        cli("tube", "volume", str(tmp_path / "missing")),
+    )
     lines = old.stderr.strip().splitlines()
     assert old.returncode == new.returncode == 2
     assert lines[0] == "warning: `workbench reach` is deprecated; use `workbench tube` (same commands)."

@@ -16,9 +16,13 @@ ACROSS_STAGES = (
     "ray_scaling",  # the executors: work units on a Ray cluster against the local pool
 )
 RENAMED = {
-    "fd": "detector",
+    "fd": "detector",  # 2026-12-18
     "fd_search": "detector_search",
-}  # the old names, 2026-12-18: refused with the new one
+    "reach": "tube",  # 2026-12-24: the tube's benchmarks take its word
+    "reach_vision": "tube_vision",
+    "reach_vision_calibrated": "tube_vision_calibrated",
+    "reach_day": "tube_day",
+}  # the old names: refused with the new one
 
 
 def benches() -> tuple[str, ...]:
@@ -35,7 +39,7 @@ def _run_one(name: str, quick: bool) -> None:
     if study is not None:
         from tools.bench import study_bench
 
-        study_bench.run(study, quick=quick)
+        study_bench.measure(study, quick=quick)
     else:
         importlib.import_module(f"tools.bench.{name}").run(quick=quick)
 

@@ -111,6 +111,16 @@ def timed(fn: Callable[[], T]) -> tuple[T, float]:
     return out, time.perf_counter() - start
 
 
+def work_folder(name: str, old: str) -> Path:
+    """A benchmark's cache folder ``runs/bench/<name>``; the one of its old name while only that exists (its renders
+    and rollouts are hours of work, not to be stranded by a rename)."""
+    new, was = RESULTS / name, RESULTS / old
+    if was.is_dir() and not new.exists():
+        print(f"reading {was}, the benchmark's folder under its old name (rename it {new.name} to move on)")
+        return was
+    return new
+
+
 def print_table(title: str, columns: list[str], rows: list[list[Any]]) -> None:
     """Print one table as every benchmark does (floats to 3 significant digits)."""
     table = Table(title=title)

@@ -75,14 +75,10 @@ class _Clock:
 
 def bench_root(quick: bool) -> Path:
     """The benchmark's folder, ``runs/bench/detector[-quick]``; the old ``fd[-quick]`` one while only it exists."""
-    from tools.bench.common import RESULTS
+    from tools.bench.common import work_folder
 
     suffix = "-quick" if quick else ""
-    new, old = RESULTS / f"detector{suffix}", RESULTS / f"fd{suffix}"
-    if old.is_dir() and not new.exists():
-        print(f"reading {old}, the benchmark's folder under its old name (rename it {new.name} to move on)")
-        return old
-    return new
+    return work_folder(f"detector{suffix}", f"fd{suffix}")
 
 
 def _stop_on_term(signum: int, frame: Any) -> None:

@@ -1,4 +1,4 @@
-"""A benchmark that is a study file: one stage of the quickstart at a larger size, run as a study.
+"""A benchmark that is a study file: one stage of the quickstart at a larger size, run as a study (``measure``).
 
 ``python -m tools.bench mitigation`` runs ``studies/bench-mitigation.toml`` into
 ``runs/bench-mitigation/`` (``--quick``: the record's ``quick`` settings laid over it, into
@@ -24,7 +24,7 @@ def stage_of(bench: Bench) -> str:
     return next(s.name for s in STAGES if bench in s.benches)
 
 
-def run(bench: Bench, quick: bool = False, stage: str | None = None) -> dict[str, Any]:
+def measure(bench: Bench, quick: bool = False, stage: str | None = None) -> dict[str, Any]:
     """Run the benchmark's study (``quick``: its smoke size) and report ``stage`` (default: the one
     whose record lists it); returns the JSON written."""
     from tools.bench.common import RESULTS, print_table, report

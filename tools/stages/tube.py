@@ -355,11 +355,11 @@ STAGE = Stage(
     headline=headlines.TUBE,
     tubes=(RecordedTube("tube", "tube", (214, 39, 40)),),
     benches=(
-        Bench("reach", "the true-state P-controller's NRT against the grid reference, KMWH, two conditions"),
-        Bench("reach_vision", "the vision controller's tubes against 1,000 rollouts a condition, KMWH x six"),
+        Bench("tube", "the true-state P-controller's NRT against the grid reference, KMWH, two conditions"),
+        Bench("tube_vision", "the vision controller's tubes against 1,000 rollouts a condition, KMWH x six"),
         Bench(
-            "reach_vision_calibrated", "reach_vision's densest NRT calibrated by 300 rollouts, checked by 600"
+            "tube_vision_calibrated", "tube_vision's densest NRT calibrated by 300 rollouts, checked by 600"
         ),
-        Bench("reach_day", "one NRT over a continuum of conditions, checked at held-out ones"),
+        Bench("tube_day", "one NRT over a continuum of conditions, checked at held-out ones"),
     ),
 )

@@ -1,8 +1,8 @@
 """Calibrated tubes of the vision controller: the level per condition from rollouts, verified on fresh ones.
 
-deepreach-verification's step on ``reach_vision``'s densest NRT (KMWH, six conditions,
+deepreach-verification's step on ``tube_vision``'s densest NRT (KMWH, six conditions,
 31 x 21 x 31 policy samples, the CPU default training; reused from
-``runs/bench/reach_vision/nrt-31x21x31`` when ``reach_vision`` left it there with the same
+``runs/bench/tube_vision/nrt-31x21x31`` when ``tube_vision`` left it there with the same
 config and controller weights, else trained; its policy samples too, when they are of the same
 weights: every cache is keyed on the weights' SHA-256, not on the controller's path): 300 rollouts per condition from the tube's safe set (seed 1) choose
 each condition's level (``calibrated_levels``), and ``N_FRESH`` (600) fresh ones (seed 2) from
@@ -11,7 +11,7 @@ Clopper-Pearson bound (600 without a failure: 0.50%; two: 1.05%; five: 1.75%). A
 can fail above the level (by exchangeability, about one in n + 1 of the failures do), so
 the bound wants more fresh rollouts than calibration ones. Both counts are constants of this
 file, fixed before it runs (one look); the table is the verification of that one draw. Where
-``reach_vision`` left its truth rollouts (1,000 uniform safe starts per condition), the
+``tube_vision`` left its truth rollouts (1,000 uniform safe starts per condition), the
 calibrated tube is also scored on them: IoU with the failed starts and false-safe rate.
 """
 
@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from airsim.infra.outputs import CARD
-from tools.bench.reach_vision import CONDITIONS, GRIDS, N_TRUTH, NRT_DIR, RUNWAY, grid_name
+from tools.bench.tube_vision import CONDITIONS, GRIDS, N_TRUTH, NRT_DIR, RUNWAY, grid_name
 
 N_CAL, N_FRESH = 300, 600
 
@@ -46,14 +46,14 @@ def _columns(n_cal: int, n_fresh: int) -> list[str]:
 
 
 def _samples(model: Path, grid: tuple[int, int, int], work: Path) -> Any:
-    """The policy samples of ``grid``: ``reach_vision``'s where they are of these weights, else sampled now."""
+    """The policy samples of ``grid``: ``tube_vision``'s where they are of these weights, else sampled now."""
     from reachability import PolicySamples
     from reachability.vision_samples import sample_policy
     from tools.bench.common import made_from, stamp_weights
 
     folder = work / grid_name(grid)
     if (folder / "samples").is_dir() and made_from(folder, model):
-        return PolicySamples.load(folder / "samples")  # reach_vision's, of these weights
+        return PolicySamples.load(folder / "samples")  # tube_vision's, of these weights
     samples = sample_policy(
         str(model), RUNWAY, list(CONDITIONS), folder, grid=grid, workers=2, progress=False
     )
@@ -62,7 +62,7 @@ def _samples(model: Path, grid: tuple[int, int, int], work: Path) -> Any:
 
 
 def _nrt(samples: Any, cfg: Any, model: Path, work: Path, quick: bool) -> tuple[Any, bool]:
-    """``reach_vision``'s densest NRT where it is of these weights and config, else trained (and, unless
+    """``tube_vision``'s densest NRT where it is of these weights and config, else trained (and, unless
     ``quick``, saved for the next run); (the NRT, whether it was reused)."""
     from reachability import Tube, train
     from tools.bench.common import made_from, stamp_weights
@@ -80,14 +80,14 @@ def _nrt(samples: Any, cfg: Any, model: Path, work: Path, quick: bool) -> tuple[
 
 
 def _truth(tube: Any, model: Path, work: Path, quick: bool) -> Any:
-    """``reach_vision``'s truth rollouts of the same weights scored against ``tube``; None where there are none."""
+    """``tube_vision``'s truth rollouts of the same weights scored against ``tube``; None where there are none."""
     from tools.bench.common import made_from
 
     truth_dir = work / f"truth-n{N_TRUTH}"
     if not quick and (truth_dir / "verification.json").exists() and made_from(truth_dir, model):
         from reachability.verify import Verification
 
-        return Verification.load(truth_dir, tube)  # reach_vision's rollouts, of the same weights
+        return Verification.load(truth_dir, tube)  # tube_vision's rollouts, of the same weights
     return None
 
 
@@ -130,13 +130,13 @@ def run(quick: bool = False) -> dict[str, Any]:
     from airsim.taxinet import load
     from reachability import TrainConfig, flow_brt
     from reachability.verify import calibrate_and_verify
-    from tools.bench.common import RESULTS, report, timed, trained_controller
+    from tools.bench.common import report, timed, trained_controller, work_folder
 
     model = trained_controller()
     grid = GRIDS[0] if quick else GRIDS[-1]
     n_cal, n_fresh = (30, 30) if quick else (N_CAL, N_FRESH)
     cfg = TrainConfig(iterations=300) if quick else TrainConfig()
-    work = RESULTS / "reach_vision"
+    work = work_folder("tube_vision", "reach_vision")
     torch.set_num_threads(2)
     samples = _samples(model, grid, work)
     nrt, reused = _nrt(samples, cfg, model, work, quick)
@@ -159,5 +159,5 @@ def run(quick: bool = False) -> dict[str, Any]:
         "levels_m": calibration.levels,
         "pooled_fresh_false_safe": [pooled, n_fresh * len(CONDITIONS)],
     }
-    report("reach_vision_calibrated", _columns(n_cal, n_fresh), rows, extra={"summary": summary})
+    report("tube_vision_calibrated", _columns(n_cal, n_fresh), rows, extra={"summary": summary})
     return summary

@@ -203,7 +203,7 @@ def _measure(quick: bool) -> dict[str, Any]:
     costs = _Costs(sample_rate, train_s, grid_s, verify_s, state_traj_s, _vision_or_none(4 if quick else 16))
     rows, per_condition = _condition_rows(tube, grid, checked, conditions)
     summary = _summary(quick, n_samples, cfg, costs, tube, grid, per_condition)
-    report("reach", COLUMNS, rows, extra={"summary": summary})
+    report("tube", COLUMNS, rows, extra={"summary": summary})
     _print_costs(n_samples, cfg.iterations, costs)
     return summary
 

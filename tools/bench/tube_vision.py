@@ -8,16 +8,16 @@ so its error is policy sampling's alone), the exact reference of an independent 
 interleaved nodes (``INDEPENDENT_GRID``), the grid reference, the residual-only NRT (DeepReach
 as the paper, ``supervise_points=0``) and the shipped, rollout-supervised NRT; per tube and
 condition the IoU with the failed starts and the false-safe and false-unsafe rates with
-two-sided 95% Clopper-Pearson intervals (``reach_vision_truth``).
+two-sided 95% Clopper-Pearson intervals (``tube_vision_truth``).
 
 Beside it, over the scored cells (py in [100, 250]): the NRTs against both exact references
-and the grid (``reach_vision``), and the cost and accuracy against the number of rendered
+and the grid (``tube_vision``), and the cost and accuracy against the number of rendered
 policy samples, for the NRT and the grid given the same renders, scored against the densest
-sampling's exact reference and against the rollouts (``reach_vision_cost``).
+sampling's exact reference and against the rollouts (``tube_vision_cost``).
 
 Needs a trained controller: ``runs/controller/controller/model`` (from
 ``workbench study studies/controller.toml``) or ``WORKBENCH_CONTROLLER=PATH``. Renders and the
-truth rollouts are kept in ``runs/bench/reach_vision/`` and reused by the next run of the
+truth rollouts are kept in ``runs/bench/tube_vision/`` and reused by the next run of the
 same controller weights (keyed on their SHA-256, not on the path).
 """
 
@@ -41,7 +41,7 @@ CONDITIONS = (
 )
 GRIDS = ((11, 3, 11), (21, 5, 21), (31, 11, 31), (31, 21, 31))
 INDEPENDENT_GRID = (30, 20, 30)  # one node fewer per axis than the densest: interleaved, corners shared only
-NRT_DIR = "nrt-31x21x31"  # the densest grid's NRT, kept for reach_vision_calibrated
+NRT_DIR = "nrt-31x21x31"  # the densest grid's NRT, kept for tube_vision_calibrated
 N_TRUTH = 1000
 WORKERS = 2
 COST_COLUMNS = [
@@ -109,7 +109,7 @@ def _sample_and_fit(model: Path, g: tuple[int, int, int], work: Path, train_conf
     samples, sample_s = timed(
         lambda: sample_policy(str(model), RUNWAY, list(CONDITIONS), folder, grid=g, workers=2, progress=False)
     )
-    stamp_weights(folder, model)  # reach_vision_calibrated reuses these samples
+    stamp_weights(folder, model)  # tube_vision_calibrated reuses these samples
     nrt, train_s = timed(lambda: train(samples, train_config, progress=False))
     ref, grid_s = timed(lambda: grid_brt(samples))
 
@@ -237,14 +237,18 @@ def run(quick: bool = False) -> dict[str, Any]:
 
     from reachability import TrainConfig, train
     from reachability.verify import rescore
-    from tools.bench.common import RESULTS, report, stamp_weights, timed, trained_controller
+    from tools.bench.common import report, stamp_weights, timed, trained_controller, work_folder
     from tools.truth import HEADERS, truth_rows
 
     model = trained_controller()
     independent_grid = (10, 2, 10) if quick else INDEPENDENT_GRID
     n_truth = 60 if quick else N_TRUTH
     train_config = TrainConfig(iterations=300) if quick else TrainConfig()  # the CPU default
-    work = RESULTS / ("reach_vision_quick" if quick else "reach_vision")
+    work = (
+        work_folder("tube_vision_quick", "reach_vision_quick")
+        if quick
+        else work_folder("tube_vision", "reach_vision")
+    )
     torch.set_num_threads(2)  # the two cores: 3 x 256 trains 1.7x faster on two threads than on one
     runs = [_sample_and_fit(model, g, work, train_config) for g in (GRIDS[:2] if quick else GRIDS)]
     best = runs[-1]
@@ -253,7 +257,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     residual, residual_s = timed(
         lambda: train(best["samples"], replace(train_config, supervise_points=0), progress=False)
     )
-    if not quick:  # reach_vision_calibrated calibrates this NRT
+    if not quick:  # tube_vision_calibrated calibrates this NRT
         best["nrt"].save(work / NRT_DIR)
         stamp_weights(work / NRT_DIR, model)
     truth = truth_rollouts(best["nrt"], model, n_truth, work / f"truth-n{n_truth}")
@@ -281,7 +285,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         "targets": _targets(scored["NRT, supervised (shipped)"]),
         "truth": {name: v.to_json()["conditions"] for name, v in scored.items()},
     }
-    report("reach_vision_truth", HEADERS, rows_truth, extra={"summary": summary})
-    report("reach_vision_cost", COST_COLUMNS, rows_cost, extra={"truth_rollouts": n_truth * len(CONDITIONS)})
-    report("reach_vision", COLUMNS, rows)
+    report("tube_vision_truth", HEADERS, rows_truth, extra={"summary": summary})
+    report("tube_vision_cost", COST_COLUMNS, rows_cost, extra={"truth_rollouts": n_truth * len(CONDITIONS)})
+    report("tube_vision", COLUMNS, rows)
     return summary

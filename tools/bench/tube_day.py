@@ -15,8 +15,8 @@ Protocol (KMWH, the default controller, two worker processes):
    rollouts half an hour either side of it.
 
 Needs a trained controller (``WORKBENCH_CONTROLLER``, or the controller study's). Samples and the
-tube are kept in ``runs/bench/reach_day/`` and reused by a later run of the same weights.
-Writes ``reach_day.json`` (the held-out table), ``reach_day_curve.json`` and ``reach_day.png``.
+tube are kept in ``runs/bench/tube_day/`` and reused by a later run of the same weights.
+Writes ``tube_day.json`` (the held-out table), ``tube_day_curve.json`` and ``tube_day.png``.
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ from airsim.infra.outputs import CARD
 from reachability.condition_design import ConditionRange, parse_range
 
 RUNWAY = defaults.RUNWAY
-# REACH_DAY_DESIGN="hour=6-22,cloud=0-1,n=32" tries another design (its samples and tube in their own folder)
-DESIGN = parse_range(os.environ.get("REACH_DAY_DESIGN", "hour=6-22,cloud=0-1,n=16,seed=0"))
+# TUBE_DAY_DESIGN="hour=6-22,cloud=0-1,n=32" tries another design (its samples and tube in their own folder)
+DESIGN = parse_range(os.environ.get("TUBE_DAY_DESIGN", "hour=6-22,cloud=0-1,n=16,seed=0"))
 GRID = (17, 5, 17)  # per design condition: px every 1.9 m, py every 50 m, theta every 3.75 deg
 HELD_OUT = (*((h, c) for c in (0.0, 0.3, 0.7) for h in (18.3, 18.8, 19.4)), (7.5, 0.5))
 N_TRUTH = 40  # rollouts per held-out condition (the issue's target asks 300: ~9 min more on 2 cores)
@@ -133,15 +133,15 @@ def run(quick: bool = False) -> dict[str, Any]:
     """The benchmark (``quick``: smoke size); returns the summary it writes."""
     import torch
 
-    from tools.bench.common import RESULTS, report, trained_controller
+    from tools.bench.common import RESULTS, report, trained_controller, work_folder
     from tools.figures.day import day_png
     from tools.truth import HEADERS, truth_rows
 
     t_start = time.perf_counter()
     torch.set_num_threads(2)
     model = trained_controller()
-    name = "reach_day" if "REACH_DAY_DESIGN" not in os.environ else f"reach_day-n{DESIGN.n}"
-    folder = RESULTS / name
+    name = "tube_day" if "TUBE_DAY_DESIGN" not in os.environ else f"tube_day-n{DESIGN.n}"
+    folder = work_folder(name, name.replace("tube_", "reach_"))
     samples, tube, sample_s, train_s = _samples_and_tube(model, folder, quick)
     n = 6 if quick else N_TRUTH
     scored, names = _held_out(tube, samples, model, n)
