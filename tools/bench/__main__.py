@@ -22,6 +22,7 @@ RENAMED = {
     "reach_vision": "tube_vision",
     "reach_vision_calibrated": "tube_vision_calibrated",
     "reach_day": "tube_day",
+    "safety": "control_rate",  # the pipeline's control rate (the CLI group `safety` is `mitigation`)
 }  # the old names: refused with the new one
 
 
