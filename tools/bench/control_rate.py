@@ -152,7 +152,10 @@ def run(quick: bool = False) -> dict[str, Any]:
         "all_rates_hz": {"loop": loop, "decide": decide},
     }
     report(
-        "control_rate", ["measurement", "VBC Hz", "pipeline Hz", "pipeline/VBC"], rows, extra={"summary": summary}
+        "control_rate",
+        ["measurement", "VBC Hz", "pipeline Hz", "pipeline/VBC"],
+        rows,
+        extra={"summary": summary},
     )
     from rich.console import Console
 

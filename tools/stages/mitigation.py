@@ -47,7 +47,9 @@ STAGE = Stage(
         RecordedTube("speed_tube", "speed_tube", (44, 160, 44)),  # read at its 5 m/s start
     ),
     benches=(
-        Bench("control_rate", "the control rate of the VBC alone and of the pipeline, one aircraft at 360x200"),
+        Bench(
+            "control_rate", "the control rate of the VBC alone and of the pipeline, one aircraft at 360x200"
+        ),
         Bench(
             "mitigation",
             "both pipelines' tubes checked by 300 rollouts a condition",
