@@ -7,25 +7,11 @@ from pathlib import Path
 
 import pytest
 
+from tests.tools.test_study import TWO_STAGES
 from tools import artifacts
-from tools.study import StudyError, load_study, run_study
+from tools.study import StudyError, StudyRun, load_study, run_study
 
-PARENT = """
-name = "tiny"
-description = "two stages at tiny size"
-
-[preview]
-runways = ["KSFO"]
-resolution = [96, 54]
-
-[render]
-runways = ["KMWH"]
-conditions = ["morning-clear", "night-clear"]
-states = { mode = "uniform", n = 16 }
-resolution = [64, 36]
-unit_size = 8
-workers = 0
-"""
+PARENT = TWO_STAGES  # preview, and a render of 2 conditions x 24 states
 
 
 def _files(tmp_path: Path, child: str) -> tuple[Path, Path]:
@@ -41,7 +27,7 @@ name = "tiny-bigger"
 description = "the tiny study with a larger render"
 
 [render]
-states = { mode = "uniform", n = 24 }
+states = { mode = "uniform", n = 32 }
 """
 
 
@@ -51,7 +37,7 @@ def test_a_child_study_takes_the_parents_settings_under_its_own(tmp_path: Path) 
     assert study.name == "tiny-bigger" and study.parent == "tiny"
     assert study.description == "the tiny study with a larger render"
     render = study.configs["render"].model_dump()
-    assert render["states"]["n"] == 24 and list(render["resolution"]) == [64, 36]
+    assert render["states"]["n"] == 32 and list(render["resolution"]) == [64, 36]
     assert list(study.configs["preview"].model_dump()["runways"]) == ["KSFO"]
 
 
@@ -64,45 +50,45 @@ def _inode_shared(a: Path, b: Path) -> bool:
     return a.stat().st_ino == b.stat().st_ino
 
 
-def test_the_unchanged_stages_are_taken_from_the_parents_run_and_only_the_changed_one_runs(
-    tmp_path: Path,
-) -> None:
+@pytest.fixture
+def linked(tmp_path: Path) -> tuple[Path, Path, StudyRun]:
+    """The parent run, then the child's first run over it: (runs folder, the child's file, its result)."""
     parent, child = _files(tmp_path, CHILD)
     runs = tmp_path / "runs"
     run_study(parent, runs=runs)
-    before = json.loads((runs / "tiny" / "preview" / "stage.json").read_text())
-    res = run_study(child, runs=runs)
+    return runs, child, run_study(child, runs=runs)
+
+
+def test_the_unchanged_stages_are_taken_from_the_parents_run_and_only_the_changed_one_runs(
+    linked: tuple[Path, Path, StudyRun],
+) -> None:
+    runs, child, res = linked
     assert res.ran == ["render"] and res.skipped == ["preview"]
-    taken = runs / "tiny-bigger" / "preview"
+    parent_dir, taken = runs / "tiny" / "preview", runs / "tiny-bigger" / "preview"
     rec = json.loads((taken / "stage.json").read_text())
-    assert rec["linked_from"] == str((runs / "tiny" / "preview").resolve())
-    some = next(p for p in (runs / "tiny" / "preview").rglob("*.png"))
-    assert _inode_shared(some, taken / some.relative_to(runs / "tiny" / "preview"))
-    assert (
-        json.loads((runs / "tiny" / "preview" / "stage.json").read_text()) == before
-    )  # the parent's record as it was
+    assert rec["linked_from"] == str(parent_dir.resolve())
+    some = next(p for p in parent_dir.rglob("*.png"))
+    assert _inode_shared(some, taken / some.relative_to(parent_dir))
+    assert "linked_from" not in json.loads((parent_dir / "stage.json").read_text())  # the parent's own record
     metrics = json.loads(res.metrics.read_text())
-    assert metrics["render"]["metrics"]["images"] == 48 and "preview" in metrics
+    assert metrics["render"]["metrics"]["images"] == 64 and "preview" in metrics
     again = run_study(child, runs=runs)
     assert again.ran == [] and again.skipped == ["preview", "render"]
 
 
 def test_a_taken_stage_forced_to_rerun_writes_its_own_files_and_leaves_the_parents_whole(
-    tmp_path: Path,
+    linked: tuple[Path, Path, StudyRun],
 ) -> None:
-    parent, child = _files(tmp_path, CHILD)
-    runs = tmp_path / "runs"
-    run_study(parent, runs=runs)
-    run_study(child, runs=runs)
+    runs, child, _ = linked
     res = run_study(child, runs=runs, force=["preview"])
     assert "preview" in res.ran
-    taken = runs / "tiny-bigger" / "preview"
+    parent_dir, taken = runs / "tiny" / "preview", runs / "tiny-bigger" / "preview"
     assert "linked_from" not in json.loads((taken / "stage.json").read_text())
-    some = next(p for p in (runs / "tiny" / "preview").rglob("*.png"))
-    assert not _inode_shared(some, taken / some.relative_to(runs / "tiny" / "preview"))
-    rec = json.loads((runs / "tiny" / "preview" / "stage.json").read_text())
-    assert artifacts.stale(runs / "tiny", runs / "tiny" / "preview", rec) is None
-    assert run_study(parent, runs=runs).ran == []  # the parent's run is still whole: nothing to redo
+    some = next(p for p in parent_dir.rglob("*.png"))
+    assert not _inode_shared(some, taken / some.relative_to(parent_dir))
+    rec = json.loads((parent_dir / "stage.json").read_text())
+    assert artifacts.stale(runs / "tiny", parent_dir, rec) is None
+    assert run_study(runs.parent / "tiny.toml", runs=runs).ran == []  # the parent's run is still whole
 
 
 def test_without_the_parents_run_a_child_runs_every_stage_itself(tmp_path: Path) -> None:

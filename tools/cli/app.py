@@ -200,6 +200,24 @@ def _usage_line(err: BaseException, argv: list[str]) -> str:
     return f"error: {text} (see `{path} --help`)."
 
 
+def add_deprecated_name(group: typer.Typer, old: str, new: str) -> None:
+    """Register ``group`` under its old name too, for one release: hidden, the same commands, one line on stderr."""
+
+    def warn() -> None:
+        print(
+            f"warning: `workbench {old}` is deprecated; use `workbench {new}` (same commands).",
+            file=sys.stderr,
+        )
+
+    app.add_typer(
+        group,
+        name=old,
+        callback=warn,
+        hidden=True,
+        help=f"Deprecated name of `workbench {new}` (removed in the next release).",
+    )
+
+
 def commands() -> typer.Typer:
     """The app with every command group loaded (each module adds its commands to ``app``)."""
     from tools.cli import controller, detector, explain, mitigation, runs, sim, tube  # noqa: F401

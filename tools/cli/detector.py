@@ -8,14 +8,23 @@ is the old name of the group: it still works for one release and says so on stde
 from __future__ import annotations
 
 import importlib
-import sys
 from pathlib import Path
 from typing import Any
 
 import typer
 from rich.table import Table
 
-from tools.cli.app import MARKUP, REPORT_FILES, Chosen, Default, UserError, app, console, show_result
+from tools.cli.app import (
+    MARKUP,
+    REPORT_FILES,
+    Chosen,
+    Default,
+    UserError,
+    add_deprecated_name,
+    app,
+    console,
+    show_result,
+)
 
 detector_app = typer.Typer(
     no_args_is_help=True,
@@ -25,18 +34,7 @@ detector_app = typer.Typer(
 app.add_typer(detector_app, name="detector")
 
 
-def _fd_deprecated() -> None:
-    """The old name of `workbench detector`: the same commands, one line on stderr (removed next release)."""
-    print("warning: `workbench fd` is deprecated; use `workbench detector` (same commands).", file=sys.stderr)
-
-
-app.add_typer(
-    detector_app,
-    name="fd",
-    callback=_fd_deprecated,
-    hidden=True,
-    help="Deprecated name of `workbench detector` (removed in the next release).",
-)
+add_deprecated_name(detector_app, "fd", "detector")
 
 
 class Field(Default):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -11,7 +10,7 @@ from rich.table import Table
 
 from airsim.infra import defaults
 from airsim.infra.errors import InputError
-from tools.cli.app import MARKUP, Chosen, Default, app, at_least, console
+from tools.cli.app import MARKUP, Chosen, Default, add_deprecated_name, app, at_least, console
 from tools.cli.sim import parse_counts
 
 if TYPE_CHECKING:
@@ -97,18 +96,7 @@ tube_app = typer.Typer(
 app.add_typer(tube_app, name="tube")
 
 
-def _reach_deprecated() -> None:
-    """The old name of `workbench tube`: the same commands, one line on stderr (removed next release)."""
-    print("warning: `workbench reach` is deprecated; use `workbench tube` (same commands).", file=sys.stderr)
-
-
-app.add_typer(
-    tube_app,
-    name="reach",
-    callback=_reach_deprecated,
-    hidden=True,
-    help="Deprecated name of `workbench tube` (removed in the next release).",
-)
+add_deprecated_name(tube_app, "reach", "tube")
 
 
 @tube_app.command("train")
