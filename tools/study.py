@@ -210,8 +210,9 @@ def run_study(
                     f"`{flag}` must name a stage of {study.path.name} ({', '.join(study.configs)}); got {n!r}."
                 )
     run_dir = _claim_run_dir(Path(runs), study)
+    keys, forced = study_keys(study), _forced(study, force or [])
     taken = (
-        _take_from_parent(study, run_dir, Path(runs) / study.parent, force or [], console)
+        _take_from_parent(study, run_dir, Path(runs) / study.parent, keys, forced, console)
         if study.parent
         else set()
     )
@@ -224,19 +225,15 @@ def run_study(
                     f"({turn.unreadable or 'it is not done'}); run the study without --only."
                 )
     results: dict[str, StageResult] = {}
-    keys = study_keys(study)
     outputs: dict[str, str] = {}  # stage -> digest of its artifacts' records (what its dependents read)
     ran: list[str] = []
     skipped: list[str] = []
-    forced = set(force or [])
     started = time.perf_counter()
     for place, (sname, cfg) in enumerate(study.configs.items(), start=1):
         step = f"[{place}/{len(study.configs)}] {sname}"
         st = registry[sname]
         key = keys[sname]
         turn = Turn(st, run_dir, key, outputs)
-        if any(n in forced for n in st.needs):
-            forced.add(sname)  # a forced stage's dependents rerun too
         if only and sname not in only:
             results[sname], outputs[sname] = reuse_for_only(turn, only)
             continue
@@ -265,19 +262,27 @@ def run_study(
     return StudyRun(run_dir, report, metrics, ran, skipped)
 
 
+def _forced(study: Study, force: list[str]) -> set[str]:
+    """The stages ``--force`` names and every stage after them that reads one (a forced stage's dependents rerun too)."""
+    registry, forced = stages(), set(force)
+    for sname in study.configs:
+        if any(n in forced for n in registry[sname].needs):
+            forced.add(sname)
+    return forced
+
+
 def _take_from_parent(
-    study: Study, run_dir: Path, parent_dir: Path, force: list[str], console: Any
+    study: Study, run_dir: Path, parent_dir: Path, keys: dict[str, str], forced: set[str], console: Any
 ) -> set[str]:
-    """Link in every stage the parent's finished run did with the same config and inputs (not one forced); their names."""
+    """Link in every stage the parent's finished run did with the same config and inputs (none forced); their names."""
     from tools.study_links import take_from_parent
 
-    registry, forced, keys = stages(), set(force), study_keys(study)
-    taken = set()
+    registry, taken = stages(), set()
     for sname in study.configs:
-        st = registry[sname]
-        if any(n in forced for n in st.needs):
-            forced.add(sname)
-        if sname not in forced and take_from_parent(st, run_dir, parent_dir, keys[sname]) is not None:
+        if (
+            sname not in forced
+            and take_from_parent(registry[sname], run_dir, parent_dir, keys[sname]) is not None
+        ):
             taken.add(sname)
             console.print(
                 f"[dim]{escape(sname)}: taken from {escape(str(parent_dir / sname))} (the same config and inputs)[/dim]"

@@ -322,6 +322,13 @@ class Plan:
             state = state + cond * self.n_states  # each condition its own block of states
         return rw, cond, state
 
+    def row_states(self, rw: np.ndarray, st: np.ndarray) -> np.ndarray:
+        """States (rows, 3) float32 of rows given as ``rows`` gives them (runways may hold different numbers)."""
+        out = np.empty((len(rw), 3), np.float32)
+        for r in np.unique(rw):
+            out[rw == r] = self.states[r][st[rw == r]]
+        return out
+
     def warn_outside_domain(self) -> None:
         """Log, once, states of a states file that lie far outside a runway's scene (likely a unit mistake)."""
         if self.config.states.mode not in ("file", "rows"):

@@ -47,9 +47,7 @@ def row_values(plan: Plan, start: int = 0, stop: int | None = None) -> dict[str,
     """The per-row arrays' values of rows [start, stop) (default: all), in their stored dtypes."""
     stop = plan.n_rows if stop is None else stop
     rw, cond, st = plan.rows(start, stop)
-    states = np.empty((stop - start, 3), np.float32)
-    for r in np.unique(rw):
-        states[rw == r] = plan.states[r][st[rw == r]]
+    states = plan.row_states(rw, st)
     table = plan.condition_table()
     params = np.array([table[c] for c in plan.config.conditions], np.float32).reshape(-1, len(PARAMETERS))
     return {

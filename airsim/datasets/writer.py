@@ -195,9 +195,7 @@ def render_unit(plan: Plan, index: int) -> tuple[np.ndarray, np.ndarray]:
     rw, cond, st = plan.rows(unit.start, unit.stop)
     w, h = cfg.stored_size
     out = np.empty((unit.stop - unit.start, h, w, 3), np.uint8)
-    states = np.empty((len(rw), 3), np.float32)  # runways may hold different numbers of states (rows mode)
-    for r in np.unique(rw):
-        states[rw == r] = plan.states[r][st[rw == r]]
+    states = plan.row_states(rw, st)
     for r in np.unique(rw):
         sensor = _sensor(plan.specs[r], cfg)
         for c in np.unique(cond[rw == r]):

@@ -40,11 +40,12 @@ class DrawnRows:
         """Every row the dataset ``config`` would render, in its order (nothing rendered)."""
         plan = Plan(config)
         rw, cond, st = plan.rows(0, plan.n_rows)
-        state = np.empty((len(rw), 3), np.float32)
-        for r in np.unique(rw):
-            state[rw == r] = plan.states[r][st[rw == r]]
         return cls(
-            list(config.runways), list(config.conditions), state, rw.astype(np.int16), cond.astype(np.int16)
+            list(config.runways),
+            list(config.conditions),
+            plan.row_states(rw, st),
+            rw.astype(np.int16),
+            cond.astype(np.int16),
         )
 
 
