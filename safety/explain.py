@@ -7,7 +7,7 @@ failure when the loop without it stays on the runway for the whole horizon. Seve
 may each save one start: the failure is then counted once for each of them, so an element's
 share is the fraction of the failures its removal saves, and the shares may sum past 100%;
 *unexplained* is the fraction no single removal saves. Those are run again with groups removed
-together (``GROUPS``: every painted marking, every light, the shadow and the sky, everything), to
+together (``GROUPS``: everything painted, every light, the shadow and the sky, everything), to
 tell a marking's mistake from the light's; a group's share is reported apart, never as a single
 element's.
 

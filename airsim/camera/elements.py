@@ -1,8 +1,9 @@
 """The scene elements a counterfactual render can remove, one name each (``workbench explain``).
 
 Each is a flag of the scene built from the runway spec, not a new asset: painted ones are left out of
-the ground texture (``airsim.world.painter``), lit ones out of the model (``airsim.camera.scene``), and the rest out
-of the camera's image (``airsim.camera.sensor``).
+the ground texture (``airsim.world.painter``; the ``shoulders``, the paved strips beyond the runway's
+edges, become the ground around them), lit ones out of the model (``airsim.camera.scene``), and the
+rest out of the camera's image (``airsim.camera.sensor``).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from collections.abc import Iterable
 
 from airsim.infra.errors import InputError
 
-PAINTED: tuple[str, ...] = ("side_stripes", "centreline_paint", "taxiway_lines")
+PAINTED: tuple[str, ...] = ("side_stripes", "centreline_paint", "taxiway_lines", "shoulders")
 LIT: tuple[str, ...] = ("centreline_lights", "edge_lights", "taxiway_lights")
 CAMERA: tuple[str, ...] = ("shadow", "taxi_light", "sky")
 ELEMENTS: tuple[str, ...] = PAINTED + LIT + CAMERA

@@ -220,7 +220,8 @@ class _Painter:
     def paint(self, without: frozenset[str]) -> Array:
         """The layers in order: ground, then pavement (shoulders under taxiways under the runway), then paint."""
         self.grass()
-        self.shoulders()
+        if "shoulders" not in without:  # as the ground around them (their layer draws no random numbers)
+            self.shoulders()
         self.taxiways()
         self.pavement()
         self.paint_marks(without)

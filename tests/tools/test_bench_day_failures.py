@@ -91,3 +91,12 @@ def test_an_unknown_runway_is_refused_in_one_line(capsys: pytest.CaptureFixture[
     with pytest.raises(SystemExit):
         df.main(["KXYZ"])
     assert "unknown runway 'KXYZ'; valid: KMWH" in capsys.readouterr().err
+
+
+def test_a_failure_several_groups_save_counts_once_and_a_seed_row_splits_day_from_evening() -> None:
+    cells = [{**CELLS[0], "joint": {"all_markings": [True], "everything": [True]}}, *CELLS[1:]]
+    assert df._counts(cells)["any_group"] == 1 and df._counts(cells)["joint"]["all_markings"] == 1
+    row = df.seed_row("seed 0", cells)
+    assert row[0] == "seed 0" and row[1] == "4/90"  # the mornings: KATL's 3 and KEWR's 1 of 50 + 40
+    assert row[2:4] == ["75", "100"]  # 3 of 4 alone, the fourth by a group
+    assert row[5:8] == ["0/50", "0", "0"]  # the evening: nothing failed

@@ -121,10 +121,14 @@ def _last_state(tr: Any, x: np.ndarray, start: tuple[float, float, float]) -> tu
     return tuple(float(v) for v in tr.states[i, int(tr.last_index[i])])
 
 
-def _folder(quick: bool) -> Path:
-    from tools.bench.common import RESULTS
+def _folder(quick: bool, model: Path | None = None) -> Path:
+    """The cells' folder: ``day_failures`` for the default controller, ``day_failures-<digest>`` for another."""
+    from tools.bench.common import RESULTS, weights_digest
 
-    return RESULTS / ("day_failures_quick" if quick else "day_failures")
+    name = "day_failures_quick" if quick else "day_failures"
+    if model is not None and Path(model) != DEFAULT_CONTROLLER:
+        name += f"-{weights_digest(model)[:12]}"
+    return RESULTS / name
 
 
 def load_runway(folder: Path, runway: str, model: Path, n: int) -> list[dict[str, Any]] | None:
@@ -187,6 +191,7 @@ def _counts(cells: list[dict[str, Any]]) -> dict[str, Any]:
         }
     )
     out["joint"] = dict.fromkeys(JOINT, 0)  # unexplained failures each group, removed whole, saves
+    out["any_group"] = 0  # unexplained failures some group saves (each counted once)
     for c in cells:
         vc = c["vision_caused"]
         out["n_safe"] += vc["n_safe"]
@@ -195,6 +200,7 @@ def _counts(cells: list[dict[str, Any]]) -> dict[str, Any]:
         out["vision_caused"] += vc["n_vision_caused"]
         for name, saved in c.get("joint", {}).items():
             out["joint"][name] += sum(saved)
+        out["any_group"] += sum(map(any, zip(*c.get("joint", {}).values(), strict=True)))
         for s in (c["attribution"] or {}).get("starts", []):
             if not s["failed"]:
                 continue
@@ -301,7 +307,8 @@ def run(quick: bool = False, runways: tuple[str, ...] = RUNWAYS) -> dict[str, An
     """Compute the missing runways of ``runways``, then report every one of them; returns the summary."""
     from tools.bench.common import report
 
-    model, n, folder = controller(), (QUICK_STARTS if quick else N_STARTS), _folder(quick)
+    model, n = controller(), (QUICK_STARTS if quick else N_STARTS)
+    folder = _folder(quick, model)
     missing = tuple(r for r in runways if load_runway(folder, r, model, n) is None)
     if missing:
         compute(model, missing, n, folder)
@@ -315,12 +322,59 @@ def run(quick: bool = False, runways: tuple[str, ...] = RUNWAYS) -> dict[str, An
     return out
 
 
+DAY = ("morning-clear", "morning-overcast")
+
+
+def seed_row(label: str, cells: list[dict[str, Any]]) -> list[Any]:
+    """One controller: vision-caused by day and at evening, explained alone and with the groups, the top savers."""
+    row: list[Any] = [label]
+    for part in (DAY, ("evening-clear",)):
+        k = _counts([c for c in cells if c["condition"] in part])
+        n = max(k["reproduced"], 1)
+        row += [
+            f"{k['vision_caused']}/{k['n_safe']}",
+            f"{100 * k['explained'] / n:.0f}",
+            f"{100 * (k['explained'] + k['any_group']) / n:.0f}",
+            _elements_cell(k),
+        ]
+    return row
+
+
+SEED_COLUMNS = [
+    "controller", "day: vision-caused", "explained alone %", "with groups %", "day savers",
+    "evening: vision-caused", "explained alone %", "with groups %", "evening savers",
+]  # fmt: skip
+
+
+def run_seeds(controllers: list[Path], quick: bool = False) -> list[list[Any]]:
+    """``run`` for each controller (its own cells' folder), then one row each: the spread over training seeds."""
+    from tools.bench.common import report
+
+    rows = []
+    for model in controllers:
+        os.environ["WORKBENCH_CONTROLLER"] = str(model)
+        run(quick=quick)
+        n = QUICK_STARTS if quick else N_STARTS
+        cells = [c for r in RUNWAYS for c in (load_runway(_folder(quick, model), r, model, n) or [])]
+        rows.append(seed_row(str(model), cells))
+    report("day_failures_quick_seeds" if quick else "day_failures_seeds", SEED_COLUMNS, rows)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     """``python -m tools.bench.day_failures [RUNWAY ...] [--quick]``: compute (and report) some runways only."""
     parser = argparse.ArgumentParser(prog="python -m tools.bench.day_failures", description=__doc__)
     parser.add_argument("runways", nargs="*", default=list(RUNWAYS), help=", ".join(RUNWAYS))
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_STARTS} starts a cell")
+    parser.add_argument(
+        "--controllers",
+        default="",
+        help="comma list of controllers (training seeds): one row each, all runways",
+    )
     args = parser.parse_args(argv)
+    if args.controllers:
+        run_seeds([Path(c) for c in args.controllers.split(",") if c], quick=args.quick)
+        return
     bad = [r for r in args.runways if r not in RUNWAYS]
     if bad:
         parser.error(f"unknown runway {bad[0]!r}; valid: {', '.join(RUNWAYS)}")

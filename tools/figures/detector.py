@@ -53,7 +53,8 @@ def gallery_png(
     plt = _plt()
     n = max(len(images), 1)
     rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 1.75 * rows), squeeze=False)
+    lines = max((c.count("\n") + 1 for c in captions), default=1)  # room for the longest caption
+    fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, (1.5 + 0.13 * lines) * rows), squeeze=False)
     for i, ax in enumerate(axes.ravel()):
         ax.axis("off")
         if i < len(images):

@@ -361,5 +361,9 @@ STAGE = Stage(
             "tube_vision_calibrated", "tube_vision's densest NRT calibrated by 300 rollouts, checked by 600"
         ),
         Bench("tube_day", "one NRT over a continuum of conditions, checked at held-out ones"),
+        Bench(
+            "nrt_presets",
+            "NRT widths, points and steps by IoU against 300 rollouts a condition per CPU-minute",
+        ),
     ),
 )

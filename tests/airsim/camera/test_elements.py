@@ -32,6 +32,23 @@ def test_the_texture_cache_keys_on_what_is_left_out() -> None:
     assert len(cached) == 2 and any("-no-centreline_paint" in n for n in cached)
 
 
+def test_without_the_shoulders_only_their_strips_change_and_become_the_ground() -> None:
+    spec = airsim.runway("PAEI")  # 6 m shoulders, no taxiway over them
+    frame = painter.map_frame(spec)
+    full = painter.paint_runway(spec).astype(np.int16)
+    bare = painter.paint_runway(spec, without=frozenset({"shoulders"})).astype(np.int16)
+    B, sh = spec.half_width_m, spec.surroundings.shoulder_m
+
+    def band(x0: float, x1: float) -> tuple[slice, slice]:
+        (c0, r0), (c1, r1) = frame.to_px(np.array([[x0, spec.length_m - 100.0], [x1, 100.0]]))
+        return slice(round(r0), round(r1)), slice(round(c0), round(c1))
+
+    runway_, shoulder, beyond = band(-B + 1, B - 1), band(B + 1, B + sh - 1), band(B + sh + 1, B + sh + 20)
+    assert np.array_equal(full[runway_], bare[runway_]) and np.array_equal(full[beyond], bare[beyond])
+    assert np.abs(full[shoulder] - bare[shoulder]).mean() > 20  # the asphalt strip is gone ...
+    assert abs(bare[shoulder].mean() - bare[beyond].mean()) < 5  # ... and reads as the ground beyond it
+
+
 @pytest.mark.parametrize(
     ("without", "message"),
     [
