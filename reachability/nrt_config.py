@@ -125,6 +125,9 @@ class TrainConfig:
 PRESETS: dict[str, dict[str, Any]] = {
     "fast": {"hidden": 128, "iterations": 1000, "lr": 1e-3},  # the quickstart's: ~1 min on 2 cores
     "cpu": {},  # TrainConfig's defaults: 3 x 256, 2,000 steps, lr 3e-4; ~5 min on 2 cores
+    # the paper's studies on a CPU, chosen by IoU against rollouts per CPU-minute (tools/bench/nrt_presets.py,
+    # docs/paper-scale.md): within 0.003 of the best candidate's mean IoU at 0.4x its time; ~6 min on 2 cores
+    "paper-cpu": {"hidden": 128, "iterations": 2000, "points": 16384, "supervise_points": 16384, "lr": 1e-3},
     "paper": {"hidden": 512, "iterations": 100_000, "points": 65536, "supervise_points": 65536, "lr": 2e-5},
 }
 

@@ -21,8 +21,8 @@ def test_the_cheapest_candidate_within_the_tolerance_of_the_best_and_the_ceiling
     assert bp.choose([], ceiling=0.9) is None
 
 
-def test_a_cheaper_candidate_with_a_looser_false_safe_bound_is_not_chosen() -> None:
-    rows = [_row("cheap", 1.0, 0.915, upper=0.03), _row("dear", 8.0, 0.92, upper=0.01)]
+def test_a_cheaper_candidate_past_the_false_safe_target_is_not_chosen() -> None:
+    rows = [_row("cheap", 1.0, 0.915, upper=0.03), _row("dear", 8.0, 0.92, upper=0.015)]
     assert bp.choose(rows, ceiling=0.92) == "dear"
 
 

@@ -47,7 +47,7 @@ def test_the_stage_and_the_cli_train_the_librarys_presets_with_what_they_set() -
     for name, fields in PRESETS.items():
         cfg = TrainConfig.preset(name)
         assert all(getattr(cfg, k) == v for k, v in fields.items())
-    with pytest.raises(InputError, match="`preset` must be one of fast, cpu, paper; got 'huge'"):
+    with pytest.raises(InputError, match="`preset` must be one of fast, cpu, paper-cpu, paper; got 'huge'"):
         TrainConfig.preset("huge")
 
 

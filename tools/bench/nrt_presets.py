@@ -9,7 +9,8 @@ Protocol (KMWH, six conditions, the default controller, two cores):
    starts with the one-sided 95% upper bound. Beside them, the samples' exact reference: what
    any network fitted to these samples approaches, the ceiling the candidates are judged by.
 4. The choice (``choose``): the cheapest candidate whose mean IoU is within ``TOLERANCE`` of the
-   best candidate's and of the exact reference's, and whose false-safe bound is at most the best's.
+   best candidate's and of the exact reference's, and whose pooled false-safe rate's one-sided 95%
+   bound meets the tube's target (``FALSE_SAFE_UPPER``). It is ``reachability.PRESETS["paper-cpu"]``.
 
 The paper's preset (3 x 512, 65,536 + 65,536 points, 100,000 steps) is not trained here: at 10-15 s
 a step on this CPU it would take 12-17 days. Each candidate's result is saved as it finishes
@@ -37,7 +38,8 @@ CONDITIONS = (
 GRID = (31, 11, 31)
 N_TRUTH = 300
 WORKERS = 2
-TOLERANCE = 0.02  # the issue's: within 0.02 IoU
+TOLERANCE = 0.02  # within 0.02 mean IoU of the best
+FALSE_SAFE_UPPER = 0.02  # the tube's target: false-safe rate's one-sided 95% bound <= 2%
 # name -> TrainConfig.preset("fast" | "cpu", **changes); cheapest first
 CANDIDATES: dict[str, tuple[str, dict[str, Any]]] = {
     "fast (3x128, 1k steps, 8k pts)": ("fast", {}),
@@ -100,7 +102,7 @@ def score_row(name: str, train_s: float, ver: Any) -> dict[str, Any]:
 
 def choose(rows: list[dict[str, Any]], ceiling: float, tolerance: float = TOLERANCE) -> str | None:
     """The cheapest candidate within ``tolerance`` mean IoU of the best candidate and of ``ceiling``
-    (the exact reference's), with a false-safe bound no worse than the best's; None if none is."""
+    (the exact reference's), whose false-safe bound meets ``FALSE_SAFE_UPPER``; None if none does."""
     if not rows:
         return None
     best = max(rows, key=lambda r: r["mean_iou"])
@@ -108,7 +110,7 @@ def choose(rows: list[dict[str, Any]], ceiling: float, tolerance: float = TOLERA
         r
         for r in rows
         if r["mean_iou"] >= max(best["mean_iou"], ceiling) - tolerance
-        and r["false_safe_upper"] <= best["false_safe_upper"] + 1e-12
+        and r["false_safe_upper"] <= FALSE_SAFE_UPPER
     ]
     return min(ok, key=lambda r: r["cpu_min"])["candidate"] if ok else None
 

@@ -186,6 +186,9 @@ PAPER_CPU_MEASURED = {
     "mitigation": (750.0, 0.0),
     "retrain": (1338.0, 1.4e9),
 }
+PAPER_CPU_MEASURED_PRESET = (
+    "fast"  # the NRT preset that run trained with (the study's is "paper-cpu" since 2026-12-25)
+)
 
 
 def _kept(study: dict[str, Any]) -> dict[str, Any]:
@@ -229,7 +232,7 @@ def _run(tmp: Path) -> dict[str, Any]:
     data = tmp / f"data{N_RENDER}"
     unit["image_bytes_per_pixel"] = disk_bytes(data) / (N_RENDER * 360 * 200)
     unit["sample_ips"], unit["sample_bytes"] = _sample_rate(tmp)
-    for preset in sorted({s["tube"].preset for s in studies.values()}):
+    for preset in sorted({s["tube"].preset for s in studies.values()} | {"paper"}):  # "paper": the GPU's
         unit[f"nrt_step_s[{preset}]"] = _nrt_step(PRESETS[preset])
     arch = studies["paper"]["controller"].arch  # the studies' controller (all three train the same arch)
     unit["controller_s_per_image"], unit["controller_s_per_image_epoch"] = _controller_cost(
@@ -240,6 +243,8 @@ def _run(tmp: Path) -> dict[str, Any]:
     for row, theirs in zip(paper_rows, PAPER_TIMES, strict=True):
         row.append(theirs)
     disk = stage_disk_bytes(studies["paper"], unit)
+    gpu_preset = {**studies["paper"], "tube": studies["paper"]["tube"].model_copy(update={"preset": "paper"})}
+    paper_preset_s = stage_costs(gpu_preset, unit)[-1][2]  # the same study with DeepReach's NRTs, on this CPU
     report(
         "paper_scale",
         ["stage", "paper study's size", "2 cores (this machine)", "how", "paper (one GPU)"],
@@ -249,13 +254,23 @@ def _run(tmp: Path) -> dict[str, Any]:
             "seconds": {r[0]: float(r[2]) for r in paper_rows},
             "stage_seconds": stage_seconds(paper_rows),
             "stage_disk_bytes": disk,
+            "total_s_with_the_paper_preset": float(paper_preset_s),
         },
+    )
+    print(
+        f"paper.toml: {_hours(float(paper_rows[-1][2]))} with its tube preset, {_hours(float(paper_preset_s))} with 'paper'"
     )
     run_dir = Path(os.environ.get("WORKBENCH_RUN", "runs/quickstart"))
     measured = {"paper-cpu": PAPER_CPU_MEASURED}
+    was = studies["paper-cpu"]["tube"].model_copy(update={"preset": PAPER_CPU_MEASURED_PRESET})
+    studies["paper-cpu as measured"] = {
+        **studies["paper-cpu"],
+        "tube": was,
+    }  # the model, judged on the run it had
     if (run_dir / "metrics.json").is_file():
         measured["quickstart"] = measured_stages(json.loads((run_dir / "metrics.json").read_text()))
-    errors = {name: _errors(studies[name], unit, m) for name, m in measured.items()}
+    as_run = {"paper-cpu": "paper-cpu as measured"}
+    errors = {name: _errors(studies[as_run.get(name, name)], unit, m) for name, m in measured.items()}
     report(
         "cost_model_error",
         ["study", "stage", "predicted s", "measured s", "error %"],

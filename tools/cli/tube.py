@@ -105,7 +105,9 @@ def tube_train(
         ..., "--samples", help="policy samples folder (workbench policy sample .../samples)"
     ),
     out: Path = typer.Option(..., "--out", help="tube folder (model.pt, card.json, checkpoints/)"),
-    preset: str = typer.Option("cpu", "--preset", help="fast | cpu | paper: a named NRT scale (README)"),
+    preset: str = typer.Option(
+        "cpu", "--preset", help="fast | cpu | paper-cpu | paper: a named NRT scale (docs/paper-scale.md)"
+    ),
     hidden: int = typer.Option(_preset("hidden"), "--hidden", help="units per layer"),
     layers: int = typer.Option(_preset("layers"), "--layers", help="hidden layers"),
     iterations: int = typer.Option(_preset("iterations"), "--iterations", help="Adam steps"),

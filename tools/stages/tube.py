@@ -36,7 +36,9 @@ class TubeStageConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     # the NRT: a named scale of ``reachability.TrainConfig``, and any of its fields on top
-    preset: Literal["fast", "cpu", "paper"] = Field("cpu", description="reachability.nrt_config.PRESETS")
+    preset: Literal["fast", "cpu", "paper-cpu", "paper"] = Field(
+        "cpu", description="reachability.nrt_config.PRESETS"
+    )
     hidden: int | None = Field(None, ge=8, description="units per hidden layer (default: the preset's)")
     layers: int | None = Field(None, ge=1, description="hidden layers (default: the preset's)")
     iterations: int | None = Field(None, ge=1, description="Adam steps (default: the preset's)")
