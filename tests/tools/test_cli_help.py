@@ -43,6 +43,6 @@ def test_every_help_page_shows_default_values_not_the_names_of_constants() -> No
             assert hit is None, f"`{where} --help` shows {hit.group(0)!r} where a value belongs"
     assert "[default: 0.005]" in pages["workbench detector calibrate"]  # DetectorConfig.alpha's value
     assert "[default: 110.0]" in pages["workbench tube slice"]  # reachability.domain.SLICE_PY_M's
-    assert "by --preset: fast 128, cpu 256, paper 512" in pages["workbench tube train"]
+    assert "by --preset: fast 128, cpu 256, paper-cpu 128, paper 512" in pages["workbench tube train"]
     assert "[m/s^2]" in pages["workbench mitigation eval"]  # a unit in brackets is text, not rich markup
     assert "quickstart" in pages["workbench study"]  # the shipped studies, by name
