@@ -26,15 +26,9 @@ from typing import Any
 
 import numpy as np
 
-RUNWAY = "KMWH"
-CONDITIONS = (
-    "morning-clear",
-    "morning-overcast",
-    "evening-clear",
-    "evening-overcast",
-    "night-clear",
-    "night-overcast",
-)
+# the six conditions, as the truth rollouts reused from tube_vision roll them
+from tools.bench.tube_vision import CONDITIONS, RUNWAY
+
 GRID = (31, 11, 31)
 N_TRUTH = 300
 WORKERS = 2
