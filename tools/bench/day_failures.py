@@ -44,11 +44,11 @@ DEFAULT_CONTROLLER = Path("runs/quickstart/controller/model")
 JOINT = GROUPS  # removed together, for the failures no single removal saves (safety.explain)
 
 
-def controller() -> Path:
-    """The controller studied: ``WORKBENCH_CONTROLLER``, else the quickstart's (read only)."""
+def controller(path: Path | None = None) -> Path:
+    """The controller studied: ``path``, else ``WORKBENCH_CONTROLLER``, else the quickstart's (read only)."""
     from airsim.infra.errors import MissingInput
 
-    model = Path(os.environ.get("WORKBENCH_CONTROLLER", str(DEFAULT_CONTROLLER)))
+    model = path or Path(os.environ.get("WORKBENCH_CONTROLLER", str(DEFAULT_CONTROLLER)))
     if not model.with_suffix(".pt").exists():
         raise MissingInput(f"no controller at {model}: run `make demo` first or set WORKBENCH_CONTROLLER.")
     return model
@@ -303,11 +303,11 @@ def summary(cells: list[dict[str, Any]], model: str, n: int) -> dict[str, Any]:
     }
 
 
-def run(quick: bool = False, runways: tuple[str, ...] = RUNWAYS) -> dict[str, Any]:
+def run(quick: bool = False, runways: tuple[str, ...] = RUNWAYS, model: Path | None = None) -> dict[str, Any]:
     """Compute the missing runways of ``runways``, then report every one of them; returns the summary."""
     from tools.bench.common import report
 
-    model, n = controller(), (QUICK_STARTS if quick else N_STARTS)
+    model, n = controller(model), (QUICK_STARTS if quick else N_STARTS)
     folder = _folder(quick, model)
     missing = tuple(r for r in runways if load_runway(folder, r, model, n) is None)
     if missing:
@@ -352,8 +352,7 @@ def run_seeds(controllers: list[Path], quick: bool = False) -> list[list[Any]]:
 
     rows = []
     for model in controllers:
-        os.environ["WORKBENCH_CONTROLLER"] = str(model)
-        run(quick=quick)
+        run(quick=quick, model=model)
         n = QUICK_STARTS if quick else N_STARTS
         cells = [c for r in RUNWAYS for c in (load_runway(_folder(quick, model), r, model, n) or [])]
         rows.append(seed_row(str(model), cells))
