@@ -186,9 +186,13 @@ PAPER_CPU_MEASURED = {
     "mitigation": (750.0, 0.0),
     "retrain": (1338.0, 1.4e9),
 }
-PAPER_CPU_MEASURED_PRESET = (
-    "fast"  # the NRT preset that run trained with (the study's is "paper-cpu" since 2026-12-25)
-)
+# the NRT preset that run trained with (the study's is "paper-cpu" since 2026-12-25)
+PAPER_CPU_MEASURED_PRESET = "fast"
+
+
+def _with_preset(study: dict[str, Any], preset: str) -> dict[str, Any]:
+    """``study`` with its tube (and so every later NRT) trained at ``preset``."""
+    return {**study, "tube": study["tube"].model_copy(update={"preset": preset})}
 
 
 def _kept(study: dict[str, Any]) -> dict[str, Any]:
@@ -243,8 +247,8 @@ def _run(tmp: Path) -> dict[str, Any]:
     for row, theirs in zip(paper_rows, PAPER_TIMES, strict=True):
         row.append(theirs)
     disk = stage_disk_bytes(studies["paper"], unit)
-    gpu_preset = {**studies["paper"], "tube": studies["paper"]["tube"].model_copy(update={"preset": "paper"})}
-    paper_preset_s = stage_costs(gpu_preset, unit)[-1][2]  # the same study with DeepReach's NRTs, on this CPU
+    # the same study with DeepReach's NRTs, on this CPU
+    paper_preset_s = stage_costs(_with_preset(studies["paper"], "paper"), unit)[-1][2]
     report(
         "paper_scale",
         ["stage", "paper study's size", "2 cores (this machine)", "how", "paper (one GPU)"],
@@ -261,16 +265,15 @@ def _run(tmp: Path) -> dict[str, Any]:
         f"paper.toml: {_hours(float(paper_rows[-1][2]))} with its tube preset, {_hours(float(paper_preset_s))} with 'paper'"
     )
     run_dir = Path(os.environ.get("WORKBENCH_RUN", "runs/quickstart"))
-    measured = {"paper-cpu": PAPER_CPU_MEASURED}
-    was = studies["paper-cpu"]["tube"].model_copy(update={"preset": PAPER_CPU_MEASURED_PRESET})
-    studies["paper-cpu as measured"] = {
-        **studies["paper-cpu"],
-        "tube": was,
-    }  # the model, judged on the run it had
+    # each measured run costed as it ran: paper-cpu with the preset of that run
+    errors = {
+        "paper-cpu": _errors(
+            _with_preset(studies["paper-cpu"], PAPER_CPU_MEASURED_PRESET), unit, PAPER_CPU_MEASURED
+        )
+    }
     if (run_dir / "metrics.json").is_file():
-        measured["quickstart"] = measured_stages(json.loads((run_dir / "metrics.json").read_text()))
-    as_run = {"paper-cpu": "paper-cpu as measured"}
-    errors = {name: _errors(studies[as_run.get(name, name)], unit, m) for name, m in measured.items()}
+        measured = measured_stages(json.loads((run_dir / "metrics.json").read_text()))
+        errors["quickstart"] = _errors(studies["quickstart"], unit, measured)
     report(
         "cost_model_error",
         ["study", "stage", "predicted s", "measured s", "error %"],

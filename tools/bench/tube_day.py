@@ -39,9 +39,8 @@ RUNWAY = defaults.RUNWAY
 DESIGN = parse_range(os.environ.get("TUBE_DAY_DESIGN", "hour=6-22,cloud=0-1,n=16,seed=0"))
 GRID = (17, 5, 17)  # per design condition: px every 1.9 m, py every 50 m, theta every 3.75 deg
 HELD_OUT = (*((h, c) for c in (0.0, 0.3, 0.7) for h in (18.3, 18.8, 19.4)), (7.5, 0.5))
-N_TRUTH = int(
-    os.environ.get("TUBE_DAY_TRUTH_N", "40")
-)  # rollouts per held-out condition (300: ~11 min on 2 cores)
+DEFAULT_TRUTH_N = 40  # rollouts per held-out condition (300, the size: ~7-11 min on 2 cores)
+N_TRUTH = int(os.environ.get("TUBE_DAY_TRUTH_N", str(DEFAULT_TRUTH_N)))
 DAY_HOURS = tuple(float(h) for h in np.arange(6.0, 22.01, 0.25))
 DAY_CLOUDS = (0.0, 0.9)
 DAY_TRUTH_HOURS = (7.0, 12.0, 17.0, 21.0)
@@ -144,10 +143,9 @@ def run(quick: bool = False) -> dict[str, Any]:
     torch.set_num_threads(2)
     model = trained_controller()
     name = "tube_day" if "TUBE_DAY_DESIGN" not in os.environ else f"tube_day-n{DESIGN.n}"
-    folder = work_folder(
-        name, name.replace("tube_", "reach_")
-    )  # the samples and the NRT, whatever the truth's size
-    name += "" if N_TRUTH == 40 else f"-truth{N_TRUTH}"
+    # the samples and the NRT, whatever the truth's size; the tables apart for another size
+    folder = work_folder(name, name.replace("tube_", "reach_"))
+    name += "" if N_TRUTH == DEFAULT_TRUTH_N else f"-truth{N_TRUTH}"
     samples, tube, sample_s, train_s = _samples_and_tube(model, folder, quick)
     n = 6 if quick else N_TRUTH
     scored, names = _held_out(tube, samples, model, n)
