@@ -30,8 +30,30 @@ def test_design_is_seeded_inside_the_box_and_names_its_points() -> None:
     assert parse_range({"hours": [6, 22], "clouds": [0, 1], "n": 4}) == ConditionRange((6, 22), (0, 1), 4, 0)
 
 
+def test_a_focus_band_adds_its_points_at_the_hours_it_names_and_keeps_the_box() -> None:
+    base = parse_range("hour=6-22,cloud=0-1,n=16,seed=0")
+    r = parse_range("hour=6-22,cloud=0-1,n=16,seed=0,focus=17-20,focus_n=16")
+    assert parse_range(r.text()) == r and ConditionRange.from_json(r.to_json()) == r
+    assert r.size == 32 and r.box == base.box  # the NRT still normalises over the whole day
+    pts = r.points()
+    assert np.array_equal(pts[:16], base.points())  # the box's points are the plain design's
+    assert ((pts[16:, 0] >= 17) & (pts[16:, 0] <= 20)).all()
+    assert (np.histogram(pts[:, 0], bins=[6, 17, 20, 22])[0] > np.array([0, 16, 0])).all()
+    assert len(r.names()) == 32
+    assert "focus_n" not in base.to_json()  # a plain design's JSON is as before (its caches hold)
+
+
 @pytest.mark.parametrize(
-    "text", ["hour=21-17", "hour=x", "hour=6-22,cloud=0-2", "cloud=0-1", "hour=6,n=0,sun=1"]
+    "text",
+    [
+        "hour=21-17",
+        "hour=x",
+        "hour=6-22,cloud=0-2",
+        "cloud=0-1",
+        "hour=6,n=0,sun=1",
+        "hour=6-22,focus=5-8,focus_n=4",
+        "hour=6-22,focus=17-20",
+    ],
 )
 def test_bad_range_is_one_line_naming_the_form(text: str) -> None:
     with pytest.raises(ConditionError, match="hour=H0-H1,cloud=C0-C1,n=N,seed=S") as err:

@@ -3,7 +3,7 @@
 It reads a finished study run (``WORKBENCH_RUN``, default ``runs/quickstart``: its controller, its KMWH
 tube and its detector data: train 6,000 frames by morning and night, calib 18,000, test 800 at the
 unseen evening) and adds, in ``runs/bench/detector_pretrained/``, the runways no detector trained on:
-KEWR and KSFO at ``evening-clear``, each with its own tube (policy samples on a 21 x 5 x 21 grid and
+KEWR, KSFO and KBOS (the sixth runway, made for it) at ``evening-clear``, each with its own tube (policy samples on a 21 x 5 x 21 grid and
 the quickstart's NRT) and ``UNSEEN_N`` uniform on-runway frames labelled by it. Both detectors are
 trained on the same train split, calibrated at alpha = 0.005 on the same failures, and scored on
 the same frames. The student is a compact detector fitted to the EfficientNet's scores over the train
@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-UNSEEN = ("KEWR", "KSFO")
+UNSEEN = ("KEWR", "KSFO", "KBOS")  # KBOS: the sixth runway, made for this table (no stage trains on it)
 UNSEEN_CONDITION = "evening-clear"
 UNSEEN_N = 400  # on-runway frames per unseen runway
 GRID = (21, 5, 21)  # the quickstart's policy grid
@@ -31,7 +31,7 @@ ALPHA = 0.005
 EXTRA_RUNWAYS = (
     "KATL",
     "PAEI",
-)  # the student's unlabelled renders: runways with no tube (KEWR, KSFO stay unseen)
+)  # the student's unlabelled renders: runways with no tube (KEWR, KSFO, KBOS stay unseen)
 EXTRA_CONDITIONS = ("morning-clear", "evening-clear", "evening-overcast", "night-clear")
 EXTRA_N = 400  # unlabelled states per extra runway, each under every extra condition
 EFFNET_EPOCHS = 4  # of the cached-feature fine-tuning (the compact detector: its 8)

@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -34,8 +35,10 @@ from airsim.infra.outputs import CARD
 from reachability.condition_design import ConditionRange, parse_range
 
 RUNWAY = defaults.RUNWAY
-# TUBE_DAY_DESIGN="hour=6-22,cloud=0-1,n=32" tries another design (its samples and tube in their own folder);
-# TUBE_DAY_TRUTH_N=300 scores on 300 rollouts a held-out condition (its tables as tube_day-truth300)
+# TUBE_DAY_DESIGN="hour=6-22,cloud=0-1,n=32" tries another design (its samples and tube in their own folder;
+# "...,n=16,focus=17-20,focus_n=16" adds 16 points at dusk); TUBE_DAY_TRUTH_N=300 scores on 300 rollouts a
+# held-out condition (its tables as tube_day-truth300). The held-out rollouts are kept per size and reused
+# by every design (their starts depend on the runway's box only)
 DESIGN = parse_range(os.environ.get("TUBE_DAY_DESIGN", "hour=6-22,cloud=0-1,n=16,seed=0"))
 GRID = (17, 5, 17)  # per design condition: px every 1.9 m, py every 50 m, theta every 3.75 deg
 HELD_OUT = (*((h, c) for c in (0.0, 0.3, 0.7) for h in (18.3, 18.8, 19.4)), (7.5, 0.5))
@@ -57,7 +60,7 @@ def _samples_and_tube(model: Path, folder: Path, quick: bool) -> tuple[Any, Any,
     from reachability.vision_samples import sample_policy
     from tools.bench.common import made_from, stamp_weights
 
-    design = ConditionRange(DESIGN.hours, DESIGN.clouds, 8 if quick else DESIGN.n, DESIGN.seed)
+    design = replace(DESIGN, n=8, focus_n=min(DESIGN.focus_n, 4)) if quick else DESIGN
     grid = (9, 3, 9) if quick else GRID
     key = {"design": design.to_json(), "grid": list(grid)}
     stamp = folder / "key.json"
@@ -83,7 +86,7 @@ def _samples_and_tube(model: Path, folder: Path, quick: bool) -> tuple[Any, Any,
 
 def _held_out(tube: Any, samples: Any, model: Path, n: int) -> tuple[dict[str, Any], list[str]]:
     """The NRT and both baselines scored on the same held-out rollouts."""
-    from reachability import flow_brt, verify
+    from reachability import flow_brt
     from reachability.day import hour_name
     from reachability.references.nearest_condition import NearestCondition
     from reachability.verify import rescore
@@ -91,7 +94,7 @@ def _held_out(tube: Any, samples: Any, model: Path, n: int) -> tuple[dict[str, A
     names = [hour_name(h, c) for h, c in HELD_OUT]
     sampled = {tuple(np.round(p, 3)) for p in samples.table.params.astype(np.float64)}
     assert not sampled & {tuple(np.round(p, 3)) for p in HELD_OUT}, "held-out conditions must not be sampled"
-    truth = verify(tube, str(model), conditions=names, n=n, seed=0, workers=WORKERS)
+    truth = _truth(tube, model, names, n)
     exact = flow_brt(samples)
     scored = {
         "NRT on the continuum": truth,
@@ -103,6 +106,33 @@ def _held_out(tube: Any, samples: Any, model: Path, n: int) -> tuple[dict[str, A
         ),
     }
     return scored, names
+
+
+def _truth(tube: Any, model: Path, names: list[str], n: int) -> Any:
+    """The held-out rollouts, ``n`` a condition from uniform safe starts (seed 0), scored on ``tube``: run once
+    per controller and size into ``runs/bench/tube_day_truth/n<n>/``, then rescored for every design."""
+    from reachability import verify
+    from reachability.verdicts import Verification
+    from tools.bench.common import RESULTS, made_from, stamp_weights
+
+    folder = RESULTS / "tube_day_truth" / f"n{n}"
+    key = {"runway": RUNWAY, "held_out": names, "n": n, "seed": 0, "domain": tube.domain.to_json()}
+    stamp = folder / "key.json"
+    if made_from(folder, model) and stamp.is_file() and json.loads(stamp.read_text()) == key:
+        return Verification.load(folder, tube)
+    truth = verify(tube, str(model), conditions=names, n=n, seed=0, workers=WORKERS)
+    truth.save(folder)
+    stamp_weights(folder, model)
+    stamp.write_text(json.dumps(key))
+    return truth
+
+
+def _design_name(design: ConditionRange) -> str:
+    """The tables' name of a design other than the default: its point count, and its focus band if any."""
+    name = f"tube_day-n{design.n}"
+    if design.focus_hours is not None and design.focus_n:
+        name += f"-focus{design.focus_hours[0]:g}-{design.focus_hours[1]:g}x{design.focus_n}"
+    return name
 
 
 def _day(tube: Any, model: Path, quick: bool) -> dict[str, Any]:
@@ -142,7 +172,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     t_start = time.perf_counter()
     torch.set_num_threads(2)
     model = trained_controller()
-    name = "tube_day" if "TUBE_DAY_DESIGN" not in os.environ else f"tube_day-n{DESIGN.n}"
+    name = "tube_day" if "TUBE_DAY_DESIGN" not in os.environ else _design_name(DESIGN)
     # the samples and the NRT, whatever the truth's size; the tables apart for another size
     folder = work_folder(name, name.replace("tube_", "reach_"))
     name += "" if N_TRUTH == DEFAULT_TRUTH_N else f"-truth{N_TRUTH}"

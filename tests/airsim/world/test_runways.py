@@ -11,13 +11,14 @@ from airsim.infra.paths import RUNWAY_SPECS
 from airsim.world.runways import RunwayError, load_spec
 
 PAPER_RUNWAYS = {"KMWH", "KATL", "PAEI", "KEWR", "KSFO"}
+UNSEEN_BY_EVERY_STAGE = {"KBOS"}  # the detector's sixth, held-out runway
 
 
-def test_registry_holds_the_paper_runways() -> None:
-    assert set(airsim.runways()) == PAPER_RUNWAYS
+def test_registry_holds_the_paper_runways_and_the_held_out_one() -> None:
+    assert set(airsim.runways()) == PAPER_RUNWAYS | UNSEEN_BY_EVERY_STAGE
 
 
-@pytest.mark.parametrize("name", sorted(PAPER_RUNWAYS))
+@pytest.mark.parametrize("name", sorted(PAPER_RUNWAYS | UNSEEN_BY_EVERY_STAGE))
 def test_every_runway_spec_loads_with_domain_covering_the_runway(name: str) -> None:
     spec = airsim.runway(name)
     assert spec.name == name
@@ -31,7 +32,7 @@ def test_kmwh_has_the_papers_bounds() -> None:
 
 def test_unknown_runway_lists_the_valid_ones() -> None:
     with pytest.raises(
-        RunwayError, match="unknown runway 'KXYZ'; valid runways: KATL, KEWR, KMWH, KSFO, PAEI"
+        RunwayError, match="unknown runway 'KXYZ'; valid runways: KATL, KBOS, KEWR, KMWH, KSFO, PAEI"
     ):
         airsim.runway("KXYZ")
 
