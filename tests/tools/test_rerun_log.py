@@ -13,6 +13,7 @@ import rerun as rr
 import trimesh
 
 import airsim
+from airsim.infra.errors import InputError
 from airsim.loop.rollout import Trajectories, run
 from airsim.taxinet import TrueStateController
 from tools.rerun_log import (
@@ -336,3 +337,43 @@ def test_detector_recording_has_scores_flags_and_frames(
     untimed = log_detector(images, scores, flags, tmp_path / "fd-frames.rrd")
     index = [c.name for c in rr.chunk.RrdReader(untimed).store().schema().index_columns()]
     assert "frame" in index and "time" not in index
+
+
+def test_a_day_sweep_lands_on_the_sun_hour_timeline_one_image_an_hour(tmp_path: Path) -> None:
+    th, px = np.meshgrid(THETA, PX, indexing="ij")
+    hours = [17.0, 18.25, 19.5]
+    day = {"cloud=0": [(h, tube_value(px, th, 0.1 * k)) for k, h in enumerate(hours)]}
+    path = log_slices(
+        {"morning-clear": tube_value(px, th, 0.1)}, (-15, 15, -30, 30), tmp_path / "d.rrd", day=day
+    )
+    entity = f"/{E.DAY}/cloud\\=0"
+    assert ("2D", entity) in views(path)
+    batches = read(path)[entity]
+    logged = sorted(x.total_seconds() / 3600 for b in batches for x in b.column("sun_hour").to_pylist())
+    assert logged == hours
+    with pytest.raises(InputError, match=r"hours rising in \[0, 24\)") as err:
+        log_slices(
+            {"a": tube_value(px, th, 0.1)}, (-15, 15, -30, 30), tmp_path / "e.rrd", day={"c": [(25.0, px)]}
+        )
+    assert "\n" not in str(err.value) and not (tmp_path / "e.rrd").exists()
+
+
+def test_a_continuous_tubes_day_sweep_spans_its_box_at_both_cloud_ends() -> None:
+    import torch
+
+    from reachability import ConditionTable, Domain, Tube
+    from reachability.condition_design import ConditionRange
+    from reachability.value_net import Architecture, Normalisation, ValueNet
+    from tools.rerun_log.tube_folder import day_sweep
+
+    r = ConditionRange((17.0, 19.0), (0.0, 1.0), 4)
+    domain = Domain.of_runway("KMWH")
+    torch.manual_seed(0)
+    net = ValueNet(
+        Architecture(hidden=8, layers=2), Normalisation.of(domain, ConditionTable.of(r.names()), r.box)
+    )
+    tube = Tube(net, domain, ConditionTable.of(r.names()), {"condition_range": [list(b) for b in r.box]})
+    sweep = day_sweep(tube, py=110.0, step_h=0.5)
+    assert list(sweep) == ["cloud=0", "cloud=1"]
+    assert [h for h, _ in sweep["cloud=0"]] == [17.0, 17.5, 18.0, 18.5, 19.0]
+    np.testing.assert_array_equal(sweep["cloud=1"][2][1], tube.slice("hour=18,cloud=1", py=110.0)[0])

@@ -22,6 +22,9 @@ APP_ID = "runway-workbench"
 TIMELINE = "time"
 """The timeline every timed entity is logged on: seconds since the start of a rollout."""
 
+DAY_TIMELINE = "sun_hour"
+"""The timeline of a tube's day sweep: a duration since midnight, so the viewer shows each slice's time of day."""
+
 FAILED_RGB = (214, 39, 40)
 SAFE_RGB = (44, 160, 44)
 UNSAFE_RGB = (214, 39, 40)

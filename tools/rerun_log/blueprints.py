@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from tools.rerun_log import entities as E
-from tools.rerun_log._recording import TIMELINE
+from tools.rerun_log._recording import DAY_TIMELINE, TIMELINE
 
 if TYPE_CHECKING:
     import rerun.blueprint as rrb
@@ -66,20 +66,29 @@ def trajectories(
     )
 
 
-def tubes(slice_entities: Sequence[str], surface: bool) -> rrb.Blueprint:
-    """A grid of slice images (one per condition) with the legend, beside the tube surface when logged."""
+def tubes(slice_entities: Sequence[str], surface: bool, day: Sequence[str] = ()) -> rrb.Blueprint:
+    """A grid of slice images (one per condition) with the legend, beside the tube surface when logged; with
+    ``day`` entities, a row of them over the day and the time panel open on its ``sun_hour`` timeline."""
     import rerun.blueprint as rrb
 
     slices = [rrb.Spatial2DView(origin=f"/{e}", name=e.rsplit("/", 1)[-1]) for e in slice_entities]
+    rows: list[Any] = [rrb.Grid(*slices)]
+    if day:
+        rows.append(
+            rrb.Horizontal(
+                *[rrb.Spatial2DView(origin=f"/{e}", name=f"day: {e.rsplit('/', 1)[-1]}") for e in day]
+            )
+        )
     grid = rrb.Vertical(
-        rrb.Grid(*slices),
+        *rows,
         rrb.TextDocumentView(origin=f"/{E.LEGEND}", name="legend"),
-        row_shares=[6, 1],
+        row_shares=[6, 4, 1] if day else [6, 1],
     )
+    panels: list[Any] = [rrb.TimePanel(timeline=DAY_TIMELINE)] if day else []
     if not surface:
-        return rrb.Blueprint(grid, collapse_panels=True)
+        return rrb.Blueprint(grid, *panels, collapse_panels=not day)
     mesh = rrb.Spatial3DView(origin=f"/{E.SURFACE}", name="tube surface V = 0 (px, py, theta)")
-    return rrb.Blueprint(rrb.Horizontal(grid, mesh, column_shares=[1, 1]), collapse_panels=True)
+    return rrb.Blueprint(rrb.Horizontal(grid, mesh, column_shares=[1, 1]), *panels, collapse_panels=not day)
 
 
 def detector(timeline: str) -> rrb.Blueprint:

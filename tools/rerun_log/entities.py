@@ -14,6 +14,7 @@ EVENTS = "events"  # text log: failures
 SLICES = "tube/slices"  # /<condition>: value map over (px, theta) as an image
 SURFACE = "tube/surface"  # mesh of {V = 0} in (px, py, theta) coordinates; /<condition> for several
 LEGEND = "tube/legend"  # text: axes and colours of the slices
+DAY = "tube/day"  # /<cloud>: a continuous tube's slice at each hour, on the "sun_hour" timeline
 
 # -- failure detector (log_detector) --------------------------------------------------------------
 DETECTOR = "detector"

@@ -1,4 +1,5 @@
-"""Tubes as a recording: value slices over (px, theta) per condition as images, the surface V = 0 as a mesh."""
+"""Tubes as a recording: value slices over (px, theta) per condition as images, the surface V = 0 as a mesh, and
+for a tube over the continuum of conditions its slices through the day on a ``sun_hour`` timeline to scrub."""
 
 from __future__ import annotations
 
@@ -10,10 +11,14 @@ import numpy as np
 from airsim.infra.errors import InputError
 from tools.rerun_log import blueprints
 from tools.rerun_log import entities as E
-from tools.rerun_log._recording import SAFE_RGB, UNSAFE_RGB, entity_part, recording
+from tools.rerun_log._recording import DAY_TIMELINE, SAFE_RGB, UNSAFE_RGB, entity_part, recording
 from tools.rerun_log.surface import vertex_normals
 
 Mesh = tuple[np.ndarray, np.ndarray]  # (vertices (V, 3), faces (F, 3))
+DaySweep = Mapping[
+    str, Sequence[tuple[float, np.ndarray]]
+]  # label (e.g. "cloud=0") -> (hour, slice) in hour order
+
 SURFACE_RGB = (214, 39, 40)
 _LIGHT = np.array([245.0, 245.0, 245.0])
 
@@ -55,6 +60,21 @@ def _check_mesh(mesh: Mesh, what: str) -> Mesh:
     return v, f.astype(np.int64)
 
 
+def _check_day(day: DaySweep) -> dict[str, list[tuple[float, np.ndarray]]]:
+    out = {}
+    for label, series in day.items():
+        pairs = [(float(h), np.asarray(v)) for h, v in series]
+        hours = [h for h, _ in pairs]
+        if not pairs or hours != sorted(hours) or not all(0 <= h < 24 for h in hours):
+            raise InputError(
+                f"`day[{label!r}]` must be (hour, slice) pairs, hours rising in [0, 24); got {hours}."
+            )
+        if any(v.ndim != 2 or min(v.shape) < 2 for _, v in pairs):
+            raise InputError(f"`day[{label!r}]` slices must be (n_theta, n_px) maps.")
+        out[str(label)] = pairs
+    return out
+
+
 def log_slices(
     slices: Mapping[str, np.ndarray],
     extent: Sequence[float],
@@ -62,6 +82,7 @@ def log_slices(
     *,
     surface: Mesh | Mapping[str, Mesh] | None = None,
     py_m: float | None = None,
+    day: DaySweep | None = None,
 ) -> Path:
     """Write tube slices and, optionally, the tube surface to the ``.rrd`` at ``out_path``; returns the path.
 
@@ -69,6 +90,8 @@ def log_slices(
     theta_i [deg] and cross-track px_j [m], both increasing, spanning ``extent = (px_min, px_max,
     theta_min, theta_max)``, at down-track ``py_m``. Each is an image at ``tube/slices/<condition>``
     (red: V <= 0, unsafe). ``surface`` is one mesh or one per condition, in (px, py, theta) units.
+    ``day`` maps a label to (hour, slice) pairs: each label's images at ``tube/day/<label>``, one per hour
+    on the ``sun_hour`` timeline, so the time panel scrubs the day (one shade scale for all).
     """
     import rerun as rr
 
@@ -81,7 +104,10 @@ def log_slices(
         if v.ndim != 2 or min(v.shape) < 2:
             raise InputError(f"`slices[{cond!r}]` must be a (n_theta, n_px) map; got shape {v.shape}.")
         maps[cond] = v
-    scale = max(float(np.nanmax(np.abs(v))) for v in maps.values())  # one shade scale for all conditions
+    sweeps = _check_day(day or {})
+    scale = max(
+        float(np.nanmax(np.abs(v))) for v in [*maps.values(), *(v for s in sweeps.values() for _, v in s)]
+    )
     entities = {cond: f"{E.SLICES}/{entity_part(cond)}" for cond in maps}
     meshes: dict[str, Mesh] = {}
     if isinstance(surface, Mapping):
@@ -90,7 +116,8 @@ def log_slices(
         }
     elif surface is not None:
         meshes = {E.SURFACE: _check_mesh(surface, "surface")}
-    layout = blueprints.tubes(list(entities.values()), surface=bool(meshes))
+    days = {label: f"{E.DAY}/{entity_part(label)}" for label in sweeps}
+    layout = blueprints.tubes(list(entities.values()), surface=bool(meshes), day=list(days.values()))
     where = f" at py = {py_m:g} m" if py_m is not None else ""
 
     with recording(out_path, "tubes", layout, f"tube slices{where}") as rec:
@@ -103,11 +130,21 @@ def log_slices(
                 f"theta in [{th0:g}, {th1:g}] deg (bottom to top){where}.\n\n"
                 f"Red: V <= 0, the aircraft leaves the runway within the horizon (inside the tube); "
                 f"green: V > 0. The shade deepens with |V| (full at |V| = {scale:.3g}).\n\n"
-                "Surface: V = 0 in (px [m], py [m], theta [deg]).",
+                "Surface: V = 0 in (px [m], py [m], theta [deg])."
+                + (
+                    f"\n\nDay: the tube's slice at each hour (timeline `{DAY_TIMELINE}`: drag the time panel "
+                    f"to scrub the day), one view per {', '.join(sweeps)}."
+                    if sweeps
+                    else ""
+                ),
                 media_type=rr.MediaType.MARKDOWN,
             ),
             static=True,
         )
+        for label, series in sweeps.items():
+            for hour, v in series:
+                rec.set_time(DAY_TIMELINE, duration=hour * 3600.0)
+                rec.log(days[label], rr.Image(value_image(v, scale)))
         for entity, (verts, faces) in meshes.items():
             rec.log(
                 entity,
