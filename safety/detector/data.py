@@ -145,12 +145,24 @@ def check_coverage(config: DetectorDataConfig, tubes: Mapping[str, tuple[Tube, P
     for name in SPLITS:
         sp = config.split(name)
         for r in sp.runways:
-            have = tubes[r][0].conditions
             for c in sp.conditions:
-                if c not in have:
-                    raise InputError(
-                        f"split `{name}` needs condition {c!r} on {r}; its tube has {', '.join(have)}."
-                    )
+                _check_answers(tubes[r][0], name, r, c)
+
+
+def _check_answers(tube: Tube, split: str, runway: str, condition: str) -> None:
+    """A one-line error unless ``tube`` answers at ``condition``: one of its conditions, or (a tube over the
+    continuum of conditions) any point ``hour=H,cloud=C`` inside its box, so labels come at unsampled hours."""
+    if condition in tube.conditions:
+        return
+    if tube.continuous:
+        try:
+            tube.check_condition(condition)
+            return
+        except InputError as err:
+            raise InputError(f"split `{split}` needs condition {condition!r} on {runway}: {err}") from None
+    raise InputError(
+        f"split `{split}` needs condition {condition!r} on {runway}; its tube has {', '.join(tube.conditions)}."
+    )
 
 
 def label_rows(ds: Dataset, tubes: Mapping[str, tuple[Tube, Path]]) -> tuple[np.ndarray, np.ndarray]:

@@ -206,3 +206,36 @@ def test_a_split_needing_a_condition_the_tube_lacks_is_one_clear_error(
     with pytest.raises(ValueError, match="needs a tube of runway KATL"):
         build_detector_data([tube_dir], tmp_path / "d", cfg, workers=0, progress=False)
     assert not (tmp_path / "d").exists()  # nothing rendered before the check
+
+
+def test_a_tube_over_the_day_labels_rows_at_an_hour_it_never_sampled(tmp_path: Path) -> None:
+    """A continuous tube (trained on a design over 6-22 h) answers at 14 h, where its shift is halfway: k = 0.5."""
+    from safety.detector.data import check_coverage
+
+    names = ("hour=6,cloud=0", "hour=22,cloud=0")
+    tube = _shift_tube("KMWH", names, {names[0]: 0.0, names[1]: 1.0})
+    tube = Tube(tube.model, tube.domain, tube.table, {"condition_range": [[6.0, 22.0], [0.0, 0.0]]})
+    path = tube.save(tmp_path / "day-tube")
+    cfg = DatasetConfig(
+        runways=("KMWH",),
+        conditions=("hour=14,cloud=0",),
+        states=StatesSpec(n=20),
+        resolution=(32, 18),
+        seed=0,
+    )
+    render_dataset(cfg, tmp_path / "data", workers=0, progress=False)
+    ds = Dataset(tmp_path / "data")
+    _, labels = label_rows(ds, load_tubes([path]))
+    np.testing.assert_array_equal(labels.astype(bool), np.abs(ds.state[:, 0]) >= 5.0)  # |px| >= B / 2
+    assert 0 < labels.sum() < len(labels)
+    at = {
+        s: SplitSpec(runways=("KMWH",), conditions=("hour=14,cloud=0",), n=10)
+        for s in ("train", "calib", "test")
+    }
+    check_coverage(DetectorDataConfig(**at), load_tubes([path]))  # inside the box: answered
+    late = {**at, "test": SplitSpec(runways=("KMWH",), conditions=("hour=23,cloud=0",), n=10)}
+    with pytest.raises(
+        ValueError, match=r"needs condition 'hour=23,cloud=0' on KMWH: .*inside its condition box"
+    ) as err:
+        check_coverage(DetectorDataConfig(**late), load_tubes([path]))
+    assert "\n" not in str(err.value)
