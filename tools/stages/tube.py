@@ -364,6 +364,10 @@ STAGE = Stage(
         ),
         Bench("tube_day", "one NRT over a continuum of conditions, checked at held-out ones"),
         Bench(
+            "tube_day_ceiling",
+            "the exact reference sampled at and around tube_day's held-out conditions: its ceiling, how near a sample must be",
+        ),
+        Bench(
             "nrt_presets",
             "NRT widths, points and steps by IoU against 300 rollouts a condition per CPU-minute",
         ),
