@@ -47,3 +47,12 @@ def test_the_day_section_trains_an_nrt_of_the_day_only_when_asked() -> None:
     assert cfg.design_grid == (9, 3, 9)
     with pytest.raises(ValidationError, match="design_n"):
         DayConfig(design_n=-1)
+
+
+def test_a_focus_band_goes_with_its_points_inside_the_swept_hours() -> None:
+    cfg = DayConfig(design_n=16, focus_hours=(17.0, 20.0), focus_n=128)
+    assert (cfg.focus_hours, cfg.focus_n) == ((17.0, 20.0), 128)
+    for bad in ({"focus_hours": (17.0, 20.0)}, {"focus_n": 8}, {"focus_hours": (21.0, 23.0), "focus_n": 8}):
+        with pytest.raises(ValidationError, match="`focus_hours` must be a band") as err:
+            DayConfig(design_n=16, **bad)  # type: ignore[arg-type]
+        assert "got focus_hours=" in str(err.value)

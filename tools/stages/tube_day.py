@@ -16,7 +16,7 @@ import time
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from tools.report import StageResult
 from tools.stages.base import Context
@@ -49,7 +49,25 @@ class DayConfig(BaseModel):
     design_grid: tuple[int, int, int] = Field(
         (11, 3, 11), description="policy-sample grid (px, py, theta) per design condition"
     )
+    focus_hours: tuple[float, float] | None = Field(
+        None,
+        description="a band of hours inside `hours` where the design adds `focus_n` points (the failure set "
+        "moves within ~0.1 h at dusk: docs/day.md)",
+    )
+    focus_n: int = Field(0, ge=0, description="design points added over `focus_hours` x the clouds' range")
     seed: int = Field(0, ge=0, description="seed of the design's scrambling")
+
+    @model_validator(mode="after")
+    def _focus_inside_the_day(self) -> DayConfig:
+        f = self.focus_hours
+        if (f is None) != (self.focus_n == 0) or (
+            f is not None and not self.hours[0] <= f[0] <= f[1] <= self.hours[1]
+        ):
+            raise ValueError(
+                f"`focus_hours` must be a band [h0, h1] inside `hours` {list(self.hours)} given with `focus_n` > 0; "
+                f"got focus_hours={list(f) if f else None}, focus_n={self.focus_n}"
+            )
+        return self
 
 
 def _sweep_hours(cfg: DayConfig, box: tuple[tuple[float, float], ...]) -> np.ndarray:
@@ -65,7 +83,14 @@ def continuum_tube(
     from reachability.condition_design import ConditionRange
     from reachability.vision_samples import sample_policy
 
-    design = ConditionRange(cfg.hours, (min(cfg.clouds), max(cfg.clouds)), n=cfg.design_n, seed=cfg.seed)
+    design = ConditionRange(
+        cfg.hours,
+        (min(cfg.clouds), max(cfg.clouds)),
+        n=cfg.design_n,
+        seed=cfg.seed,
+        focus_hours=cfg.focus_hours,
+        focus_n=cfg.focus_n,
+    )
     samples = sample_policy(model, runway, [], ctx.stage_dir / "day_policy", grid=cfg.design_grid,
                             condition_range=design, workers=workers, overwrite=True)  # fmt: skip
     return train(samples, train_config, out=ctx.stage_dir / "day_nrt", resume=True, stale="restart")
