@@ -8,7 +8,8 @@ ev = detector.evaluate_detector(path, data.path, DetectorConfig(), controller="m
 run = detector.run_workflow(["tubes/KMWH"], "runs/detector", DetectorConfig(), controller="models/taxinet")
 ```
 
-One module per idea: ``data`` (splits labelled by tube membership), ``network`` (the CNN and its
+One module per idea: ``data`` (splits labelled by tube membership), ``tube_labels`` (which tube labels
+which row, also a tube over the day at any hour), ``network`` (the CNN and its
 input), ``efficientnet_lite`` and ``pretrained`` (the ImageNet EfficientNet-Lite0 detector of the
 ``[pretrained]`` extra), ``distil`` (a compact student of a teacher's scores), ``model`` (``FailureDetector``: score, flag, files), ``training``, ``fit`` (train and calibrate
 on saved data), ``conformal``, ``metrics``, ``table_one`` (the paper's Table I), ``baselines``,

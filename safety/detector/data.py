@@ -46,6 +46,7 @@ from reachability.tube import WEIGHTS, Tube
 from safety.detector.calib_rows import DrawnRows, rendered_config
 from safety.detector.edge_labels import confirm_edge_labels, on_runway
 from safety.detector.network import INPUT_SIZE, detector_inputs
+from safety.detector.tube_labels import check_answers, label_rows, load_tubes
 
 SCHEMA = "fd-data/1"
 SPLITS = ("train", "calib", "test")
@@ -122,18 +123,6 @@ def tube_digest(directory: str | Path) -> str:
     return h.hexdigest()[:16]
 
 
-def load_tubes(paths: Sequence[str | Path]) -> dict[str, tuple[Tube, Path]]:
-    """Tubes by runway; two tubes of one runway are an error."""
-    out: dict[str, tuple[Tube, Path]] = {}
-    for p in paths:
-        t = Tube.load(p)
-        r = t.domain.runway
-        if r in out:
-            raise InputError(f"`tubes` must hold one tube per runway; {out[r][1]} and {p} are both {r}.")
-        out[r] = (t, Path(p))
-    return out
-
-
 def check_coverage(config: DetectorDataConfig, tubes: Mapping[str, tuple[Tube, Path]]) -> None:
     """Raise a one-line error if a split needs a runway or condition no tube has."""
     for name in SPLITS:  # missing tubes first: the commonest mistake
@@ -146,35 +135,7 @@ def check_coverage(config: DetectorDataConfig, tubes: Mapping[str, tuple[Tube, P
         sp = config.split(name)
         for r in sp.runways:
             for c in sp.conditions:
-                _check_answers(tubes[r][0], name, r, c)
-
-
-def _check_answers(tube: Tube, split: str, runway: str, condition: str) -> None:
-    """A one-line error unless ``tube`` answers at ``condition``: one of its conditions, or (a tube over the
-    continuum of conditions) any point ``hour=H,cloud=C`` inside its box, so labels come at unsampled hours."""
-    if condition in tube.conditions:
-        return
-    if tube.continuous:
-        try:
-            tube.check_condition(condition)
-            return
-        except InputError as err:
-            raise InputError(f"split `{split}` needs condition {condition!r} on {runway}: {err}") from None
-    raise InputError(
-        f"split `{split}` needs condition {condition!r} on {runway}; its tube has {', '.join(tube.conditions)}."
-    )
-
-
-def label_rows(ds: Dataset, tubes: Mapping[str, tuple[Tube, Path]]) -> tuple[np.ndarray, np.ndarray]:
-    """Tube values ``V`` (N,) and labels ``V <= 0`` (N,) int8 of every row of an image dataset."""
-    values = np.empty(len(ds), np.float32)
-    for ri, r in enumerate(ds.runways):
-        tube = tubes[r][0]
-        for ci, c in enumerate(ds.conditions):
-            sel = np.flatnonzero((ds.runway_index == ri) & (ds.condition_index == ci))
-            if len(sel):
-                values[sel] = tube.value(ds.state[sel].astype(np.float64), c)
-    return values, (values <= 0).astype(np.int8)
+                check_answers(tubes[r][0], name, r, c)
 
 
 def _label_splits(

@@ -75,7 +75,10 @@ def test_exact_form_residual_at_a_known_solution() -> None:
 def test_mirrored_policy_gives_a_mirrored_nrt() -> None:
     """One NRT of two conditions: Biased(3) under morning-clear, its mirror image Biased(-3) under night-overcast."""
     pair = _two_policies(Biased(3.0), Biased(-3.0))
-    tube = train(pair, SMALL, progress=False)
+    # 400 steps of 2,048 + 2,048 points (7 s, not SMALL's 25 s): mirror IoU 0.96, 0.97 against the grid, 0.67 unmirrored
+    tube = train(
+        pair, dataclasses.replace(SMALL, iterations=400, points=2048, supervise_points=2048), progress=False
+    )
     ref = grid_brt(pair, GRID_SHAPE)
     cells = tube.cell_centres(safe_start=True)  # (M, 3) symmetric in px and theta
     mirror = cells * np.array([-1.0, 1.0, -1.0])

@@ -75,6 +75,24 @@ def _check_day(day: DaySweep) -> dict[str, list[tuple[float, np.ndarray]]]:
     return out
 
 
+def _legend(extent: tuple[float, float, float, float], where: str, scale: float, day: list[str]) -> str:
+    """The recording's legend: the slices' axes and colours, the surface, and the day views' timeline."""
+    px0, px1, th0, th1 = extent
+    text = (
+        f"Value V over cross-track px in [{px0:g}, {px1:g}] m (left to right) and heading "
+        f"theta in [{th0:g}, {th1:g}] deg (bottom to top){where}.\n\n"
+        f"Red: V <= 0, the aircraft leaves the runway within the horizon (inside the tube); "
+        f"green: V > 0. The shade deepens with |V| (full at |V| = {scale:.3g}).\n\n"
+        "Surface: V = 0 in (px [m], py [m], theta [deg])."
+    )
+    if day:
+        text += (
+            f"\n\nDay: the tube's slice at each hour (timeline `{DAY_TIMELINE}`: drag the time panel "
+            f"to scrub the day), one view per {', '.join(day)}."
+        )
+    return text
+
+
 def log_slices(
     slices: Mapping[str, np.ndarray],
     extent: Sequence[float],
@@ -123,24 +141,8 @@ def log_slices(
     with recording(out_path, "tubes", layout, f"tube slices{where}") as rec:
         for cond, v in maps.items():
             rec.log(entities[cond], rr.Image(value_image(v, scale)), static=True)
-        rec.log(
-            E.LEGEND,
-            rr.TextDocument(
-                f"Value V over cross-track px in [{px0:g}, {px1:g}] m (left to right) and heading "
-                f"theta in [{th0:g}, {th1:g}] deg (bottom to top){where}.\n\n"
-                f"Red: V <= 0, the aircraft leaves the runway within the horizon (inside the tube); "
-                f"green: V > 0. The shade deepens with |V| (full at |V| = {scale:.3g}).\n\n"
-                "Surface: V = 0 in (px [m], py [m], theta [deg])."
-                + (
-                    f"\n\nDay: the tube's slice at each hour (timeline `{DAY_TIMELINE}`: drag the time panel "
-                    f"to scrub the day), one view per {', '.join(sweeps)}."
-                    if sweeps
-                    else ""
-                ),
-                media_type=rr.MediaType.MARKDOWN,
-            ),
-            static=True,
-        )
+        legend = _legend((px0, px1, th0, th1), where, scale, list(sweeps))
+        rec.log(E.LEGEND, rr.TextDocument(legend, media_type=rr.MediaType.MARKDOWN), static=True)
         for label, series in sweeps.items():
             for hour, v in series:
                 rec.set_time(DAY_TIMELINE, duration=hour * 3600.0)
