@@ -275,14 +275,16 @@ def test_a_second_writer_is_refused_in_one_line_while_the_first_renders_on(tmp_p
     _, err = refused.communicate(timeout=60)
     one_line((refused.returncode, err), "is being written by another process")
     _wait_for_units(out, runner, 1)
-    os.kill(runner.pid, signal.SIGSTOP)  # the first writer holds the lock, mid-run
+    # the first writer holds the lock, mid-run: stopped with its workers (its own process group), which write
+    # the units themselves (stopping the parent alone let a worker finish a unit during the check: CI, 2026-12-25)
+    os.killpg(runner.pid, signal.SIGSTOP)
     try:
         before = snapshot(out)
         other = [a if a != "2" else "7" for a in args]  # another seed: --overwrite would replace it
         one_line(run(*other, "--out", str(out), "--overwrite"), "is being written by another process")
         assert snapshot(out) == before
     finally:
-        os.kill(runner.pid, signal.SIGCONT)
+        os.killpg(runner.pid, signal.SIGCONT)
     res, err = runner.communicate(timeout=300)
     assert runner.returncode == 0 and "rendered" in res, err
     assert check(out) == [] and json.loads((out / "manifest.json").read_text())["config"]["seed"] == 2
