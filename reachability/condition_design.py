@@ -85,8 +85,8 @@ class ConditionRange:
 
     def to_json(self) -> dict[str, Any]:
         """The range as JSON; the focus keys only where there is a focus band (older designs read the same)."""
-        out = {**asdict(self), "hours": list(self.hours), "clouds": list(self.clouds)}
-        out.pop("focus_hours"), out.pop("focus_n")
+        out = {k: v for k, v in asdict(self).items() if k not in ("focus_hours", "focus_n")}
+        out.update(hours=list(self.hours), clouds=list(self.clouds))
         if self.focus_hours is not None and self.focus_n:
             out.update(focus_hours=list(self.focus_hours), focus_n=self.focus_n)
         return out

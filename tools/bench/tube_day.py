@@ -94,7 +94,7 @@ def _held_out(tube: Any, samples: Any, model: Path, n: int) -> tuple[dict[str, A
     names = [hour_name(h, c) for h, c in HELD_OUT]
     sampled = {tuple(np.round(p, 3)) for p in samples.table.params.astype(np.float64)}
     assert not sampled & {tuple(np.round(p, 3)) for p in HELD_OUT}, "held-out conditions must not be sampled"
-    truth = _truth(tube, model, names, n)
+    truth = held_out_truth(tube, model, names, n)
     exact = flow_brt(samples)
     scored = {
         "NRT on the continuum": truth,
@@ -108,7 +108,7 @@ def _held_out(tube: Any, samples: Any, model: Path, n: int) -> tuple[dict[str, A
     return scored, names
 
 
-def _truth(tube: Any, model: Path, names: list[str], n: int) -> Any:
+def held_out_truth(tube: Any, model: Path, names: list[str], n: int) -> Any:
     """The held-out rollouts, ``n`` a condition from uniform safe starts (seed 0), scored on ``tube``: run once
     per controller and size into ``runs/bench/tube_day_truth/n<n>/``, then rescored for every design."""
     from reachability import verify

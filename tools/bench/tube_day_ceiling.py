@@ -41,7 +41,7 @@ def held_out_rollouts(
     from reachability import flow_brt
     from reachability.vision_samples import sample_policy
     from tools.bench.common import RESULTS
-    from tools.bench.tube_day import _truth
+    from tools.bench.tube_day import held_out_truth
 
     # any tube of the runway's domain that answers at the held-out conditions starts (or reloads) the rollouts
     probe = sample_policy(
@@ -54,7 +54,7 @@ def held_out_rollouts(
         overwrite=True,
         progress=False,
     )
-    ver = _truth(flow_brt(probe), model, names, 6 if quick else n)
+    ver = held_out_truth(flow_brt(probe), model, names, 6 if quick else n)
     return {c: (ver.states[c], ver.failed[c]) for c in names}
 
 
