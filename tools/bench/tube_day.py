@@ -58,14 +58,11 @@ def _samples_and_tube(model: Path, folder: Path, quick: bool) -> tuple[Any, Any,
     """The design's policy samples and its NRT: loaded from ``folder`` when made from the same weights."""
     from reachability import PolicySamples, TrainConfig, Tube, train
     from reachability.vision_samples import sample_policy
-    from tools.bench.common import made_from, stamp_weights
 
     design = replace(DESIGN, n=8, focus_n=min(DESIGN.focus_n, 4)) if quick else DESIGN
     grid = (9, 3, 9) if quick else GRID
     key = {"design": design.to_json(), "grid": list(grid)}
-    stamp = folder / "key.json"
-    cached = made_from(folder, model) and stamp.is_file() and json.loads(stamp.read_text()) == key
-    if cached and (folder / "nrt" / CARD).is_file():
+    if _kept(folder, model, key) and (folder / "nrt" / CARD).is_file():
         tube = Tube.load(folder / "nrt")
         meta = json.loads((folder / "times.json").read_text())
         return PolicySamples.load(folder / "samples"), tube, meta["sample_s"], meta["train_s"]
@@ -78,8 +75,7 @@ def _samples_and_tube(model: Path, folder: Path, quick: bool) -> tuple[Any, Any,
     cfg = TrainConfig.preset("fast", iterations=100 if quick else None)
     tube = train(samples, cfg, out=folder / "nrt", resume=False, progress=False, stale="restart")
     train_s = time.perf_counter() - t0
-    stamp_weights(folder, model)
-    stamp.write_text(json.dumps(key))
+    _keep(folder, model, key)
     (folder / "times.json").write_text(json.dumps({"sample_s": sample_s, "train_s": train_s}))
     return samples, tube, sample_s, train_s
 
@@ -113,18 +109,32 @@ def held_out_truth(tube: Any, model: Path, names: list[str], n: int) -> Any:
     per controller and size into ``runs/bench/tube_day_truth/n<n>/``, then rescored for every design."""
     from reachability import verify
     from reachability.verdicts import Verification
-    from tools.bench.common import RESULTS, made_from, stamp_weights
+    from tools.bench.common import RESULTS
 
     folder = RESULTS / "tube_day_truth" / f"n{n}"
     key = {"runway": RUNWAY, "held_out": names, "n": n, "seed": 0, "domain": tube.domain.to_json()}
-    stamp = folder / "key.json"
-    if made_from(folder, model) and stamp.is_file() and json.loads(stamp.read_text()) == key:
+    if _kept(folder, model, key):
         return Verification.load(folder, tube)
     truth = verify(tube, str(model), conditions=names, n=n, seed=0, workers=WORKERS)
     truth.save(folder)
-    stamp_weights(folder, model)
-    stamp.write_text(json.dumps(key))
+    _keep(folder, model, key)
     return truth
+
+
+def _kept(folder: Path, model: Path, key: dict[str, Any]) -> bool:
+    """Whether ``folder``'s cache was made from ``model``'s weights under ``key`` (its ``key.json``)."""
+    from tools.bench.common import made_from
+
+    stamp = folder / "key.json"
+    return made_from(folder, model) and stamp.is_file() and json.loads(stamp.read_text()) == key
+
+
+def _keep(folder: Path, model: Path, key: dict[str, Any]) -> None:
+    """Stamp ``folder``'s cache with ``model``'s weights and ``key`` (``_kept`` reads them)."""
+    from tools.bench.common import stamp_weights
+
+    stamp_weights(folder, model)
+    (folder / "key.json").write_text(json.dumps(key))
 
 
 def _design_name(design: ConditionRange) -> str:

@@ -15,10 +15,8 @@ from tools.rerun_log._recording import DAY_TIMELINE, SAFE_RGB, UNSAFE_RGB, entit
 from tools.rerun_log.surface import vertex_normals
 
 Mesh = tuple[np.ndarray, np.ndarray]  # (vertices (V, 3), faces (F, 3))
-DaySweep = Mapping[
-    str, Sequence[tuple[float, np.ndarray]]
-]  # label (e.g. "cloud=0") -> (hour, slice) in hour order
-
+# label (e.g. "cloud=0") -> (hour, slice) pairs in hour order
+DaySweep = Mapping[str, Sequence[tuple[float, np.ndarray]]]
 SURFACE_RGB = (214, 39, 40)
 _LIGHT = np.array([245.0, 245.0, 245.0])
 
