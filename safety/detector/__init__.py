@@ -14,8 +14,9 @@ input), ``efficientnet_lite`` and ``pretrained`` (the ImageNet EfficientNet-Lite
 ``[pretrained]`` extra), ``distil`` (a compact student of a teacher's scores), ``model`` (``FailureDetector``: score, flag, files), ``training``, ``fit`` (train and calibrate
 on saved data), ``conformal``, ``metrics``, ``table_one`` (the paper's Table I), ``baselines``,
 ``ensemble``, ``scod``, ``prediction_error``, ``comparison`` (detectors at equal recall),
-``label_maps``, ``evaluation`` (the evaluation workflow) and ``workflow`` (its config, and data ->
-detector -> threshold -> evaluation in one call).
+``label_maps``, ``evaluation`` (the evaluation workflow), ``workflow`` (its config, and data ->
+detector -> threshold -> evaluation in one call), and ``history_data``, ``history``, ``history_fit`` (a
+detector that also sees the controller's last estimates, on rows that end its closed loop).
 """
 
 from safety.detector.baselines import Baselines, fit_baselines

@@ -49,13 +49,16 @@ class DrawnRows:
         )
 
 
-def rendered_config(config: DatasetConfig, drawn: DrawnRows, keep: np.ndarray, folder: Path) -> DatasetConfig:
-    """The dataset of the ``keep`` rows of ``drawn`` alone: their rows file written into ``folder``, and its config."""
+def rendered_config(
+    config: DatasetConfig, drawn: DrawnRows, keep: np.ndarray, folder: Path, file_name: str = ROWS_FILE
+) -> DatasetConfig:
+    """The dataset of the ``keep`` rows of ``drawn`` alone: their rows file ``file_name`` written into ``folder``,
+    and its config."""
     table = np.column_stack(
         [drawn.runway_index[keep], drawn.condition_index[keep], drawn.state[keep].astype(np.float64)]
     ).astype(np.float64)
-    path = folder / ROWS_FILE
-    tmp = folder / f".{ROWS_FILE}.tmp.npy"
+    path = folder / file_name
+    tmp = folder / f".{file_name}.tmp.npy"
     np.save(tmp, table)
     tmp.replace(path)
     return config.model_copy(update={"states": StatesSpec(mode="rows", file=str(path.resolve()))})

@@ -138,7 +138,7 @@ def check_coverage(config: DetectorDataConfig, tubes: Mapping[str, tuple[Tube, P
                 check_answers(tubes[r][0], name, r, c)
 
 
-def _label_splits(
+def label_splits(
     datasets: dict[str, Dataset],
     tubes: Mapping[str, tuple[Tube, Path]],
     config: DetectorDataConfig,
@@ -207,22 +207,37 @@ def build_detector_data(
         )
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
-    configs = {name: _split_config(config, name, i) for i, name in enumerate(SPLITS)}
+    configs = {name: split_config(config, name, i) for i, name in enumerate(SPLITS)}
     datasets: dict[str, Any] = {}
     for name in ("train", "test"):
         render_dataset(configs[name], root / name, workers=workers, executor=executor, address=address,
                        progress=progress, overwrite=overwrite)  # fmt: skip
         datasets[name] = Dataset(root / name)
     datasets["calib"] = DrawnRows.of(configs["calib"])  # labelled first: only its failures are rendered
-    arrays, counts = _label_splits(datasets, tubes, config, controller, workers=workers, progress=progress)
-    keep = (arrays["calib_label"] == 1) & on_runway(datasets["calib"])
+    arrays, counts = label_splits(datasets, tubes, config, controller, workers=workers, progress=progress)
+    render_calib(root, configs["calib"], datasets["calib"], arrays, counts, workers=workers, executor=executor,
+                 address=address, progress=progress)  # fmt: skip
+    write_data(root, config, tubes, arrays, counts)
+    return DetectorData(root)
+
+
+def render_calib(
+    root: Path,
+    config: DatasetConfig,
+    drawn: DrawnRows,
+    arrays: dict[str, np.ndarray],
+    counts: dict[str, dict[str, int]],
+    **render: Any,
+) -> np.ndarray:
+    """Render the calib split's on-runway failures alone into ``root/calib`` and cut its arrays and counts to
+    them in place (the drawn rows' kept as ``calib_drawn_*``); returns the kept rows' mask over the drawn."""
+    keep = (arrays["calib_label"] == 1) & on_runway(drawn)  # type: ignore[arg-type]  # it reads what both have
     if not keep.any():
         raise InputError(
             f"the calib split's {len(keep)} states hold no on-runway failure to calibrate on; raise its `n`."
         )
     # the failures' renders follow from the config and the tubes: a rerun with other tubes replaces them
-    render_dataset(rendered_config(configs["calib"], datasets["calib"], keep, root), root / "calib",
-                   workers=workers, executor=executor, address=address, progress=progress, overwrite=True)  # fmt: skip
+    render_dataset(rendered_config(config, drawn, keep, root), root / "calib", overwrite=True, **render)
     for k in ("value", "label", "confirmed"):
         if f"calib_{k}" in arrays:
             arrays[f"calib_drawn_{k}"], arrays[f"calib_{k}"] = (
@@ -230,6 +245,18 @@ def build_detector_data(
                 arrays[f"calib_{k}"][keep],
             )
     counts["calib"]["drawn_rows"], counts["calib"]["rows"] = counts["calib"]["rows"], int(keep.sum())
+    return keep
+
+
+def write_data(
+    root: Path,
+    config: DetectorDataConfig,
+    tubes: Mapping[str, tuple[Tube, Path]],
+    arrays: dict[str, np.ndarray],
+    counts: dict[str, dict[str, int]],
+    extra: Mapping[str, Any] | None = None,
+) -> None:
+    """``labels.npz`` and then ``manifest.json`` (``extra`` keys added to it), each written whole."""
     tmp = root / ".labels.npz.tmp.npz"
     np.savez(tmp, **arrays)  # type: ignore[arg-type]
     tmp.replace(root / "labels.npz")
@@ -241,12 +268,12 @@ def build_detector_data(
             "tubes": {r: {"path": str(p.resolve()), "digest": tube_digest(p)} for r, (_, p) in tubes.items()},
             "counts": counts,
             "code_version": code_version(),
+            **(extra or {}),
         },
     )
-    return DetectorData(root)
 
 
-def _split_config(config: DetectorDataConfig, name: str, i: int) -> DatasetConfig:
+def split_config(config: DetectorDataConfig, name: str, i: int) -> DatasetConfig:
     """The image dataset of split ``name`` (the ``i``-th): uniform states, per condition in ``calib``."""
     sp = config.split(name)
     return DatasetConfig(

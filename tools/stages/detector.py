@@ -61,5 +61,9 @@ STAGE = Stage(
         Bench(
             "detector_pretrained", "the compact detector against a pretrained EfficientNet-Lite0, at CPU size"
         ),
+        Bench(
+            "detector_history",
+            "the single-frame detector beside one that sees the controller's last estimates",
+        ),
     ),
 )
