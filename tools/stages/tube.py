@@ -368,6 +368,10 @@ STAGE = Stage(
             "the exact reference sampled at and around tube_day's held-out conditions: its ceiling, how near a sample must be",
         ),
         Bench(
+            "tube_day_presets",
+            "the day's NRT against the presets' at the same number of policy samples: IoU and training time",
+        ),
+        Bench(
             "nrt_presets",
             "NRT widths, points and steps by IoU against 300 rollouts a condition per CPU-minute",
         ),
