@@ -302,3 +302,60 @@ def detector_eval(
         )
     ev = evaluate_detector(detector, data, cfg, controller=controller, baselines=base)
     show_result(detector_report(ev, out), out, "failure detector", "detector")
+
+
+@detector_app.command("history")
+def detector_history(
+    tubes: list[Path] = typer.Option(..., "--tubes", help="tube folders, one per runway (repeat the option)"),
+    controller: Path = typer.Option(
+        ..., "--controller", help="the controller the tubes are of: it flies the pre-roll"
+    ),
+    out: Path = typer.Option(..., "--out", help="folder: OUT/data (the history data) and OUT/history.json"),
+    steps: int = typer.Option(3, "--steps", help="control periods of history before each row (0.1 s each)"),
+    train: str = typer.Option(_sizes("train"), "--train", help="RUNWAYS:CONDITIONS:N"),
+    calib: str = typer.Option(
+        _sizes("calib"), "--calib", help="RUNWAYS:CONDITIONS:N (its failures calibrate)"
+    ),
+    test: str = typer.Option(_sizes("test"), "--test", help="RUNWAYS:CONDITIONS:N"),
+    resolution: str = typer.Option(_data("resolution"), "--resolution"),
+    states: str = typer.Option(_data("states"), "--states", help="runway: |px| < B | domain: |px| <= X"),
+    confirm_band: float = typer.Option(
+        _data("confirm_band_m"),
+        "--confirm-band",
+        help="rows with |V| below this [m] are labelled by their closed loop",
+    ),
+    alpha: float = typer.Option(_workflow("alpha"), "--alpha", help="target miss rate of every detector"),
+    epochs: int = typer.Option(_train("epochs"), "--epochs"),
+    seed: int = typer.Option(_train("seed"), "--seed", help="seed of the states and of the training"),
+    workers: int = typer.Option(_workflow("workers"), "--workers"),
+) -> None:
+    """The single-frame detector beside one that also sees the controller's last estimates, on the same rows."""
+    import json
+
+    from airsim.camera.config import parse_resolution
+    from airsim.infra.outputs import claim_output
+    from safety.detector.data import DetectorDataConfig
+    from safety.detector.history_data import build_history_data
+    from safety.detector.history_fit import compare_history
+    from safety.detector.training import DetectorTrainConfig
+
+    claim_output(out, "detector history", allowed=("data", "history.json"))
+    base = DetectorDataConfig()
+    cfg = DetectorDataConfig(
+        train=_split(train, base.train),  # type: ignore[arg-type]
+        calib=_split(calib, base.calib),  # type: ignore[arg-type]
+        test=_split(test, base.test),  # type: ignore[arg-type]
+        resolution=parse_resolution(resolution),
+        states=_states(states),
+        confirm_band_m=confirm_band,
+        seed=seed,
+    )
+    data = build_history_data(tubes, out / "data", controller, cfg, steps=steps, workers=workers)
+    rows = compare_history(data, DetectorTrainConfig.preset("compact", epochs=epochs, seed=seed), alpha)
+    t = Table("detector", "AUROC", "recall", "accuracy", "held-out recall", "threshold")
+    for r in rows:
+        t.add_row(r.detector, f"{r.auroc:.3f}", f"{r.recall:.3f}", f"{r.accuracy:.3f}",
+                  f"{r.held_out_recall:.3f}", f"{r.threshold:.4f}")  # fmt: skip
+    console.print(t)
+    (out / "history.json").write_text(json.dumps([r.to_json() for r in rows], indent=2))
+    console.print(f"history detectors on the test split: {out / 'history.json'}")

@@ -204,3 +204,17 @@ def test_detector_eval_label_map_of_a_runway_the_data_lacks_is_refused_before_th
         )  # fmt: skip
     _one_line(rc, err, "--label-map runway must have a tube in the data (KMWH); got 'KATL'")
     assert not (tmp_path / "eval" / "baselines").exists()
+
+
+def test_detector_history_refuses_a_long_preroll_in_one_line_and_writes_nothing(
+    tube_dir: Path, tiny_controller: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "hist"
+    res = cli(
+        "detector", "history", "--tubes", str(tube_dir), "--controller", str(tiny_controller), "--out", str(out),
+        "--steps", "25", "--workers", "0",
+    )  # fmt: skip
+    assert res.returncode == 2
+    assert res.stderr.startswith("error: `steps` must be in [1, 20] control periods; got 25.")
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert not (out / "data").exists()
