@@ -107,15 +107,21 @@ def _held_out(tube: Any, samples: Any, model: Path, n: int) -> tuple[dict[str, A
 def held_out_truth(tube: Any, model: Path, names: list[str], n: int) -> Any:
     """The held-out rollouts, ``n`` a condition from uniform safe starts (seed 0), scored on ``tube``: run once
     per controller and size into ``runs/bench/tube_day_truth/n<n>/``, then rescored for every design."""
+    return kept_rollouts(tube, model, names, n, name=f"n{n}", seed=0)
+
+
+def kept_rollouts(tube: Any, model: Path, names: list[str], n: int, *, name: str, seed: int) -> Any:
+    """``n`` vision rollouts a condition of ``names`` from uniform safe starts, scored on ``tube``: run once per
+    controller, conditions, size and seed into ``runs/bench/tube_day_truth/<name>/``, then loaded."""
     from reachability import verify
     from reachability.verdicts import Verification
     from tools.bench.common import RESULTS
 
-    folder = RESULTS / "tube_day_truth" / f"n{n}"
-    key = {"runway": RUNWAY, "held_out": names, "n": n, "seed": 0, "domain": tube.domain.to_json()}
+    folder = RESULTS / "tube_day_truth" / name
+    key = {"runway": RUNWAY, "held_out": names, "n": n, "seed": seed, "domain": tube.domain.to_json()}
     if _kept(folder, model, key):
         return Verification.load(folder, tube)
-    truth = verify(tube, str(model), conditions=names, n=n, seed=0, workers=WORKERS)
+    truth = verify(tube, str(model), conditions=names, n=n, seed=seed, workers=WORKERS)
     truth.save(folder)
     _keep(folder, model, key)
     return truth

@@ -27,16 +27,10 @@ from typing import Any
 
 import numpy as np
 
+from airsim.world.conditions import PRESETS as CONDITION_PRESETS
 from tools.bench.tube_day import HELD_OUT, RUNWAY, WORKERS
 
-PRESETS = (
-    "morning-clear",
-    "morning-overcast",
-    "evening-clear",
-    "evening-overcast",
-    "night-clear",
-    "night-overcast",
-)
+PRESETS = tuple(CONDITION_PRESETS)  # all six: morning, evening, night x clear, overcast
 PRESET_GRID = (23, 7, 23)  # 3,703 a preset: 22,218 in all, against the day design's 16 x 17 x 5 x 17 = 23,120
 PRESET_TRUTH_N = int(os.environ.get("TUBE_DAY_PRESET_TRUTH_N", "100"))
 COLUMNS = [
@@ -76,23 +70,6 @@ def _trained(samples: Any, out: Path, quick: bool) -> tuple[Any, float]:
     return tube, time.perf_counter() - t0
 
 
-def _preset_truth(tube: Any, model: Path, names: list[str], n: int) -> Any:
-    """``n`` rollouts a preset from uniform safe starts (seed 1), kept per controller and size."""
-    from reachability import verify
-    from reachability.verdicts import Verification
-    from tools.bench.common import RESULTS
-    from tools.bench.tube_day import _keep, _kept
-
-    folder = RESULTS / "tube_day_truth" / f"presets-n{n}"
-    key = {"runway": RUNWAY, "conditions": names, "n": n, "seed": 1, "domain": tube.domain.to_json()}
-    if _kept(folder, model, key):
-        return Verification.load(folder, tube)
-    truth = verify(tube, str(model), conditions=names, n=n, seed=1, workers=WORKERS)
-    truth.save(folder)
-    _keep(folder, model, key)
-    return truth
-
-
 def inside(tube: Any, conditions: list[str]) -> list[str]:
     """The conditions whose parameters lie in ``tube``'s condition box (where it answers)."""
     from airsim.infra.errors import InputError
@@ -121,7 +98,13 @@ def run(quick: bool = False) -> dict[str, Any]:
 
     from reachability.day import hour_name
     from tools.bench.common import RESULTS, report, trained_controller, work_folder
-    from tools.bench.tube_day import DEFAULT_TRUTH_N, N_TRUTH, _samples_and_tube, held_out_truth
+    from tools.bench.tube_day import (
+        DEFAULT_TRUTH_N,
+        N_TRUTH,
+        _samples_and_tube,
+        held_out_truth,
+        kept_rollouts,
+    )
 
     torch.set_num_threads(2)
     model = trained_controller()
@@ -133,7 +116,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     names = [hour_name(h, c) for h, c in HELD_OUT]
     held = held_out_truth(day_tube, model, names, 6 if quick else N_TRUTH)
     both = inside(day_tube, inside(pre_tube, list(PRESETS)))
-    presets = _preset_truth(day_tube, model, both, 6 if quick else PRESET_TRUTH_N)
+    n_presets = 6 if quick else PRESET_TRUTH_N
+    presets = kept_rollouts(day_tube, model, both, n_presets, name=f"presets-n{n_presets}", seed=1)
     rows, per = [], {}
     for label, samples, tube, train_s in (
         ("the day's (Sobol design)", day_samples, day_tube, day_train_s),

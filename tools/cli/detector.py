@@ -105,6 +105,32 @@ def _states(text: str) -> str:
     return text
 
 
+def _data_config(
+    base: Any,
+    splits: tuple[str | None, str | None, str | None],
+    resolution: str,
+    states: str,
+    confirm_band: float,
+    seed: int,
+    store_size: str | None = None,
+) -> Any:
+    """The detector data's config from the commands' options: (train, calib, test) over ``base``'s splits."""
+    from airsim.camera.config import parse_resolution
+    from safety.detector.data import DetectorDataConfig
+
+    train, calib, test = splits
+    return DetectorDataConfig(
+        train=_split(train, base.train),  # type: ignore[arg-type]
+        calib=_split(calib, base.calib),  # type: ignore[arg-type]
+        test=_split(test, base.test),  # type: ignore[arg-type]
+        resolution=parse_resolution(resolution),
+        states=_states(states),
+        store_size=parse_resolution(store_size) if store_size else base.store_size,
+        confirm_band_m=confirm_band,
+        seed=seed,
+    )
+
+
 def _label_map_place(data: Path, text: str) -> tuple[str, str]:
     """(runway, condition) of ``--label-map``, checked before any work: the data has a tube of the runway,
     and the condition exists."""
@@ -159,22 +185,12 @@ def detector_dataset(
     overwrite: bool = typer.Option(False, "--overwrite", help="replace splits rendered with another config"),
 ) -> None:
     """Render images at uniform states and label them 1 where the state lies in its condition's tube."""
-    from airsim.camera.config import parse_resolution
     from airsim.infra.outputs import claim_output
     from safety.detector.data import PAPER_SIZES, DetectorDataConfig, build_detector_data
 
     claim_output(out, "fd-data", allowed=("train", "calib", "test", "*.npz", "*.json"))
     base = PAPER_SIZES if paper else DetectorDataConfig()
-    cfg = DetectorDataConfig(
-        train=_split(train, base.train),  # type: ignore[arg-type]
-        calib=_split(calib, base.calib),  # type: ignore[arg-type]
-        test=_split(test, base.test),  # type: ignore[arg-type]
-        resolution=parse_resolution(resolution),
-        states=_states(states),
-        store_size=parse_resolution(store_size) if store_size else base.store_size,
-        confirm_band_m=confirm_band,
-        seed=seed,
-    )
+    cfg = _data_config(base, (train, calib, test), resolution, states, confirm_band, seed, store_size)
     d = build_detector_data(
         tubes,
         out,
@@ -332,7 +348,6 @@ def detector_history(
     """The single-frame detector beside one that also sees the controller's last estimates, on the same rows."""
     import json
 
-    from airsim.camera.config import parse_resolution
     from airsim.infra.outputs import claim_output
     from safety.detector.data import DetectorDataConfig
     from safety.detector.history_data import build_history_data
@@ -340,16 +355,7 @@ def detector_history(
     from safety.detector.training import DetectorTrainConfig
 
     claim_output(out, "detector history", allowed=("data", "history.json"))
-    base = DetectorDataConfig()
-    cfg = DetectorDataConfig(
-        train=_split(train, base.train),  # type: ignore[arg-type]
-        calib=_split(calib, base.calib),  # type: ignore[arg-type]
-        test=_split(test, base.test),  # type: ignore[arg-type]
-        resolution=parse_resolution(resolution),
-        states=_states(states),
-        confirm_band_m=confirm_band,
-        seed=seed,
-    )
+    cfg = _data_config(DetectorDataConfig(), (train, calib, test), resolution, states, confirm_band, seed)
     data = build_history_data(tubes, out / "data", controller, cfg, steps=steps, workers=workers)
     rows = compare_history(data, DetectorTrainConfig.preset("compact", epochs=epochs, seed=seed), alpha)
     t = Table("detector", "AUROC", "recall", "accuracy", "held-out recall", "threshold")
