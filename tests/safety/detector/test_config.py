@@ -64,6 +64,7 @@ def test_an_option_named_after_a_config_field_defaults_to_that_field() -> None:
         "train": (DetectorTrainConfig(),),
         "calibrate": (DetectorConfig(),),
         "eval": (DetectorConfig(),),
+        "history": (DetectorDataConfig(), DetectorConfig(), DetectorTrainConfig()),
     }
     checked = 0
     for command, name, default in _options():
