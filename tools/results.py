@@ -60,7 +60,7 @@ def commit() -> str | None:
 
 def run_record(study: str, description: str, stages: list[str]) -> dict[str, Any]:
     """What a study records of its run in ``metrics.json``: study, date, code version, commit, machine, stages."""
-    from airsim.infra.provenance import code_version
+    from airsim.infra.provenance import code_version, packages
     from tools.costs import machine
 
     return {
@@ -70,6 +70,7 @@ def run_record(study: str, description: str, stages: list[str]) -> dict[str, Any
         "workbench": code_version(),
         "commit": commit(),
         "machine": machine(),
+        "packages": packages(),
         "stages": stages,
     }
 
@@ -145,6 +146,8 @@ def load_run(folder: str | Path) -> Run:
 
 
 def _run_lines(run: Run) -> list[str]:
+    from airsim.infra.provenance import packages_text
+
     rec = run.record
     version = rec.get("workbench")
     return [
@@ -154,6 +157,7 @@ def _run_lines(run: Run) -> list[str]:
         f"- commit: {rec.get('commit') or NOT_RECORDED}"
         + (f" (runway-workbench {version})" if version else ""),
         f"- machine: {machine_text(rec.get('machine') or {})}",
+        f"- packages: {packages_text(rec.get('packages') or {})}",
     ]
 
 

@@ -324,6 +324,7 @@ def _claim_run_dir(runs: Path, study: Study) -> Path:
 
 
 def _write_report(study: Study, run_dir: Path, results: dict[str, StageResult]) -> tuple[Path, Path]:
+    from airsim.infra.provenance import packages_text
     from tools.results import RUN_KEY, machine_text, run_record
     from tools.summary import summary_markdown
 
@@ -334,6 +335,7 @@ def _write_report(study: Study, run_dir: Path, results: dict[str, StageResult]) 
     lines += [
         f"- written {rec['written']} by runway-workbench {rec['workbench']}",
         f"- commit: {rec['commit'] or 'not a checkout'}; machine: {machine_text(rec['machine'])}",
+        f"- packages: {packages_text(rec['packages'])}",
         f"- study file: `{study.path}`",
         f"- recording of the whole study: `workbench view {run_dir}` writes `{run_dir / 'study.rrd'}`",
         "",

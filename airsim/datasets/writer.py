@@ -29,7 +29,7 @@ from airsim.datasets.config import SCHEMA_VERSION, DatasetConfig, Plan
 from airsim.datasets.config_diff import differences
 from airsim.infra.errors import InputError
 from airsim.infra.outputs import claim_output, remove_written
-from airsim.infra.provenance import code_version, write_json_atomic
+from airsim.infra.provenance import code_version, packages, packages_text, write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -75,6 +75,7 @@ def _create(root: Path, plan: Plan) -> str:
         "config": plan.config.model_dump(mode="json"),
         "seeds": {"states": cfg.seed},
         "code_version": code_version(),
+        "packages": packages(),
         "rows": plan.n_rows,
         "units": len(plan.units),
         "store_id": lock.new_store_id(),
@@ -129,6 +130,10 @@ def prepare(plan: Plan, out: Path, overwrite: bool = False) -> tuple[dict[int, s
     if manifest is None:
         _replace(out)  # an old dataset, or what a killed creation left (claim_output: only dataset entries)
         return {}, _create(out, plan), []
+    if (now := packages()) != manifest.get("packages", now):  # resumed on other versions: bits may differ
+        log.warning(
+            "%s was started with %s; resuming on %s", out, *map(packages_text, (manifest["packages"], now))
+        )
     swept = store.sweep_partials(out)
     if swept:
         log.info("swept %d orphan .partial chunk files", swept)

@@ -33,6 +33,29 @@ def code_version() -> str:
     return f"{v}+{sha}" if sha else v
 
 
+# the packages whose versions decide an artifact's bits: renders (mujoco, its GL through numpy, opencv's
+# resizes) and training (torch); two runs of one config on other versions may differ
+RESULT_PACKAGES = ("mujoco", "numpy", "opencv-python-headless", "torch")
+
+
+def packages() -> dict[str, str]:
+    """Installed versions of ``RESULT_PACKAGES`` ("missing" for one not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in RESULT_PACKAGES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "missing"
+    return out
+
+
+def packages_text(found: dict[str, str]) -> str:
+    """``'mujoco 4.2.0, numpy 2.4.6, ...'``, or "not recorded" for a record written before they were kept."""
+    return ", ".join(f"{k} {v}" for k, v in found.items()) if found else "not recorded"
+
+
 def write_json_atomic(path: Path, obj: Any) -> None:
     """Write JSON to a temporary file and rename it: a killed writer leaves the old file or none."""
     path = Path(path)

@@ -85,7 +85,7 @@ def test_every_metric_a_headline_lists_is_one_it_reads() -> None:
             assert changed, f"{stage}: the headline does not read {name}"
 
 
-def test_a_studys_page_names_its_date_commit_and_machine(tmp_path: Path) -> None:
+def test_a_studys_page_names_its_date_commit_machine_and_packages(tmp_path: Path) -> None:
     study = tmp_path / "tiny.toml"
     study.write_text('name = "tiny"\n[preview]\nrunways = ["KSFO"]\nresolution = [96, 54]\n')
     res = run_study(study, runs=tmp_path / "runs")
@@ -99,6 +99,7 @@ def test_a_studys_page_names_its_date_commit_and_machine(tmp_path: Path) -> None
     assert (
         f"- machine: {m['cpu']}, {m['cpus']} CPUs, {m['memory_gb']:g} GB memory, Python {m['python']}" in page
     )
+    assert f"- packages: mujoco {rec['packages']['mujoco']}, numpy {rec['packages']['numpy']}" in page
     assert "\n## preview\n" in page and "| preview |" in page  # its section and its cost
     figures = load_run(res.run_dir).results["preview"].figures  # from its stage.json
     assert figures and all(f"- {title}: `{res.run_dir / rel}`" in page for title, rel in figures)
@@ -114,6 +115,7 @@ def test_a_run_made_before_the_record_is_dated_from_its_report(tmp_path: Path) -
     assert "- date: 2026-12-17T20:01:02+00:00" in page
     assert "- commit: 422d2f4 (runway-workbench 0.1.0+422d2f4)" in page
     assert "- machine: AMD EPYC 7B13, 2 CPUs, memory not recorded, Python 3.12.3" in page
+    assert "- packages: not recorded" in page
 
 
 def _readme_with_markers(tmp_path: Path, newline: str = "\n") -> tuple[Path, bytes, bytes]:

@@ -167,6 +167,25 @@ def test_rendering_again_when_complete_does_nothing(reference: Path) -> None:
     assert before == {p.name: p.stat().st_mtime_ns for p in (reference / "done").iterdir()}
 
 
+def test_a_store_records_the_package_versions_and_a_resume_on_others_says_so(
+    reference: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    import shutil
+
+    from airsim.infra.provenance import packages
+
+    made = json.loads((reference / "manifest.json").read_text())["packages"]
+    assert made == packages() and made["mujoco"] != "missing"
+    copy = tmp_path / "ds"
+    shutil.copytree(reference, copy)
+    man = json.loads((copy / "manifest.json").read_text())
+    man["packages"] = {**made, "mujoco": "0.0.1"}
+    (copy / "manifest.json").write_text(json.dumps(man))
+    with caplog.at_level("WARNING"):
+        render_dataset(TINY, copy, workers=0, progress=False)
+    assert "mujoco 0.0.1" in caplog.text and f"mujoco {made['mujoco']}" in caplog.text
+
+
 def test_local_pool_gives_the_same_store_as_one_process(reference: Path, tmp_path: Path) -> None:
     render_dataset(TINY, tmp_path / "pool", workers=2, progress=False)
     _assert_same(reference, tmp_path / "pool")
