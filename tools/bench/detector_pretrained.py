@@ -46,8 +46,11 @@ SUMMARY_COLUMNS = [
 ]
 
 
-def _unseen_tubes(controller: Path, root: Path) -> list[Path]:
-    """The NRT of each unseen runway at ``UNSEEN_CONDITION``, as the quickstart trains its own (kept when made)."""
+def runway_tubes(
+    controller: Path, root: Path, runways: tuple[str, ...], conditions: tuple[str, ...]
+) -> list[Path]:
+    """The NRT of each of ``runways`` over ``conditions``, as the quickstart trains its own (policy samples on
+    ``GRID``, 600 steps of the fast preset), in ``root/tubes/<runway>``; kept when made from the same weights."""
     import torch
 
     from reachability import PolicySamples, TrainConfig, train
@@ -55,13 +58,13 @@ def _unseen_tubes(controller: Path, root: Path) -> list[Path]:
     from tools.bench.common import made_from, stamp_weights
 
     out = []
-    for r in UNSEEN:
+    for r in runways:
         pol, tube = root / "policy" / r, root / "tubes" / r
         out.append(tube)
         if made_from(tube, controller):
             continue
         if not made_from(pol, controller):
-            sample_policy(str(controller), r, [UNSEEN_CONDITION], pol, grid=GRID, workers=2, overwrite=True)
+            sample_policy(str(controller), r, list(conditions), pol, grid=GRID, workers=2, overwrite=True)
             stamp_weights(pol, controller)
         torch.set_num_threads(2)
         cfg = TrainConfig.preset("fast", iterations=600, points=2048, supervise_points=2048)
@@ -70,6 +73,11 @@ def _unseen_tubes(controller: Path, root: Path) -> list[Path]:
         )
         stamp_weights(tube, controller)
     return out
+
+
+def _unseen_tubes(controller: Path, root: Path) -> list[Path]:
+    """The NRT of each unseen runway at ``UNSEEN_CONDITION``, as the quickstart trains its own (kept when made)."""
+    return runway_tubes(controller, root, UNSEEN, (UNSEEN_CONDITION,))
 
 
 def _unseen_frames(tubes: list[Path], root: Path, n: int) -> Any:
@@ -89,7 +97,7 @@ def _unseen_frames(tubes: list[Path], root: Path, n: int) -> Any:
     return Split("unseen", ds, labels, values)
 
 
-def _fit(name: str, cfg: Any, data: Any, rows: np.ndarray, out: Path) -> tuple[Path, float]:
+def fit(name: str, cfg: Any, data: Any, rows: np.ndarray, out: Path) -> tuple[Path, float]:
     """Train ``cfg`` on the train split's ``rows``, calibrate it on the calib failures; (its path, training seconds)."""
     from safety.detector import calibrate_from_data, train_detector
     from safety.detector.data import dataset_inputs
@@ -105,16 +113,23 @@ def _fit(name: str, cfg: Any, data: Any, rows: np.ndarray, out: Path) -> tuple[P
     return path, seconds
 
 
-def _student(teacher: Path, data: Any, rows: np.ndarray, root: Path, n_extra: int) -> tuple[Path, float]:
+def student(
+    teacher: Path,
+    data: Any,
+    rows: np.ndarray,
+    root: Path,
+    n_extra: int,
+    extra_runways: tuple[str, ...] = EXTRA_RUNWAYS,
+) -> tuple[Path, float]:
     """A compact student of the teacher's scores over the train split's ``rows`` and ``n_extra`` unlabelled frames per
-    ``EXTRA_RUNWAYS`` x ``EXTRA_CONDITIONS``, calibrated itself; (its path, seconds of scoring and training)."""
+    ``extra_runways`` x ``EXTRA_CONDITIONS``, calibrated itself; (its path, seconds of scoring and training)."""
     from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
     from safety.detector import DetectorTrainConfig, FailureDetector, calibrate_from_data
     from safety.detector.data import dataset_inputs, score_rows
     from safety.detector.distil import distil
 
     cfg = DatasetConfig(
-        runways=EXTRA_RUNWAYS,
+        runways=extra_runways,
         conditions=EXTRA_CONDITIONS,
         states=StatesSpec(mode="uniform", n=n_extra, px_extent="runway"),
         seed=11,
@@ -187,9 +202,9 @@ def _trained(
     from safety.detector import DetectorTrainConfig
 
     if name == "student":  # of the effnet-lite0 teacher just trained
-        path, train_s = _student(root / "effnet-lite0", data, rows, root, EXTRA_N // (5 if quick else 1))
+        path, train_s = student(root / "effnet-lite0", data, rows, root, EXTRA_N // (5 if quick else 1))
         return DetectorTrainConfig.preset("compact"), path, train_s
-    path, train_s = _fit(name, cfgs[name], data, rows, root)
+    path, train_s = fit(name, cfgs[name], data, rows, root)
     return cfgs[name], path, train_s
 
 

@@ -62,6 +62,10 @@ STAGE = Stage(
             "detector_pretrained", "the compact detector against a pretrained EfficientNet-Lite0, at CPU size"
         ),
         Bench(
+            "detector_runways",
+            "the same three detectors on the paper's protocol: three training runways, six at evening",
+        ),
+        Bench(
             "detector_history",
             "the single-frame detector beside one that sees the controller's last estimates",
         ),
