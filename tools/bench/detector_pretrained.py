@@ -232,23 +232,33 @@ def _summary_row(name: str, train_s: float, ev: Any, uns: Any, lat: dict[str, fl
     ]
 
 
+def bench_setup(name: str, quick: bool, stage: str, artifact: str) -> tuple[Path, dict[str, Path], Path]:
+    """What a pretrained-detector benchmark starts from: the ``[pretrained]`` extra (or its one-line error before any
+    work), two threads, the study run's (``WORKBENCH_RUN``) controller and ``stage``'s ``artifact``; returns the
+    controller, the artifacts and the benchmark's folder (made)."""
+    import torch
+
+    from safety.detector.efficientnet_lite import weights_path
+    from tools.bench.common import RESULTS, study_artifacts
+
+    weights_path()
+    torch.set_num_threads(2)
+    run_dir = Path(os.environ.get("WORKBENCH_RUN", "runs/quickstart"))
+    art = study_artifacts(run_dir, {"controller": "model", stage: artifact})
+    root = RESULTS / (name + ("-quick" if quick else ""))
+    root.mkdir(parents=True, exist_ok=True)
+    return art["controller"].with_suffix(""), art, root
+
+
 def run(quick: bool = False) -> dict[str, Any]:
     """The benchmark (``quick``: a smoke-size run); returns the JSON it writes."""
-    import torch
 
     from airsim.taxinet import load
     from safety.detector import DetectorData, DetectorTrainConfig
-    from safety.detector.efficientnet_lite import weights_path
     from safety.detector.table_one import TableOne
-    from tools.bench.common import RESULTS, report, study_artifacts, timed
+    from tools.bench.common import report, timed
 
-    weights_path()  # the [pretrained] extra, or its one-line error before any work
-    torch.set_num_threads(2)
-    run_dir = Path(os.environ.get("WORKBENCH_RUN", "runs/quickstart"))
-    art = study_artifacts(run_dir, {"controller": "model", "detector": "data"})
-    controller = art["controller"].with_suffix("")
-    root = RESULTS / ("detector_pretrained" + ("-quick" if quick else ""))
-    root.mkdir(parents=True, exist_ok=True)
+    controller, art, root = bench_setup("detector_pretrained", quick, "detector", "data")
     unseen, unseen_s = timed(
         lambda: _unseen_frames(_unseen_tubes(controller, root), root, UNSEEN_N // (5 if quick else 1))
     )

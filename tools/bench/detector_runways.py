@@ -18,13 +18,12 @@ Needs the ``[pretrained]`` extra. ``--quick``: a tenth of the frames, 1 epoch.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tools.bench.detector_pretrained import ALPHA, EFFNET_EPOCHS, EXTRA_N, UNSEEN
+from tools.bench.detector_pretrained import ALPHA, EFFNET_EPOCHS, EXTRA_N, UNSEEN, bench_setup
 
 TRAIN_RUNWAYS = ("KMWH", "KATL", "PAEI")  # the paper's three training runways
 TRAIN_CONDITIONS = ("morning-clear", "night-clear")  # the quickstart's detector conditions
@@ -170,20 +169,11 @@ def _train(
 
 def run(quick: bool = False) -> dict[str, Any]:
     """The benchmark (``quick``: a smoke-size run); returns the JSON it writes."""
-    import torch
-
     from safety.detector import DetectorConfig, DetectorData, DetectorTrainConfig, evaluate_detector
-    from safety.detector.efficientnet_lite import weights_path
     from safety.detector.table_one import TableOne
-    from tools.bench.common import RESULTS, report, study_artifacts, timed
+    from tools.bench.common import report, timed
 
-    weights_path()  # the [pretrained] extra, or its one-line error before any work
-    torch.set_num_threads(2)
-    run_dir = Path(os.environ.get("WORKBENCH_RUN", "runs/quickstart"))
-    art = study_artifacts(run_dir, {"controller": "model", "tube": "tube"})
-    controller = art["controller"].with_suffix("")
-    root = RESULTS / ("detector_runways" + ("-quick" if quick else ""))
-    root.mkdir(parents=True, exist_ok=True)
+    controller, art, root = bench_setup("detector_runways", quick, "tube", "tube")
     data, data_s = timed(lambda: _data(_tubes(controller, art["tube"], root), controller, root, quick))
     data = DetectorData(data.path)
     epochs = {"compact": 1 if quick else None, "effnet-lite0": 1 if quick else EFFNET_EPOCHS}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,9 +31,28 @@ def figure_path(out: str | Path) -> Path:
     return Path(out)
 
 
-def _save(fig: Any, out: str | Path) -> Path:
+def _save(fig: Any, out: str | Path, dpi: float | str = 110) -> Path:
     out = figure_path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=dpi)
     _plt().close(fig)
     return out
+
+
+def save_figure(fig: Any, out: str | Path) -> Path:
+    """Save ``fig`` as ``out`` at the resolution it was made with, and close it."""
+    return _save(fig, out, dpi="figure")
+
+
+def bench_figure_main(
+    name: str, doc: str | None, draw: Callable[[str, str], Path], argv: list[str] | None
+) -> None:
+    """The command line of a figure drawn from one benchmark's record: ``--bench`` (``runs/bench/NAME.json``)
+    and ``--out`` (``docs/figures/NAME.png``)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog=f"python -m tools.figures.{name}", description=doc)
+    parser.add_argument("--bench", default=f"runs/bench/{name}.json")
+    parser.add_argument("--out", default=f"docs/figures/{name}.png")
+    args = parser.parse_args(argv)
+    print(draw(args.bench, args.out))

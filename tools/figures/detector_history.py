@@ -6,12 +6,13 @@ Reads the ``detector_history`` benchmark's JSON (``runs/bench/detector_history.j
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from tools.figures.common import bench_figure_main, save_figure
 
 COLOURS = {"frame": "#4c72b0", "frame + history": "#dd8452", "history alone": "#8c8c8c"}
 
@@ -53,18 +54,11 @@ def draw(bench_file: str | Path, out: str | Path) -> Path:
     )
     ax.legend(fontsize=8, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
     fig.tight_layout()
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return Path(out)
+    return save_figure(fig, out)
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m tools.figures.detector_history", description=__doc__)
-    parser.add_argument("--bench", default="runs/bench/detector_history.json")
-    parser.add_argument("--out", default="docs/figures/detector_history.png")
-    args = parser.parse_args(argv)
-    print(draw(args.bench, args.out))
+    bench_figure_main("detector_history", __doc__, draw, argv)
 
 
 if __name__ == "__main__":

@@ -6,12 +6,13 @@ Reads the ``detector_runways`` benchmark's JSON (``runs/bench/detector_runways.j
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from tools.figures.common import bench_figure_main, save_figure
 
 COLOURS = {"compact": "#8c8c8c", "effnet-lite0": "#4c72b0", "student": "#dd8452"}
 
@@ -59,18 +60,11 @@ def draw(bench_file: str | Path, out: str | Path) -> Path:
     axes[0][0].set_ylabel("AUROC at evening-clear (on-runway frames)")
     axes[0][0].legend(fontsize=8, loc="lower left")
     fig.tight_layout()
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return Path(out)
+    return save_figure(fig, out)
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m tools.figures.detector_runways", description=__doc__)
-    parser.add_argument("--bench", default="runs/bench/detector_runways.json")
-    parser.add_argument("--out", default="docs/figures/detector_runways.png")
-    args = parser.parse_args(argv)
-    print(draw(args.bench, args.out))
+    bench_figure_main("detector_runways", __doc__, draw, argv)
 
 
 if __name__ == "__main__":
