@@ -48,6 +48,26 @@ def start(*args: str) -> subprocess.Popen[str]:
     )  # fmt: skip
 
 
+def stop_group(pgid: int, timeout: float = 30.0) -> None:
+    """SIGSTOP a process group and wait until every member is stopped: the signal is only queued when
+    ``killpg`` returns, and a worker still running on the other core can rename a chunk into place after it."""
+    os.killpg(pgid, signal.SIGSTOP)
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        states = []
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except OSError:  # gone meanwhile
+                continue
+            if int(fields[2]) == pgid:  # fields after the name: state, ppid, pgrp
+                states.append(fields[0])
+        if states and all(st in "Tt" for st in states):
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"process group {pgid} did not stop within {timeout} s")
+
+
 def snapshot(folder: Path) -> dict[str, tuple[str, int]]:
     """Every file below ``folder`` -> (content hash, mtime): what must not change."""
     return {
@@ -276,8 +296,9 @@ def test_a_second_writer_is_refused_in_one_line_while_the_first_renders_on(tmp_p
     one_line((refused.returncode, err), "is being written by another process")
     _wait_for_units(out, runner, 1)
     # the first writer holds the lock, mid-run: stopped with its workers (its own process group), which write
-    # the units themselves (stopping the parent alone let a worker finish a unit during the check: CI, 2026-12-25)
-    os.killpg(runner.pid, signal.SIGSTOP)
+    # the units themselves (stopping the parent alone let a worker finish a unit during the check; not waiting
+    # until each one had stopped let a worker still running rename a chunk into place: both CI, 2026-12-25)
+    stop_group(runner.pid)
     try:
         before = snapshot(out)
         other = [a if a != "2" else "7" for a in args]  # another seed: --overwrite would replace it
