@@ -11,7 +11,6 @@ import resource
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -21,10 +20,18 @@ import pytest
 from airsim.datasets import Dataset
 from airsim.datasets.integrity import check
 from airsim.datasets.store import chunk_file
+from tests.airsim.datasets.processes import (
+    ROOT,
+    WORKBENCH,
+    alive,
+    interruptible,
+    start,
+    stop_group,
+    wait_for_units,
+    workers_of,
+)  # fmt: skip
 from tests.cli_run import cli_here
 
-ROOT = Path(__file__).resolve().parents[3]
-WORKBENCH = Path(sys.executable).parent / "workbench"
 SMALL = ["render", "--runway", "KMWH", "--conditions", "morning-clear,night-clear", "--n", "24",
          "--resolution", "48x27", "--unit-size", "8", "--seed", "2", "--workers", "0"]  # fmt: skip
 LONG = ["render", "--runway", "KMWH", "--conditions", "morning-clear", "--n", "3000",
@@ -34,38 +41,6 @@ LONG = ["render", "--runway", "KMWH", "--conditions", "morning-clear", "--n", "3
 def run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
     """`workbench ARGS` in this process (``tests.cli_run``); what is about the process itself uses ``start``."""
     return cli_here(*args, cwd=cwd)
-
-
-def _interruptible() -> None:
-    """In the child: Ctrl-C at its default, even where pytest runs as a background job (which ignores it)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
-def start(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [str(WORKBENCH), *args], cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        start_new_session=True, preexec_fn=_interruptible,
-    )  # fmt: skip
-
-
-def stop_group(pgid: int, timeout: float = 30.0) -> None:
-    """SIGSTOP a process group and wait until every member is stopped: the signal is only queued when
-    ``killpg`` returns, and a worker still running on the other core can rename a chunk into place after it."""
-    os.killpg(pgid, signal.SIGSTOP)
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        states = []
-        for stat in Path("/proc").glob("[0-9]*/stat"):
-            try:
-                fields = stat.read_text().rsplit(")", 1)[1].split()
-            except OSError:  # gone meanwhile
-                continue
-            if int(fields[2]) == pgid:  # fields after the name: state, ppid, pgrp
-                states.append(fields[0])
-        if states and all(st in "Tt" for st in states):
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"process group {pgid} did not stop within {timeout} s")
 
 
 def snapshot(folder: Path) -> dict[str, tuple[str, int]]:
@@ -196,42 +171,18 @@ def test_a_rerun_of_a_complete_dataset_writes_nothing(small: Path, tmp_path: Pat
     assert snapshot(ds) == before
 
 
-def _alive(pids: list[int]) -> list[int]:
-    out = []
-    for pid in pids:
-        try:
-            state = Path(f"/proc/{pid}/stat").read_text().split()[2]
-        except FileNotFoundError:
-            continue
-        if state != "Z":
-            out.append(pid)
-    return out
-
-
-def _wait_for_units(out: Path, proc: subprocess.Popen[str], k: int) -> None:
-    deadline = time.time() + 180
-    while proc.poll() is None and time.time() < deadline and len(list(out.glob("done/*.json"))) < k:
-        time.sleep(0.05)
-    assert proc.poll() is None, "the render ended before it could be stopped"
-
-
-def _workers_of(pid: int) -> list[int]:
-    res = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True)
-    return [int(p) for p in res.stdout.split()]
-
-
 def test_workers_exit_when_their_parent_is_killed(tmp_path: Path) -> None:
     out = tmp_path / "ds"
     proc = start(*LONG, "--out", str(out))
-    _wait_for_units(out, proc, 3)
-    workers = _workers_of(proc.pid)
+    wait_for_units(out, proc, 3)
+    workers = workers_of(proc.pid)
     assert workers, "the render runs no worker processes"
     os.kill(proc.pid, signal.SIGKILL)  # the driver only, as `kill -9 PID` does
     proc.wait()
     deadline = time.time() + 10
-    while _alive(workers) and time.time() < deadline:
+    while alive(workers) and time.time() < deadline:
         time.sleep(0.1)
-    assert _alive(workers) == [], "orphaned workers kept rendering"
+    assert alive(workers) == [], "orphaned workers kept rendering"
     assert run(*LONG, "--out", str(out)).returncode == 0 and check(out) == []
 
 
@@ -239,8 +190,8 @@ def test_workers_exit_when_their_parent_is_killed(tmp_path: Path) -> None:
 def test_an_interrupt_says_how_to_resume_and_the_rerun_completes(tmp_path: Path, sig: int, code: int) -> None:
     out = tmp_path / "ds"
     proc = start(*LONG, "--out", str(out))
-    _wait_for_units(out, proc, 3)
-    workers = _workers_of(proc.pid)
+    wait_for_units(out, proc, 3)
+    workers = workers_of(proc.pid)
     if sig == signal.SIGINT:
         os.killpg(proc.pid, sig)  # Ctrl-C reaches the whole process group
     else:
@@ -251,7 +202,7 @@ def test_an_interrupt_says_how_to_resume_and_the_rerun_completes(tmp_path: Path,
         err
     )  # no leak warning
     time.sleep(1.0)
-    assert _alive(workers) == []
+    assert alive(workers) == []
     assert check(out)  # stopped mid-run
     res = run(*LONG, "--out", str(out))
     assert res.returncode == 0 and "resumed after" in res.stdout, res.stdout + res.stderr
@@ -294,7 +245,7 @@ def test_a_second_writer_is_refused_in_one_line_while_the_first_renders_on(tmp_p
     refused, runner = (first, second) if first.poll() is not None else (second, first)
     _, err = refused.communicate(timeout=60)
     one_line((refused.returncode, err), "is being written by another process")
-    _wait_for_units(out, runner, 1)
+    wait_for_units(out, runner, 1)
     # the first writer holds the lock, mid-run: stopped with its workers (its own process group), which write
     # the units themselves (stopping the parent alone let a worker finish a unit during the check; not waiting
     # until each one had stopped let a worker still running rename a chunk into place: both CI, 2026-12-25)
@@ -382,7 +333,7 @@ def test_a_trajectories_folder_given_as_a_dataset_is_one_line(tmp_path: Path) ->
 
 
 def _file_size_limit(limit: int) -> None:
-    _interruptible()
+    interruptible()
     resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
 
