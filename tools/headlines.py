@@ -90,6 +90,15 @@ def _tube(m: dict[str, Any]) -> list[Row]:
                 "not reported (the paper tests its presets)",
             )
         )
+    if "day_truth_inside_ci" in m:
+        rows.append(
+            (
+                "the day's curve against rollouts at hours away from the crossing: points where the tube's failure "
+                "share lies inside the rollouts' 95% CI (same starts)",
+                str(m["day_truth_inside_ci"]),
+                "-",
+            )
+        )
     counts = _by_condition(m, "truth_false_safe")
     if fs:
         parts = [f"{c} {counts[c] + ' ' if c in counts else ''}(<= {100 * v:.1f}%)" for c, v in fs.items()]
@@ -291,6 +300,7 @@ TUBE = Headline(
         "day_checks[c]": "before (17 h): 0/8 failed, CI [0.0, 0.369]",
         "day_crossing_confirmed[c]": "inconclusive",
         "day_tube": "a design of 16 conditions over the day",
+        "day_truth_inside_ci": "3/4",
     },
 )
 EXPLAIN = Headline(

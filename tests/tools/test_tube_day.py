@@ -1,4 +1,5 @@
-"""The tube stage's day section: its config (off by default) and the sweep kept inside the tube's box."""
+"""The tube stage's day section: its config (off by default), the sweep kept inside the tube's box, and the
+curve's truth points."""
 
 from __future__ import annotations
 
@@ -56,3 +57,28 @@ def test_a_focus_band_goes_with_its_points_inside_the_swept_hours() -> None:
         with pytest.raises(ValidationError, match="`focus_hours` must be a band") as err:
             DayConfig(design_n=16, **bad)  # type: ignore[arg-type]
         assert "got focus_hours=" in str(err.value)
+
+
+def test_truth_hours_are_points_per_cloud_inside_the_box_without_repeats() -> None:
+    from tools.stages.tube_day import curve_points
+
+    assert DayConfig().truth_hours == ()  # none unless asked
+    pts = curve_points((6.0, 12.0, 23.5, 22.0), [0.0, 0.9], (8.5, 22.0))
+    assert pts == [(8.5, 0.0), (12.0, 0.0), (22.0, 0.0), (8.5, 0.9), (12.0, 0.9), (22.0, 0.9)]
+
+
+def test_a_truth_row_says_whether_the_tube_lies_inside_the_rollouts_interval() -> None:
+    from reachability.day import TruthPoint
+    from reachability.stats import clopper_pearson
+    from tools.report import StageResult
+    from tools.stages.tube_day import truth_rows
+
+    def point(hour: float, failed: int, n: int, tube: float) -> dict[str, object]:
+        ci = clopper_pearson(failed, n)
+        return TruthPoint(hour, 0.0, n, failed, failed, tube, ci, ci).to_json()
+
+    res = StageResult()
+    rows = truth_rows([point(9.0, 1, 20, 0.05), point(18.5, 10, 20, 0.05)], res)
+    assert [r[-1] for r in rows] == ["yes", "no"]  # 10/20 failed: 5% lies under its interval [27%, 73%]
+    assert rows[1][:4] == ["0", "18.5 h", "5%", "10/20 [27%, 73%]"]
+    assert res.metrics["day_truth_inside_ci"] == "1/2"

@@ -4,7 +4,8 @@ The shipped NRT is swept over the sun hour for a few cloud covers (``reachabilit
 failure share of the safe starts, and the vision-caused share beside the true-state loop's
 tube. The first hour after ``scan_from_h`` where the failure share reaches ``threshold`` is the
 tube's answer; ``confirm_n`` vision-in-the-loop rollouts half an hour either side of it check
-it. A tube trained at presets answers between them by its network's interpolation
+it; ``truth_hours`` put as many on the curve itself, away from the crossing, beside the tube's share over
+the same starts. A tube trained at presets answers between them by its network's interpolation
 (``Tube.anywhere``), so the sweep is kept inside the box its conditions span and the rollouts
 are what to trust.
 """
@@ -38,6 +39,11 @@ class DayConfig(BaseModel):
     scan_from_h: float = Field(12.0, description="the crossing is the first one at or after this hour")
     confirm_n: int = Field(
         10, ge=0, description="rollouts half an hour either side of each crossing (0: none)"
+    )
+    truth_hours: tuple[float, ...] = Field(
+        (),
+        description="hours where `confirm_n` rollouts per cloud check the curve itself, away from the crossing "
+        "(points on day.png; a table of the tube's failure share against theirs, over the same starts)",
     )
     design_n: int = Field(
         0,
@@ -119,12 +125,14 @@ def day_section(
         if cfg.confirm_n
         else []
     )
+    on_curve = _curve_truth(anywhere, ctrl, cfg, clouds, box[0])
     doc: dict[str, Any] = {
         "curve": curve.to_json(),
         "threshold": cfg.threshold,
         "scan_from_h": cfg.scan_from_h,
         "crossing_hour": {f"{c:g}": h for c, h in crossing.items()},
         "confirm": confirm,
+        "truth": on_curve,
         "tube_trained_on": f"a design of {len(tube.conditions)} conditions over the day"
         if tube.continuous
         else f"presets {', '.join(tube.conditions)}",
@@ -135,12 +143,13 @@ def day_section(
     (ctx.stage_dir / "day.json").write_text(json.dumps(doc, indent=2))
     fig = day_png(
         doc["curve"],
-        confirm,
+        confirm + on_curve,
         ctx.stage_dir / "day.png",
         threshold=cfg.threshold,
         crossing=doc["crossing_hour"],
         title=f"{'the NRT of the day' if tube.continuous else 'the shipped NRT over the day'} "
-        f"({doc['tube_trained_on']}); points: rollouts either side of the crossing",
+        f"({doc['tube_trained_on']}); points: rollouts either side of the crossing"
+        + (" and at the truth hours" if on_curve else ""),
     )
     res.figures.append(
         (
@@ -148,9 +157,22 @@ def day_section(
             str(fig.relative_to(ctx.run_dir)),
         )
     )
-    rows = _crossing_rows(crossing, confirm, cfg, tube.continuous, res)
     res.metrics["day_tube"] = doc["tube_trained_on"]
+    _tables(crossing, confirm, on_curve, cfg, hours, tube.continuous, res)
     res.metrics["day_seconds"] = round(time.perf_counter() - t0, 1)
+
+
+def _tables(
+    crossing: dict[float, float | None],
+    confirm: list[dict[str, Any]],
+    on_curve: list[dict[str, Any]],
+    cfg: DayConfig,
+    hours: np.ndarray,
+    continuous: bool,
+    res: StageResult,
+) -> None:
+    """The crossing table, and the truth hours' where there are any."""
+    rows = _crossing_rows(crossing, confirm, cfg, continuous, res)
     res.tables.append(
         (
             f"from which hour does it fail: the first hour after {cfg.scan_from_h:g} h where the NRT's failure share "
@@ -165,6 +187,59 @@ def day_section(
             rows,
         )
     )
+    if on_curve:
+        res.tables.append(
+            (
+                f"the curve against {cfg.confirm_n} vision-in-the-loop rollouts a point at the truth hours: the "
+                "tube's failure share over the rollouts' safe starts beside theirs (95% CI)",
+                ["cloud", "hour", "tube", "rollouts failed", "vision-caused", "tube inside the CI"],
+                truth_rows(on_curve, res),
+            )
+        )
+
+
+def curve_points(
+    hours: tuple[float, ...], clouds: list[float], hours_range: tuple[float, float]
+) -> list[tuple[float, float]]:
+    """(hour, cloud) for each truth hour and cloud, the hour kept inside the tube's box (repeats dropped)."""
+    lo, hi = hours_range
+    return list(dict.fromkeys((round(min(max(h, lo), hi), 3), c) for c in clouds for h in hours))
+
+
+def _curve_truth(
+    tube: Any, ctrl: Any, cfg: DayConfig, clouds: list[float], hours_range: tuple[float, float]
+) -> list[dict[str, Any]]:
+    """Rollouts at the truth hours (``TruthPoint.to_json``, other starts than the crossing's); none unless asked."""
+    from reachability.day import day_truth
+
+    points = curve_points(cfg.truth_hours, clouds, hours_range)
+    if not points or not cfg.confirm_n:
+        return []
+    truth, _ = day_truth(tube, ctrl, points, cfg.confirm_n, seed=2, workers=0)
+    return [p.to_json() for p in truth]
+
+
+def truth_rows(points: list[dict[str, Any]], res: StageResult) -> list[list[Any]]:
+    """Table rows of the truth points: is the tube's failure share inside the rollouts' 95% interval? The count
+    of those that are goes into the metrics."""
+    rows, inside = [], 0
+    for p in points:
+        lo, hi = p["failed_ci95"]
+        tube = p["tube_share_of_these_starts"]
+        ok = lo <= tube <= hi
+        inside += ok
+        rows.append(
+            [
+                f"{p['cloud']:g}",
+                f"{p['hour']:g} h",
+                f"{100 * tube:.0f}%",
+                f"{p['failed']}/{p['n_safe']} [{100 * lo:.0f}%, {100 * hi:.0f}%]",
+                f"{p['vision_caused']}/{p['n_safe']}",
+                "yes" if ok else "no",
+            ]
+        )
+    res.metrics["day_truth_inside_ci"] = f"{inside}/{len(points)}"
+    return rows
 
 
 def _crossing_rows(
