@@ -65,6 +65,10 @@ def test_truth_hours_are_points_per_cloud_inside_the_box_without_repeats() -> No
     assert DayConfig().truth_hours == ()  # none unless asked
     pts = curve_points((6.0, 12.0, 23.5, 22.0), [0.0, 0.9], (8.5, 22.0))
     assert pts == [(8.5, 0.0), (12.0, 0.0), (22.0, 0.0), (8.5, 0.9), (12.0, 0.9), (22.0, 0.9)]
+    with pytest.raises(
+        ValidationError, match=r"`truth_hours` must lie inside `hours` \[6.0, 22.0\]; got 23.5"
+    ):
+        DayConfig(truth_hours=(8.0, 23.5))
 
 
 def test_a_truth_row_says_whether_the_tube_lies_inside_the_rollouts_interval() -> None:

@@ -75,6 +75,13 @@ class DayConfig(BaseModel):
             )
         return self
 
+    @model_validator(mode="after")
+    def _truth_inside_the_day(self) -> DayConfig:
+        outside = [h for h in self.truth_hours if not self.hours[0] <= h <= self.hours[1]]
+        if outside:
+            raise ValueError(f"`truth_hours` must lie inside `hours` {list(self.hours)}; got {outside[0]:g}")
+        return self
+
 
 def _sweep_hours(cfg: DayConfig, box: tuple[tuple[float, float], ...]) -> np.ndarray:
     lo, hi = max(cfg.hours[0], box[0][0]), min(cfg.hours[1], box[0][1])
