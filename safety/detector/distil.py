@@ -9,11 +9,14 @@ tube-labelled calibration failures, never inherited from the teacher.
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from airsim.infra.errors import InputError
+from safety.detector.conformal import DEFAULT_ALPHA
 from safety.detector.model import FailureDetector
 from safety.detector.training import DetectorTrainConfig, train_detector
 
@@ -34,3 +37,36 @@ def distil(
     det, metrics = train_detector(inputs, hard, config, targets=np.clip(sigma, 0.0, 1.0), progress=progress)
     det.card["distilled"] = {"frames": len(inputs), "teacher_failure_share": float(hard.mean())}
     return det, metrics
+
+
+def student_from_data(
+    teacher: str | Path,
+    data: str | Path,
+    out: str | Path,
+    *,
+    rows: np.ndarray | None = None,
+    extra: Any = None,
+    alpha: float = DEFAULT_ALPHA,
+    overwrite: bool = False,
+) -> tuple[Path, float]:
+    """The compact student of a saved ``teacher``'s scores over the detector data's train split (``rows``, default
+    all) and every frame of ``extra`` (an unlabelled ``Dataset``, or None), saved at ``out`` and calibrated itself
+    on the data's calibration failures at ``alpha``; returns its path and the seconds of scoring and training."""
+    from safety.detector.data import DetectorData, dataset_inputs, score_rows
+    from safety.detector.fit import calibrate_from_data
+
+    d = DetectorData(data)
+    tr = d.split("train")
+    rows = np.arange(len(tr.labels)) if rows is None else np.asarray(rows)
+    parts = [(tr.dataset, rows)] + ([] if extra is None else [(extra, np.arange(len(extra)))])
+    t0 = time.perf_counter()
+    teach = FailureDetector.load(teacher)
+    sigma = np.concatenate([score_rows(teach.score, ds, r) for ds, r in parts])
+    cfg = DetectorTrainConfig.preset("compact")
+    x = np.concatenate([dataset_inputs(ds, r, size=cfg.input_size) for ds, r in parts])
+    det, _ = distil(sigma, x, cfg, progress=False)
+    seconds = time.perf_counter() - t0
+    det.card["training_data"] = {"path": str(d.path.resolve()), "digest": d.digest, "rows": len(rows)}
+    path = det.save(out, overwrite=overwrite)
+    calibrate_from_data(path, d.path, alpha)
+    return path, seconds

@@ -124,9 +124,7 @@ def student(
     """A compact student of the teacher's scores over the train split's ``rows`` and ``n_extra`` unlabelled frames per
     ``extra_runways`` x ``EXTRA_CONDITIONS``, calibrated itself; (its path, seconds of scoring and training)."""
     from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
-    from safety.detector import DetectorTrainConfig, FailureDetector, calibrate_from_data
-    from safety.detector.data import dataset_inputs, score_rows
-    from safety.detector.distil import distil
+    from safety.detector.distil import student_from_data
 
     cfg = DatasetConfig(
         runways=extra_runways,
@@ -136,25 +134,9 @@ def student(
     )
     render_dataset(cfg, root / f"unlabelled-{n_extra}", workers=2, overwrite=True, progress=False)
     extra = Dataset(root / f"unlabelled-{n_extra}")
-    tr = data.split("train")
-    t0 = time.perf_counter()
-    teach = FailureDetector.load(teacher)
-    sigma = np.concatenate(
-        [score_rows(teach.score, tr.dataset, rows), score_rows(teach.score, extra, np.arange(len(extra)))]
+    return student_from_data(
+        teacher, data.path, root / "student", rows=rows, extra=extra, alpha=ALPHA, overwrite=True
     )
-    student_cfg = DetectorTrainConfig.preset("compact")
-    x = np.concatenate(
-        [
-            dataset_inputs(tr.dataset, rows, size=student_cfg.input_size),
-            dataset_inputs(extra, size=student_cfg.input_size),
-        ]
-    )
-    det, _ = distil(sigma, x, student_cfg, progress=False)
-    seconds = time.perf_counter() - t0
-    det.card["training_data"] = {"path": str(data.path.resolve()), "digest": data.digest, "rows": len(rows)}
-    path = det.save(root / "student", overwrite=True)
-    calibrate_from_data(path, data.path, ALPHA)
-    return path, seconds
 
 
 def _latency(det: Any, ctrl: Any) -> dict[str, float]:

@@ -19,6 +19,11 @@ class DetectorStageConfig(DetectorConfig):
     extra_tubes: tuple[str, ...] = Field(
         (), description="tube folders of other runways (the tube stage gives one runway's)"
     )
+    student: bool = Field(
+        False,
+        description="also the ImageNet EfficientNet-Lite0 teacher on the same frames and its distilled compact "
+        "student, each calibrated, in a table beside the default (the [pretrained] extra; skipped with a note without it)",
+    )
 
 
 def run_detector(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
@@ -45,6 +50,10 @@ def run_detector(cfg: DetectorStageConfig, ctx: Context) -> StageResult:
         f"Detector card: {path.with_suffix('.json').relative_to(ctx.run_dir)} (threshold {th.threshold:.4f}, "
         f"n = {th.n}, k = {th.k}, qhat = {th.qhat:.4f}, alpha = {th.alpha:g})."
     )
+    if cfg.student:
+        from tools.stages.detector_student import teacher_and_student
+
+        teacher_and_student(cfg, run, ctx, res)
     return res
 
 

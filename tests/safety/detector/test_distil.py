@@ -1,12 +1,16 @@
-"""Distillation: a compact student fits a teacher's scores, soft targets and all, and says what it was fitted to."""
+"""Distillation: a compact student fits a teacher's scores, soft targets and all, says what it was fitted to, and
+is calibrated on its own."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from safety.detector import detector_inputs
-from safety.detector.distil import distil
+from safety.detector import DetectorData, FailureDetector, detector_inputs
+from safety.detector.distil import distil, student_from_data
+from safety.detector.fit import calibrate_from_data, train_from_data
 from safety.detector.metrics import auroc
 from safety.detector.training import DetectorTrainConfig
 
@@ -23,3 +27,19 @@ def test_student_ranks_frames_as_its_teacher_and_refuses_a_score_per_other_frame
     assert auroc(s, sigma >= 0.5) > 0.95 and det.card["distilled"]["frames"] == 160
     with pytest.raises(ValueError, match="`teacher_sigma` must be \\(160,\\)"):
         distil(sigma[:-1], x, cfg, progress=False)
+
+
+def test_a_student_from_detector_data_ranks_its_teachers_calls_and_is_calibrated_itself(
+    fd_data: DetectorData, tmp_path: Path
+) -> None:
+    teacher, _ = train_from_data(fd_data.path, tmp_path / "teacher", DetectorTrainConfig(epochs=3))
+    calibrate_from_data(teacher, fd_data.path, 0.1)
+    path, seconds = student_from_data(teacher, fd_data.path, tmp_path / "student", alpha=0.1)
+    student, teach = FailureDetector.load(path), FailureDetector.load(teacher)
+    tr = fd_data.split("train")
+    frames = tr.dataset[np.arange(len(tr.labels))].images
+    calls = teach.score(frames) >= 0.5
+    assert 0 < calls.sum() < len(calls), "the teacher calls one class only: nothing to distil"
+    assert auroc(student.score(frames), calls) > 0.8 and seconds > 0
+    assert student.card["distilled"]["frames"] == len(tr.labels)
+    assert student.threshold != teach.threshold  # its own calibration, not the teacher's
