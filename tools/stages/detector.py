@@ -8,6 +8,7 @@ from pathlib import Path
 from pydantic import Field
 
 from safety.detector.config import DetectorConfig
+from safety.detector.data import SplitSpec
 from tools import headlines
 from tools.report import StageResult
 from tools.stages.base import Bench, Context, Stage
@@ -23,6 +24,11 @@ class DetectorStageConfig(DetectorConfig):
         False,
         description="also the ImageNet EfficientNet-Lite0 teacher on the same frames and its distilled compact "
         "student, each calibrated, in a table beside the default (the [pretrained] extra; skipped with a note without it)",
+    )
+    student_extra: SplitSpec | None = Field(
+        None,
+        description="unlabelled renders the student also fits the teacher's scores on (runways x conditions, n "
+        "uniform on-runway states per runway; no tube needed); None: the training frames alone",
     )
 
 

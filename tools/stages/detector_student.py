@@ -45,13 +45,16 @@ def teacher_and_student(cfg: Any, run: Any, ctx: Context, res: StageResult) -> N
     teacher, _ = train_from_data(data, ctx.stage_dir / "teacher", recipe, overwrite=True)
     calibrate_from_data(teacher, data, cfg.alpha)
     teacher_s = time.perf_counter() - t0
-    student, student_s = student_from_data(
-        teacher, data, ctx.stage_dir / "student", alpha=cfg.alpha, overwrite=True
+    t1 = time.perf_counter()
+    extra = _extra_renders(cfg, ctx) if cfg.student_extra is not None else None
+    render_s = time.perf_counter() - t1  # the student's own cost: its extra frames, then scoring and training
+    student, fit_s = student_from_data(
+        teacher, data, ctx.stage_dir / "student", extra=extra, alpha=cfg.alpha, overwrite=True
     )
     rows = [_row(f"default ({cfg.arch})", run.evaluation, run.training["seconds"])]
     for key, name, path, seconds in (
         ("teacher", "EfficientNet-Lite0 teacher", teacher, teacher_s),
-        ("student", "its compact student", student, student_s),
+        ("student", _student_name(extra), student, render_s + fit_s),
     ):
         ev = evaluate_detector(path, data, cfg)
         rows.append(_row(name, ev, seconds))
@@ -64,6 +67,26 @@ def teacher_and_student(cfg: Any, run: Any, ctx: Context, res: StageResult) -> N
             rows,
         )
     )
+
+
+def _student_name(extra: Any) -> str:
+    return "its compact student" + ("" if extra is None else f" (+{len(extra)} unlabelled frames)")
+
+
+def _extra_renders(cfg: Any, ctx: Context) -> Any:
+    """The student's unlabelled frames (``cfg.student_extra``), rendered into the stage folder (resumed on a rerun)."""
+    from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
+
+    sp = cfg.student_extra
+    config = DatasetConfig(
+        runways=sp.runways,
+        conditions=sp.conditions,
+        states=StatesSpec(mode="uniform", n=sp.n, px_extent="runway"),
+        seed=cfg.seed + 11,
+    )
+    out = ctx.stage_dir / "student_extra"
+    render_dataset(config, out, workers=cfg.workers, overwrite=True)
+    return Dataset(out)
 
 
 def _row(name: str, ev: Any, seconds: float) -> list[Any]:
