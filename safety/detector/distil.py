@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -39,6 +39,48 @@ def distil(
     return det, metrics
 
 
+def teacher_from_data(
+    data: str | Path,
+    out: str | Path,
+    config: DetectorTrainConfig,
+    *,
+    alpha: float = DEFAULT_ALPHA,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> tuple[Path, np.ndarray]:
+    """The pretrained teacher (``config``, an effnet-lite0 recipe with all 16 blocks frozen) trained on the detector
+    data's train split, saved at ``out`` and calibrated at ``alpha``; returns its path and its scores (N,) of the
+    train split, read off the features training cached (the backbone runs once per frame, not again to distil)."""
+    import torch
+
+    from airsim.infra.model_files import claim_pair
+    from safety.detector.data import DetectorData, dataset_inputs
+    from safety.detector.fit import calibrate_from_data, training_card
+    from safety.detector.model import SCHEMA
+    from safety.detector.pretrained import BLOCKS, PretrainedDetectorNet, cache_features
+
+    if config.arch != "effnet-lite0" or config.frozen_blocks != BLOCKS:
+        raise InputError(
+            f"the teacher must be effnet-lite0 with all {BLOCKS} blocks frozen (its features cached); "
+            f"got arch {config.arch} with {config.frozen_blocks} frozen."
+        )
+    claim_pair(out, overwrite=overwrite, option="out", schema=SCHEMA)
+    d = DetectorData(data)
+    tr = d.split("train")
+    x = dataset_inputs(tr.dataset, size=config.input_size)
+    if progress:
+        print(f"caching the teacher's frozen features of {len(x)} training frames")
+    feats = cache_features(PretrainedDetectorNet.from_imagenet(config.input_size, BLOCKS), x)
+    det, _ = train_detector(x, tr.labels, config, values=tr.values, features=feats, progress=progress)
+    with torch.inference_mode():
+        net = cast(PretrainedDetectorNet, det.model)
+        logits = torch.cat([net.tail(feats[i : i + 512]) for i in range(0, len(feats), 512)])
+    det.card.update(training_card(d))
+    path = det.save(out, overwrite=overwrite)
+    calibrate_from_data(path, d.path, alpha)
+    return path, torch.sigmoid(logits).double().numpy()
+
+
 def student_from_data(
     teacher: str | Path,
     data: str | Path,
@@ -47,11 +89,13 @@ def student_from_data(
     rows: np.ndarray | None = None,
     extra: Any = None,
     alpha: float = DEFAULT_ALPHA,
+    teacher_sigma: np.ndarray | None = None,
     overwrite: bool = False,
 ) -> tuple[Path, float]:
     """The compact student of a saved ``teacher``'s scores over the detector data's train split (``rows``, default
     all) and every frame of ``extra`` (an unlabelled ``Dataset``, or None), saved at ``out`` and calibrated itself
-    on the data's calibration failures at ``alpha``; returns its path and the seconds of scoring and training."""
+    on the data's calibration failures at ``alpha``; returns its path and the seconds of scoring and training.
+    ``teacher_sigma``: the teacher's scores of those train rows when already known (``teacher_from_data``'s)."""
     from safety.detector.data import DetectorData, dataset_inputs, score_rows
     from safety.detector.fit import calibrate_from_data
 
@@ -59,9 +103,14 @@ def student_from_data(
     tr = d.split("train")
     rows = np.arange(len(tr.labels)) if rows is None else np.asarray(rows)
     parts = [(tr.dataset, rows)] + ([] if extra is None else [(extra, np.arange(len(extra)))])
+    if teacher_sigma is not None and np.shape(teacher_sigma) != rows.shape:
+        raise InputError(
+            f"`teacher_sigma` must be ({len(rows)},), one per train row; got {np.shape(teacher_sigma)}."
+        )
     t0 = time.perf_counter()
     teach = FailureDetector.load(teacher)
-    sigma = np.concatenate([score_rows(teach.score, ds, r) for ds, r in parts])
+    known = [] if teacher_sigma is None else [np.asarray(teacher_sigma, np.float64)]
+    sigma = np.concatenate(known + [score_rows(teach.score, ds, r) for ds, r in parts[len(known) :]])
     cfg = DetectorTrainConfig.preset("compact")
     x = np.concatenate([dataset_inputs(ds, r, size=cfg.input_size) for ds, r in parts])
     det, _ = distil(sigma, x, cfg, progress=False)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -33,11 +34,16 @@ def train_from_data(
     tr = d.split("train")
     x = dataset_inputs(tr.dataset, size=config.input_size)
     det, _ = train_detector(x, tr.labels, config, values=tr.values)
-    det.card.update(
-        training_data={"path": str(Path(data).resolve()), "digest": d.digest},
-        tubes=d.manifest["tubes"],
-    )
+    det.card.update(training_card(d))
     return det.save(out, overwrite=overwrite), det
+
+
+def training_card(d: DetectorData) -> dict[str, Any]:
+    """The card entries naming the detector data a detector was trained on (its train split) and its tubes."""
+    return {
+        "training_data": {"path": str(d.path.resolve()), "digest": d.digest},
+        "tubes": d.manifest["tubes"],
+    }
 
 
 def calibrate_from_data(

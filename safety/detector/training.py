@@ -125,15 +125,23 @@ def augment_batch(x: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
 
 
 def _network_and_inputs(
-    x_all: np.ndarray, cfg: DetectorTrainConfig, progress: bool
+    x_all: np.ndarray, cfg: DetectorTrainConfig, progress: bool, features: torch.Tensor | None = None
 ) -> tuple[nn.Module, nn.Module, torch.Tensor]:
     """(the detector's network, the module training fits, its inputs): the compact CNN on the uint8 inputs, or
-    EfficientNet-Lite0's trainable tail on the frozen part's cached features."""
+    EfficientNet-Lite0's trainable tail on the frozen part's cached features (``features`` when given)."""
     if cfg.arch == PRETRAINED_ARCH:
         net = PretrainedDetectorNet.from_imagenet(cfg.input_size, cfg.frozen_blocks)
+        if features is not None:
+            if len(features) != len(x_all):
+                raise InputError(
+                    f"`features` must hold one row per input ({len(x_all)}); got {len(features)}."
+                )
+            return net, TrainableTail(net), features
         if progress:
             print(f"caching the frozen features of {len(x_all)} inputs ({cfg.frozen_blocks} blocks)")
         return net, TrainableTail(net), cache_features(net, x_all)  # (N, c, h', w') float32
+    if features is not None:
+        raise InputError(f"`features` are the frozen part's of arch {PRETRAINED_ARCH}; got arch {cfg.arch}.")
     model = DetectorNet(cfg.channels, cfg.hidden, cfg.input_size)
     return model, model, torch.from_numpy(np.ascontiguousarray(x_all))  # (N, 3, h, w) uint8, no copy
 
@@ -163,11 +171,13 @@ def train_detector(
     *,
     values: np.ndarray | None = None,
     targets: np.ndarray | None = None,
+    features: torch.Tensor | None = None,
     progress: bool = True,
 ) -> tuple[FailureDetector, dict[str, Any]]:
     """Fit a detector to inputs (N, 3, h, w) uint8 (``detector_inputs`` at ``config.input_size``) and 0/1 labels
     (N,); ``values`` (N,) are the tube values, needed for ``soft_label_m``; ``targets`` (N,) in [0, 1], when given,
-    are fitted in place of the labels (a teacher's scores: ``safety.detector.distil``). Returns it and metrics."""
+    are fitted in place of the labels (a teacher's scores: ``safety.detector.distil``); ``features``, the inputs'
+    ``cache_features`` when already computed (effnet-lite0). Returns it and metrics."""
     x_all = np.asarray(inputs)
     y_all = np.asarray(labels)
     w, h = config.input_size
@@ -187,7 +197,7 @@ def train_detector(
     val, tr = perm[:n_val], perm[n_val:]
     torch.manual_seed(cfg.seed)
     device = resolve_device(cfg.device)
-    net, fitted, x = _network_and_inputs(x_all, cfg, progress)
+    net, fitted, x = _network_and_inputs(x_all, cfg, progress, features)
     fitted.to(device)
     opt = torch.optim.Adam([p for p in fitted.parameters() if p.requires_grad], lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)

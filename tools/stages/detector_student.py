@@ -42,20 +42,26 @@ def teacher_and_student(cfg: DetectorStageConfig, run: DetectorRun, ctx: Context
         )
         return
     from safety.detector import DetectorTrainConfig, evaluate_detector
-    from safety.detector.distil import student_from_data
-    from safety.detector.fit import calibrate_from_data, train_from_data
+    from safety.detector.distil import student_from_data, teacher_from_data
 
     data = run.data.path
     t0 = time.perf_counter()
     recipe = DetectorTrainConfig.preset("effnet-lite0", epochs=TEACHER_EPOCHS, seed=cfg.seed)
-    teacher, _ = train_from_data(data, ctx.stage_dir / "teacher", recipe, overwrite=True)
-    calibrate_from_data(teacher, data, cfg.alpha)
+    teacher, sigma = teacher_from_data(
+        data, ctx.stage_dir / "teacher", recipe, alpha=cfg.alpha, overwrite=True
+    )
     teacher_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     extra = _extra_renders(cfg, ctx) if cfg.student_extra is not None else None
     render_s = time.perf_counter() - t1  # the student's own cost: its extra frames, then scoring and training
     student, fit_s = student_from_data(
-        teacher, data, ctx.stage_dir / "student", extra=extra, alpha=cfg.alpha, overwrite=True
+        teacher,
+        data,
+        ctx.stage_dir / "student",
+        extra=extra,
+        alpha=cfg.alpha,
+        teacher_sigma=sigma,
+        overwrite=True,
     )
     rows = [_row(f"default ({cfg.arch})", run.evaluation, run.training["seconds"])]
     for key, name, path, seconds in (
