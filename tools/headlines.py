@@ -112,6 +112,26 @@ def _tube(m: dict[str, Any]) -> list[Row]:
     return rows
 
 
+def _teacher_and_student(m: dict[str, Any]) -> list[Row]:
+    """The ImageNet teacher's and its distilled student's row (``student = true``), beside the default's figures."""
+    if "auroc[student]" not in m:
+        return []
+    parts = [
+        f"{name} {m[f'auroc[{key}]']:.3f} ({100 * m[f'mean_recall_offline[{key}]']:.1f} / "
+        f"{100 * m[f'mean_accuracy_offline[{key}]']:.1f})"
+        for name, key in (("teacher", "teacher"), ("student", "student"))
+        if f"mean_recall_offline[{key}]" in m
+    ]
+    return [
+        (
+            "the ImageNet EfficientNet-Lite0 teacher and its distilled compact student at the held-out evening: "
+            "AUROC (offline CP mean recall / accuracy)",
+            ", ".join(parts),
+            "EfficientNet-B0: 99.2 / 89.8 (offline CP)",
+        )
+    ]
+
+
 def _detector(m: dict[str, Any]) -> list[Row]:
     from safety.paper import ALPHA, QHAT, TABLE_I_MEAN
 
@@ -132,6 +152,7 @@ def _detector(m: dict[str, Any]) -> list[Row]:
             )
     if "auroc" in m:
         rows.append(("detector AUROC at the held-out evening", f"{m['auroc']:.3f}", "-"))
+    rows += _teacher_and_student(m)
     if "qhat" in m:
         rows.append(
             ("conformal threshold: alpha, qhat", f"{m.get('alpha')}, {m['qhat']}", f"{ALPHA}, {QHAT}")

@@ -38,6 +38,17 @@ def test_detector_headlines_put_the_papers_table_i_mean_beside_ours() -> None:
     assert any(r[2] == "0.005, 0.9" and r[3] == "0.005, 0.981" for r in rows.values())
 
 
+def test_the_teacher_and_student_headline_appears_only_where_the_stage_ran_them() -> None:
+    m = {"auroc": 0.81, "auroc[teacher]": 0.76, "auroc[student]": 0.9}
+    m |= {"mean_recall_offline[teacher]": 0.697, "mean_accuracy_offline[teacher]": 0.672}
+    m |= {"mean_recall_offline[student]": 0.937, "mean_accuracy_offline[student]": 0.658}
+    rows = _rows(summary_markdown({"detector": StageResult(metrics=m)}))
+    (row,) = [r for f, r in rows.items() if "distilled compact student" in f]
+    assert row[2] == "teacher 0.760 (69.7 / 67.2), student 0.900 (93.7 / 65.8)"
+    rows = _rows(summary_markdown({"detector": StageResult(metrics={"auroc": 0.81})}))
+    assert not [f for f in rows if "student" in f]
+
+
 def test_stages_that_did_not_run_or_metrics_missing_leave_their_rows_out() -> None:
     tube = StageResult(
         metrics={

@@ -71,6 +71,13 @@ def test_truth_hours_are_points_per_cloud_inside_the_box_without_repeats() -> No
         DayConfig(truth_hours=(8.0, 23.5))
 
 
+def test_truth_hours_take_their_own_rollout_count_or_the_crossings() -> None:
+    assert DayConfig(confirm_n=24).truth_rollouts == 24
+    assert DayConfig(confirm_n=24, truth_n=8).truth_rollouts == 8
+    with pytest.raises(ValidationError, match="truth_n"):
+        DayConfig(truth_n=-1)
+
+
 def test_a_truth_row_says_whether_the_tube_lies_inside_the_rollouts_interval() -> None:
     from reachability.day import TruthPoint
     from reachability.stats import clopper_pearson

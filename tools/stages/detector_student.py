@@ -34,7 +34,8 @@ COLUMNS = [
 
 def teacher_and_student(cfg: DetectorStageConfig, run: DetectorRun, ctx: Context, res: StageResult) -> None:
     """Train, calibrate and score the teacher and its student on ``run``'s data (a ``DetectorRun``); their rows
-    beside the default's go into ``res`` (a table, ``auroc[teacher]``, ``auroc[student]``)."""
+    beside the default's go into ``res`` (a table; ``auroc``, ``mean_recall_offline`` and ``mean_accuracy_offline``
+    of each, keyed ``[teacher]`` and ``[student]``)."""
     if find_spec(EXTRA_PACKAGE) is None:
         res.notes.append(
             "The teacher and student were skipped: the `[pretrained]` extra is not installed "
@@ -71,6 +72,8 @@ def teacher_and_student(cfg: DetectorStageConfig, run: DetectorRun, ctx: Context
         ev = evaluate_detector(path, data, cfg)
         rows.append(_row(name, ev, seconds))
         res.metrics[f"auroc[{key}]"] = round(ev.table.summary["auroc"], 4)
+        for m in ("mean_recall_offline", "mean_accuracy_offline"):
+            res.metrics[f"{m}[{key}]"] = round(ev.table.summary[m], 4)
     res.tables.append(
         (
             "the pretrained teacher and its distilled student beside the default detector: the same training frames, "

@@ -42,8 +42,11 @@ class DayConfig(BaseModel):
     )
     truth_hours: tuple[float, ...] = Field(
         (),
-        description="hours where `confirm_n` rollouts per cloud check the curve itself, away from the crossing "
+        description="hours where `truth_n` rollouts per cloud check the curve itself, away from the crossing "
         "(points on day.png; a table of the tube's failure share against theirs, over the same starts)",
+    )
+    truth_n: int | None = Field(
+        None, ge=0, description="rollouts at each truth hour and cloud (unset: `confirm_n`)"
     )
     design_n: int = Field(
         0,
@@ -81,6 +84,11 @@ class DayConfig(BaseModel):
         if outside:
             raise ValueError(f"`truth_hours` must lie inside `hours` {list(self.hours)}; got {outside[0]:g}")
         return self
+
+    @property
+    def truth_rollouts(self) -> int:
+        """Rollouts at each truth hour and cloud: ``truth_n``, or ``confirm_n`` where it is unset."""
+        return self.confirm_n if self.truth_n is None else self.truth_n
 
 
 def _sweep_hours(cfg: DayConfig, box: tuple[tuple[float, float], ...]) -> np.ndarray:
@@ -197,7 +205,7 @@ def _tables(
     if on_curve:
         res.tables.append(
             (
-                f"the curve against {cfg.confirm_n} vision-in-the-loop rollouts a point at the truth hours: the "
+                f"the curve against {cfg.truth_rollouts} vision-in-the-loop rollouts a point at the truth hours: the "
                 "tube's failure share over the rollouts' safe starts beside theirs (95% CI)",
                 ["cloud", "hour", "tube", "rollouts failed", "vision-caused", "tube inside the CI"],
                 truth_rows(on_curve, res),
@@ -220,9 +228,9 @@ def _curve_truth(
     from reachability.day import day_truth
 
     points = curve_points(cfg.truth_hours, clouds, hours_range)
-    if not points or not cfg.confirm_n:
+    if not points or not cfg.truth_rollouts:
         return []
-    truth, _ = day_truth(tube, ctrl, points, cfg.confirm_n, seed=2, workers=0)
+    truth, _ = day_truth(tube, ctrl, points, cfg.truth_rollouts, seed=2, workers=0)
     return [p.to_json() for p in truth]
 
 
