@@ -12,7 +12,15 @@ from collections.abc import Iterable
 
 from airsim.infra.errors import InputError
 
-PAINTED: tuple[str, ...] = ("side_stripes", "centreline_paint", "taxiway_lines", "shoulders")
+# touchdown_bars: the touchdown-zone and aiming-point bars either side of the centreline (the threshold bars and the
+# designation, behind every start the studies take, stay painted)
+PAINTED: tuple[str, ...] = (
+    "side_stripes",
+    "centreline_paint",
+    "touchdown_bars",
+    "taxiway_lines",
+    "shoulders",
+)
 LIT: tuple[str, ...] = ("centreline_lights", "edge_lights", "taxiway_lights")
 CAMERA: tuple[str, ...] = ("shadow", "taxi_light", "sky")
 ELEMENTS: tuple[str, ...] = PAINTED + LIT + CAMERA

@@ -143,7 +143,9 @@ def _runway(spec: RunwaySpec) -> Iterator[Mark]:
     if m.aiming_point:
         aw = min(9.0, 0.3 * B)
         for sign in (-1, 1):
-            yield Mark("aiming_point", None, rect(sign * inner, sign * (inner + aw), 305.0, 350.0), col)
+            yield Mark(
+                "aiming_point", "touchdown_bars", rect(sign * inner, sign * (inner + aw), 305.0, 350.0), col
+            )
     if m.touchdown_zone:
         bw = min(1.8, 0.09 * B)
         for y0, k in TDZ_BARS.items():
@@ -152,7 +154,12 @@ def _runway(spec: RunwaySpec) -> Iterator[Mark]:
             for sign in (-1, 1):
                 for i in range(k):
                     xa = inner + i * 1.7 * bw
-                    yield Mark("touchdown_zone", None, rect(sign * xa, sign * (xa + bw), y0, y0 + 22.5), col)
+                    yield Mark(
+                        "touchdown_zone",
+                        "touchdown_bars",
+                        rect(sign * xa, sign * (xa + bw), y0, y0 + 22.5),
+                        col,
+                    )
 
 
 def _taxiways(spec: RunwaySpec) -> Iterator[Mark]:

@@ -141,6 +141,8 @@ def load_runway(folder: Path, runway: str, model: Path, n: int) -> list[dict[str
     saved = json.loads(doc.read_text())
     if saved.get("weights") != weights_digest(model) or saved.get("n_starts") != n:
         return None
+    if saved.get("elements") != list(ELEMENTS):  # explained with other (or unrecorded) elements: again
+        return None
     cells: list[dict[str, Any]] = saved["cells"]
     return cells
 
@@ -164,6 +166,7 @@ def compute(model: Path, runways: tuple[str, ...], n: int, folder: Path, workers
             "weights": weights_digest(model),
             "controller": str(model),
             "n_starts": n,
+            "elements": list(ELEMENTS),
             "seed": SEED,
             "wall_s_all_runways_of_this_run": round(time.perf_counter() - t, 1),
             "cells": [rec for rec, _ in mine],

@@ -22,6 +22,22 @@ def test_a_painted_element_left_out_is_gone_from_the_texture_and_the_rest_stays(
         assert _found_in_texture(img, frame, m) != gone, (m.kind, m.polygon.mean(axis=0))
 
 
+def test_the_touchdown_bars_are_an_element_and_only_the_marks_behind_every_start_always_stay() -> None:
+    spec = airsim.runway("KMWH")
+    by_kind = {m.kind: m.element for m in markings.marks(spec)}
+    assert by_kind["touchdown_zone"] == by_kind["aiming_point"] == "touchdown_bars"
+    always = {m.kind for m in markings.marks(spec) if m.element is None}
+    assert always == {"threshold", "designation"}  # py < 60 m: behind the studies' starts (py >= 100 m)
+    assert all(m.polygon[:, 1].max() < 100.0 for m in markings.marks(spec) if m.element is None)
+    frame = painter.map_frame(spec)
+    img = painter.paint_runway(spec, without=frozenset({"touchdown_bars"}))
+    for m in markings.marks(spec):
+        assert _found_in_texture(img, frame, m) != (m.element == "touchdown_bars"), (
+            m.kind,
+            m.polygon.mean(axis=0),
+        )
+
+
 def test_the_texture_cache_keys_on_what_is_left_out() -> None:
     spec = airsim.runway("PAEI")
     full = painter.paint_runway(spec)
