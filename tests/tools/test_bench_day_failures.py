@@ -73,16 +73,20 @@ def test_starts_are_seeded_per_runway_and_inside_its_safe_box() -> None:
     assert np.abs(a[:, 2]).max() <= 30
 
 
-def test_saved_cells_are_reused_only_for_the_same_weights_and_size(tmp_path: Path) -> None:
+def test_saved_cells_are_reused_only_for_the_same_weights_size_and_elements(tmp_path: Path) -> None:
     model = tmp_path / "model"
     model.with_suffix(".pt").write_bytes(b"weights")
+    from airsim.camera.elements import ELEMENTS
     from tools.bench.common import weights_digest
 
-    doc = {"weights": weights_digest(model), "n_starts": 50, "cells": CELLS[:2]}
+    doc = {"weights": weights_digest(model), "n_starts": 50, "elements": list(ELEMENTS), "cells": CELLS[:2]}
     (tmp_path / "KATL.json").write_text(json.dumps(doc))
     assert df.load_runway(tmp_path, "KATL", model, 50) == CELLS[:2]
     assert df.load_runway(tmp_path, "KATL", model, 40) is None
     assert df.load_runway(tmp_path, "KEWR", model, 50) is None
+    (tmp_path / "KATL.json").write_text(json.dumps({**doc, "elements": list(ELEMENTS[:-1])}))
+    assert df.load_runway(tmp_path, "KATL", model, 50) is None  # explained with fewer elements: again
+    (tmp_path / "KATL.json").write_text(json.dumps(doc))
     model.with_suffix(".pt").write_bytes(b"retrained")
     assert df.load_runway(tmp_path, "KATL", model, 50) is None
 
