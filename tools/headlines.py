@@ -117,9 +117,9 @@ def _teacher_and_student(m: dict[str, Any]) -> list[Row]:
     if "auroc[student]" not in m:
         return []
     parts = [
-        f"{name} {m[f'auroc[{key}]']:.3f} ({100 * m[f'mean_recall_offline[{key}]']:.1f} / "
+        f"{key} {m[f'auroc[{key}]']:.3f} ({100 * m[f'mean_recall_offline[{key}]']:.1f} / "
         f"{100 * m[f'mean_accuracy_offline[{key}]']:.1f})"
-        for name, key in (("teacher", "teacher"), ("student", "student"))
+        for key in ("teacher", "student")
         if f"mean_recall_offline[{key}]" in m
     ]
     return [

@@ -45,9 +45,8 @@ class PretrainedDetectorNet(nn.Module):
             "frozen_blocks": self.frozen_blocks,
         }
         self.net = EfficientNetLite0(classes=1)
-        self._fused: tuple[tuple[int, ...], nn.Module] | None = (
-            None  # (the frozen tensors' key, fused_frozen)
-        )
+        # (the frozen tensors' key, their fused_frozen copy): built on first use, rebuilt when the key moves
+        self._fused: tuple[tuple[int, ...], nn.Module] | None = None
 
     @classmethod
     def from_imagenet(cls, input_size: Sequence[int], frozen_blocks: int) -> PretrainedDetectorNet:

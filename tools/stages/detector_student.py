@@ -89,7 +89,7 @@ def _student_name(extra: Dataset | None) -> str:
 
 
 def _extra_renders(cfg: DetectorStageConfig, ctx: Context) -> Dataset:
-    """The student's unlabelled frames (``cfg.student_extra``), rendered into the stage folder (resumed on a rerun)."""
+    """The student's unlabelled frames (``cfg.student_extra``), rendered afresh into the stage folder."""
     from airsim.datasets import Dataset, DatasetConfig, StatesSpec, render_dataset
 
     sp = cfg.student_extra
